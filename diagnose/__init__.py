@@ -1,0 +1,3 @@
+"""Mismatch indices and verdicts.  Filled in by the `diagnose` issue."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""Scenario files and the ``mpm`` command line."""
+
+__all__: list[str] = []

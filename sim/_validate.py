@@ -1,0 +1,51 @@
+"""Small shared validators that turn bad input into one-line :class:`SimError`\\ s."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import SignalError
+
+
+def as_signal(name: str, x, n_channels: int | None = None, *, n_samples: int | None = None):
+    """Return ``x`` as a float ``(samples, channels)`` array, or raise :class:`SignalError`.
+
+    A 1-D array is read as a single channel.  The input is never modified.
+    """
+    try:
+        a = np.array(x, dtype=float)  # copy: never alias the caller's array
+    except (TypeError, ValueError) as exc:
+        raise SignalError(f"{name}: not a numeric array ({exc})") from None
+    if a.ndim == 1:
+        a = a[:, None]
+    if a.ndim != 2:
+        raise SignalError(f"{name}: expected a (samples, channels) array, got shape {a.shape}")
+    if n_channels is not None and a.shape[1] != n_channels:
+        raise SignalError(
+            f"{name}: has {a.shape[1]} channels, expected {n_channels} (shape (samples, {n_channels}))"
+        )
+    if n_samples is not None and a.shape[0] != n_samples:
+        raise SignalError(f"{name}: has {a.shape[0]} samples, expected {n_samples}")
+    if not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a))[0]
+        raise SignalError(
+            f"{name}: non-finite value at sample {bad[0]}, channel {bad[1]}; remove NaN/inf first"
+        )
+    return a
+
+
+def per_channel(name: str, value, n: int, *, nonnegative: bool = True) -> np.ndarray:
+    """Broadcast a scalar or length-``n`` sequence to a float vector of length ``n``."""
+    try:
+        v = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise SignalError(f"{name}: expected a number or a list of {n} numbers, got {value!r}") from None
+    if v.ndim == 0:
+        v = np.full(n, float(v))
+    if v.shape != (n,):
+        raise SignalError(f"{name}: expected a number or a list of {n} numbers, got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise SignalError(f"{name}: must be finite, got {v.tolist()}")
+    if nonnegative and np.any(v < 0):
+        raise SignalError(f"{name}: must be >= 0, got {v.tolist()}")
+    return v

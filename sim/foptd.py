@@ -1,0 +1,335 @@
+"""The FOPTD model matrix: ``K e^{-θs} / (T s + 1)`` per input–output channel.
+
+This is the control model P0 (and, perturbed, the plant P) of the paper's
+Section 2, Eq. (1), exactly discretised with a zero-order hold.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ModelError
+
+__all__ = ["FOPTDModel", "channel_name"]
+
+# A relative delay change may miss a whole sample by this much and still be
+# accepted (the paper prints 33.33 % for 3 -> 4 min: +0.9999 samples).
+DELAY_SNAP_SAMPLES = 0.01
+# Delays given in time units must be whole samples to this relative precision.
+_WHOLE_TOL = 1e-9
+
+
+def channel_name(i: int, j: int) -> str:
+    """Paper-style channel name ``p{i}{j}`` for 0-based output ``i`` and input ``j``."""
+    return f"p{i + 1}{j + 1}"
+
+
+def _matrix(name: str, value, shape: tuple[int, int] | None) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ModelError(f"{name}: expected a numeric (outputs, inputs) matrix, got {value!r}") from None
+    if a.ndim == 1 and shape is not None and shape[0] == 1:
+        a = a[None, :]
+    if a.ndim != 2:
+        raise ModelError(f"{name}: expected an (outputs, inputs) matrix, got shape {a.shape}")
+    if shape is not None and a.shape != shape:
+        raise ModelError(f"{name}: has shape {a.shape}, expected {shape} to match gain")
+    if not np.all(np.isfinite(a)):
+        i, j = np.argwhere(~np.isfinite(a))[0]
+        raise ModelError(f"{name} of {channel_name(i, j)} is {a[i, j]}; all entries must be finite")
+    a.setflags(write=False)
+    return a
+
+
+def _names(name: str, value, n: int, default: str) -> tuple[str, ...]:
+    if value is None:
+        return tuple(f"{default}{k + 1}" for k in range(n))
+    names = tuple(value)
+    if len(names) != n or not all(isinstance(s, str) and s for s in names):
+        raise ModelError(f"{name}: expected {n} non-empty strings, got {list(names)!r}")
+    if len(set(names)) != n:
+        raise ModelError(f"{name}: names must be unique, got {list(names)!r}")
+    return names
+
+
+@dataclass(frozen=True, eq=False)
+class FOPTDModel:
+    """A MIMO matrix of first-order-plus-time-delay channels.
+
+    Parameters
+    ----------
+    gain : (outputs, inputs) array_like
+        Steady-state gains K.  A gain of exactly 0 means "no channel"; its time
+        constant and delay are then ignored (but must be finite).
+    time_constant : (outputs, inputs) array_like
+        Time constants T, in the units of ``sample_time``; > 0 wherever K != 0.
+    delay : (outputs, inputs) array_like
+        Dead times θ in the units of ``sample_time``; >= 0 and a whole number of
+        samples (never rounded silently).
+    sample_time : float
+        Sample time Ts > 0 (the paper: 1 min).
+    input_names, output_names : sequence of str, optional
+        Signal names; default ``u1, u2, ...`` and ``y1, y2, ...``.
+
+    Raises
+    ------
+    ModelError
+        Naming the field and channel, for any inconsistent or impossible value.
+
+    Examples
+    --------
+    >>> m = FOPTDModel([[2.0]], [[5.0]], [[1.0]], sample_time=1.0)
+    >>> m.markov(3)[:, 0, 0].round(4).tolist()
+    [0.0, 0.3625, 0.2968]
+    """
+
+    gain: np.ndarray
+    time_constant: np.ndarray
+    delay: np.ndarray
+    sample_time: float = 1.0
+    input_names: tuple[str, ...] | None = None
+    output_names: tuple[str, ...] | None = None
+    delay_samples: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        try:
+            ts = float(self.sample_time)
+        except (TypeError, ValueError):
+            raise ModelError(f"sample_time: expected a number > 0, got {self.sample_time!r}") from None
+        if not np.isfinite(ts) or ts <= 0:
+            raise ModelError(f"sample_time = {self.sample_time!r}; it must be a finite number > 0")
+        set_(self, "sample_time", ts)
+        k = _matrix("gain", self.gain, None)
+        if k.size == 0:
+            raise ModelError("gain: the model needs at least one output and one input")
+        set_(self, "gain", k)
+        t = _matrix("time_constant", self.time_constant, k.shape)
+        d = _matrix("delay", self.delay, k.shape)
+        set_(self, "time_constant", t)
+        set_(self, "delay", d)
+        active = k != 0
+        for i, j in np.argwhere(active & (t <= 0)):
+            raise ModelError(
+                f"time_constant of {channel_name(i, j)} = {t[i, j]}; it must be > 0"
+                " (use gain 0 for an absent channel)"
+            )
+        for i, j in np.argwhere(d < 0):
+            raise ModelError(f"delay of {channel_name(i, j)} = {d[i, j]}; it must be >= 0")
+        ds = d / ts
+        whole = np.rint(ds)
+        for i, j in np.argwhere(np.abs(ds - whole) > _WHOLE_TOL * np.maximum(1.0, whole)):
+            raise ModelError(
+                f"delay of {channel_name(i, j)} = {d[i, j]:g} is not a whole number of samples"
+                f" (sample_time = {ts:g}); use a multiple of the sample time"
+            )
+        whole = np.where(active, whole, 0).astype(int)
+        whole.setflags(write=False)
+        set_(self, "delay_samples", whole)
+        set_(self, "input_names", _names("input_names", self.input_names, k.shape[1], "u"))
+        set_(self, "output_names", _names("output_names", self.output_names, k.shape[0], "y"))
+
+    # ------------------------------------------------------------------ shape
+    @property
+    def n_outputs(self) -> int:
+        return self.gain.shape[0]
+
+    @property
+    def n_inputs(self) -> int:
+        return self.gain.shape[1]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(outputs, inputs)``."""
+        return self.gain.shape
+
+    @property
+    def channels(self) -> list[str]:
+        """Channel names ``p{i}{j}`` in row-major order (output-major)."""
+        return [channel_name(i, j) for i in range(self.n_outputs) for j in range(self.n_inputs)]
+
+    def channel_label(self, i: int, j: int) -> str:
+        """Human label such as ``"p12 (S -> yT)"``."""
+        return f"{channel_name(i, j)} ({self.input_names[j]} -> {self.output_names[i]})"
+
+    # --------------------------------------------------------- discretisation
+    @property
+    def pole(self) -> np.ndarray:
+        """Discrete pole ``a = exp(-Ts/T)`` per channel, ``(outputs, inputs)`` (0 where K = 0)."""
+        with np.errstate(divide="ignore"):
+            a = np.exp(-self.sample_time / np.where(self.gain != 0, self.time_constant, np.inf))
+        return np.where(self.gain != 0, a, 0.0)
+
+    def markov(self, lags: int) -> np.ndarray:
+        """Exact zero-order-hold Markov parameters.
+
+        ``h[k-1, i, j] = K (1 - a) a^(k - θ - 1)`` for ``k >= θ + 1`` and 0 before,
+        with ``a = exp(-Ts/T)`` and θ in samples.  The paper's Eq. (7) writes
+        ``K/T`` in place of ``K (1 - a)``; that is only the small-``Ts/T``
+        approximation, so the exact form is used here.
+
+        Parameters
+        ----------
+        lags : int
+            Number N of Markov parameters, k = 1..N.
+
+        Returns
+        -------
+        h : (lags, outputs, inputs) ndarray
+        """
+        n = _lags(lags)
+        a = self.pole
+        k = np.arange(1, n + 1)[:, None, None]
+        e = k - self.delay_samples[None] - 1
+        h = np.where(e >= 0, self.gain * (1.0 - a) * a ** np.maximum(e, 0), 0.0)
+        return h
+
+    def step_response(self, lags: int) -> np.ndarray:
+        """Step response samples ``s[k-1, i, j] = Σ_{m<=k} h[m-1, i, j]``, k = 1..N.
+
+        Returns
+        -------
+        s : (lags, outputs, inputs) ndarray
+            Equal to ``K (1 - a^(k-θ))`` for ``k >= θ + 1``.
+        """
+        n = _lags(lags)
+        a = self.pole
+        k = np.arange(1, n + 1)[:, None, None]
+        e = k - self.delay_samples[None]
+        return np.where(e >= 1, self.gain * (1.0 - a ** np.maximum(e, 0)), 0.0)
+
+    @property
+    def steady_state_gain(self) -> np.ndarray:
+        """``(outputs, inputs)`` steady-state gain matrix (= K)."""
+        return np.array(self.gain)
+
+    # ------------------------------------------------------------ perturbing
+    def perturbed(self, gain=0.0, time_constant=0.0, delay=0.0, delay_samples=0) -> FOPTDModel:
+        """A new model with relative parameter changes per channel.
+
+        Parameters
+        ----------
+        gain, time_constant : float or (outputs, inputs) array_like
+            Relative changes: 0.20 means +20 %, as in the paper's tables.
+        delay : float or (outputs, inputs) array_like
+            Relative delay change.  The result must land within
+            ``DELAY_SNAP_SAMPLES`` (0.01) of a whole number of samples, where it
+            is snapped (the paper's 33.33 % of 3 min is +1 sample).
+        delay_samples : int or (outputs, inputs) array_like
+            Delay changes given directly in whole samples, added after ``delay``.
+
+        Raises
+        ------
+        ModelError
+            A change would make a time constant <= 0 or a delay negative or
+            fractional, naming the channel.
+        """
+        shp = self.shape
+        g = _broadcast("gain change", gain, shp)
+        tc = _broadcast("time_constant change", time_constant, shp)
+        dr = _broadcast("delay change", delay, shp)
+        dsh = _broadcast("delay_samples change", delay_samples, shp)
+        for i, j in np.argwhere(dsh != np.rint(dsh)):
+            raise ModelError(
+                f"delay_samples change of {channel_name(i, j)} = {dsh[i, j]:g}; it must be a whole number"
+            )
+        for i, j in np.argwhere(tc <= -1):
+            raise ModelError(
+                f"time_constant change of {channel_name(i, j)} = {tc[i, j]:+.0%} would make T <= 0;"
+                " relative changes must be > -100 %"
+            )
+        new_t = self.time_constant * (1.0 + tc)
+        ds = self.delay_samples * (1.0 + dr)
+        snapped = np.rint(ds)
+        for i, j in np.argwhere(np.abs(ds - snapped) > DELAY_SNAP_SAMPLES):
+            raise ModelError(
+                f"delay change of {channel_name(i, j)} = {dr[i, j]:+.4g} gives {ds[i, j]:.4g} samples,"
+                " not a whole number; give delay changes in samples (delay_samples) instead"
+            )
+        new_ds = snapped + np.rint(dsh)
+        for i, j in np.argwhere((new_ds < 0) & (self.gain != 0)):
+            raise ModelError(
+                f"delay change of {channel_name(i, j)} makes the delay {new_ds[i, j]:g} samples;"
+                " it must be >= 0"
+            )
+        return FOPTDModel(
+            gain=self.gain * (1.0 + g),
+            time_constant=new_t,
+            delay=np.maximum(new_ds, 0) * self.sample_time,
+            sample_time=self.sample_time,
+            input_names=self.input_names,
+            output_names=self.output_names,
+        )
+
+    # ------------------------------------------------------------ simulating
+    def simulate(self, u) -> np.ndarray:
+        """Response to ``u`` from rest: ``y[k] = Σ_{m>=1} h_m u[k-m]``.
+
+        Parameters
+        ----------
+        u : (samples, inputs) array_like
+
+        Returns
+        -------
+        y : (samples, outputs) ndarray
+            ``y[k]`` depends on ``u[0..k-1]`` only (strictly proper).
+        """
+        from scipy.signal import lfilter
+
+        from ._validate import as_signal
+
+        u = as_signal("u", u, self.n_inputs)
+        y = np.zeros((u.shape[0], self.n_outputs))
+        a = self.pole
+        for i in range(self.n_outputs):
+            for j in range(self.n_inputs):
+                if self.gain[i, j] == 0:
+                    continue
+                d = int(self.delay_samples[i, j])
+                b = np.zeros(d + 2)
+                b[d + 1] = self.gain[i, j] * (1.0 - a[i, j])
+                y[:, i] += lfilter(b, [1.0, -a[i, j]], u[:, j])
+        return y
+
+    def to_control(self):
+        """The same plant as a discrete ``control.StateSpace`` (dt = Ts).
+
+        Built from SISO ``control.c2d`` (zero-order hold) pieces times
+        ``z^-θ``, joined with ``control.append`` and wired by static input and
+        output maps, so no slycot is needed.
+        """
+        from ._control import to_control
+
+        return to_control(self)
+
+    def state_space(self):
+        """Minimal-delay-line discrete realisation ``(A, B, C)`` (see :mod:`sim.plant`)."""
+        from .plant import realise
+
+        return realise(self)
+
+    def __repr__(self) -> str:  # compact, readable in tracebacks and notebooks
+        return (
+            f"FOPTDModel({self.n_outputs}x{self.n_inputs}, Ts={self.sample_time:g}, "
+            f"inputs={list(self.input_names)}, outputs={list(self.output_names)})"
+        )
+
+
+def _lags(lags) -> int:
+    if isinstance(lags, bool) or not isinstance(lags, (int, np.integer)) or lags < 1:
+        raise ModelError(f"lags = {lags!r}; it must be a whole number >= 1")
+    return int(lags)
+
+
+def _broadcast(name: str, value, shape) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=float)
+        a = np.broadcast_to(a, shape).copy()
+    except (TypeError, ValueError):
+        raise ModelError(f"{name}: expected a number or an {shape} matrix, got {value!r}") from None
+    if not np.all(np.isfinite(a)):
+        raise ModelError(f"{name}: must be finite, got {a.tolist()}")
+    return a

@@ -1,0 +1,167 @@
+"""Stepping an FOPTD model matrix: first-order states plus whole-sample delay lines.
+
+Timing convention (used throughout the project): the plant's state ``x_k``
+gives the output ``y_k = C x_k``; the input ``u_k`` chosen after measuring
+``y_k`` moves the state to ``x_{k+1} = A x_k + B u_k``.  So ``y_k`` depends
+on ``u`` up to ``k - 1`` only, and ``y_k = Σ_{m>=1} h_m u_{k-m}`` from rest.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._validate import as_signal
+from .errors import SignalError
+from .foptd import FOPTDModel
+
+__all__ = ["Plant", "realise"]
+
+
+def realise(model: FOPTDModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Discrete state-space realisation ``(A, B, C)`` of ``model`` (D = 0).
+
+    One shift register per input, as long as that input's longest delay, feeds
+    one first-order state per nonzero channel:
+    ``x_ij[k+1] = a x_ij[k] + K (1 - a) u_j[k - θ_ij]``.  The register is shared
+    by every channel of an input, so the state has
+    ``Σ_j max_i θ_ij + (number of channels)`` entries.
+
+    Returns
+    -------
+    A : (states, states) ndarray
+    B : (states, inputs) ndarray
+    C : (outputs, states) ndarray
+    """
+    ny, nu = model.shape
+    active = model.gain != 0
+    ds = model.delay_samples
+    reg_len = [int(ds[active[:, j], j].max(initial=0)) for j in range(nu)]
+    reg_start = np.concatenate([[0], np.cumsum(reg_len)]).astype(int)
+    n_reg = int(reg_start[-1])
+    chans = [(i, j) for i in range(ny) for j in range(nu) if active[i, j]]
+    n = n_reg + len(chans)
+    A = np.zeros((n, n))
+    B = np.zeros((n, nu))
+    C = np.zeros((ny, n))
+    for j in range(nu):
+        s = reg_start[j]
+        if reg_len[j]:
+            B[s, j] = 1.0
+            for m in range(1, reg_len[j]):
+                A[s + m, s + m - 1] = 1.0
+    a = model.pole
+    for c, (i, j) in enumerate(chans):
+        row = n_reg + c
+        A[row, row] = a[i, j]
+        b = model.gain[i, j] * (1.0 - a[i, j])
+        d = int(ds[i, j])
+        if d == 0:
+            B[row, j] = b
+        else:
+            A[row, reg_start[j] + d - 1] = b
+        C[i, row] = 1.0
+    return A, B, C
+
+
+class Plant:
+    """A stateful plant: process channels plus an optional disturbance block.
+
+    Parameters
+    ----------
+    process : FOPTDModel
+        The plant P (outputs x manipulated inputs).
+    disturbance : FOPTDModel, optional
+        The unmeasured-disturbance block D (same outputs x disturbance inputs),
+        e.g. the feed flow F of the paper's Eq. (20); its response adds to the
+        outputs.
+
+    Examples
+    --------
+    >>> m = FOPTDModel([[1.0]], [[2.0]], [[0.0]])
+    >>> p = Plant(m)
+    >>> float(p.output()[0]), round(float(p.step([1.0])[0]), 4)
+    (0.0, 0.3935)
+    """
+
+    def __init__(self, process: FOPTDModel, disturbance: FOPTDModel | None = None) -> None:
+        if not isinstance(process, FOPTDModel):
+            raise SignalError(f"process: expected an FOPTDModel, got {type(process).__name__}")
+        if disturbance is not None:
+            if not isinstance(disturbance, FOPTDModel):
+                raise SignalError(f"disturbance: expected an FOPTDModel, got {type(disturbance).__name__}")
+            if disturbance.n_outputs != process.n_outputs:
+                raise SignalError(
+                    f"disturbance: has {disturbance.n_outputs} outputs, the process has {process.n_outputs}"
+                )
+            if disturbance.sample_time != process.sample_time:
+                raise SignalError(
+                    f"disturbance: sample_time {disturbance.sample_time:g} differs from the process's"
+                    f" {process.sample_time:g}"
+                )
+        self.process = process
+        self.disturbance = disturbance
+        self._A, self._B, self._C = realise(process)
+        if disturbance is not None:
+            self._Ad, self._Bd, self._Cd = realise(disturbance)
+        self.reset()
+
+    @property
+    def n_inputs(self) -> int:
+        return self.process.n_inputs
+
+    @property
+    def n_outputs(self) -> int:
+        return self.process.n_outputs
+
+    @property
+    def n_disturbances(self) -> int:
+        return 0 if self.disturbance is None else self.disturbance.n_inputs
+
+    def reset(self) -> None:
+        """Return to rest (all states zero: deviation variables at the operating point)."""
+        self._x = np.zeros(self._A.shape[0])
+        self._xd = None if self.disturbance is None else np.zeros(self._Ad.shape[0])
+
+    def output(self) -> np.ndarray:
+        """Current output ``y_k``, shape ``(outputs,)``."""
+        y = self._C @ self._x
+        if self._xd is not None:
+            y = y + self._Cd @ self._xd
+        return y
+
+    def step(self, u, d=None) -> np.ndarray:
+        """Apply ``u_k`` (and disturbance ``d_k``) for one sample; return ``y_{k+1}``.
+
+        Parameters
+        ----------
+        u : (inputs,) array_like
+        d : (disturbances,) array_like, optional
+            Ignored (taken as 0) when omitted.
+        """
+        self._x = self._A @ self._x + self._B @ np.asarray(u, dtype=float)
+        if d is not None:
+            if self._xd is None:
+                raise SignalError("d: this plant has no disturbance block")
+            self._xd = self._Ad @ self._xd + self._Bd @ np.asarray(d, dtype=float)
+        return self.output()
+
+    def simulate(self, u, d=None) -> np.ndarray:
+        """Batch response from rest; the same numbers as :meth:`step` from :meth:`reset`.
+
+        Parameters
+        ----------
+        u : (samples, inputs) array_like
+        d : (samples, disturbances) array_like, optional
+
+        Returns
+        -------
+        y : (samples, outputs) ndarray
+            ``y[k]`` is the output before ``u[k]`` is applied.
+        """
+        u = as_signal("u", u, self.n_inputs)
+        y = self.process.simulate(u)
+        if d is not None:
+            if self.disturbance is None:
+                raise SignalError("d: this plant has no disturbance block")
+            y += self.disturbance.simulate(as_signal("d", d, self.n_disturbances, n_samples=u.shape[0]))
+        return y
