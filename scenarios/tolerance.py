@@ -1,0 +1,63 @@
+"""Maintenance tolerances, turned into η-, α- and β-space through the control model.
+
+A user states tolerances as parameter changes ("10 % gain, 20 % time constant,
+one sample of delay").  The diagnosis works on signatures, so each tolerance is
+mapped through the noise-free signatures of the control model perturbed by
+exactly that much, with the same lags (issue 5).  This needs the FOPTD model,
+hence it lives here and not in :mod:`diagnose`, which sees arrays only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any
+
+import sim
+
+from .errors import ScenarioError
+
+__all__ = ["ToleranceSpec"]
+
+
+@dataclass(frozen=True)
+class ToleranceSpec:
+    """Smallest parameter changes worth maintenance action.
+
+    Parameters
+    ----------
+    gain : float
+        Relative gain change (default 0.10 = 10 %).
+    time_constant : float
+        Relative time-constant change (default 0.20 = 20 %).
+    delay : int
+        Whole samples of delay change (default 1: any change counts).
+    """
+
+    gain: float = 0.10
+    time_constant: float = 0.20
+    delay: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("gain", "time_constant"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 1:
+                raise ScenarioError(f"tolerance {name} = {v!r}; give a fraction between 0 and 1 (0.1 = 10 %)")
+        if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 1:
+            raise ScenarioError(f"tolerance delay = {self.delay!r}; give a whole number of samples >= 1")
+
+    @classmethod
+    def from_dict(cls, table: dict[str, Any]) -> ToleranceSpec:
+        allowed = {f.name for f in fields(cls)}
+        for k in table:
+            if k not in allowed:
+                raise ScenarioError(f"unknown key {k!r}; allowed: {', '.join(sorted(allowed))}")
+        return cls(**table)
+
+    def perturbed_markov(self, model: sim.FOPTDModel, lags: int) -> dict[str, Any]:
+        """Markov parameters of ``model`` perturbed by exactly each tolerance, ``(lags, outputs, inputs)``."""
+        return {
+            "gain_up": model.perturbed(gain=self.gain).markov(lags),
+            "gain_down": model.perturbed(gain=-self.gain).markov(lags),
+            "tc_up": model.perturbed(time_constant=self.time_constant).markov(lags),
+            "tc_down": model.perturbed(time_constant=-self.time_constant).markov(lags),
+        }

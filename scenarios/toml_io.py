@@ -1,0 +1,83 @@
+"""Reading scenario TOML files: parsing, ``extends`` inheritance and key checking."""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from .errors import ScenarioError
+
+__all__ = ["read_toml", "check_keys", "deep_merge"]
+
+_MAX_EXTENDS = 16
+
+
+def _parse(path: Path) -> dict[str, Any]:
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{path}: is a directory, expected a .toml file") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{path}: not a UTF-8 text file") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: invalid TOML: {exc}") from None
+    if not doc:
+        raise ScenarioError(f"{path}: empty scenario file")
+    return doc
+
+
+def deep_merge(base: Mapping[str, Any], child: Mapping[str, Any]) -> dict[str, Any]:
+    """``child`` over ``base``: tables merge key by key, everything else is replaced."""
+    out = dict(base)
+    for k, v in child.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
+            out[k] = deep_merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Parse ``path`` and resolve its ``extends = "base.toml"`` chain (relative to each file)."""
+    path = Path(path)
+    chain: list[Path] = []
+    doc = _parse(path)
+    merged: dict[str, Any] = {}
+    docs = [doc]
+    here = path
+    while "extends" in doc:
+        ext = doc["extends"]
+        if not isinstance(ext, str) or not ext:
+            raise ScenarioError(f"{here}: extends must be a file name string, got {ext!r}")
+        base = (here.parent / ext).resolve()
+        if base in chain or base == path.resolve():
+            raise ScenarioError(f"{here}: extends {ext!r} forms a cycle")
+        chain.append(base)
+        if len(chain) > _MAX_EXTENDS:
+            raise ScenarioError(f"{path}: extends chain longer than {_MAX_EXTENDS} files")
+        doc = _parse(base)
+        docs.append(doc)
+        here = base
+    for d in reversed(docs):
+        merged = deep_merge(merged, {k: v for k, v in d.items() if k != "extends"})
+    return merged
+
+
+def check_keys(where: str, table: Any, allowed: set[str] | frozenset[str]) -> dict[str, Any]:
+    """Require ``table`` to be a TOML table whose keys are all in ``allowed``."""
+    if not isinstance(table, Mapping):
+        raise ScenarioError(f"{where}: expected a table, got {type(table).__name__} {table!r}")
+    for k in table:
+        if k not in allowed:
+            raise ScenarioError(f"{where}: unknown key {k!r}; allowed: {', '.join(sorted(allowed))}")
+    return dict(table)
