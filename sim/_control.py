@@ -28,12 +28,14 @@ def to_control(model) -> control.StateSpace:
             pieces.append(control.ss(g))
             rows.append(i)
             cols.append(j)
+    names = {"inputs": list(model.input_names), "outputs": list(model.output_names)}
     if not pieces:
-        return control.ss(np.zeros((0, 0)), np.zeros((0, nu)), np.zeros((ny, 0)), np.zeros((ny, nu)), ts)
+        z = np.zeros
+        return control.ss(z((0, 0)), z((0, nu)), z((ny, 0)), z((ny, nu)), ts, **names)
     blk = control.append(*pieces)
     fan_in = np.zeros((len(pieces), nu))
     fan_in[np.arange(len(pieces)), cols] = 1.0
     sum_out = np.zeros((ny, len(pieces)))
     sum_out[rows, np.arange(len(pieces))] = 1.0
     a, b, c, d = blk.A, blk.B @ fan_in, sum_out @ blk.C, sum_out @ blk.D @ fan_in
-    return control.ss(a, b, c, d, ts, inputs=list(model.input_names), outputs=list(model.output_names))
+    return control.ss(a, b, c, d, ts, **names)

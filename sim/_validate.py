@@ -24,6 +24,8 @@ def as_signal(name: str, x, n_channels: int | None = None, *, n_samples: int | N
         raise SignalError(
             f"{name}: has {a.shape[1]} channels, expected {n_channels} (shape (samples, {n_channels}))"
         )
+    if a.shape[0] == 0:
+        raise SignalError(f"{name}: has no samples; give at least one row")
     if n_samples is not None and a.shape[0] != n_samples:
         raise SignalError(f"{name}: has {a.shape[0]} samples, expected {n_samples}")
     if not np.all(np.isfinite(a)):
@@ -49,3 +51,25 @@ def per_channel(name: str, value, n: int, *, nonnegative: bool = True) -> np.nda
     if nonnegative and np.any(v < 0):
         raise SignalError(f"{name}: must be >= 0, got {v.tolist()}")
     return v
+
+
+def as_vector(name: str, x, n: int) -> np.ndarray:
+    """Return ``x`` as a finite float vector of length ``n`` (one sample), or raise :class:`SignalError`."""
+    try:
+        v = np.array(x, dtype=float)
+    except (TypeError, ValueError):
+        raise SignalError(f"{name}: expected {n} numbers, got {x!r}") from None
+    if v.ndim == 0 and n == 1:
+        v = v.reshape(1)
+    if v.shape != (n,):
+        raise SignalError(f"{name}: expected shape ({n},), got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise SignalError(f"{name}: must be finite, got {v.tolist()}")
+    return v
+
+
+def count(name: str, n, *, minimum: int = 1) -> int:
+    """A whole number ``>= minimum`` (not a bool), or raise :class:`SignalError`."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < minimum:
+        raise SignalError(f"{name} = {n!r}; it must be a whole number >= {minimum}")
+    return int(n)

@@ -47,7 +47,12 @@ def _matrix(name: str, value, shape: tuple[int, int] | None) -> np.ndarray:
 def _names(name: str, value, n: int, default: str) -> tuple[str, ...]:
     if value is None:
         return tuple(f"{default}{k + 1}" for k in range(n))
-    names = tuple(value)
+    if isinstance(value, str):  # tuple("RS") would silently split a string into letters
+        raise ModelError(f"{name}: expected a list of {n} names, got the single string {value!r}")
+    try:
+        names = tuple(value)
+    except TypeError:
+        raise ModelError(f"{name}: expected a list of {n} names, got {value!r}") from None
     if len(names) != n or not all(isinstance(s, str) and s for s in names):
         raise ModelError(f"{name}: expected {n} non-empty strings, got {list(names)!r}")
     if len(set(names)) != n:
@@ -62,8 +67,9 @@ class FOPTDModel:
     Parameters
     ----------
     gain : (outputs, inputs) array_like
-        Steady-state gains K.  A gain of exactly 0 means "no channel"; its time
-        constant and delay are then ignored (but must be finite).
+        Steady-state gains K.  A gain of exactly 0 means "no channel": its time
+        constant is then ignored (it may be 0) and its delay counts as 0 samples
+        (it must still be finite, >= 0 and whole).
     time_constant : (outputs, inputs) array_like
         Time constants T, in the units of ``sample_time``; > 0 wherever K != 0.
     delay : (outputs, inputs) array_like
@@ -207,7 +213,7 @@ class FOPTDModel:
         return np.array(self.gain)
 
     # ------------------------------------------------------------ perturbing
-    def perturbed(self, gain=0.0, time_constant=0.0, delay=0.0, delay_samples=0) -> FOPTDModel:
+    def perturbed(self, *, gain=0.0, time_constant=0.0, delay=0.0, delay_samples=0) -> FOPTDModel:
         """A new model with relative parameter changes per channel.
 
         Parameters
@@ -217,7 +223,8 @@ class FOPTDModel:
         delay : float or (outputs, inputs) array_like
             Relative delay change.  The result must land within
             ``DELAY_SNAP_SAMPLES`` (0.01) of a whole number of samples, where it
-            is snapped (the paper's 33.33 % of 3 min is +1 sample).
+            is snapped (the paper's 33.33 % of 3 min is +1 sample).  A nonzero
+            relative change of a zero delay is an error (it could only be a no-op).
         delay_samples : int or (outputs, inputs) array_like
             Delay changes given directly in whole samples, added after ``delay``.
 
@@ -242,6 +249,11 @@ class FOPTDModel:
                 " relative changes must be > -100 %"
             )
         new_t = self.time_constant * (1.0 + tc)
+        for i, j in np.argwhere((dr != 0) & (self.delay_samples == 0) & (self.gain != 0)):
+            raise ModelError(
+                f"delay change of {channel_name(i, j)} = {dr[i, j]:+.4g} is relative, but its delay is 0;"
+                " give the change in samples (delay_samples) instead"
+            )
         ds = self.delay_samples * (1.0 + dr)
         snapped = np.rint(ds)
         for i, j in np.argwhere(np.abs(ds - snapped) > DELAY_SNAP_SAMPLES):

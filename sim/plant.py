@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validate import as_signal
-from .errors import SignalError
+from ._validate import as_signal, as_vector
+from .errors import ModelError, SignalError
 from .foptd import FOPTDModel
 
 __all__ = ["Plant", "realise"]
+
+_NO_D = "d: this plant has no disturbance block; omit d or give Plant a disturbance model"
 
 
 def realise(model: FOPTDModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -85,18 +87,19 @@ class Plant:
 
     def __init__(self, process: FOPTDModel, disturbance: FOPTDModel | None = None) -> None:
         if not isinstance(process, FOPTDModel):
-            raise SignalError(f"process: expected an FOPTDModel, got {type(process).__name__}")
+            raise ModelError(f"process: expected an FOPTDModel, got {type(process).__name__}")
         if disturbance is not None:
             if not isinstance(disturbance, FOPTDModel):
-                raise SignalError(f"disturbance: expected an FOPTDModel, got {type(disturbance).__name__}")
+                raise ModelError(f"disturbance: expected an FOPTDModel, got {type(disturbance).__name__}")
             if disturbance.n_outputs != process.n_outputs:
-                raise SignalError(
-                    f"disturbance: has {disturbance.n_outputs} outputs, the process has {process.n_outputs}"
+                raise ModelError(
+                    f"disturbance: has {disturbance.n_outputs} outputs, the process has {process.n_outputs};"
+                    " give it one row per process output"
                 )
             if disturbance.sample_time != process.sample_time:
-                raise SignalError(
+                raise ModelError(
                     f"disturbance: sample_time {disturbance.sample_time:g} differs from the process's"
-                    f" {process.sample_time:g}"
+                    f" {process.sample_time:g}; use the same sample time"
                 )
         self.process = process
         self.disturbance = disturbance
@@ -136,13 +139,21 @@ class Plant:
         ----------
         u : (inputs,) array_like
         d : (disturbances,) array_like, optional
-            Ignored (taken as 0) when omitted.
+            Taken as 0 when omitted (the disturbance response keeps decaying).
+
+        Returns
+        -------
+        y : (outputs,) ndarray
+            The output at the next sample, which depends on ``u`` up to this one.
         """
-        self._x = self._A @ self._x + self._B @ np.asarray(u, dtype=float)
+        u = as_vector("u", u, self.n_inputs)  # validate everything before touching the state
         if d is not None:
             if self._xd is None:
-                raise SignalError("d: this plant has no disturbance block")
-            self._xd = self._Ad @ self._xd + self._Bd @ np.asarray(d, dtype=float)
+                raise SignalError(_NO_D)
+            d = as_vector("d", d, self.n_disturbances)
+        self._x = self._A @ self._x + self._B @ u
+        if self._xd is not None:
+            self._xd = self._Ad @ self._xd if d is None else self._Ad @ self._xd + self._Bd @ d
         return self.output()
 
     def simulate(self, u, d=None) -> np.ndarray:
@@ -162,6 +173,6 @@ class Plant:
         y = self.process.simulate(u)
         if d is not None:
             if self.disturbance is None:
-                raise SignalError("d: this plant has no disturbance block")
+                raise SignalError(_NO_D)
             y += self.disturbance.simulate(as_signal("d", d, self.n_disturbances, n_samples=u.shape[0]))
         return y

@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import max_len_seq
 
-from ._validate import as_signal, per_channel
+from ._validate import as_signal, count, per_channel
 from .errors import SignalError
 
-__all__ = ["random_steps", "piecewise_constant", "prbs", "white", "as_generator"]
+__all__ = ["random_steps", "piecewise_constant", "prbs", "white", "given", "as_generator"]
 
 
 def as_generator(rng) -> np.random.Generator:
@@ -25,12 +25,16 @@ def as_generator(rng) -> np.random.Generator:
 
 
 def _n_samples(n) -> int:
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise SignalError(f"n_samples = {n!r}; it must be a whole number >= 1")
-    return int(n)
+    return count("n_samples", n)
+
+
+def _n_channels(channels, value) -> int:
+    return int(np.size(value)) if channels is None else count("channels", channels)
 
 
 def _dwell(dwell) -> tuple[int, int]:
+    if isinstance(dwell, str):
+        dwell = None  # not a pair of numbers; falls through to the error below
     try:
         lo, hi = (int(v) for v in dwell)
         ok = all(float(v) == int(v) for v in dwell)
@@ -64,7 +68,7 @@ def random_steps(n_samples: int, amplitude, dwell, rng, *, channels: int | None 
     r : (n_samples, channels) ndarray
     """
     n = _n_samples(n_samples)
-    nch = channels if channels is not None else int(np.size(amplitude))
+    nch = _n_channels(channels, amplitude)
     amp = per_channel("amplitude", amplitude, nch)
     lo, hi = _dwell(dwell)
     g = as_generator(rng)
@@ -82,7 +86,8 @@ def piecewise_constant(n_samples: int, steps) -> np.ndarray:
     """An explicit schedule: ``steps`` is a list of ``(start_sample, values)`` pairs.
 
     Before the first start the signal is 0; each ``values`` (a number or a list
-    per channel) holds from its start sample until the next start.
+    per channel) holds from its start sample until the next start.  Starts at
+    or beyond ``n_samples`` have no effect (a schedule may outlast a record).
 
     Returns
     -------
@@ -99,7 +104,8 @@ def piecewise_constant(n_samples: int, steps) -> np.ndarray:
     out = np.zeros((n, nch))
     prev = -1
     for idx, (s, v) in enumerate(steps):
-        if isinstance(s, bool) or not float(s).is_integer() or s < 0 or s <= prev:
+        whole = isinstance(s, (int, float, np.integer, np.floating)) and not isinstance(s, bool)
+        if not whole or not float(s).is_integer() or s < 0 or s <= prev:
             raise SignalError(
                 f"steps[{idx}]: start sample {s!r} must be a whole number >= 0, after the previous start"
             )
@@ -114,25 +120,40 @@ def prbs(n_samples: int, amplitude, clock: int, rng, *, channels: int | None = N
     """Maximum-length pseudo-random binary sequences, ``±amplitude``.
 
     Each channel is the same m-sequence (``scipy.signal.max_len_seq``, long
-    enough not to repeat within the record) held ``clock`` samples per bit,
-    circularly shifted by a random offset so channels are nearly uncorrelated.
+    enough not to repeat within the record) held ``clock`` samples per bit and
+    circularly shifted: a random offset for the first channel, the others
+    spread evenly around the period, so no two channels share (or nearly
+    share) a shift and they stay nearly uncorrelated.
+
+    Parameters
+    ----------
+    n_samples : int
+    amplitude : float or (channels,) array_like
+        Level per channel (>= 0); the signal is ``±amplitude``.
+    clock : int
+        Samples per bit (>= 1).
+    rng : numpy.random.Generator or int
+    channels : int, optional
+        Number of channels when ``amplitude`` is a scalar (default 1).
 
     Returns
     -------
     r : (n_samples, channels) ndarray
     """
     n = _n_samples(n_samples)
-    nch = channels if channels is not None else int(np.size(amplitude))
+    nch = _n_channels(channels, amplitude)
     amp = per_channel("amplitude", amplitude, nch)
     if isinstance(clock, bool) or not isinstance(clock, (int, np.integer)) or clock < 1:
         raise SignalError(f"clock = {clock!r}; it must be a whole number of samples >= 1")
     g = as_generator(rng)
     bits_needed = -(-n // int(clock))
-    nbits = max(2, int(np.ceil(np.log2(bits_needed + 1))))
+    # Long enough not to repeat within the record, and to give every channel its own shift.
+    nbits = max(2, int(np.ceil(np.log2(max(bits_needed, nch) + 1))))
     seq = max_len_seq(nbits)[0].astype(float) * 2.0 - 1.0
+    first = int(g.integers(seq.size))
     out = np.empty((n, nch))
     for c in range(nch):
-        shifted = np.roll(seq, -int(g.integers(seq.size)))
+        shifted = np.roll(seq, -((first + (c * seq.size) // nch) % seq.size))
         reps = np.tile(shifted, -(-bits_needed // seq.size))[:bits_needed]
         out[:, c] = np.repeat(reps, clock)[:n] * amp[c]
     return out
@@ -141,16 +162,30 @@ def prbs(n_samples: int, amplitude, clock: int, rng, *, channels: int | None = N
 def white(n_samples: int, std, rng, *, channels: int | None = None) -> np.ndarray:
     """White Gaussian noise with ``std`` per channel.
 
+    Parameters
+    ----------
+    n_samples : int
+    std : float or (channels,) array_like
+        Standard deviation per channel (>= 0), e.g. the paper's 0.032.
+    rng : numpy.random.Generator or int
+    channels : int, optional
+        Number of channels when ``std`` is a scalar (default 1).
+
     Returns
     -------
     v : (n_samples, channels) ndarray
     """
     n = _n_samples(n_samples)
-    nch = channels if channels is not None else int(np.size(std))
+    nch = _n_channels(channels, std)
     s = per_channel("std", std, nch)
     return as_generator(rng).standard_normal((n, nch)) * s
 
 
 def given(name: str, x, n_channels: int, n_samples: int) -> np.ndarray:
-    """A signal supplied as data, checked for shape and finiteness."""
+    """A signal supplied as data, checked for shape and finiteness (a copy; ``x`` is untouched).
+
+    Returns
+    -------
+    x : (n_samples, n_channels) ndarray
+    """
     return as_signal(name, x, n_channels, n_samples=n_samples)
