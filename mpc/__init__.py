@@ -1,3 +1,7 @@
-"""Linear MPC on the control model (OSQP).  Filled in by the `mpc` issue."""
+"""Linear MPC on the control model P0, solved by OSQP (paper Section 2, Fig. 1)."""
 
-__all__: list[str] = []
+from .controller import MPC
+from .errors import MPCError, MPCSettingsError, SignalError, SolverError
+from .settings import MPCSettings
+
+__all__ = ["MPC", "MPCSettings", "MPCError", "MPCSettingsError", "SignalError", "SolverError"]

@@ -1,0 +1,276 @@
+"""The MPC: DMC-style prediction from the control model, one QP in ΔU per sample.
+
+Cost at sample ``k`` (setpoint ``r_k`` held over the horizon)::
+
+    J = Σ_{j=1..P} ||y_{k+j} - r_k||²_Q + Σ_{l=0..M-1} ||Δu_{k+l}||²_R
+
+with the prediction ``Y = phi x + gamma u_prev + su ΔU + 1 b`` of
+:mod:`mpc.prediction` and the DMC output bias ``b = y_k - C x`` (measured
+minus model output, held over the horizon), which makes the loop offset-free
+for constant setpoints and disturbances.
+
+Everything the unconstrained optimum needs is linear in the vector
+``z = [r, y, x, u_prev, 1]``, so one precomputed matrix gives, per sample and
+in a single product, the next model state and input under the unconstrained
+law and the slack of every finite bound over the control horizon.  When no
+bound is violated that optimum *is* the QP's optimum (the QP is strictly
+convex and its unconstrained minimiser is feasible), so the solver is
+skipped; otherwise OSQP solves the QP.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from sim import FOPTDModel
+
+from .errors import MPCSettingsError, SignalError
+from .prediction import prediction
+from .settings import MPCSettings
+from .solvers import SOLVED, make_backend
+
+__all__ = ["MPC"]
+
+
+class MPC:
+    """Linear MPC on the control model P0, with the ``step(y_measured, r) -> u`` protocol of :mod:`sim`.
+
+    Signals are deviation variables; the controller starts with the model at
+    rest and ``u_prev = 0``.
+
+    Parameters
+    ----------
+    model : sim.FOPTDModel
+        The control model P0 (never the perturbed plant).
+    settings : MPCSettings, optional
+        Defaults to ``MPCSettings()`` (tuned for Wood–Berry, Eq. (20)).
+
+    Raises
+    ------
+    MPCSettingsError
+        A per-channel setting has the wrong length for ``model``, the
+        prediction horizon does not reach past an input's shortest delay, or
+        the solver is not installed.
+    SolverError
+        OSQP could not be set up.
+
+    Examples
+    --------
+    >>> from sim import FOPTDModel
+    >>> m = FOPTDModel([[2.0]], [[5.0]], [[1.0]])
+    >>> mpc = MPC(m, MPCSettings(prediction_horizon=10, control_horizon=2))
+    >>> u = mpc.step([0.0], [1.0])
+    >>> bool(0 < u[0] <= 0.5), mpc.stats()["steps"]
+    (True, 1)
+    """
+
+    def __init__(self, model: FOPTDModel, settings: MPCSettings | None = None) -> None:
+        if not isinstance(model, FOPTDModel):
+            raise MPCSettingsError(f"model: expected a sim.FOPTDModel, got {type(model).__name__}")
+        if settings is None:
+            settings = MPCSettings()
+        if not isinstance(settings, MPCSettings):
+            raise MPCSettingsError(f"settings: expected MPCSettings, got {type(settings).__name__}")
+        self.model = model
+        self.settings = settings
+        ny, nu = model.shape
+        P, M = settings.prediction_horizon, settings.control_horizon
+        qw = np.array(settings.per_channel("output_weight", ny, "outputs"))
+        rw = np.array(settings.per_channel("move_weight", nu, "inputs"))
+        self._u_min = np.array(settings.per_channel("u_min", nu, "inputs"))
+        self._u_max = np.array(settings.per_channel("u_max", nu, "inputs"))
+        self._du_max = np.array(settings.per_channel("du_max", nu, "inputs"))
+        _check_reach(model, P, qw)
+
+        pr = prediction(model, P, M)
+        self.prediction = pr
+        n = pr.A.shape[0]
+        self._ny, self._nu, self._n = ny, nu, n
+        # z = [r, y, x, u_prev, 1]; x and u_prev are contiguous so one slice updates both.
+        self._ir = slice(0, ny)
+        self._iy = slice(ny, 2 * ny)
+        self._ix = slice(2 * ny, 2 * ny + n)
+        self._iu = slice(2 * ny + n, 2 * ny + n + nu)
+        self._ixu = slice(2 * ny, 2 * ny + n + nu)
+        nz = 2 * ny + n + nu + 1
+
+        # Tracking error e = r - free response - bias, as a map of z.
+        E = np.zeros((P * ny, nz))
+        E[:, self._ir] = np.tile(np.eye(ny), (P, 1))
+        E[:, self._iy] = -np.tile(np.eye(ny), (P, 1))
+        E[:, self._ix] = -(pr.phi - np.tile(pr.C, (P, 1)))
+        E[:, self._iu] = -pr.gamma
+        sq = np.sqrt(np.tile(qw, P))
+        sr = np.sqrt(np.tile(rw, M))
+        # DMC law (Su'Q Su + R)^-1 Su'Q by least squares on [Q^½ Su; R^½], not the normal equations.
+        stacked = np.vstack([sq[:, None] * pr.su, np.diag(sr)])
+        rhs = np.vstack([np.diag(sq), np.zeros((M * nu, P * ny))])
+        gain = np.linalg.lstsq(stacked, rhs, rcond=None)[0]  # (M nu, P ny)
+        G = gain @ E  # unconstrained ΔU as a map of z
+        self._dmc_gain = gain
+        self._move_map = G
+
+        # Cumulative inputs U_l = u_prev + Σ_{i<=l} Δu_i over the control horizon.
+        tri = np.kron(np.tril(np.ones((M, M))), np.eye(nu))
+        tile_u = np.tile(np.eye(nu), (M, 1))
+        lo_rate, hi_rate = np.tile(-self._du_max, M), np.tile(self._du_max, M)
+        lo_lev, hi_lev = np.tile(self._u_min, M), np.tile(self._u_max, M)
+
+        g0 = G[:nu]
+        Fx = pr.B @ g0
+        Fx[:, self._ix] += pr.A
+        Fx[:, self._iu] += pr.B
+        Fu = g0.copy()
+        Fu[:, self._iu] += np.eye(nu)
+        U = tri @ G
+        U[:, self._iu] += tile_u
+        rows = []
+        for mat, bound, sign in ((G, hi_rate, 1), (G, lo_rate, -1), (U, hi_lev, 1), (U, lo_lev, -1)):
+            ok = np.isfinite(bound)
+            r = sign * mat[ok]
+            r[:, -1] -= sign * bound[ok]
+            rows.append(r)
+        slack = np.vstack(rows)  # every entry <= 0  <=>  every bound met
+        self._H = np.vstack([Fx, Fu, slack])
+        self._n_state = n + nu
+        self._has_bounds = slack.shape[0] > 0
+        self._shortcut = settings.shortcut
+
+        # The QP in ΔU, scaled so the Hessian's largest diagonal is 1 (better for OSQP's tolerances).
+        hess = stacked.T @ stacked
+        scale = float(np.max(np.diag(hess)))
+        self._qp_hessian = hess / scale
+        self._q_map = -(pr.su.T * np.tile(qw, P)) @ E / scale
+        self._qp_constraints = np.vstack([np.eye(M * nu), tri])
+        self._l0 = np.concatenate([lo_rate, lo_lev])
+        self._u0 = np.concatenate([hi_rate, hi_lev])
+        self._bound_shift = np.vstack([np.zeros((M * nu, nu)), tile_u])
+        self._backend = make_backend(settings, self._qp_hessian, self._qp_constraints, self._l0, self._u0)
+        self._A, self._B = pr.A, pr.B
+        self._z = np.zeros(nz)
+        self._yshape = (ny,)
+        self.reset()
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self) -> None:
+        """Back to rest: model state 0, ``u_prev = 0``, statistics cleared, warm start dropped."""
+        self._z[:] = 0.0
+        self._z[-1] = 1.0
+        self._steps = 0
+        self._solver_calls = 0
+        self._fallbacks = 0
+        self._shortcut_steps = 0
+        self._solve_time = 0.0
+        self._statuses: dict[str, int] = {}
+        self._backend.reset()
+
+    def step(self, y_measured, r) -> np.ndarray:
+        """The input ``u_k`` for measurement ``y_k`` and setpoint ``r_k``.
+
+        Parameters
+        ----------
+        y_measured : (outputs,) array_like
+        r : (outputs,) array_like
+            Held constant over the prediction horizon.
+
+        Returns
+        -------
+        u : (inputs,) ndarray
+            Within ``[u_min, u_max]`` and within ``du_max`` of the previous
+            input (a QP solved to OSQP's tolerance is clipped onto the bounds).
+
+        Raises
+        ------
+        SignalError
+            Wrong shape or a non-finite entry in ``y_measured`` or ``r``.
+        """
+        if type(y_measured) is not np.ndarray or y_measured.shape != self._yshape:
+            y_measured = self._signal("y_measured", y_measured)
+        if type(r) is not np.ndarray or r.shape != self._yshape:
+            r = self._signal("r", r)
+        z = self._z
+        z[self._ir] = r
+        z[self._iy] = y_measured
+        if not z @ z < math.inf:  # NaN or inf anywhere in the measurement or setpoint
+            self._signal("y_measured", y_measured)
+            self._signal("r", r)
+        w = self._H @ z
+        self._steps += 1
+        ns = self._n_state
+        if self._shortcut and (not self._has_bounds or w[ns:].max() <= 0.0):
+            self._shortcut_steps += 1
+            z[self._ixu] = w[:ns]
+            return w[self._n : ns]
+        return self._solve(z)
+
+    def stats(self) -> dict:
+        """Counters since the last :meth:`reset`.
+
+        Returns
+        -------
+        dict
+            ``steps``, ``solver_calls``, ``fallbacks`` (solves that did not
+            report solved; the unconstrained move clipped to the bounds was
+            used), ``shortcut_steps`` (solver skipped, exactly), ``solver``,
+            ``solve_time`` (seconds inside the solver) and ``statuses``
+            (count per non-solved status).
+        """
+        return {
+            "steps": self._steps,
+            "solver_calls": self._solver_calls,
+            "fallbacks": self._fallbacks,
+            "shortcut_steps": self._shortcut_steps,
+            "solver": self._backend.name,
+            "solve_time": self._solve_time,
+            "statuses": dict(self._statuses),
+        }
+
+    # ------------------------------------------------------------------ internals
+    def _solve(self, z: np.ndarray) -> np.ndarray:
+        nu = self._nu
+        u_prev = z[self._iu].copy()
+        shift = self._bound_shift @ u_prev
+        t0 = time.perf_counter()
+        x, status = self._backend.solve(self._q_map @ z, self._l0 - shift, self._u0 - shift)
+        self._solve_time += time.perf_counter() - t0
+        self._solver_calls += 1
+        if status == SOLVED:
+            du = x[:nu]
+        else:
+            self._fallbacks += 1
+            self._statuses[status] = self._statuses.get(status, 0) + 1
+            du = self._move_map[:nu] @ z
+        # Projection onto the first move's bounds: a no-op for an exact optimum, removes OSQP's
+        # tolerance-sized violations, and makes the fallback safe.
+        du = np.clip(du, -self._du_max, self._du_max)
+        u = np.clip(u_prev + du, self._u_min, self._u_max)
+        z[self._ix] = self._A @ z[self._ix] + self._B @ u
+        z[self._iu] = u
+        return u
+
+    def _signal(self, name: str, v) -> np.ndarray:
+        try:
+            a = np.array(v, dtype=float)
+        except (TypeError, ValueError):
+            raise SignalError(f"{name}: expected {self._ny} numbers, got {v!r}") from None
+        if a.shape != self._yshape:
+            raise SignalError(f"{name}: has shape {a.shape}, expected ({self._ny},) (one value per output)")
+        if not np.all(np.isfinite(a)):
+            raise SignalError(f"{name} = {a.tolist()}; every entry must be finite")
+        return a
+
+
+def _check_reach(model: FOPTDModel, P: int, qw: np.ndarray) -> None:
+    """Every input that drives a weighted output must act on it within the prediction horizon."""
+    active = (model.gain != 0) & (qw[:, None] > 0)
+    for j in range(model.n_inputs):
+        if active[:, j].any():
+            dmin = int(model.delay_samples[active[:, j], j].min())
+            if P <= dmin:
+                raise MPCSettingsError(
+                    f"prediction_horizon = {P} does not reach past the {dmin}-sample delay of input"
+                    f" {model.input_names[j]!r}; use prediction_horizon > {dmin}"
+                )

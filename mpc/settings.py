@@ -1,0 +1,210 @@
+"""Frozen, validated MPC settings.
+
+Defaults are tuned for the Wood–Berry column of the paper's Eq. (20) at a
+1-minute sample time (Section 5) under the standard excitation of this
+project: setpoint random steps of amplitude 1 held 30–90 samples, feed-flow
+steps of 0.1 and measurement noise 0.032.  With them the loop tracks briskly
+(moderate move suppression) and the input bounds rarely bind, which is what
+closed-loop identification of the plant wants.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+
+from .errors import MPCSettingsError
+
+__all__ = ["MPCSettings"]
+
+Number = float | int
+PerChannel = float | tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """Tuning and constraints of :class:`mpc.MPC`.
+
+    Per-channel fields take one number for every channel or a sequence with one
+    entry per output (``output_weight``) or per input (``move_weight``,
+    ``u_min``, ``u_max``, ``du_max``); the lengths are checked against the
+    model when the controller is built.  Sequences are stored as tuples.
+
+    Parameters
+    ----------
+    prediction_horizon : int
+        P, samples over which output errors are penalised (30 = about 1.5 of
+        Wood–Berry's longest time constant plus its longest delay).
+    control_horizon : int
+        M <= P, number of free moves; the input is held after them.
+    output_weight : float or (outputs,) sequence
+        Weight on the squared tracking error of each output (> = 0, not all 0).
+    move_weight : float or (inputs,) sequence
+        Move suppression: weight on each squared input move (> 0, so the QP is
+        strictly convex).
+    u_min, u_max : float or (inputs,) sequence
+        Input bounds in deviation units; ``-inf``/``inf`` for none.  The plant
+        starts at rest with u = 0, so ``u_min <= 0 <= u_max``.
+    du_max : float or (inputs,) sequence
+        Bound on ``|u_k - u_{k-1}|`` (> 0; ``inf`` for none).
+    eps_abs, eps_rel : float
+        OSQP's absolute and relative tolerances (> 0).
+    max_iter : int
+        OSQP's iteration limit per solve (>= 1).
+    solver : str
+        ``"osqp"`` (persistent OSQP object, the fast path) or any other
+        installed qpsolvers backend name (a slow cross-check that sets the
+        solver up on every call).
+    shortcut : bool
+        Skip the solver when the unconstrained optimum meets every bound (it is
+        then exactly the QP's optimum).
+
+    Raises
+    ------
+    MPCSettingsError
+        Naming the field, the value and the fix.
+
+    Examples
+    --------
+    >>> MPCSettings(prediction_horizon=20, u_max=[1.0, 2.0]).u_max
+    (1.0, 2.0)
+    """
+
+    prediction_horizon: int = 30
+    control_horizon: int = 5
+    output_weight: PerChannel = 1.0
+    move_weight: PerChannel = 2.0
+    u_min: PerChannel = -1.0
+    u_max: PerChannel = 1.0
+    du_max: PerChannel = 0.5
+    eps_abs: float = 1e-7
+    eps_rel: float = 1e-7
+    max_iter: int = 10_000
+    solver: str = "osqp"
+    shortcut: bool = True
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "prediction_horizon", _whole("prediction_horizon", self.prediction_horizon))
+        set_(self, "control_horizon", _whole("control_horizon", self.control_horizon))
+        if self.control_horizon > self.prediction_horizon:
+            raise MPCSettingsError(
+                f"control_horizon = {self.control_horizon} exceeds prediction_horizon ="
+                f" {self.prediction_horizon}; use control_horizon <= prediction_horizon"
+            )
+        ow = _per_channel("output_weight", self.output_weight, allow_inf=False)
+        if min(_as_tuple(ow)) < 0 or max(_as_tuple(ow)) == 0:
+            raise MPCSettingsError(f"output_weight = {_show(ow)}; weights must be >= 0 and not all 0")
+        set_(self, "output_weight", ow)
+        mw = _per_channel("move_weight", self.move_weight, allow_inf=False)
+        if min(_as_tuple(mw)) <= 0:
+            raise MPCSettingsError(
+                f"move_weight = {_show(mw)}; every move weight must be > 0 (it keeps the QP strictly convex)"
+            )
+        set_(self, "move_weight", mw)
+        lo = _per_channel("u_min", self.u_min, allow_inf=True)
+        hi = _per_channel("u_max", self.u_max, allow_inf=True)
+        du = _per_channel("du_max", self.du_max, allow_inf=True)
+        if max(_as_tuple(lo)) > 0 or math.inf in _as_tuple(lo):
+            raise MPCSettingsError(
+                f"u_min = {_show(lo)}; it must be <= 0 (the plant starts at rest, u = 0) and not +inf"
+            )
+        if min(_as_tuple(hi)) < 0 or -math.inf in _as_tuple(hi):
+            raise MPCSettingsError(
+                f"u_max = {_show(hi)}; it must be >= 0 (the plant starts at rest, u = 0) and not -inf"
+            )
+        if min(_as_tuple(du)) <= 0:
+            raise MPCSettingsError(f"du_max = {_show(du)}; it must be > 0 (use inf for no rate bound)")
+        set_(self, "u_min", lo)
+        set_(self, "u_max", hi)
+        set_(self, "du_max", du)
+        for name in ("eps_abs", "eps_rel"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, Number) or not (0 < v < math.inf):
+                raise MPCSettingsError(f"{name} = {v!r}; it must be a finite number > 0")
+            set_(self, name, float(v))
+        set_(self, "max_iter", _whole("max_iter", self.max_iter))
+        if not isinstance(self.solver, str) or not self.solver:
+            raise MPCSettingsError(f"solver = {self.solver!r}; give a qpsolvers backend name such as 'osqp'")
+        if not isinstance(self.shortcut, bool):
+            raise MPCSettingsError(f"shortcut = {self.shortcut!r}; it must be true or false")
+
+    @classmethod
+    def from_dict(cls, mapping: Mapping) -> MPCSettings:
+        """Settings from a mapping such as a TOML table; lists are accepted for sequences.
+
+        Raises
+        ------
+        MPCSettingsError
+            For a key that is not a setting (naming it and listing the allowed
+            keys) or any invalid value.
+
+        Examples
+        --------
+        >>> MPCSettings.from_dict({"control_horizon": 3, "du_max": [0.2, 0.3]}).du_max
+        (0.2, 0.3)
+        """
+        if not isinstance(mapping, Mapping):
+            raise MPCSettingsError(
+                f"MPC settings: expected a table of settings, got {type(mapping).__name__}"
+            )
+        allowed = [f.name for f in fields(cls)]
+        for key in mapping:
+            if key not in allowed:
+                raise MPCSettingsError(
+                    f"MPC settings: unknown key {key!r}; allowed keys are {', '.join(allowed)}"
+                )
+        return cls(**dict(mapping))
+
+    def per_channel(self, name: str, n: int, what: str) -> tuple[float, ...]:
+        """Setting ``name`` broadcast to ``n`` channels (``what`` = "outputs"/"inputs").
+
+        Raises
+        ------
+        MPCSettingsError
+            When a sequence has the wrong length for the model.
+        """
+        v = getattr(self, name)
+        if isinstance(v, tuple):
+            if len(v) != n:
+                raise MPCSettingsError(
+                    f"{name} = {_show(v)} has {len(v)} entries; the model has {n} {what}:"
+                    f" give one number or {n}"
+                )
+            return v
+        return (v,) * n
+
+
+def _whole(name: str, v) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+        if not (isinstance(v, float) and v.is_integer() and v >= 1):
+            raise MPCSettingsError(f"{name} = {v!r}; it must be a whole number >= 1")
+    return int(v)
+
+
+def _per_channel(name: str, v, *, allow_inf: bool) -> PerChannel:
+    if isinstance(v, Sequence) and not isinstance(v, str):
+        if len(v) == 0:
+            raise MPCSettingsError(f"{name} = []; give a number or one number per channel")
+        return tuple(_number(f"{name}[{k}]", x, allow_inf) for k, x in enumerate(v))
+    if hasattr(v, "tolist") and not isinstance(v, Number):  # a numpy array or scalar
+        return _per_channel(name, v.tolist(), allow_inf=allow_inf)
+    return _number(name, v, allow_inf)
+
+
+def _number(name: str, x, allow_inf: bool) -> float:
+    if isinstance(x, bool) or not isinstance(x, Number):
+        raise MPCSettingsError(f"{name} = {x!r}; expected a number")
+    x = float(x)
+    if math.isnan(x) or (not allow_inf and math.isinf(x)):
+        raise MPCSettingsError(f"{name} = {x!r}; it must be a finite number")
+    return x
+
+
+def _as_tuple(v: PerChannel) -> tuple[float, ...]:
+    return v if isinstance(v, tuple) else (v,)
+
+
+def _show(v: PerChannel) -> str:
+    return repr(list(v)) if isinstance(v, tuple) else repr(v)
