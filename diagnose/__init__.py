@@ -1,3 +1,32 @@
-"""Mismatch indices and verdicts.  Filled in by the `diagnose` issue."""
+"""Mismatch signatures, significance levels and verdicts (the paper's Sections 4 and 5).
 
-__all__: list[str] = []
+Plain arrays in, one result object out::
+
+    sig = signatures(h, h0, noise_level=se)          # η, σ, α, β per channel
+    base = signatures(h_nominal, h0)                 # optional noise floor
+    tol = Tolerance.from_markov(h0, gain_up=..., gain_down=..., tc_up=..., tc_down=..., delay=1)
+    diag = diagnose(sig, baseline=base, tolerance=tol)
+    diag.conclusions()                               # {"p12": ["time_constant", "delay"], ...}
+"""
+
+from .errors import DiagnoseError
+from .lag import first_nonzero_lag
+from .settings import LagRule, Thresholds
+from .signatures import Signatures, signatures
+from .significance import significance
+from .tolerance import Tolerance
+from .verdict import ChannelVerdict, Diagnosis, diagnose
+
+__all__ = [
+    "signatures",
+    "Signatures",
+    "significance",
+    "first_nonzero_lag",
+    "LagRule",
+    "Thresholds",
+    "Tolerance",
+    "diagnose",
+    "Diagnosis",
+    "ChannelVerdict",
+    "DiagnoseError",
+]

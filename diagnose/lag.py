@@ -1,0 +1,68 @@
+"""The first nonzero lag λ of a (possibly noisy) Markov parameter estimate (Section 4.2)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._validate import markov_array
+from .errors import DiagnoseError
+from .settings import LagRule
+
+__all__ = ["first_nonzero_lag"]
+
+
+def first_nonzero_lag(h, *, noise_level=None, rule: LagRule | None = None) -> np.ndarray:
+    """First lag λ at which each channel's response starts, by :class:`LagRule`.
+
+    λ is the first lag k (1-based, the paper's "time index of the first nonzero
+    element") with ``|h_k| >= max(f * max_k |h_k|, c * s_k)`` and ``|h_k| > 0``,
+    where f = ``rule.peak_fraction``, c = ``rule.noise_multiple`` and s is
+    ``noise_level`` (the term is dropped when ``noise_level`` is None).
+
+    For an exact FOPTD channel ``K e^{-θs}/(Ts+1)`` this is θ + 1 (in samples)
+    for any f, because the first nonzero coefficient is the largest.
+
+    Parameters
+    ----------
+    h : (lags, outputs, inputs) array_like
+        Markov parameters, ``h[k-1, i, j]`` the coefficient of ``q^-k``.
+    noise_level : (lags, outputs, inputs) array_like, optional
+        Standard errors of ``h`` (>= 0), e.g. from the estimator.
+    rule : LagRule, optional
+        Default ``LagRule()`` (f = 0.5, c = 3).
+
+    Returns
+    -------
+    lam : (outputs, inputs) ndarray of int
+        1-based first lags; 0 where no coefficient passes the rule (an all-zero
+        channel, or one whose every coefficient is within c standard errors of 0).
+
+    Raises
+    ------
+    DiagnoseError
+        For a non-3-D or non-finite ``h``, or a ``noise_level`` of another shape
+        or with negative entries.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> h = np.array([0.0, 0.02, 1.0, 0.9, 0.8])[:, None, None]
+    >>> first_nonzero_lag(h).tolist()
+    [[3]]
+    """
+    rule = LagRule() if rule is None else rule
+    if not isinstance(rule, LagRule):
+        raise DiagnoseError(f"rule: expected a LagRule, got {rule!r}")
+    a = np.abs(markov_array("h", h))
+    level = rule.peak_fraction * a.max(axis=0)[None]
+    if noise_level is not None:
+        s = markov_array("noise_level", noise_level, a.shape)
+        if np.any(s < 0):
+            k, i, j = np.argwhere(s < 0)[0]
+            raise DiagnoseError(
+                f"noise_level[{k}] of p{i + 1}{j + 1} is {s[k, i, j]}; standard errors must be >= 0"
+            )
+        level = np.maximum(level, rule.noise_multiple * s)
+    hit = (a >= level) & (a > 0)
+    lam = np.argmax(hit, axis=0) + 1
+    return np.where(hit.any(axis=0), lam, 0).astype(int)

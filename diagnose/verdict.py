@@ -1,0 +1,237 @@
+"""Verdicts per channel by Propositions 1-4, with the practical thresholds of Section 4.3."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+
+import numpy as np
+
+from ._validate import channel_name
+from .errors import DiagnoseError
+from .settings import Thresholds
+from .signatures import Signatures
+from .significance import significance
+from .tolerance import Tolerance
+
+__all__ = ["ChannelVerdict", "Diagnosis", "diagnose"]
+
+_PARAMETERS = ("gain", "time_constant", "delay")
+
+
+@dataclass(frozen=True)
+class ChannelVerdict:
+    """Signatures, significance levels and verdicts of one channel.
+
+    ``delay`` is "unchanged" | "increased" | "decreased"; ``time_constant`` is
+    "unchanged" | "changed"; ``gain`` is "unchanged" | "increased" | "decreased"
+    | "undetermined" (time constant changed, Proposition 4).  A channel that is
+    not mismatched reports all three "unchanged".
+    """
+
+    channel: str
+    eta: float
+    sigma: int
+    alpha: float
+    beta: float
+    beta_scaled: float
+    I_eta: float
+    I_alpha: float
+    I_beta: float
+    mismatch: bool
+    delay: str
+    time_constant: str
+    gain: str
+
+    def as_dict(self) -> dict:
+        """The JSON record (keys eta, sigma, alpha, beta, I_eta, I_alpha, I_beta, mismatch, delay,
+        time_constant, gain); the caller adds the input and output names."""
+        keys = ("eta", "sigma", "alpha", "beta", "I_eta", "I_alpha", "I_beta")
+        out: dict = {k: getattr(self, k) for k in keys}
+        out.update(mismatch=self.mismatch, delay=self.delay, time_constant=self.time_constant, gain=self.gain)
+        return out
+
+    def changed(self) -> list[str]:
+        """Parameters flagged as changed, in the order gain, time_constant, delay ("undetermined" is not)."""
+        flags = {
+            "gain": self.gain in ("increased", "decreased"),
+            "time_constant": self.time_constant == "changed",
+            "delay": self.delay != "unchanged",
+        }
+        return [p for p in _PARAMETERS if flags[p]]
+
+
+@dataclass(frozen=True, eq=False)
+class Diagnosis:
+    """The verdicts of every channel present in the model.
+
+    Attributes
+    ----------
+    channels : Mapping[str, ChannelVerdict]
+        Keyed ``"p11"``, ``"p12"``, ... in row-major order.
+    absent : tuple of str
+        Channels with h0 ≡ 0 (absent from the model): not diagnosed.
+    thresholds, tolerance
+        The settings used.
+    baseline_used : bool
+        Whether a nominal baseline set the noise floor.
+    """
+
+    channels: Mapping[str, ChannelVerdict]
+    absent: tuple[str, ...]
+    thresholds: Thresholds
+    tolerance: Tolerance
+    baseline_used: bool
+
+    @property
+    def mismatched(self) -> tuple[str, ...]:
+        """Names of the channels found mismatched."""
+        return tuple(k for k, v in self.channels.items() if v.mismatch)
+
+    def conclusions(self) -> dict[str, list[str]]:
+        """Changed parameters per channel, the form of the paper's conclusions.
+
+        E.g. ``{"p11": ["gain"], "p12": ["time_constant", "delay"]}``; an
+        "undetermined" gain is not listed and channels with nothing flagged are omitted.
+        """
+        return {k: v.changed() for k, v in self.channels.items() if v.changed()}
+
+    def as_dict(self) -> dict[str, dict]:
+        """``{channel: ChannelVerdict.as_dict()}``."""
+        return {k: v.as_dict() for k, v in self.channels.items()}
+
+
+def diagnose(
+    sig: Signatures,
+    *,
+    baseline: Signatures | None = None,
+    tolerance: Tolerance,
+    thresholds: Thresholds | None = None,
+) -> Diagnosis:
+    """Which channels are mismatched and which FOPTD parameter changed.
+
+    A signature is *significant* when it is beyond the nominal noise floor
+    (its level I against the baseline exceeds the threshold, Eq. 19 in absolute
+    form) **and** beyond the maintenance tolerance (Section 4.3):
+
+    * mismatch (Proposition 1): η significant (``I^η > thresholds.eta`` and
+      η > ``tolerance.eta``), or a delay change;
+    * delay (Proposition 2): "increased" / "decreased" when
+      ``σ - σ0 >= tolerance.delay`` / ``<= -tolerance.delay`` (σ0 of the
+      baseline corrects a systematic onset offset of the estimator; it is 0
+      in the paper);
+    * time constant (Proposition 3): "changed" when ``I^β > thresholds.beta`` and
+      β / max|h0| lies outside [``beta_lo``, ``beta_hi``];
+    * gain (Proposition 4): "undetermined" when the time constant changed, else
+      "increased" / "decreased" when ``I^α > thresholds.alpha`` and α is above
+      ``alpha_hi`` / below ``alpha_lo``, else "unchanged".
+
+    A channel without a mismatch verdict reports all three parameters "unchanged".
+
+    Parameters
+    ----------
+    sig : Signatures
+        Of the monitored data against the control model.
+    baseline : Signatures, optional
+        Of nominal (no-mismatch) data against the same model: its η, α, β are the
+        x0 of the significance levels.  Without it (recorded data vs the model
+        only) x0 = 0 and σ0 = 0: the noise-floor part is skipped (I is 1 for
+        every nonzero x) and only the tolerances apply.
+    tolerance : Tolerance
+        Maintenance tolerances, e.g. :meth:`Tolerance.from_markov`.
+    thresholds : Thresholds, optional
+        Noise-floor thresholds; default ``Thresholds()``.
+
+    Returns
+    -------
+    Diagnosis
+
+    Raises
+    ------
+    DiagnoseError
+        Wrong argument types, or baseline or tolerance shapes or channels that do
+        not match ``sig``.
+    """
+    thresholds = Thresholds() if thresholds is None else thresholds
+    for name, v, cls in (
+        ("sig", sig, Signatures),
+        ("tolerance", tolerance, Tolerance),
+        ("thresholds", thresholds, Thresholds),
+    ):
+        if not isinstance(v, cls):
+            raise DiagnoseError(f"{name}: expected a {cls.__name__}, got {type(v).__name__}")
+    shape = sig.shape
+    if baseline is not None:
+        if not isinstance(baseline, Signatures):
+            raise DiagnoseError(f"baseline: expected Signatures or None, got {type(baseline).__name__}")
+        if baseline.shape != shape:
+            raise DiagnoseError(f"baseline: has {baseline.shape} channels, expected {shape} to match sig")
+        differ = baseline.present != sig.present
+        if np.any(differ):
+            i, j = np.argwhere(differ)[0]
+            raise DiagnoseError(
+                f"baseline: channel {channel_name(i, j)} is absent in one model and present in the other;"
+                " compute both against the same h0"
+            )
+        eta0, alpha0, beta0, sigma0 = baseline.eta, baseline.alpha, baseline.beta, baseline.sigma
+    else:
+        eta0 = alpha0 = beta0 = np.zeros(shape)
+        sigma0 = np.zeros(shape, dtype=int)
+    tol = tolerance.broadcast(shape)
+    present = sig.present
+    i_eta = significance(np.where(present, sig.eta, 0), np.where(present, eta0, 0))
+    i_alpha = significance(np.where(present, sig.alpha, 0), np.where(present, alpha0, 0))
+    i_beta = significance(np.where(present, sig.beta, 0), np.where(present, beta0, 0))
+    shift = sig.sigma - sigma0
+    channels: dict[str, ChannelVerdict] = {}
+    absent = []
+    for i in range(shape[0]):
+        for j in range(shape[1]):
+            name = channel_name(i, j)
+            if not present[i, j]:
+                absent.append(name)
+                continue
+            delay = "unchanged"
+            if shift[i, j] >= tolerance.delay:
+                delay = "increased"
+            elif shift[i, j] <= -tolerance.delay:
+                delay = "decreased"
+            eta_sig = i_eta[i, j] > thresholds.eta and sig.eta[i, j] > tol["eta"][i, j]
+            mismatch = bool(eta_sig or delay != "unchanged")
+            tc, gain = "unchanged", "unchanged"
+            if mismatch:
+                b = sig.beta_scaled[i, j]
+                if i_beta[i, j] > thresholds.beta and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]:
+                    tc = "changed"
+                a = sig.alpha[i, j]
+                if tc == "changed":
+                    gain = "undetermined"
+                elif i_alpha[i, j] > thresholds.alpha and a > tol["alpha_hi"][i, j]:
+                    gain = "increased"
+                elif i_alpha[i, j] > thresholds.alpha and a < tol["alpha_lo"][i, j]:
+                    gain = "decreased"
+            else:
+                delay = "unchanged"
+            channels[name] = ChannelVerdict(
+                channel=name,
+                eta=float(sig.eta[i, j]),
+                sigma=int(sig.sigma[i, j]),
+                alpha=float(sig.alpha[i, j]),
+                beta=float(sig.beta[i, j]),
+                beta_scaled=float(sig.beta_scaled[i, j]),
+                I_eta=float(i_eta[i, j]),
+                I_alpha=float(i_alpha[i, j]),
+                I_beta=float(i_beta[i, j]),
+                mismatch=mismatch,
+                delay=delay,
+                time_constant=tc,
+                gain=gain,
+            )
+    return Diagnosis(
+        channels=MappingProxyType(channels),
+        absent=tuple(absent),
+        thresholds=thresholds,
+        tolerance=tolerance,
+        baseline_used=baseline is not None,
+    )
