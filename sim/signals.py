@@ -33,11 +33,10 @@ def _n_channels(channels, value) -> int:
 
 
 def _dwell(dwell) -> tuple[int, int]:
-    if isinstance(dwell, str):
-        dwell = None  # not a pair of numbers; falls through to the error below
+    ok = not isinstance(dwell, str)  # "12" would otherwise unpack as (1, 2)
     try:
         lo, hi = (int(v) for v in dwell)
-        ok = all(float(v) == int(v) for v in dwell)
+        ok = ok and all(float(v) == int(v) for v in dwell)
     except (TypeError, ValueError):
         ok = False
     if not ok or lo < 1 or hi < lo:
