@@ -78,8 +78,8 @@ class MPCSettings:
     u_min: PerChannel = -1.0
     u_max: PerChannel = 1.0
     du_max: PerChannel = 0.5
-    eps_abs: float = 1e-7
-    eps_rel: float = 1e-7
+    eps_abs: float = 1e-9
+    eps_rel: float = 1e-9
     max_iter: int = 10_000
     solver: str = "osqp"
     shortcut: bool = True

@@ -88,6 +88,9 @@ class QPSolversBackend:
         self.name = name
         self._H = np.array(hessian)
         self._A = np.array(constraints)
+        self._sparse = name not in qpsolvers.dense_solvers
+        if self._sparse:  # hand sparse-only backends CSC matrices (no conversion warning)
+            self._H = sp.csc_matrix(self._H)
         self._options = options
 
     def solve(self, q, lower, upper) -> tuple[np.ndarray | None, str]:
@@ -95,6 +98,8 @@ class QPSolversBackend:
         hi_ok = np.isfinite(upper)
         G = np.vstack([self._A[hi_ok], -self._A[lo_ok]])
         h = np.concatenate([upper[hi_ok], -lower[lo_ok]])
+        if self._sparse:
+            G = sp.csc_matrix(G)
         try:
             x = qpsolvers.solve_qp(
                 self._H, q, G if h.size else None, h if h.size else None, solver=self.name, **self._options
