@@ -4,6 +4,13 @@ Any object with a method ``step(y_measured, r) -> u`` is a controller.  At
 sample ``k`` the loop measures ``y_k`` (plant output + disturbance response +
 white noise), asks the controller for ``u_k`` with the setpoint ``r_k``, and
 advances the plant (see :mod:`sim.plant` for the timing convention).
+
+The record is taken before the controller sees ``y_k``, and the setpoint rows
+it sees come from a private copy, so a controller that filters its arguments
+in place cannot corrupt the result.  A controller must return ``inputs``
+numbers per sample (no silent broadcasting of a scalar).  The per-sample loop
+does only five small numpy operations besides the controller, because
+``elapsed`` (and the closed-loop benchmark) counts the whole loop.
 """
 
 from __future__ import annotations
@@ -122,6 +129,10 @@ def closed_loop(
     r = as_signal("setpoints", setpoints, ny)
     n = r.shape[0]
     if disturbance_model is not None:
+        if not isinstance(disturbance_model, FOPTDModel):
+            raise SignalError(
+                f"disturbance_model: expected an FOPTDModel, got {type(disturbance_model).__name__}"
+            )
         if disturbance_model.n_outputs != ny or disturbance_model.sample_time != plant.sample_time:
             raise SignalError(
                 "disturbance_model: must have the plant's outputs and sample time"
@@ -149,12 +160,16 @@ def closed_loop(
     x = np.zeros(A.shape[0])
     u_rec = np.empty((n, nu))
     y_rec = np.empty((n, ny))
+    r_seen = r.copy()  # the controller gets views of a copy: mutating them cannot corrupt the record
     step = controller.step
+    ndarray, u_shape = np.ndarray, (nu,)
     t0 = time.perf_counter()
     for k in range(n):
         yk = C @ x + y_off[k]
-        uk = step(yk, r[k])
-        y_rec[k] = yk
+        y_rec[k] = yk  # recorded before the controller sees (and might mutate) yk
+        uk = step(yk, r_seen[k])
+        if type(uk) is not ndarray or uk.shape != u_shape:
+            uk = _input(uk, nu, k)
         u_rec[k] = uk
         x = A @ x + B @ u_rec[k]
     elapsed = time.perf_counter() - t0
@@ -178,3 +193,16 @@ def closed_loop(
         controller_info=info,
         elapsed=elapsed,
     )
+
+
+def _input(uk, nu: int, k: int) -> np.ndarray:
+    """A controller's output as an ``(inputs,)`` float array, or a :class:`SignalError`."""
+    try:
+        a = np.array(uk, dtype=float)
+    except (TypeError, ValueError):
+        raise SignalError(f"controller: returned {uk!r} at sample {k}; expected {nu} numbers") from None
+    if a.shape != (nu,):
+        raise SignalError(
+            f"controller: returned shape {a.shape} at sample {k}; expected ({nu},), one value per input"
+        )
+    return a
