@@ -21,6 +21,9 @@ from .signatures import signatures
 
 __all__ = ["Tolerance"]
 
+# A signature this close to 0 (rounding of the least-squares fit) is 0: no usable bound.
+_ZERO = 1e-12
+
 
 def _bound(name: str, value, sign: int) -> np.ndarray:
     try:
@@ -141,6 +144,14 @@ class Tolerance:
             if f"{kind}_up" not in given and f"{kind}_down" not in given:
                 raise DiagnoseError(f"tolerance: give {kind}_up or {kind}_down (perturbed Markov parameters)")
         present = np.abs(h0a).max(axis=0) > 0
+        for name, sg in given.items():
+            same = present & (sg.eta <= _ZERO)
+            if np.any(same):
+                i, j = np.argwhere(same)[0]
+                raise DiagnoseError(
+                    f"tolerance: {name} leaves {channel_name(i, j)} unchanged (η = 0);"
+                    " it must change the channel"
+                )
         eta = np.min([s.eta for s in given.values()], axis=0)
         a_lo, a_hi = _interval(
             "gain", [given[k].alpha for k in ("gain_up", "gain_down") if k in given], present
@@ -164,7 +175,7 @@ def _interval(kind: str, values: list[np.ndarray], present: np.ndarray) -> tuple
     hi = np.full(present.shape, np.inf)
     for i, j in np.argwhere(present):
         c = v[:, i, j]
-        pos, neg = c[c > 0], c[c < 0]
+        pos, neg = c[c > _ZERO], c[c < -_ZERO]
         if pos.size == 0 and neg.size == 0:
             what = "α" if kind == "gain" else "β"
             raise DiagnoseError(

@@ -211,8 +211,6 @@ def diagnose(
                     gain = "increased"
                 elif i_alpha[i, j] > thresholds.alpha and a < tol["alpha_lo"][i, j]:
                     gain = "decreased"
-            else:
-                delay = "unchanged"
             channels[name] = ChannelVerdict(
                 channel=name,
                 eta=float(sig.eta[i, j]),

@@ -1,0 +1,332 @@
+"""Significance levels, tolerances and verdicts (paper Sections 4.3 and 5).
+
+Oracles: the paper's own Tables 1-8, the levels quoted in the text of Section 5
+and its conclusions (``data/paper_tables.json``), and closed forms for the
+tolerances (a pure gain change by g has η = |g|, α = g).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from plants import two_by_two, wood_berry
+
+from diagnose import (
+    ChannelVerdict,
+    DiagnoseError,
+    Diagnosis,
+    LagRule,
+    Signatures,
+    Thresholds,
+    Tolerance,
+    diagnose,
+    signatures,
+    significance,
+)
+
+PAPER = json.loads((Path(__file__).parent / "data" / "paper_tables.json").read_text())
+TABLES = sorted(PAPER["tables"])
+N = 80
+
+
+def tolerance_of(model, lags=N, gain=0.10, tc=0.20, delay=1):
+    """Maintenance tolerance mapped through the model perturbed by exactly that much."""
+    return Tolerance.from_markov(
+        model.markov(lags),
+        gain_up=model.perturbed(gain=gain).markov(lags),
+        gain_down=model.perturbed(gain=-gain).markov(lags),
+        tc_up=model.perturbed(time_constant=tc).markov(lags),
+        tc_down=model.perturbed(time_constant=-tc).markov(lags),
+        delay=delay,
+    )
+
+
+def table_signatures(table: str) -> Signatures:
+    t = PAPER["tables"][table]
+    return Signatures(
+        **{k: np.reshape(t[k], (2, 2)) for k in ("eta", "sigma", "alpha", "beta")},
+        h0_peak=np.abs(wood_berry().markov(N)).max(axis=0),
+    )
+
+
+@pytest.fixture(scope="module")
+def wb_tolerance():
+    return tolerance_of(wood_berry())
+
+
+# ----------------------------------------------------------------- significance (Eq. 19)
+@pytest.mark.parametrize("table", ["2", "3", "4", "5"], ids=lambda t: f"table{t}")
+def test_quoted_significance_levels(table):
+    """Every level quoted in Section 5, to the paper's rounding (±0.5 %)."""
+    base, mon = PAPER["tables"]["1"], PAPER["tables"][table]
+    chans = PAPER["channels"]
+    for key, per_channel in PAPER["quoted_significance_levels"][table].items():
+        x = key.split("_")[1]
+        for ch, level in per_channel.items():
+            k = chans.index(ch)
+            assert float(significance(mon[x][k], base[x][k])) == pytest.approx(level, abs=0.005), (key, ch)
+
+
+def test_quoted_levels_also_come_out_of_diagnose(wb_tolerance):
+    d = diagnose(table_signatures("3"), baseline=table_signatures("1"), tolerance=wb_tolerance)
+    p12 = d.channels["p12"]
+    assert (round(p12.I_eta, 2), round(p12.I_alpha, 2), round(p12.I_beta, 2)) == (0.56, 0.85, 0.85)
+
+
+def test_significance_zero_over_zero_and_signs():
+    np.testing.assert_array_equal(significance([0.0, 0.0, 1.0], [0.0, 1.0, 0.0]), [0.0, -1.0, 1.0])
+    assert float(significance(-0.372, -0.0292)) == pytest.approx((0.372 - 0.0292) / (0.372 + 0.0292))
+
+
+finite = st.floats(-1e6, 1e6, allow_subnormal=False)
+
+
+@settings(max_examples=100, deadline=None)
+@given(x=finite, x0=finite)
+def test_significance_bounded_and_antisymmetric(x, x0):
+    i = float(significance(x, x0))
+    assert -1.0 <= i <= 1.0
+    assert i == -float(significance(x0, x))
+
+
+def test_significance_rejects_nan():
+    with pytest.raises(DiagnoseError, match=r"significance: x0 contains nan; values must be finite"):
+        significance([1.0], [np.nan])
+    with pytest.raises(DiagnoseError, match=r"significance: x and x0 must be broadcastable"):
+        significance([1.0, 2.0], [1.0, 2.0, 3.0])
+
+
+# ----------------------------------------------------------------- the paper's verdicts
+@pytest.mark.parametrize("table", TABLES, ids=lambda t: f"table{t}")
+def test_paper_tables_give_the_paper_conclusions(table, wb_tolerance):
+    d = diagnose(table_signatures(table), baseline=table_signatures("1"), tolerance=wb_tolerance)
+    assert d.conclusions() == PAPER["conclusions"][table]
+    assert d.baseline_used and d.absent == ()
+
+
+@pytest.mark.parametrize("table", TABLES, ids=lambda t: f"table{t}")
+@pytest.mark.parametrize("lags", [60, 100], ids=["N60", "N100"])
+def test_noise_free_plants_without_baseline_give_the_paper_conclusions(table, lags):
+    """Exact Markov parameters of the perturbed plant: only the tolerances decide."""
+    m = wood_berry()
+    mm = {k: np.reshape(v, (2, 2)) for k, v in PAPER["tables"][table]["mismatch"].items()}
+    sig = signatures(m.perturbed(**mm).markov(lags), m.markov(lags))
+    d = diagnose(sig, tolerance=tolerance_of(m, lags))
+    assert d.conclusions() == PAPER["conclusions"][table]
+    assert not d.baseline_used
+
+
+def test_channel_details_of_table_8(wb_tolerance):
+    d = diagnose(table_signatures("8"), baseline=table_signatures("1"), tolerance=wb_tolerance)
+    p11, p12, p22 = d.channels["p11"], d.channels["p12"], d.channels["p22"]
+    assert (p11.mismatch, p11.gain, p11.time_constant, p11.delay) == (
+        True,
+        "increased",
+        "unchanged",
+        "unchanged",
+    )
+    assert (p12.mismatch, p12.gain, p12.time_constant, p12.delay) == (
+        True,
+        "undetermined",
+        "changed",
+        "increased",
+    )
+    assert (p22.mismatch, p22.gain, p22.time_constant, p22.delay) == (
+        False,
+        "unchanged",
+        "unchanged",
+        "unchanged",
+    )
+    assert d.mismatched == ("p11", "p12", "p21")
+    assert p12.beta == -0.0662 and p12.sigma == 1
+
+
+def test_as_dict_has_exactly_the_json_keys(wb_tolerance):
+    d = diagnose(table_signatures("7"), baseline=table_signatures("1"), tolerance=wb_tolerance)
+    rec = d.channels["p12"].as_dict()
+    assert list(rec) == [
+        "eta", "sigma", "alpha", "beta", "I_eta", "I_alpha", "I_beta",
+        "mismatch", "delay", "time_constant", "gain",
+    ]  # fmt: skip
+    assert rec["delay"] == "increased" and rec["time_constant"] == "changed" and rec["gain"] == "undetermined"
+    assert type(rec["sigma"]) is int and type(rec["eta"]) is float and type(rec["mismatch"]) is bool
+    json.dumps(d.as_dict())
+    assert list(d.as_dict()) == ["p11", "p12", "p21", "p22"]
+
+
+def test_decreases_are_reported():
+    m = wood_berry()
+    p = m.perturbed(gain=[[-0.3, 0], [0, 0]], delay_samples=[[0, -2], [0, 0]])
+    d = diagnose(signatures(p.markov(N), m.markov(N)), tolerance=tolerance_of(m))
+    assert d.channels["p11"].gain == "decreased" and d.channels["p12"].delay == "decreased"
+    assert d.conclusions() == {"p11": ["gain"], "p12": ["delay"]}
+
+
+def test_without_baseline_significance_is_against_zero():
+    m = wood_berry()
+    d = diagnose(signatures(m.perturbed(gain=0.2).markov(N), m.markov(N)), tolerance=tolerance_of(m))
+    v = d.channels["p11"]
+    assert v.I_eta == 1.0 and v.I_alpha == 1.0  # every nonzero value is beyond a zero noise floor
+    assert abs(v.beta) < 1e-12 and v.time_constant == "unchanged"  # the tolerance still applies
+
+
+# ----------------------------------------------------------------- thresholds and tolerance
+def test_thresholds_are_overridable(wb_tolerance):
+    strict = Thresholds.from_dict({"eta": 0.30})  # Table 2: I^η11 = 0.29, I^η21 = 0.33
+    d = diagnose(
+        table_signatures("2"), baseline=table_signatures("1"), tolerance=wb_tolerance, thresholds=strict
+    )
+    assert d.conclusions() == {"p21": ["gain"]}
+    assert d.thresholds == Thresholds(eta=0.30, alpha=0.15, beta=0.15)
+
+
+def test_the_noise_floor_matters():
+    """A tolerance-only check (thresholds 0) flags Table 3's 5 % channels p21/p22 as mismatched."""
+    tol = Tolerance(eta=0.1, alpha_hi=0.1, alpha_lo=-0.1, beta_hi=0.02, beta_lo=-0.02)
+    args = dict(baseline=table_signatures("1"), tolerance=tol)
+    loose = diagnose(table_signatures("3"), thresholds=Thresholds(0, 0, 0), **args)
+    assert {"p21", "p22"} <= set(loose.mismatched)
+    assert diagnose(table_signatures("3"), **args).mismatched == ("p12",)
+
+
+def test_the_tolerance_matters():
+    """A better estimator sees 5 % gain changes clearly; the tolerance keeps them unflagged."""
+    m = wood_berry()
+    sig = signatures(m.perturbed(gain=0.05).markov(N), m.markov(N))
+    assert diagnose(sig, tolerance=tolerance_of(m)).conclusions() == {}
+    tight = tolerance_of(m, gain=0.02)
+    assert diagnose(sig, tolerance=tight).conclusions() == {c: ["gain"] for c in ("p11", "p12", "p21", "p22")}
+
+
+def test_plain_number_tolerance_broadcasts_and_matrices_work(wb_tolerance):
+    wide = Tolerance(eta=0.1, alpha_hi=[[0.5, 0.1], [0.1, 0.1]], alpha_lo=-0.1, beta_hi=0.05, beta_lo=-0.05)
+    d = diagnose(table_signatures("2"), baseline=table_signatures("1"), tolerance=wide)
+    assert d.channels["p11"].mismatch and d.channels["p11"].gain == "unchanged"
+    assert d.conclusions() == {"p21": ["gain"]}
+
+
+def test_tolerance_from_markov_closed_forms():
+    m = wood_berry()
+    tol = tolerance_of(m)
+    np.testing.assert_allclose(tol.alpha_hi, 0.1, atol=1e-12)
+    np.testing.assert_allclose(tol.alpha_lo, -0.1, atol=1e-12)
+    np.testing.assert_allclose(tol.eta, 0.1, atol=1e-12)  # the gain change is the smallest in η
+    assert np.all(tol.beta_hi > 0) and np.all(tol.beta_lo < 0) and tol.delay == 1
+    one_sided = Tolerance.from_markov(
+        m.markov(N),
+        gain_up=m.perturbed(gain=0.2).markov(N),
+        tc_down=m.perturbed(time_constant=-0.2).markov(N),
+    )
+    np.testing.assert_allclose(one_sided.alpha_lo, -0.2, atol=1e-12)  # mirrored
+    np.testing.assert_allclose(one_sided.beta_hi, -one_sided.beta_lo)
+
+
+def test_baseline_delay_offset_is_corrected(wb_tolerance):
+    base, mon = table_signatures("1"), table_signatures("4")
+    shifted = Signatures(
+        eta=base.eta, sigma=[[0, 1], [0, 0]], alpha=base.alpha, beta=base.beta, h0_peak=base.h0_peak
+    )
+    d = diagnose(mon, baseline=shifted, tolerance=wb_tolerance)  # σ - σ0 = 0 for p12
+    assert d.channels["p12"].delay == "unchanged" and d.channels["p12"].sigma == 1
+
+
+def test_absent_channel_is_not_diagnosed():
+    m = two_by_two(with_zero=True)
+    sig = signatures(m.perturbed(gain=[[0.3, 0], [0, 0]]).markov(30), m.markov(30))
+    d = diagnose(sig, baseline=signatures(m.markov(30), m.markov(30)), tolerance=tolerance_of(m, 30))
+    assert d.absent == ("p21",) and "p21" not in d.channels
+    assert d.conclusions() == {"p11": ["gain"]}
+    assert isinstance(d, Diagnosis) and isinstance(d.channels["p11"], ChannelVerdict)
+    assert np.isinf(tolerance_of(m, 30).eta[1, 0])
+
+
+# ----------------------------------------------------------------- errors
+@pytest.mark.parametrize(
+    ("mapping", "match"),
+    [
+        ({"gamma": 0.1}, r"Thresholds: unknown key 'gamma'; allowed keys: eta, alpha, beta"),
+        ({"eta": 1.0}, r"thresholds.eta = 1.0; it must be a number in \[0, 1\)"),
+        ({"beta": "x"}, r"thresholds.beta = 'x'; it must be a number in \[0, 1\)"),
+        ({"alpha": True}, r"thresholds.alpha = True"),
+        ([("eta", 0.1)], r"Thresholds: expected a table of settings"),
+    ],
+    ids=["unknown", "range", "text", "bool", "list"],
+)
+def test_thresholds_errors(mapping, match):
+    with pytest.raises(DiagnoseError, match=match):
+        Thresholds.from_dict(mapping)
+
+
+def test_lag_rule_settings():
+    assert LagRule.from_dict({"peak_fraction": 0.4}) == LagRule(0.4, 3.0)
+    with pytest.raises(
+        DiagnoseError, match=r"LagRule: unknown key 'fraction'; allowed keys: peak_fraction, noise"
+    ):
+        LagRule.from_dict({"fraction": 0.4})
+    with pytest.raises(DiagnoseError, match=r"lag_rule.peak_fraction = 0; it must be a number in \(0, 1\]"):
+        LagRule(peak_fraction=0)
+    with pytest.raises(DiagnoseError, match=r"lag_rule.noise_multiple = -1"):
+        LagRule(noise_multiple=-1)
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"eta": 0.0}, r"tolerance.eta = 0.0; it must be > 0"),
+        ({"alpha_lo": 0.1}, r"tolerance.alpha_lo = 0.1; it must be < 0"),
+        ({"beta_hi": np.nan}, r"tolerance.beta_hi = nan; it must be > 0"),
+        ({"beta_lo": [0.1, -0.1]}, r"tolerance.beta_lo: expected a number or an \(outputs, inputs\) matrix"),
+        ({"delay": 0}, r"tolerance.delay = 0; give a whole number of samples >= 1"),
+        ({"delay": 1.5}, r"tolerance.delay = 1.5"),
+    ],
+    ids=["eta", "alpha-sign", "nan", "1d", "delay0", "delay-frac"],
+)
+def test_tolerance_errors(kw, match):
+    base = dict(eta=0.1, alpha_hi=0.1, alpha_lo=-0.1, beta_hi=0.05, beta_lo=-0.05)
+    base.update(kw)
+    with pytest.raises(DiagnoseError, match=match):
+        Tolerance(**base)
+
+
+def test_tolerance_from_markov_errors():
+    m = wood_berry()
+    h0 = m.markov(N)
+    with pytest.raises(DiagnoseError, match=r"tolerance: give gain_up or gain_down"):
+        Tolerance.from_markov(h0, tc_up=m.perturbed(time_constant=0.2).markov(N))
+    with pytest.raises(DiagnoseError, match=r"tolerance: give tc_up or tc_down"):
+        Tolerance.from_markov(h0, gain_up=m.perturbed(gain=0.1).markov(N))
+    with pytest.raises(DiagnoseError, match=r"tolerance: gain_up leaves p11 unchanged \(η = 0\)"):
+        Tolerance.from_markov(h0, gain_up=h0, tc_up=m.perturbed(time_constant=0.2).markov(N))
+    delayed = m.perturbed(delay_samples=1).markov(N)  # changes η but neither α nor β
+    with pytest.raises(DiagnoseError, match=r"the gain perturbations leave α of p11 at 0"):
+        Tolerance.from_markov(h0, gain_up=delayed, tc_up=m.perturbed(time_constant=0.2).markov(N))
+    with pytest.raises(DiagnoseError, match=r"tc_down: has shape \(79, 2, 2\), expected \(80, 2, 2\)"):
+        Tolerance.from_markov(h0, gain_up=delayed, tc_down=h0[:79])
+
+
+def test_diagnose_errors(wb_tolerance):
+    sig = table_signatures("2")
+    with pytest.raises(DiagnoseError, match=r"sig: expected a Signatures, got dict"):
+        diagnose({}, tolerance=wb_tolerance)
+    with pytest.raises(DiagnoseError, match=r"tolerance: expected a Tolerance, got float"):
+        diagnose(sig, tolerance=0.1)
+    with pytest.raises(DiagnoseError, match=r"thresholds: expected a Thresholds, got dict"):
+        diagnose(sig, tolerance=wb_tolerance, thresholds={"eta": 0.1})
+    with pytest.raises(DiagnoseError, match=r"baseline: expected Signatures or None, got str"):
+        diagnose(sig, baseline="table1", tolerance=wb_tolerance)
+    small = Signatures(eta=[[0.1]], sigma=[[0]], alpha=[[0.0]], beta=[[0.0]], h0_peak=[[1.0]])
+    with pytest.raises(DiagnoseError, match=r"baseline: has \(1, 1\) channels, expected \(2, 2\)"):
+        diagnose(sig, baseline=small, tolerance=wb_tolerance)
+    with pytest.raises(DiagnoseError, match=r"tolerance.eta: has shape \(2, 2\), expected \(1, 1\)"):
+        diagnose(small, tolerance=wb_tolerance)
+    gone = Signatures(
+        eta=[[np.nan, 0.1], [0.1, 0.1]], sigma=np.zeros((2, 2)), alpha=np.zeros((2, 2)),
+        beta=np.zeros((2, 2)), h0_peak=[[0.0, 1.0], [1.0, 1.0]],
+    )  # fmt: skip
+    with pytest.raises(DiagnoseError, match=r"baseline: channel p11 is absent in one model and present"):
+        diagnose(sig, baseline=gone, tolerance=wb_tolerance)
