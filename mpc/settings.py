@@ -54,8 +54,9 @@ class MPCSettings:
         OSQP's iteration limit per solve (>= 1).
     solver : str
         ``"osqp"`` (persistent OSQP object, the fast path) or any other
-        installed qpsolvers backend name (a slow cross-check that sets the
-        solver up on every call).
+        installed qpsolvers backend name, or ``"qpsolvers:<name>"`` (e.g.
+        ``"qpsolvers:osqp"``): a slow cross-check that sets the solver up on
+        every call.
     shortcut : bool
         Skip the solver when the unconstrained optimum meets every bound (it is
         then exactly the QP's optimum).

@@ -84,8 +84,9 @@ class QPSolversBackend:
     backends that reject infinite entries work too.
     """
 
-    def __init__(self, name: str, hessian, constraints, lower=None, upper=None, **options) -> None:
-        self.name = name
+    def __init__(self, name: str, hessian, constraints, lower=None, upper=None, *, label=None, **options):
+        self.name = label or name
+        self._solver = name
         self._H = np.array(hessian)
         self._A = np.array(constraints)
         self._sparse = name not in qpsolvers.dense_solvers
@@ -102,7 +103,7 @@ class QPSolversBackend:
             G = sp.csc_matrix(G)
         try:
             x = qpsolvers.solve_qp(
-                self._H, q, G if h.size else None, h if h.size else None, solver=self.name, **self._options
+                self._H, q, G if h.size else None, h if h.size else None, solver=self._solver, **self._options
             )
         except Exception as exc:  # a backend failure is a fallback, never a crash
             return None, f"error: {type(exc).__name__}"
@@ -115,7 +116,12 @@ class QPSolversBackend:
 
 
 def make_backend(settings, hessian, constraints, lower, upper):
-    """The backend ``settings.solver`` names (``"osqp"``: persistent OSQP)."""
+    """The backend ``settings.solver`` names.
+
+    ``"osqp"`` is the persistent OSQP object; any other installed qpsolvers
+    name, or ``"qpsolvers:<name>"`` (``"qpsolvers:osqp"`` included), goes
+    through ``qpsolvers.solve_qp`` on every call.
+    """
     name = settings.solver
     if name == "osqp":
         return OSQPBackend(
@@ -127,9 +133,15 @@ def make_backend(settings, hessian, constraints, lower, upper):
             eps_rel=settings.eps_rel,
             max_iter=settings.max_iter,
         )
-    if name not in qpsolvers.available_solvers:
+    backend = name.removeprefix("qpsolvers:")
+    if backend not in qpsolvers.available_solvers:
         raise MPCSettingsError(
             f"solver = {name!r} is not an installed qpsolvers backend;"
             f" installed: {', '.join(sorted(qpsolvers.available_solvers))}"
         )
-    return QPSolversBackend(name, hessian, constraints, lower, upper)
+    options = {}
+    if backend == "osqp":  # the same tolerances as the persistent path, so timings compare like for like
+        options = dict(
+            eps_abs=settings.eps_abs, eps_rel=settings.eps_rel, max_iter=settings.max_iter, polishing=False
+        )
+    return QPSolversBackend(backend, hessian, constraints, lower, upper, label=name, **options)

@@ -1,0 +1,138 @@
+"""Closed-loop speed of the default MPC on Wood–Berry (Eq. 20).  Prints figures; asserts nothing.
+
+Run: ``python benchmarks/closed_loop.py`` (``--help`` for options).  The loop
+timed is the whole of :func:`sim.closed_loop` (plant, noise, recording) with
+:meth:`mpc.MPC.step` inside it, under the project's standard excitation:
+setpoint random steps of amplitude 1 held 30–90 samples, feed-flow steps of
+0.1 held 50–200 samples through the Eq. (20) disturbance block, noise 0.032.
+
+Compared, in the same run, with
+(a) the same loop solving every step with ``qpsolvers.solve_qp(..., solver="osqp")``
+    (OSQP set up on every call, same tolerances, no shortcut), and
+(b) python-control's ``control.optimal.create_mpc_iosystem`` on the same
+    delay-augmented plant, prediction horizon and input bounds, timed over a
+    few steps and extrapolated.  It is a state-feedback MPC on the inputs
+    themselves (no move variables, so the rate bound cannot be expressed and
+    is left out, and it optimises all P inputs rather than M moves); its cost
+    is the same output weight on ``C (x - x_r)`` plus the move weight on
+    ``u - u_r``, around the steady state ``(x_r, u_r)`` of a fixed setpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import time
+
+import numpy as np
+
+import sim
+from mpc import MPC, MPCSettings
+
+TARGET_STEPS_PER_S = 30_000
+TARGET_A, TARGET_B = 10.0, 1000.0
+
+
+def excitation(n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    r = sim.random_steps(n, [1.0, 1.0], (30, 90), rng)
+    f = sim.random_steps(n, 0.1, (50, 200), rng, channels=1)
+    return r, f, rng
+
+
+def loop(settings: MPCSettings, n: int, seed: int) -> sim.ClosedLoopResult:
+    r, f, rng = excitation(n, seed)
+    model = sim.wood_berry()
+    return sim.closed_loop(
+        model,
+        MPC(model, settings),
+        r,
+        disturbance_model=sim.wood_berry_disturbance(),
+        disturbance=f,
+        noise_std=0.032,
+        rng=rng,
+    )
+
+
+def python_control_per_step(settings: MPCSettings, steps: int) -> float:
+    import control as ct
+    import control.optimal as opt
+
+    model = sim.wood_berry()
+    A, B, C = sim.realise(model)
+    plant = ct.ss(A, B, C, 0, dt=model.sample_time)
+    r = np.array([1.0, -1.0])
+    u_r = np.linalg.solve(model.gain, r)
+    x_r = np.linalg.solve(np.eye(A.shape[0]) - A, B @ u_r)
+    q = np.diag(settings.per_channel("output_weight", 2, "outputs"))
+    w = np.diag(settings.per_channel("move_weight", 2, "inputs"))
+    cost = opt.quadratic_cost(plant, C.T @ q @ C, w, x0=x_r, u0=u_r)
+    bounds = [
+        opt.input_range_constraint(
+            plant, settings.per_channel("u_min", 2, "inputs"), settings.per_channel("u_max", 2, "inputs")
+        )
+    ]
+    ctrl = opt.create_mpc_iosystem(plant, np.arange(settings.prediction_horizon), cost, bounds)
+    x, xc = np.zeros(A.shape[0]), np.zeros(ctrl.nstates)
+    t0 = time.perf_counter()
+    for k in range(steps):
+        xc = ctrl.dynamics(k, xc, x)  # one optimisation; the first column is u_k
+        x = A @ x + B @ xc.reshape(2, -1)[:, 0]
+    return (time.perf_counter() - t0) / steps
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=3000)
+    ap.add_argument("--repeats", type=int, default=5, help="best of this many runs of the fast loop")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--pc-steps", type=int, default=20, help="python-control steps to time (>= 20)")
+    ap.add_argument("--skip-python-control", action="store_true")
+    args = ap.parse_args()
+    n = args.samples
+    s = MPCSettings()
+    print(f"Wood–Berry closed loop, {n} samples, noise 0.032, load average {os.getloadavg()[0]:.2f}")
+    print(
+        f"  MPC defaults: P={s.prediction_horizon} M={s.control_horizon} output_weight={s.output_weight}"
+        f" move_weight={s.move_weight} u in [{s.u_min}, {s.u_max}] |du| <= {s.du_max}"
+        f" eps={s.eps_abs:g}/{s.eps_rel:g}"
+    )
+    runs = [loop(s, n, args.seed) for _ in range(args.repeats)]
+    best = min(runs, key=lambda res: res.elapsed)
+    info = best.controller_info
+    per = best.elapsed / n
+    print(
+        f"ours  persistent OSQP + exact shortcut: best of {args.repeats}: {best.elapsed * 1e3:.1f} ms"
+        f" = {1 / per:,.0f} closed-loop steps/s = {per * 1e6:.1f} µs/step"
+    )
+    print(
+        f"      solver needed on {info['solver_calls']}/{n} steps ({info['solver_calls'] / n:.2%}),"
+        f" fallbacks {info['fallbacks']}, {info['solve_time'] / max(info['solver_calls'], 1) * 1e6:.0f}"
+        f" µs per OSQP solve; all runs (ms): {', '.join(f'{r.elapsed * 1e3:.1f}' for r in runs)}"
+    )
+
+    slow = loop(dataclasses.replace(s, solver="qpsolvers:osqp", shortcut=False), n, args.seed)
+    per_a = slow.elapsed / n
+    print(
+        f"(a)   qpsolvers.solve_qp(solver='osqp') every step: {slow.elapsed:.2f} s"
+        f" = {per_a * 1e6:.0f} µs/step;"
+        f" ratio {per_a / per:.0f}x; max |u - u_ours| = {np.abs(slow.u - best.u).max():.1e}"
+    )
+    if not args.skip_python_control:
+        steps = max(args.pc_steps, 20)
+        per_b = python_control_per_step(s, steps)
+        print(
+            f"(b)   python-control create_mpc_iosystem: {per_b:.2f} s/step over {steps} steps"
+            f" (extrapolated {per_b * n / 60:.0f} min for {n} samples); ratio {per_b / per:,.0f}x"
+        )
+    ok = lambda c: "PASS" if c else "FAIL"  # noqa: E731
+    line = f"targets: >= {TARGET_STEPS_PER_S:,} steps/s {ok(1 / per >= TARGET_STEPS_PER_S)},"
+    line += f" (a) >= {TARGET_A:.0f}x {ok(per_a / per >= TARGET_A)}"
+    if not args.skip_python_control:
+        line += f", (b) >= {TARGET_B:.0f}x {ok(per_b / per >= TARGET_B)}"
+    print(line)
+
+
+if __name__ == "__main__":
+    main()
