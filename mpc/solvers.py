@@ -142,6 +142,10 @@ def make_backend(settings, hessian, constraints, lower, upper):
     options = {}
     if backend == "osqp":  # the same tolerances as the persistent path, so timings compare like for like
         options = dict(
-            eps_abs=settings.eps_abs, eps_rel=settings.eps_rel, max_iter=settings.max_iter, polishing=False
+            eps_abs=settings.eps_abs,
+            eps_rel=settings.eps_rel,
+            max_iter=settings.max_iter,
+            polishing=False,
+            raise_error=False,
         )
     return QPSolversBackend(backend, hessian, constraints, lower, upper, label=name, **options)

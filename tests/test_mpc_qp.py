@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from plants import two_by_two, wood_berry, wood_berry_disturbance
+from plants import foptd_models, two_by_two, wood_berry, wood_berry_disturbance
 from test_mpc_oracle import dmc_moves, qp_moves
 
 import sim
-from mpc import MPC, MPCSettings
+from mpc import MPC, MPCSettings, MPCSettingsError
 
 FAST = settings(max_examples=15, deadline=None)
 TIGHT = dict(u_min=[-0.3, -0.2], u_max=[0.25, 0.3], du_max=[0.08, 0.05])
@@ -170,3 +170,33 @@ def test_osqp_and_daqp_closed_loops_agree():
         runs.append(sim.closed_loop(wood_berry(), MPC(wood_berry(), s), r))
     np.testing.assert_allclose(runs[0].u, runs[1].u, rtol=0, atol=1e-5)
     assert runs[0].controller_info["solver_calls"] > 50
+
+
+@settings(max_examples=10, deadline=None)
+@given(
+    model=foptd_models(max_outputs=2, max_inputs=3, max_delay=5, allow_zero=False),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_random_models_respect_bounds(model, seed):
+    ny, nu = model.shape
+    rng = np.random.default_rng(seed)
+    lo, hi, du = -rng.uniform(0.05, 1, nu), rng.uniform(0.05, 1, nu), rng.uniform(0.02, 0.3, nu)
+    s = MPCSettings(prediction_horizon=15, control_horizon=3, u_min=lo, u_max=hi, du_max=du)
+    r = sim.random_steps(60, [2.0] * ny, (5, 20), rng)
+    res = sim.closed_loop(model, MPC(model, s), r, noise_std=0.05, rng=rng)
+    assert np.all(res.u >= lo - 1e-9) and np.all(res.u <= hi + 1e-9)
+    assert np.all(np.abs(np.diff(np.vstack([np.zeros(nu), res.u]), axis=0)) <= du + 1e-9)
+
+
+def test_qpsolvers_prefix_forces_the_slow_path():
+    s = MPCSettings(prediction_horizon=20, control_horizon=3, solver="qpsolvers:osqp", **TIGHT)
+    fast = MPC(wood_berry(), MPCSettings(prediction_horizon=20, control_horizon=3, **TIGHT))
+    slow = MPC(wood_berry(), s)
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        y, r = rng.normal(size=2), rng.normal(size=2)
+        np.testing.assert_allclose(slow.step(y, r), fast.step(y, r), rtol=0, atol=1e-5)
+    assert slow.stats()["solver"] == "qpsolvers:osqp" and fast.stats()["solver"] == "osqp"
+    assert slow.stats()["solver_calls"] == fast.stats()["solver_calls"] > 0
+    with pytest.raises(MPCSettingsError, match=r"solver = 'qpsolvers:nosuch' is not an installed qpsolvers"):
+        MPC(wood_berry(), MPCSettings(solver="qpsolvers:nosuch"))
