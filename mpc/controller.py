@@ -194,7 +194,7 @@ class MPC:
         z = self._z
         z[self._ir] = r
         z[self._iy] = y_measured
-        if not z @ z < math.inf:  # NaN or inf anywhere in the measurement or setpoint
+        if not z @ z < math.inf:  # NaN or inf in the measurement or setpoint (checked before H @ z warns)
             self._signal("y_measured", y_measured)
             self._signal("r", r)
         w = self._H @ z

@@ -9,7 +9,7 @@ The record is taken before the controller sees ``y_k``, and the setpoint rows
 it sees come from a private copy, so a controller that filters its arguments
 in place cannot corrupt the result.  A controller must return ``inputs``
 numbers per sample (no silent broadcasting of a scalar).  The per-sample loop
-does only five small numpy operations besides the controller, because
+does one matrix product and a few copies besides the controller, because
 ``elapsed`` (and the closed-loop benchmark) counts the whole loop.
 """
 
@@ -157,21 +157,29 @@ def closed_loop(
     y_off = y_dist + noise  # what adds to C x in every measurement
 
     A, B, C = realise(plant)
-    x = np.zeros(A.shape[0])
+    ns = A.shape[0]
+    # One product per sample advances the state and gives the next noise-free output:
+    # [x_{k+1}; C x_{k+1}] = [[A, B], [C A, C B]] [x_k; u_k].
+    step_map = np.block([[A, B], [C @ A, C @ B]])
+    xu = np.zeros(ns + nu)
+    y_off = np.vstack([y_off, np.zeros((1, ny))])  # row n is never measured; it saves a branch
     u_rec = np.empty((n, nu))
     y_rec = np.empty((n, ny))
     r_seen = r.copy()  # the controller gets views of a copy: mutating them cannot corrupt the record
     step = controller.step
     ndarray, u_shape = np.ndarray, (nu,)
     t0 = time.perf_counter()
+    yk = y_off[0].copy()  # the plant starts at rest: y_0 = C 0 + offsets
     for k in range(n):
-        yk = C @ x + y_off[k]
         y_rec[k] = yk  # recorded before the controller sees (and might mutate) yk
         uk = step(yk, r_seen[k])
         if type(uk) is not ndarray or uk.shape != u_shape:
             uk = _input(uk, nu, k)
         u_rec[k] = uk
-        x = A @ x + B @ u_rec[k]
+        xu[ns:] = uk
+        w = step_map @ xu
+        xu[:ns] = w[:ns]
+        yk = w[ns:] + y_off[k + 1]
     elapsed = time.perf_counter() - t0
     if not np.all(np.isfinite(u_rec)):
         k = int(np.argwhere(~np.isfinite(u_rec))[0, 0])
