@@ -246,8 +246,6 @@ def test_closed_loop_validation(call, message):
     assert "\n" not in str(err.value)
 
 
-# Known problems in sim/closed_loop.py (owned by the MPC helper), reported rather than fixed here.
-# strict=True: when they are fixed these start passing and the marker must come off.
 class Returns:
     def __init__(self, value):
         self.value = value
@@ -256,35 +254,43 @@ class Returns:
         return self.value
 
 
-@pytest.mark.xfail(strict=True, reason="closed_loop broadcasts a scalar u over all inputs silently")
-def test_scalar_input_for_a_two_input_plant_is_an_error():
-    with pytest.raises(SignalError, match=r"controller"):
-        closed_loop(wood_berry(), Returns(1.0), np.zeros((3, 2)))
-
-
-@pytest.mark.xfail(
-    strict=True, reason="closed_loop lets numpy's broadcast ValueError escape for a wrong-length u"
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [
+        (1.0, r"^controller: returned shape \(\) at sample 0; expected \(2,\), one value per input"),
+        (np.ones(3), r"^controller: returned shape \(3,\) at sample 0; expected \(2,\)"),
+        ([[1.0, 2.0]], r"^controller: returned shape \(1, 2\) at sample 0"),
+        ("up", r"^controller: returned 'up' at sample 0; expected 2 numbers"),
+    ],
+    ids=["scalar", "too_long", "2d", "text"],
 )
-def test_wrong_length_input_is_a_sim_error():
-    with pytest.raises(SignalError, match=r"controller"):
-        closed_loop(wood_berry(), Returns(np.ones(3)), np.zeros((3, 2)))
+def test_controller_output_shape_is_checked_not_broadcast(value, message):
+    with pytest.raises(SignalError, match=message):
+        closed_loop(wood_berry(), Returns(value), np.zeros((3, 2)))
+
+
+def test_controller_may_return_a_list():
+    res = closed_loop(wood_berry(), Returns([1.0, 2.0]), np.zeros((3, 2)))
+    np.testing.assert_array_equal(res.u, [[1.0, 2.0]] * 3)
 
 
 class Mutates:
     def step(self, y, r):
         y += 100.0  # a careless controller filtering in place
+        r -= 5.0
         return np.zeros(2)
 
 
-@pytest.mark.xfail(strict=True, reason="closed_loop records y_k after the controller may have mutated it")
-def test_controller_mutating_its_measurement_does_not_corrupt_the_record():
-    res = closed_loop(wood_berry(), Mutates(), np.zeros((3, 2)))
+def test_controller_mutating_its_arguments_does_not_corrupt_the_record():
+    r = np.zeros((3, 2))
+    res = closed_loop(wood_berry(), Mutates(), r)
     np.testing.assert_array_equal(res.y, 0.0)
+    np.testing.assert_array_equal(res.r, 0.0)
+    np.testing.assert_array_equal(r, 0.0)
 
 
-@pytest.mark.xfail(strict=True, reason="closed_loop does not type-check disturbance_model (AttributeError)")
 def test_disturbance_model_type_is_checked():
-    with pytest.raises(SignalError, match=r"^disturbance_model"):
+    with pytest.raises(SignalError, match=r"^disturbance_model: expected an FOPTDModel, got list"):
         closed_loop(
             wood_berry(), Proportional(1), np.zeros((3, 2)), disturbance_model=[[1.0]], disturbance=[1.0]
         )
