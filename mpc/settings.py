@@ -6,6 +6,24 @@ project: setpoint random steps of amplitude 1 held 30–90 samples, feed-flow
 steps of 0.1 and measurement noise 0.032.  With them the loop tracks briskly
 (moderate move suppression) and the input bounds rarely bind, which is what
 closed-loop identification of the plant wants.
+
+Why these numbers (measured over 8 seeds of the standard excitation):
+
+* P = 30, M = 5: the horizon covers the longest delay (7 min) plus about
+  1.5 of the longest time constant (21 min); tracking hardly improves with
+  P = 40 or M = 8.
+* output weight 1, move weight 2: Su'Q Su has diagonal entries in the
+  thousands, so this is light suppression: brisk moves, no ringing, and
+  still stable and offset-free with the paper's mismatches (Tables 2–8) or
+  +50 % on every gain.
+* u in [-1, 1]: the steady inputs the setpoints need are at most
+  |K^-1 r| = 0.31 and the largest transient input is about 0.73, so the level
+  bounds never bind; |du| <= 0.5 binds only on the largest setpoint jumps,
+  on 0.2–0.6 % of the samples (0.4 % on average) — the solver path is
+  exercised but rare.
+* OSQP eps 1e-9: 1e-7 left 1e-5 errors against an exact active-set solver
+  on active-bound states; 1e-9 gives about 1e-7 at no measurable extra cost
+  (warm-started, and needed on few samples).
 """
 
 from __future__ import annotations
