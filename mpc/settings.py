@@ -13,8 +13,8 @@ Why these numbers (measured over 8 seeds of the standard excitation):
   1.5 of the longest time constant (21 min); tracking hardly improves with
   P = 40 or M = 8.
 * output weight 1, move weight 2: Su'Q Su has diagonal entries in the
-  thousands, so this is light suppression: brisk moves, no ringing, and
-  still stable and offset-free with the paper's mismatches (Tables 2–8) or
+  thousands, so this is light suppression: brisk moves, and the loop is
+  stable and offset-free under every mismatch of the paper's Tables 2–8 and
   +50 % on every gain.
 * u in [-1, 1]: the steady inputs the setpoints need are at most
   |K^-1 r| = 0.31 and the largest transient input is about 0.73, so the level
