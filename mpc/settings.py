@@ -11,7 +11,7 @@ Why these numbers (measured over 8 seeds of the standard excitation):
 
 * P = 30, M = 5: the horizon covers the longest delay (7 min) plus about
   1.5 of the longest time constant (21 min); tracking hardly improves with
-  P = 40 or M = 8.
+  P = 40 or M = 3.
 * output weight 1, move weight 2: Su'Q Su has diagonal entries in the
   thousands, so this is light suppression: brisk moves, and the loop is
   stable and offset-free under every mismatch of the paper's Tables 2–8 and
