@@ -29,6 +29,7 @@ Why these numbers (measured over 8 seeds of the standard excitation):
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 
@@ -36,7 +37,6 @@ from .errors import MPCSettingsError
 
 __all__ = ["MPCSettings"]
 
-Number = float | int
 PerChannel = float | tuple[float, ...]
 
 
@@ -140,7 +140,7 @@ class MPCSettings:
         set_(self, "du_max", du)
         for name in ("eps_abs", "eps_rel"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, Number) or not (0 < v < math.inf):
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (0 < v < math.inf):
                 raise MPCSettingsError(f"{name} = {v!r}; it must be a finite number > 0")
             set_(self, name, float(v))
         set_(self, "max_iter", _whole("max_iter", self.max_iter))
@@ -196,9 +196,9 @@ class MPCSettings:
 
 
 def _whole(name: str, v) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-        if not (isinstance(v, float) and v.is_integer() and v >= 1):
-            raise MPCSettingsError(f"{name} = {v!r}; it must be a whole number >= 1")
+    ok = isinstance(v, numbers.Integral) or (isinstance(v, float) and v.is_integer())
+    if isinstance(v, bool) or not ok or v < 1:
+        raise MPCSettingsError(f"{name} = {v!r}; it must be a whole number >= 1")
     return int(v)
 
 
@@ -207,13 +207,13 @@ def _per_channel(name: str, v, *, allow_inf: bool) -> PerChannel:
         if len(v) == 0:
             raise MPCSettingsError(f"{name} = []; give a number or one number per channel")
         return tuple(_number(f"{name}[{k}]", x, allow_inf) for k, x in enumerate(v))
-    if hasattr(v, "tolist") and not isinstance(v, Number):  # a numpy array or scalar
+    if hasattr(v, "tolist") and not isinstance(v, numbers.Real):  # a numpy array
         return _per_channel(name, v.tolist(), allow_inf=allow_inf)
     return _number(name, v, allow_inf)
 
 
 def _number(name: str, x, allow_inf: bool) -> float:
-    if isinstance(x, bool) or not isinstance(x, Number):
+    if isinstance(x, bool) or not isinstance(x, numbers.Real):
         raise MPCSettingsError(f"{name} = {x!r}; expected a number")
     x = float(x)
     if math.isnan(x) or (not allow_inf and math.isinf(x)):

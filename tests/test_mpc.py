@@ -64,6 +64,18 @@ def test_settings_error_hierarchy_and_frozen():
     assert hash(s) == hash(MPCSettings(u_max=(1.0, 2.0), move_weight=(1.0, 2.0)))
 
 
+def test_settings_accept_numpy_scalars():
+    s = MPCSettings(
+        prediction_horizon=np.int64(20),
+        control_horizon=np.int32(3),
+        eps_abs=np.float32(1e-6),
+        u_min=np.float32(-0.5),
+        du_max=np.array([0.1, 0.2]),
+    )
+    assert (s.prediction_horizon, s.control_horizon, s.u_min, s.du_max) == (20, 3, -0.5, (0.1, 0.2))
+    assert type(s.prediction_horizon) is int and type(s.u_min) is float
+
+
 def test_from_dict_accepts_lists_and_rejects_unknown_keys():
     s = MPCSettings.from_dict({"prediction_horizon": 20, "du_max": [0.1, math.inf], "shortcut": False})
     assert (s.prediction_horizon, s.du_max, s.shortcut) == (20, (0.1, math.inf), False)
