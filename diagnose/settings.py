@@ -10,6 +10,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any, TypeVar
 
+import numpy as np
+
 from ._validate import real_number
 from .errors import DiagnoseError
 
@@ -41,6 +43,10 @@ class Thresholds:
     ----------
     eta, alpha, beta : float
         Thresholds on ``I^η``, ``I^α``, ``I^β``, each in [0, 1).
+    relative_to_baseline : bool
+        Compare the gain and β changes *relative to the baseline* with the
+        tolerances (default True, see :func:`diagnose.diagnose`); False compares
+        the raw α and β / max|h0|.
 
     Notes
     -----
@@ -53,9 +59,15 @@ class Thresholds:
     eta: float = 0.15
     alpha: float = 0.15
     beta: float = 0.15
+    relative_to_baseline: bool = True
 
     def __post_init__(self) -> None:
-        for f in fields(self):
+        if not isinstance(self.relative_to_baseline, (bool, np.bool_)):
+            raise DiagnoseError(
+                f"thresholds.relative_to_baseline = {self.relative_to_baseline!r}; give true or false"
+            )
+        object.__setattr__(self, "relative_to_baseline", bool(self.relative_to_baseline))
+        for f in fields(self)[:3]:
             v = real_number(
                 f"thresholds.{f.name}",
                 getattr(self, f.name),

@@ -36,6 +36,8 @@ class ChannelVerdict:
     alpha: float
     beta: float
     beta_scaled: float
+    alpha_change: float
+    beta_change: float
     I_eta: float
     I_alpha: float
     I_beta: float
@@ -122,10 +124,20 @@ def diagnose(
       baseline corrects a systematic onset offset of the estimator; it is 0
       in the paper);
     * time constant (Proposition 3): "changed" when ``I^β > thresholds.beta`` and
-      β / max|h0| lies outside [``beta_lo``, ``beta_hi``];
+      the β change lies outside [``beta_lo``, ``beta_hi``];
     * gain (Proposition 4): "undetermined" when the time constant changed, else
-      "increased" / "decreased" when ``I^α > thresholds.alpha`` and α is above
-      ``alpha_hi`` / below ``alpha_lo``, else "unchanged".
+      "increased" / "decreased" when ``I^α > thresholds.alpha`` and the α change
+      is above ``alpha_hi`` / below ``alpha_lo``, else "unchanged".
+
+    The changes compared with the tolerances are taken relative to the baseline
+    (``thresholds.relative_to_baseline``, default True): the gain ratio
+    ``(1 + α) / (1 + α0) - 1`` and ``β/max|h0| - β0/max|h0|``, so that the
+    estimator's own nominal bias, shared by a baseline run on the same
+    excitation, cancels.  With the paper's Tables 2 and 1 this turns
+    α = 0.1615, 0.0233, 0.3912, -0.0180 into 0.189, 0.054, 0.473, 0.022 for true
+    changes of 20, 5, 50 and 2 %.  Without a baseline (or with the option off)
+    the raw α and β / max|h0| are compared.  The significance levels I always
+    use the raw values, as the paper does.
 
     A channel without a mismatch verdict reports all three parameters "unchanged".
 
@@ -175,9 +187,25 @@ def diagnose(
                 " compute both against the same h0"
             )
         eta0, alpha0, beta0, sigma0 = baseline.eta, baseline.alpha, baseline.beta, baseline.sigma
+        bs0 = baseline.beta_scaled
     else:
-        eta0 = alpha0 = beta0 = np.zeros(shape)
+        eta0 = alpha0 = beta0 = bs0 = np.zeros(shape)
         sigma0 = np.zeros(shape, dtype=int)
+    if not thresholds.relative_to_baseline:
+        alpha_ref, bs_ref = np.zeros(shape), np.zeros(shape)
+    else:
+        alpha_ref, bs_ref = alpha0, bs0
+        low = sig.present & (alpha_ref <= -1)
+        if np.any(low):
+            i, j = np.argwhere(low)[0]
+            raise DiagnoseError(
+                f"baseline: alpha of {channel_name(i, j)} is {alpha_ref[i, j]}; a nominal gain ratio"
+                " 1 + α <= 0 cannot correct anything (use relative_to_baseline = false)"
+            )
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # the change relative to nominal: the estimator's own gain bias is a ratio, its β offset a shift
+        alpha_change = np.where(sig.present, (sig.alpha - alpha_ref) / (1.0 + alpha_ref), np.nan)
+        beta_change = sig.beta_scaled - bs_ref
     tol = tolerance.broadcast(shape)
     present = sig.present
     i_eta = significance(np.where(present, sig.eta, 0), np.where(present, eta0, 0))
@@ -201,10 +229,10 @@ def diagnose(
             mismatch = bool(eta_sig or delay != "unchanged")
             tc, gain = "unchanged", "unchanged"
             if mismatch:
-                b = sig.beta_scaled[i, j]
+                b = beta_change[i, j]
                 if i_beta[i, j] > thresholds.beta and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]:
                     tc = "changed"
-                a = sig.alpha[i, j]
+                a = alpha_change[i, j]
                 if tc == "changed":
                     gain = "undetermined"
                 elif i_alpha[i, j] > thresholds.alpha and a > tol["alpha_hi"][i, j]:
@@ -218,6 +246,8 @@ def diagnose(
                 alpha=float(sig.alpha[i, j]),
                 beta=float(sig.beta[i, j]),
                 beta_scaled=float(sig.beta_scaled[i, j]),
+                alpha_change=float(alpha_change[i, j]),
+                beta_change=float(beta_change[i, j]),
                 I_eta=float(i_eta[i, j]),
                 I_alpha=float(i_alpha[i, j]),
                 I_beta=float(i_beta[i, j]),

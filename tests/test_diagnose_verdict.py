@@ -102,9 +102,13 @@ def test_significance_rejects_nan():
 
 
 # ----------------------------------------------------------------- the paper's verdicts
+@pytest.mark.parametrize("relative", [True, False], ids=["relative", "raw"])
 @pytest.mark.parametrize("table", TABLES, ids=lambda t: f"table{t}")
-def test_paper_tables_give_the_paper_conclusions(table, wb_tolerance):
-    d = diagnose(table_signatures(table), baseline=table_signatures("1"), tolerance=wb_tolerance)
+def test_paper_tables_give_the_paper_conclusions(table, relative, wb_tolerance):
+    thr = Thresholds(relative_to_baseline=relative)
+    d = diagnose(
+        table_signatures(table), baseline=table_signatures("1"), tolerance=wb_tolerance, thresholds=thr
+    )
     assert d.conclusions() == PAPER["conclusions"][table]
     assert d.baseline_used and d.absent == ()
 
@@ -226,6 +230,44 @@ def test_tolerance_from_markov_closed_forms():
     np.testing.assert_allclose(one_sided.beta_hi, -one_sided.beta_lo)
 
 
+def test_changes_relative_to_baseline(wb_tolerance):
+    """Table 2 against Table 1: the gain ratio (1+α)/(1+α0) - 1 is close to the true 20, 5, 50, 2 %."""
+    t1, t2 = PAPER["tables"]["1"], PAPER["tables"]["2"]
+    d = diagnose(table_signatures("2"), baseline=table_signatures("1"), tolerance=wb_tolerance)
+    got = [d.channels[c].alpha_change for c in PAPER["channels"]]
+    want = [(1 + a) / (1 + a0) - 1 for a, a0 in zip(t2["alpha"], t1["alpha"], strict=True)]
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+    np.testing.assert_allclose(got, [0.20, 0.05, 0.50, 0.02], atol=0.03)
+    peak = table_signatures("1").h0_peak.ravel()
+    b_change = [d.channels[c].beta_change for c in PAPER["channels"]]
+    np.testing.assert_allclose(b_change, (np.array(t2["beta"]) - t1["beta"]) / peak, rtol=1e-12)
+    raw = diagnose(
+        table_signatures("2"),
+        baseline=table_signatures("1"),
+        tolerance=wb_tolerance,
+        thresholds=Thresholds(relative_to_baseline=False),
+    )
+    assert raw.channels["p11"].alpha_change == t2["alpha"][0]
+
+
+def test_relative_change_needs_a_positive_nominal_gain_ratio(wb_tolerance):
+    bad = table_signatures("1")
+    bad = Signatures(
+        eta=bad.eta, sigma=bad.sigma, alpha=[[-1.0, 0], [0, 0]], beta=bad.beta, h0_peak=bad.h0_peak
+    )
+    with pytest.raises(
+        DiagnoseError, match=r"baseline: alpha of p11 is -1.0; a nominal gain ratio 1 \+ α <= 0"
+    ):
+        diagnose(table_signatures("2"), baseline=bad, tolerance=wb_tolerance)
+    ok = diagnose(
+        table_signatures("2"),
+        baseline=bad,
+        tolerance=wb_tolerance,
+        thresholds=Thresholds(relative_to_baseline=False),
+    )
+    assert ok.baseline_used
+
+
 def test_baseline_delay_offset_is_corrected(wb_tolerance):
     base, mon = table_signatures("1"), table_signatures("4")
     shifted = Signatures(
@@ -249,13 +291,17 @@ def test_absent_channel_is_not_diagnosed():
 @pytest.mark.parametrize(
     ("mapping", "match"),
     [
-        ({"gamma": 0.1}, r"Thresholds: unknown key 'gamma'; allowed keys: eta, alpha, beta"),
+        (
+            {"gamma": 0.1},
+            r"Thresholds: unknown key 'gamma'; allowed keys: eta, alpha, beta, relative_to_baseline$",
+        ),
         ({"eta": 1.0}, r"thresholds.eta = 1.0; it must be a number in \[0, 1\)"),
         ({"beta": "x"}, r"thresholds.beta = 'x'; it must be a number in \[0, 1\)"),
         ({"alpha": True}, r"thresholds.alpha = True"),
+        ({"relative_to_baseline": "yes"}, r"thresholds.relative_to_baseline = 'yes'; give true or false"),
         ([("eta", 0.1)], r"Thresholds: expected a table of settings"),
     ],
-    ids=["unknown", "range", "text", "bool", "list"],
+    ids=["unknown", "range", "text", "bool", "relative", "list"],
 )
 def test_thresholds_errors(mapping, match):
     with pytest.raises(DiagnoseError, match=match):
