@@ -74,12 +74,21 @@ def test_prbs_full_period_is_a_maximum_length_sequence(order, clock):
     assert len(windows) == period and tuple([-1.0] * order) not in windows
 
 
-def test_prbs_does_not_repeat_within_the_record():
-    r = prbs(1000, 1.0, 4, 5)  # 250 bits: needs an 8-bit register (255) to avoid repeating
-    b = r[::4, 0]
+@pytest.mark.parametrize(
+    ("n", "clock"), [(1000, 4), (512, 2), (255, 1), (256, 1), (7, 1), (8, 1), (9, 3)], ids=str
+)
+def test_prbs_does_not_repeat_within_the_record(n, clock):
+    r = prbs(n, 1.0, clock, 5)  # e.g. 250 bits need an 8-bit register (period 255), 256 bits a 9-bit one
+    b = r[::clock, 0]
     order = math.ceil(math.log2(b.size + 1))
     windows = [tuple(b[s : s + order]) for s in range(b.size - order + 1)]
     assert len(set(windows)) == len(windows)
+
+
+def test_prbs_power_of_two_bit_count_does_not_wrap():
+    # 256 bits from a period-255 sequence would repeat its first bit as its last, for every seed
+    wraps = [prbs(256, 1.0, 1, seed)[255, 0] == prbs(256, 1.0, 1, seed)[0, 0] for seed in range(24)]
+    assert not all(wraps)
 
 
 @pytest.mark.parametrize("channels", [2, 3, 4, 7], ids=str)
