@@ -281,3 +281,13 @@ def test_signatures_function_errors():
         signatures(late, late)
     with pytest.raises(DiagnoseError, match=r"rule: expected a LagRule"):
         first_nonzero_lag(h0, rule="half")
+
+
+def test_diagnose_depends_on_arrays_only():
+    """Dependencies point one way: diagnose must not import sim, mpc or identify."""
+    import subprocess
+    import sys
+
+    code = "import sys, diagnose; print(sorted({'sim', 'mpc', 'identify', 'scenarios'} & set(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
