@@ -270,9 +270,7 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
     dist_model = dist_sig = None
     if "disturbance" in doc:
         dt = check_keys(f"{w}: [disturbance]", doc["disturbance"], _DIST)
-        dist_model = _model(
-            f"{w}: [disturbance]", dt, outputs=model.output_names, ts=model.sample_time
-        )
+        dist_model = _model(f"{w}: [disturbance]", dt, outputs=model.output_names, ts=model.sample_time)
         if "signal" not in dt:
             raise ScenarioError(f"{w}: [disturbance] missing required key 'signal'")
         dist_sig = _signal(f"{w}: [disturbance.signal]", dt["signal"], _DIST_KINDS)

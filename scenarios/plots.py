@@ -1,0 +1,83 @@
+"""Figures (matplotlib, the ``plot`` extra): the paper's Fig. 2 and Fig. 3."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ScenarioError
+from .report import atomic_write
+
+__all__ = ["have_matplotlib", "plot_markov", "plot_signals"]
+
+
+def have_matplotlib() -> bool:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _pyplot():
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise ScenarioError("plots need matplotlib: pip install 'mpm-testbed[plot]'") from None
+    return plt
+
+
+def _save(fig, path: str | Path) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    atomic_write(path, buf.getvalue())
+
+
+def plot_signals(record, path: str | Path) -> None:
+    """Setpoints and measurement noise of a closed-loop record (the paper's Fig. 2)."""
+    plt = _pyplot()
+    t = record.t
+    ny = record.r.shape[1]
+    fig, axes = plt.subplots(2, ny, figsize=(5 * ny, 5), sharex=True, squeeze=False)
+    for i in range(ny):
+        axes[0, i].plot(t, record.r[:, i], lw=0.9)
+        axes[0, i].set_title(f"setpoint {record.output_names[i]}")
+        axes[1, i].plot(t, record.noise[:, i], lw=0.4, color="tab:gray")
+        axes[1, i].set_title(f"measurement noise on {record.output_names[i]}")
+        axes[1, i].set_xlabel("time")
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_markov(h0: np.ndarray, estimates: dict[str, np.ndarray], names, path: str | Path) -> None:
+    """True vs identified Markov parameters per channel (the paper's Fig. 3).
+
+    Parameters
+    ----------
+    h0 : (lags, outputs, inputs) ndarray
+    estimates : dict of label -> (lags, outputs, inputs) ndarray
+    names : (input_names, output_names)
+    """
+    plt = _pyplot()
+    lags, ny, nu = h0.shape
+    k = np.arange(1, lags + 1)
+    fig, axes = plt.subplots(ny, nu, figsize=(4.5 * nu, 3.2 * ny), squeeze=False)
+    ins, outs = names
+    for i in range(ny):
+        for j in range(nu):
+            ax = axes[i, j]
+            ax.plot(k, h0[:, i, j], "k-", lw=1.6, label="true plant")
+            for (label, h), style in zip(estimates.items(), ("--", ":", "-."), strict=False):
+                ax.plot(k, h[:, i, j], style, lw=1.2, label=label)
+            ax.set_title(f"p{i + 1}{j + 1}: {ins[j]} → {outs[i]}")
+            ax.axhline(0, color="0.8", lw=0.5)
+    axes[0, 0].legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)

@@ -1,0 +1,132 @@
+"""``mpm reproduce``: the paper's Tables 1–8 from one command."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .plots import have_matplotlib, plot_markov, plot_signals
+from .report import atomic_write, format_table, write_json
+from .run import RunResult, _estimate, run_scenario, simulate_record
+from .schema import load_scenario
+
+__all__ = ["PAPER_DIR", "ReproduceResult", "paper_tables", "reproduce"]
+
+PAPER_DIR = Path(__file__).parent / "paper"
+PAPER_METHOD = "subspace"
+
+
+def paper_tables() -> dict[str, Any]:
+    """The paper's Tables 1–8 and conclusions, as transcribed (``scenarios/paper/tables.json``)."""
+    return json.loads((PAPER_DIR / "tables.json").read_text())
+
+
+@dataclass(frozen=True)
+class ReproduceResult:
+    tables: dict[str, dict[str, Any]]
+    all_match: bool
+    paper_method_matches: int
+    out_dir: Path
+    elapsed: float
+
+
+def reproduce(
+    out_dir: str | Path = "mpm-out",
+    *,
+    seed: int | None = None,
+    method: str | None = None,
+    progress: Callable[[str], None] = print,
+    plots: bool = True,
+) -> ReproduceResult:
+    """Run Tables 1–8 with one shared nominal baseline; write JSON, figures and a report.
+
+    Each table is run with ``method`` (default: the scenario's, the kernel
+    estimator) and also with the paper's subspace method on the same record.
+    """
+    t_start = time.perf_counter()
+    out = Path(out_dir)
+    paper = paper_tables()
+    base = load_scenario(PAPER_DIR / "table1.toml").with_overrides(seed=seed, method=method)
+    seed, method = base.seed, base.method
+    b_rec = simulate_record(base, seed, plant=base.model)
+    b_est = {m: _estimate(base, b_rec, m) for m in dict.fromkeys((method, PAPER_METHOD))}
+    docs: dict[str, dict[str, Any]] = {}
+    results: dict[str, RunResult] = {}
+    n_paper_ok = 0
+    for k in range(1, 9):
+        key = str(k)
+        scn = load_scenario(PAPER_DIR / f"table{k}.toml").with_overrides(seed=seed, method=method)
+        res = run_scenario(scn, baseline=(b_rec, b_est[method]), record=b_rec if k == 1 else None)
+        alt = run_scenario(scn, method=PAPER_METHOD, baseline=(b_rec, b_est[PAPER_METHOD]), record=res.record)
+        want = paper["conclusions"][key]
+        got, got_alt = res.diagnosis.conclusions(), alt.diagnosis.conclusions()
+        ok, ok_alt = _same(got, want), _same(got_alt, want)
+        n_paper_ok += ok_alt
+        doc = res.to_json()
+        doc.update(
+            table=k,
+            title=paper["tables"][key]["title"],
+            paper={p: paper["tables"][key][p] for p in ("eta", "sigma", "alpha", "beta")},
+            paper_conclusions=want,
+            matches_paper=ok,
+            paper_method={
+                "method": PAPER_METHOD,
+                "conclusions": got_alt,
+                "matches_paper": ok_alt,
+                "channels": alt.to_json()["channels"],
+            },
+        )
+        write_json(out / f"table{k}.json", doc)
+        docs[key], results[key] = doc, res
+        progress(
+            f"[{k}/8] table{k}: {paper['tables'][key]['title']}: verdicts "
+            f"{'match' if ok else 'DO NOT match'} the paper ({method}); "
+            f"paper's subspace method: {'match' if ok_alt else 'no match'}"
+        )
+    if plots and have_matplotlib():
+        plot_signals(b_rec, out / "fig2_signals.png")
+        r1 = results["1"]
+        plot_markov(
+            r1.h0,
+            {f"identified ({m})": b_est[m].h for m in b_est},
+            (base.model.input_names, base.model.output_names),
+            out / "fig3_markov.png",
+        )
+    elapsed = time.perf_counter() - t_start
+    all_ok = all(d["matches_paper"] for d in docs.values())
+    atomic_write(out / "report.md", _report(docs, paper, method, seed, elapsed, n_paper_ok))
+    return ReproduceResult(docs, all_ok, n_paper_ok, out, elapsed)
+
+
+def _same(got: dict[str, list[str]], want: dict[str, list[str]]) -> bool:
+    norm = lambda d: {c: sorted(v) for c, v in d.items() if v}  # noqa: E731
+    return norm(got) == norm(want)
+
+
+def _report(docs, paper, method, seed, elapsed, n_paper_ok) -> str:
+    lines = [
+        "# Reproduction of Wang, Song & Xie (2012), Tables 1–8",
+        "",
+        f"Estimator: `{method}`; seed {seed}; one shared nominal baseline (Table 1); {elapsed:.1f} s.",
+        f"Verdicts matching the paper's conclusions: {sum(d['matches_paper'] for d in docs.values())}/8 "
+        f"with `{method}`, {n_paper_ok}/8 with the paper's subspace method.",
+        "",
+        "| table | title | paper's conclusions | ours | match | subspace | match |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    fmt = lambda c: "; ".join(f"{k}: {', '.join(v)}" for k, v in sorted(c.items())) or "none"  # noqa: E731
+    for k, d in docs.items():
+        lines.append(
+            f"| {k} | {d['title']} | {fmt(d['paper_conclusions'])} | {fmt(d['conclusions'])} | "
+            f"{'yes' if d['matches_paper'] else 'no'} | {fmt(d['paper_method']['conclusions'])} | "
+            f"{'yes' if d['paper_method']['matches_paper'] else 'no'} |"
+        )
+    lines.append("")
+    for k, d in docs.items():
+        lines += [f"## Table {k}: {d['title']}", "", "```", format_table(d, paper["tables"][k]), "```", ""]
+    lines += ["Figures: `fig2_signals.png` (setpoints and noise), `fig3_markov.png` (Markov parameters).", ""]
+    return "\n".join(lines)

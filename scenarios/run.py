@@ -1,0 +1,205 @@
+"""One scenario, end to end: simulate the closed loop, identify, diagnose.
+
+Random streams: a root seed ``s`` gives three independent streams,
+``SeedSequence(s, spawn_key=(0,))`` for the setpoints, ``(1,)`` for the
+disturbance signal and ``(2,)`` for the measurement noise.  The nominal
+baseline of ``mpm run`` uses the same seed, so (as in the paper, where one
+Fig. 2 serves every table) baseline and monitored runs see the same setpoints,
+disturbance and noise and differ only by the mismatch.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+import diagnose
+import identify
+import sim
+from mpc import MPC, MPCSettings
+
+from .errors import ScenarioError
+from .schema import Scenario
+from .tolerance import ToleranceSpec
+
+__all__ = ["RunResult", "resolve_method", "run_scenario", "simulate_record"]
+
+
+def _rng(seed: int, stream: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(stream,)))
+
+
+def simulate_record(
+    scenario: Scenario, seed: int | None = None, *, plant: sim.FOPTDModel | None = None
+) -> sim.ClosedLoopResult:
+    """The closed-loop record of ``scenario`` (its plant, or ``plant``) under MPC on the control model."""
+    seed = scenario.seed if seed is None else seed
+    n, ny = scenario.samples, scenario.model.n_outputs
+    r = scenario.setpoints.generate(n, ny, _rng(seed, 0))
+    d = None
+    if scenario.disturbance_model is not None:
+        d = scenario.disturbance_signal.generate(n, scenario.disturbance_model.n_inputs, _rng(seed, 1))
+    ctrl = MPC(scenario.model, MPCSettings.from_dict(scenario.mpc))
+    return sim.closed_loop(
+        scenario.plant if plant is None else plant,
+        ctrl,
+        r,
+        disturbance_model=scenario.disturbance_model,
+        disturbance=d,
+        noise_std=scenario.noise_std,
+        rng=_rng(seed, 2),
+    )
+
+
+def resolve_method(method: str):
+    """A built-in estimator name, or ``package.module:function`` with the estimators' signature."""
+    if method in identify.METHODS:
+        return identify.METHODS[method]
+    mod_name, _, fn_name = method.partition(":")
+    try:
+        fn = getattr(importlib.import_module(mod_name), fn_name)
+    except (ImportError, AttributeError) as exc:
+        raise ScenarioError(f"method {method!r}: cannot import it ({exc})") from None
+    if not callable(fn):
+        raise ScenarioError(f"method {method!r}: {fn_name} is not callable")
+    return fn
+
+
+def _estimate(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
+    fn = resolve_method(method)
+    settings = MPCSettings.from_dict(scenario.mpc)
+    nu = scenario.model.n_inputs
+    limits = (
+        np.broadcast_to(np.asarray(settings.u_min, dtype=float), (nu,)),
+        np.broadcast_to(np.asarray(settings.u_max, dtype=float), (nu,)),
+    )
+    opts = scenario.identification_options if method == scenario.method else {}
+    est = fn(rec.r, rec.u, rec.y, lags=scenario.lags, u_limits=limits, **opts)
+    if not isinstance(est, identify.MarkovEstimate) and not hasattr(est, "h"):
+        raise ScenarioError(f"method {method!r}: returned {type(est).__name__}, expected a MarkovEstimate")
+    h = np.asarray(est.h)
+    if h.shape != (scenario.lags, scenario.model.n_outputs, nu):
+        raise ScenarioError(
+            f"method {method!r}: h has shape {h.shape},"
+            f" expected {(scenario.lags, scenario.model.n_outputs, nu)}"
+        )
+    return est
+
+
+@dataclass(frozen=True, eq=False)
+class RunResult:
+    """Everything one ``mpm run`` produces."""
+
+    scenario: Scenario
+    seed: int
+    method: str
+    h0: np.ndarray
+    record: sim.ClosedLoopResult
+    estimate: Any
+    signatures: Any
+    diagnosis: Any
+    baseline_record: sim.ClosedLoopResult | None = None
+    baseline_estimate: Any = None
+    baseline_signatures: Any = None
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        """The documented JSON document (issue 5): scenario, seed, method, lags and per-channel results."""
+        m = self.scenario.model
+        chans = {}
+        for name, verdict in self.diagnosis.channels.items():
+            i, j = int(name[1]) - 1, int(name[2]) - 1
+            chans[name] = {"input": m.input_names[j], "output": m.output_names[i], **verdict.as_dict()}
+        return {
+            "scenario": self.scenario.name,
+            "seed": self.seed,
+            "method": self.method,
+            "lags": self.scenario.lags,
+            "samples": self.scenario.samples,
+            "baseline": self.scenario.baseline,
+            "channels": chans,
+            "conclusions": self.diagnosis.conclusions(),
+            "controller": {k: v for k, v in self.record.controller_info.items() if _jsonable(v)},
+            "estimate_warnings": list(getattr(self.estimate, "warnings", ())),
+            "timings": self.timings,
+        }
+
+
+def _jsonable(v) -> bool:
+    return isinstance(v, (int, float, str, bool)) or v is None
+
+
+def noise_level(est) -> np.ndarray | None:
+    se = getattr(est, "stderr", None)
+    return None if se is None else np.asarray(se)
+
+
+def run_scenario(
+    scenario: Scenario,
+    *,
+    seed: int | None = None,
+    method: str | None = None,
+    baseline_seed: int | None = None,
+    baseline: tuple | None = None,
+    record: sim.ClosedLoopResult | None = None,
+) -> RunResult:
+    """Simulate, identify and diagnose ``scenario``.
+
+    Parameters
+    ----------
+    seed, method : optional
+        Override the scenario's seed and identification method.
+    baseline_seed : int, optional
+        Seed of the nominal baseline run (default: the same seed, as in the paper).
+    baseline : (ClosedLoopResult, estimate), optional
+        A nominal run already computed (``mpm reproduce`` shares one across tables).
+    record : ClosedLoopResult, optional
+        The monitored record, when already simulated (to score another method on it).
+    """
+    seed = scenario.seed if seed is None else seed
+    method = scenario.method if method is None else method
+    t = {}
+    t0 = time.perf_counter()
+    h0 = scenario.model.markov(scenario.lags)
+    rec = simulate_record(scenario, seed) if record is None else record
+    t["simulate"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    est = _estimate(scenario, rec, method)
+    t["identify"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sig = diagnose.signatures(est.h, h0, noise_level=noise_level(est))
+    b_rec = b_est = b_sig = None
+    if scenario.baseline == "nominal":
+        if baseline is None:
+            b_seed = seed if baseline_seed is None else baseline_seed
+            b_rec = simulate_record(scenario, b_seed, plant=scenario.model)
+            b_est = _estimate(scenario, b_rec, method)
+        else:
+            b_rec, b_est = baseline
+        b_sig = diagnose.signatures(b_est.h, h0, noise_level=noise_level(b_est))
+    spec = ToleranceSpec.from_dict(scenario.tolerance)
+    tol = diagnose.Tolerance.from_markov(
+        h0, delay=spec.delay, **spec.perturbed_markov(scenario.model, scenario.lags)
+    )
+    diag = diagnose.diagnose(
+        sig, baseline=b_sig, tolerance=tol, thresholds=diagnose.Thresholds.from_dict(scenario.thresholds)
+    )
+    t["diagnose"] = time.perf_counter() - t0
+    return RunResult(
+        scenario=scenario,
+        seed=seed,
+        method=method,
+        h0=h0,
+        record=rec,
+        estimate=est,
+        signatures=sig,
+        diagnosis=diag,
+        baseline_record=b_rec,
+        baseline_estimate=b_est,
+        baseline_signatures=b_sig,
+        timings=t,
+    )
