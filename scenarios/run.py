@@ -29,14 +29,25 @@ from .tolerance import ToleranceSpec
 __all__ = ["RunResult", "resolve_method", "run_scenario", "simulate_record"]
 
 
-def _rng(seed: int, stream: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(stream,)))
+Seed = int | np.random.SeedSequence
+
+
+def _rng(seed: Seed, stream: int) -> np.random.Generator:
+    """Stream ``stream`` of ``seed``: ``SeedSequence(entropy, spawn_key=(*spawn_key, stream))``."""
+    if isinstance(seed, np.random.SeedSequence):
+        ss = np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, stream))
+    else:
+        ss = np.random.SeedSequence(seed, spawn_key=(stream,))
+    return np.random.default_rng(ss)
 
 
 def simulate_record(
-    scenario: Scenario, seed: int | None = None, *, plant: sim.FOPTDModel | None = None
+    scenario: Scenario, seed: Seed | None = None, *, plant: sim.FOPTDModel | None = None
 ) -> sim.ClosedLoopResult:
-    """The closed-loop record of ``scenario`` (its plant, or ``plant``) under MPC on the control model."""
+    """The closed-loop record of ``scenario`` (its plant, or ``plant``) under MPC on the control model.
+
+    ``seed`` is an int root seed or a ``numpy.random.SeedSequence`` (a Monte Carlo run's).
+    """
     seed = scenario.seed if seed is None else seed
     n, ny = scenario.samples, scenario.model.n_outputs
     r = scenario.setpoints.generate(n, ny, _rng(seed, 0))
@@ -141,9 +152,9 @@ def noise_level(est) -> np.ndarray | None:
 def run_scenario(
     scenario: Scenario,
     *,
-    seed: int | None = None,
+    seed: Seed | None = None,
     method: str | None = None,
-    baseline_seed: int | None = None,
+    baseline_seed: Seed | None = None,
     baseline: tuple | None = None,
     record: sim.ClosedLoopResult | None = None,
 ) -> RunResult:
