@@ -51,7 +51,9 @@ def foptd_markov(gain, time_constant, delay, *, sample_time: float, lags: int) -
     h : (lags, *shape) ndarray
         ``h[k-1] = K (1 - a) a^(k - θ - 1)`` for ``k >= θ + 1``, else 0, with ``a = exp(-Ts/T)``.
     """
-    K, T, d = np.broadcast_arrays(np.asarray(gain, float), np.asarray(time_constant, float), np.asarray(delay))
+    K, T, d = np.broadcast_arrays(
+        np.asarray(gain, float), np.asarray(time_constant, float), np.asarray(delay)
+    )
     a = np.exp(-sample_time / T)
     k = np.arange(1, lags + 1).reshape((-1,) + (1,) * K.ndim)
     e = k - d - 1

@@ -1,0 +1,181 @@
+"""diagnose.refit: FOPTD parameters back from Markov parameters.
+
+Oracles: sim.FOPTDModel.markov (tested elsewhere against python-control) generates
+the exact impulse responses; the fit must return the parameters that made them.
+Under white noise of known size the stated standard errors must cover the truth
+at about the nominal rate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import sim
+from diagnose.errors import DiagnoseError
+from diagnose.refit import FOPTDFit, foptd_markov, refit_foptd
+
+
+def _wood_berry():
+    return sim.wood_berry()
+
+
+@pytest.mark.parametrize("lags", [40, 80], ids=["N40", "N80"])
+def test_noise_free_wood_berry_is_exact(lags):
+    m = _wood_berry()
+    fit = refit_foptd(m.markov(lags), sample_time=m.sample_time)
+    assert isinstance(fit, FOPTDFit)
+    np.testing.assert_allclose(fit.gain, m.gain, rtol=1e-7)
+    np.testing.assert_allclose(fit.time_constant, m.time_constant, rtol=1e-7)
+    np.testing.assert_array_equal(fit.delay, m.delay_samples)
+    assert np.all(fit.residual < 1e-14)
+    assert not fit.at_bound.any()
+    assert fit.lags == lags and fit.sample_time == 1.0
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    gain=st.floats(0.05, 50.0) | st.floats(-50.0, -0.05),
+    tau=st.floats(0.3, 30.0),
+    delay=st.integers(0, 12),
+    ts=st.sampled_from([0.25, 1.0, 2.0]),
+)
+def test_noise_free_random_channel_is_exact(gain, tau, delay, ts):
+    m = sim.FOPTDModel([[gain]], [[tau * ts]], [[delay * ts]], sample_time=ts)
+    fit = refit_foptd(m.markov(60), sample_time=ts, max_delay=20)
+    assert fit.delay[0, 0] == delay
+    assert fit.gain[0, 0] == pytest.approx(gain, rel=1e-6)
+    assert fit.time_constant[0, 0] == pytest.approx(tau * ts, rel=1e-6)
+
+
+def test_relative_to_recovers_injected_changes_exactly():
+    m = _wood_berry()
+    change = {"gain": [[0.2, 0.05], [0.5, 0.02]], "time_constant": [[0.05, 0.5], [0.05, -0.3]]}
+    p = m.perturbed(**change, delay_samples=[[0, 1], [-2, 0]])
+    fit = refit_foptd(p.markov(80), sample_time=1.0)
+    rel = fit.relative_to(m.gain, m.time_constant, m.delay_samples)
+    np.testing.assert_allclose(rel["gain"], change["gain"], atol=1e-7)
+    np.testing.assert_allclose(rel["time_constant"], change["time_constant"], atol=1e-7)
+    np.testing.assert_array_equal(rel["delay"], [[0, 1], [-2, 0]])
+    np.testing.assert_allclose(rel["gain_stderr"], 0.0, atol=1e-6)
+    np.testing.assert_allclose(rel["delay_stderr"], 0.0, atol=1e-12)
+
+
+def test_foptd_markov_matches_the_simulator():
+    m = _wood_berry()
+    h = foptd_markov(m.gain, m.time_constant, m.delay_samples, sample_time=1.0, lags=50)
+    np.testing.assert_allclose(h, m.markov(50), rtol=1e-13, atol=0)
+    np.testing.assert_allclose(refit_foptd(h, sample_time=1.0).markov(), h, atol=1e-10)
+
+
+def test_stated_standard_errors_cover_the_truth_under_white_noise():
+    rng = np.random.default_rng(7)
+    m = sim.FOPTDModel([[2.0]], [[6.0]], [[2.0]])
+    h0 = m.markov(40)
+    sd = 0.004
+    z_k, z_t, right_delay = [], [], 0
+    for _ in range(60):
+        h = h0 + sd * rng.standard_normal(h0.shape)
+        fit = refit_foptd(h, sample_time=1.0, stderr=np.full(h.shape, sd), max_delay=6)
+        z_k.append((fit.gain[0, 0] - 2.0) / fit.gain_stderr[0, 0])
+        z_t.append((fit.time_constant[0, 0] - 6.0) / fit.time_constant_stderr[0, 0])
+        right_delay += fit.delay[0, 0] == 2
+    assert right_delay == 60
+    # 95 % intervals: between 85 % and 100 % of 60 draws (binomial, p < 1e-3 to fail by chance)
+    assert np.mean(np.abs(z_k) < 1.96) >= 0.85
+    assert np.mean(np.abs(z_t) < 1.96) >= 0.85
+    # and they are not absurdly wide: the z-scores spread like a unit normal, not near zero
+    assert 0.6 < np.std(z_k) < 1.4 and 0.6 < np.std(z_t) < 1.4
+
+
+def test_unweighted_standard_errors_scale_with_the_noise():
+    rng = np.random.default_rng(3)
+    m = sim.FOPTDModel([[1.0]], [[4.0]], [[1.0]])
+    e = rng.standard_normal((40, 1, 1))
+    se = [
+        refit_foptd(m.markov(40) + s * e, sample_time=1.0, max_delay=5).gain_stderr[0, 0]
+        for s in (1e-3, 1e-2)
+    ]
+    assert se[1] / se[0] == pytest.approx(10.0, rel=0.05)
+
+
+def test_ambiguous_delay_has_a_spread():
+    rng = np.random.default_rng(0)
+    m = sim.FOPTDModel([[1.0]], [[3.0]], [[2.0]])
+    h = m.markov(30) + 0.2 * rng.standard_normal((30, 1, 1))  # noise swamps the response
+    fit = refit_foptd(h, sample_time=1.0, stderr=np.full(h.shape, 0.2), max_delay=8)
+    assert fit.delay_stderr[0, 0] > 0.3
+
+
+def test_zero_channel_is_not_fitted():
+    m = _wood_berry()
+    h = m.markov(40).copy()
+    h[:, 1, 0] = 0.0
+    fit = refit_foptd(h, sample_time=1.0)
+    assert np.isnan(fit.gain[1, 0]) and np.isnan(fit.time_constant[1, 0])
+    assert fit.gain[0, 0] == pytest.approx(12.8, rel=1e-7)
+    rel = fit.relative_to(m.gain, m.time_constant, m.delay_samples)
+    assert np.isnan(rel["gain"][1, 0])
+
+
+def test_slow_channel_hits_the_bound():
+    h = 1e-3 * np.ones((20, 1, 1))  # a pure integrator: no time constant fits within the range
+    fit = refit_foptd(h, sample_time=1.0, max_delay=3)
+    assert fit.at_bound[0, 0]
+
+
+def test_input_arrays_are_not_modified():
+    m = _wood_berry()
+    h = m.markov(30)
+    se = np.full(h.shape, 0.01)
+    h_copy, se_copy = h.copy(), se.copy()
+    fit = refit_foptd(h, sample_time=1.0, stderr=se)
+    np.testing.assert_array_equal(h, h_copy)
+    np.testing.assert_array_equal(se, se_copy)
+    with pytest.raises(ValueError):
+        fit.gain[0, 0] = 1.0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"h": np.zeros((10, 2))}, r"h: expected a \(lags, outputs, inputs\) array, got shape \(10, 2\)"),
+        ({"h": np.full((10, 1, 1), np.nan)}, r"h\[0\] of p11 is nan; all entries must be finite"),
+        ({"h": np.zeros((3, 1, 1))}, r"h: has 3 lags; refitting K, T and the delay needs at least 4"),
+        ({"sample_time": 0.0}, r"sample_time = 0.0; it must be a finite number > 0"),
+        ({"sample_time": "1"}, r"sample_time = '1'; it must be a finite number > 0"),
+        ({"max_delay": -1}, r"max_delay = -1; give a whole number of samples >= 0"),
+        ({"max_delay": 1.5}, r"max_delay = 1.5; give a whole number of samples >= 0"),
+        ({"max_delay": 18}, r"max_delay = 18 leaves fewer than 3 of the 20 lags to fit; give at most 17"),
+        ({"stderr": np.zeros((20, 1, 1))}, r"stderr\[0\] of p11 is 0.0; standard errors must be > 0"),
+        ({"stderr": np.ones((19, 1, 1))}, r"stderr: has shape \(19, 1, 1\), expected \(20, 1, 1\)"),
+    ],
+    ids=[
+        "shape",
+        "nan",
+        "few-lags",
+        "ts-zero",
+        "ts-str",
+        "delay-neg",
+        "delay-frac",
+        "delay-big",
+        "se-zero",
+        "se-shape",
+    ],
+)
+def test_errors(kwargs, match):
+    args = {"h": sim.FOPTDModel([[1.0]], [[3.0]], [[1.0]]).markov(20), "sample_time": 1.0, **kwargs}
+    h = args.pop("h")
+    with pytest.raises(DiagnoseError, match=match):
+        refit_foptd(h, **args)
+
+
+def test_refit_imports_no_simulator():
+    import subprocess
+    import sys
+
+    code = "import sys, diagnose.refit; print(any(m == 'sim' or m.startswith('sim.') for m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
