@@ -26,7 +26,7 @@ from .errors import ScenarioError
 from .schema import Scenario
 from .tolerance import ToleranceSpec
 
-__all__ = ["RunResult", "resolve_method", "run_scenario", "simulate_record"]
+__all__ = ["RunResult", "diagnose_signatures", "resolve_method", "run_scenario", "simulate_record"]
 
 
 Seed = int | np.random.SeedSequence
@@ -149,6 +149,19 @@ def noise_level(est) -> np.ndarray | None:
     return None if se is None else np.asarray(se)
 
 
+def diagnose_signatures(
+    model: sim.FOPTDModel, lags: int, sig, baseline_sig, *, tolerance: dict, thresholds: dict
+) -> diagnose.Diagnosis:
+    """Verdicts of ``sig`` (against ``baseline_sig`` or the thresholds), with the tolerances of a
+    ``[diagnosis]`` table mapped through ``model``; shared by ``mpm run`` and ``mpm diagnose``."""
+    spec = ToleranceSpec.from_dict(tolerance)
+    perturbed = spec.perturbed_markov(model, lags)
+    tol = diagnose.Tolerance.from_markov(model.markov(lags), delay=spec.delay, **perturbed)
+    return diagnose.diagnose(
+        sig, baseline=baseline_sig, tolerance=tol, thresholds=diagnose.Thresholds.from_dict(thresholds)
+    )
+
+
 def run_scenario(
     scenario: Scenario,
     *,
@@ -192,12 +205,13 @@ def run_scenario(
         else:
             b_rec, b_est = baseline
         b_sig = diagnose.signatures(b_est.h, h0, noise_level=noise_level(b_est))
-    spec = ToleranceSpec.from_dict(scenario.tolerance)
-    tol = diagnose.Tolerance.from_markov(
-        h0, delay=spec.delay, **spec.perturbed_markov(scenario.model, scenario.lags)
-    )
-    diag = diagnose.diagnose(
-        sig, baseline=b_sig, tolerance=tol, thresholds=diagnose.Thresholds.from_dict(scenario.thresholds)
+    diag = diagnose_signatures(
+        scenario.model,
+        scenario.lags,
+        sig,
+        b_sig,
+        tolerance=scenario.tolerance,
+        thresholds=scenario.thresholds,
     )
     t["diagnose"] = time.perf_counter() - t0
     return RunResult(
