@@ -1,0 +1,165 @@
+"""Executors for Monte Carlo studies: a process pool with one BLAS thread per worker, or Dask.
+
+Any ``concurrent.futures.Executor`` works with :func:`scenarios.montecarlo.run_study`;
+:func:`open_executor` builds the three the ``mpm montecarlo`` command offers.
+
+Why pin BLAS.  Each run is a chain of small least-squares problems; with
+OpenBLAS's default of one thread per core in every worker, K workers on K cores
+oversubscribe the machine and run many times slower (measured on Table 8 with
+the kernel estimator: 27 s per run against 2 s pinned, on 2 shared cores).  The
+variables must be in a worker's environment before it loads numpy, so the pool
+uses the "spawn" start method and the parent's environment holds
+``OMP_NUM_THREADS = OPENBLAS_NUM_THREADS = MKL_NUM_THREADS = 1`` while the pool
+lives (workers start lazily, on submission); the previous values come back when
+it closes.  Dask's nanny sets the same variables in its workers by default
+(``distributed.nanny.pre-spawn-environ``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import multiprocessing
+import os
+from collections.abc import Iterator
+from concurrent.futures import Executor, ProcessPoolExecutor
+from contextlib import contextmanager
+
+from .errors import ScenarioError
+
+__all__ = ["BLAS_VARIABLES", "open_executor", "pinned_blas", "single_blas_thread_here"]
+
+BLAS_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextmanager
+def pinned_blas() -> Iterator[None]:
+    """Set the BLAS thread variables to 1 in ``os.environ`` for the duration (children inherit them)."""
+    old = {v: os.environ.get(v) for v in BLAS_VARIABLES}
+    os.environ.update(dict.fromkeys(BLAS_VARIABLES, "1"))
+    try:
+        yield
+    finally:
+        for v, val in old.items():
+            if val is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = val
+
+
+_OPENBLAS_NAMES = (("scipy_openblas", "64_"), ("openblas", "64_"), ("scipy_openblas", ""), ("openblas", ""))
+
+
+def _loaded_openblas() -> list[tuple[ctypes.CDLL, str]]:
+    """OpenBLAS libraries already mapped into this process (Linux), with their symbol prefix."""
+    try:
+        with open("/proc/self/maps", encoding="utf-8") as fh:
+            paths = {ln.split()[-1] for ln in fh if "openblas" in ln.lower() and ".so" in ln}
+    except OSError:
+        return []
+    out = []
+    for p in sorted(paths):
+        try:
+            lib = ctypes.CDLL(p)
+        except OSError:
+            continue
+        for pre, suf in _OPENBLAS_NAMES:
+            if hasattr(lib, f"{pre}_set_num_threads{suf}") and hasattr(lib, f"{pre}_get_num_threads{suf}"):
+                out.append((lib, f"{pre}_%s_num_threads{suf}"))
+                break
+    return out
+
+
+@contextmanager
+def single_blas_thread_here() -> Iterator[None]:
+    """One BLAS thread in *this* process for the duration (runs without an executor).
+
+    Sets the variables (for libraries loaded later) and calls OpenBLAS's
+    ``set_num_threads`` on the ones already loaded, so an in-process study
+    computes bit for bit what a pinned worker computes (the thread count changes
+    the last bits of a least-squares solve).
+    """
+    libs = _loaded_openblas()
+    before = [int(getattr(lib, sym % "get")()) for lib, sym in libs]
+    with pinned_blas():
+        for lib, sym in libs:
+            getattr(lib, sym % "set")(1)
+        try:
+            yield
+        finally:
+            for (lib, sym), n in zip(libs, before, strict=True):
+                getattr(lib, sym % "set")(n)
+
+
+def _dask():
+    try:
+        import distributed
+    except ImportError:
+        raise ScenarioError(
+            "Dask is not installed; install the extra: pip install 'mpm-testbed[dask]'"
+        ) from None
+    return distributed
+
+
+@contextmanager
+def open_executor(
+    workers: int | None = None, *, scheduler: str | None = None, local_cluster: bool = False
+) -> Iterator[Executor | None]:
+    """The executor of a study, closed on exit.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Worker processes (default: the CPU count).  0 runs in this process (no executor).
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``): runs go to its workers
+        through ``Client.get_executor()``.  The workers must import this package and
+        read the scenario file at the same path.
+    local_cluster : bool
+        Start a Dask ``LocalCluster`` of ``workers`` processes, one thread each.
+
+    Yields
+    ------
+    concurrent.futures.Executor or None
+
+    Raises
+    ------
+    ScenarioError
+        Bad ``workers``, both Dask options, or Dask missing.
+    """
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
+        raise ScenarioError(f"workers = {workers!r}; give a whole number >= 0 (0: run in this process)")
+    if scheduler is not None and local_cluster:
+        raise ScenarioError("give either --scheduler ADDRESS or --local-cluster, not both")
+    n = workers if workers is not None else (os.cpu_count() or 1)
+    if scheduler is not None or local_cluster:
+        distributed = _dask()
+        if local_cluster:
+            with (
+                pinned_blas(),
+                distributed.LocalCluster(
+                    n_workers=max(n, 1),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                ) as cluster,
+                distributed.Client(cluster) as client,
+            ):
+                yield client.get_executor(pure=False)
+        else:
+            try:
+                client = distributed.Client(scheduler, timeout=30)
+            except (OSError, ValueError, TimeoutError) as exc:
+                raise ScenarioError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+            with client:
+                yield client.get_executor(pure=False)
+        return
+    if n == 0:
+        with single_blas_thread_here():
+            yield None
+        return
+    with pinned_blas():
+        pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+        try:
+            yield pool
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)

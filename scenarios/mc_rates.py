@@ -1,0 +1,112 @@
+"""Detection and false-alarm rates of a study against the scenario's injected truth.
+
+For every channel and verdict (mismatch, delay, time constant, gain) the truth
+(:func:`scenarios.mc_truth.expected_verdicts`) is either a change - then the
+cell is a *detection rate*, the share of runs returning exactly the expected
+verdict (direction included; "undetermined" gain when the time constant
+changed) - or no change - then it is a *false-alarm rate*, the share of runs
+flagging anything.  ``all_match`` is the share of runs (failed runs count as
+misses) whose every channel's four verdicts equal the truth;
+``conclusions_match`` compares the paper-style conclusions only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from .mc_truth import VERDICTS, expected_conclusions
+
+__all__ = ["format_rates", "study_rates", "wilson_interval"]
+
+_NULL = ("unchanged", False)
+
+
+def wilson_interval(successes: int, n: float, z: float = 2.0) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (``n`` may be an effective, fractional count)."""
+    if n <= 0:
+        return 0.0, 1.0
+    p = successes / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, mid - half), min(1.0, mid + half)
+
+
+def study_rates(
+    records: Sequence[Mapping[str, Any]], expected: Mapping[str, Mapping[str, bool | str]]
+) -> dict[str, Any]:
+    """Rates of ``records`` (from :func:`scenarios.montecarlo.run_one`) against ``expected``.
+
+    Returns
+    -------
+    dict
+        ``runs``, ``errors``, ``all_match``/``all_match_count``, ``conclusions_match``,
+        and ``channels[name][verdict] = {"expected", "kind": "detection" | "false_alarm",
+        "count", "n", "rate"}`` over the runs without error.
+    """
+    ok = [r for r in records if r.get("error") is None]
+    want_concl = _norm(expected_conclusions(expected))
+    all_match = sum(
+        all(r["channels"][c][v] == e[v] for c, e in expected.items() for v in VERDICTS) for r in ok
+    )
+    concl_match = sum(_norm(r["conclusions"]) == want_concl for r in ok)
+    channels: dict[str, dict[str, Any]] = {}
+    for c, e in expected.items():
+        cells = {}
+        for v in VERDICTS:
+            positive = e[v] not in _NULL
+            if positive:
+                count = sum(r["channels"][c][v] == e[v] for r in ok)
+            else:
+                count = sum(r["channels"][c][v] not in _NULL for r in ok)
+            cells[v] = {
+                "expected": e[v],
+                "kind": "detection" if positive else "false_alarm",
+                "count": count,
+                "n": len(ok),
+                "rate": count / len(ok) if ok else float("nan"),
+            }
+        channels[c] = cells
+    n = len(records)
+    return {
+        "runs": n,
+        "errors": n - len(ok),
+        "all_match_count": all_match,
+        "all_match": all_match / n if n else float("nan"),
+        "conclusions_match": concl_match / n if n else float("nan"),
+        "channels": channels,
+    }
+
+
+def _norm(concl: Mapping[str, Sequence[str]]) -> dict[str, list[str]]:
+    return {c: sorted(v) for c, v in concl.items() if v}
+
+
+def format_rates(name: str, rates: Mapping[str, Any], method: str) -> str:
+    """The results table of one scenario: a row per verdict, a column per channel.
+
+    Cells read ``D 97.5%`` (detection rate, change injected) or ``FA 1.0%``
+    (false-alarm rate, nothing significant injected).
+    """
+    chans = list(rates["channels"])
+    w = 13
+    lines = [
+        f"{name} ({method}): {rates['all_match_count']}/{rates['runs']} runs with all verdicts matching "
+        f"({_pct(rates['all_match'])}); conclusions match {_pct(rates['conclusions_match'])}; "
+        f"{rates['errors']} failed",
+        " " * 15 + "".join(c.rjust(w) for c in chans),
+    ]
+    for v in VERDICTS:
+        cells = []
+        for c in chans:
+            cell = rates["channels"][c][v]
+            tag = "D" if cell["kind"] == "detection" else "FA"
+            cells.append(f"{tag} {_pct(cell['rate'])}".rjust(w))
+        lines.append(v.ljust(15) + "".join(cells))
+    return "\n".join(lines)
+
+
+def _pct(x: float) -> str:
+    return "n/a" if x != x else f"{100 * x:.1f}%"

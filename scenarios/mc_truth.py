@@ -1,0 +1,130 @@
+"""The injected truth of a scenario: which verdicts a Monte Carlo run should return.
+
+A scenario's ``[mismatch]`` table is the truth.  Whether a change is worth
+detecting is a setting, :class:`Significance`, equal by default to the
+maintenance tolerances of :class:`scenarios.tolerance.ToleranceSpec` (10 % gain,
+20 % time constant, one sample of delay).  With it the paper's tables read as
+the paper reads them: the 20 % and 50 % gain changes, the 50 % time-constant
+change and the +1-sample delay are significant, the 2 % and 5 % ones are not.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from .errors import ScenarioError
+from .schema import Scenario
+
+__all__ = ["VERDICTS", "Significance", "expected_conclusions", "expected_verdicts"]
+
+VERDICTS = ("mismatch", "delay", "time_constant", "gain")
+# A relative change this far beyond the setting still counts as at the setting (TOML 0.1 vs 0.1).
+_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class Significance:
+    """Smallest injected changes a study expects the diagnosis to report.
+
+    Parameters
+    ----------
+    gain : float
+        Relative gain change, > 0 (default 0.10: |Δk/k| >= 10 % is significant).
+    time_constant : float
+        Relative time-constant change, > 0 (default 0.20).
+    delay : int
+        Whole samples of delay change, >= 1 (default 1).
+    """
+
+    gain: float = 0.10
+    time_constant: float = 0.20
+    delay: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("gain", "time_constant"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 10:
+                raise ScenarioError(f"significance {name} = {v!r}; give a relative change > 0 (0.1 = 10 %)")
+            object.__setattr__(self, name, float(v))
+        if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 1:
+            raise ScenarioError(f"significance delay = {self.delay!r}; give a whole number of samples >= 1")
+
+    @classmethod
+    def from_dict(cls, table: Mapping[str, Any]) -> Significance:
+        """From ``{"gain": 0.1, ...}``; unknown keys raise :class:`ScenarioError`."""
+        allowed = {f.name for f in fields(cls)}
+        for k in table:
+            if k not in allowed:
+                raise ScenarioError(f"significance: unknown key {k!r}; allowed: {', '.join(sorted(allowed))}")
+        return cls(**table)
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {"gain": self.gain, "time_constant": self.time_constant, "delay": self.delay}
+
+
+def expected_verdicts(
+    scenario: Scenario, significance: Significance | None = None
+) -> dict[str, dict[str, bool | str]]:
+    """The verdicts a perfect diagnosis returns for ``scenario``, per channel.
+
+    * delay: "increased" / "decreased" when the whole-sample shift reaches ``significance.delay``;
+    * time_constant: "changed" when |Δτ/τ| >= ``significance.time_constant``;
+    * gain: "undetermined" when the time constant changed (Proposition 4), else
+      "increased" / "decreased" when |Δk/k| >= ``significance.gain``, else "unchanged";
+    * mismatch: any of the three significant.  A channel with no significant
+      change expects all "unchanged" and mismatch False.
+
+    Returns
+    -------
+    dict
+        ``{"p11": {"mismatch": bool, "delay": str, "time_constant": str, "gain": str}, ...}``
+        for the channels present in the model (nonzero gain).
+    """
+    s = Significance() if significance is None else significance
+    ny, nu = scenario.model.shape
+    dg, dtc = scenario.mismatch["gain"], scenario.mismatch["time_constant"]
+    shift = scenario.delay_shift
+    gain0 = np.asarray(scenario.model.gain, dtype=float)
+    out: dict[str, dict[str, bool | str]] = {}
+    for i in range(ny):
+        for j in range(nu):
+            if gain0[i, j] == 0:
+                continue
+            delay = "unchanged"
+            if shift[i, j] >= s.delay:
+                delay = "increased"
+            elif shift[i, j] <= -s.delay:
+                delay = "decreased"
+            tc = "changed" if abs(dtc[i, j]) >= s.time_constant - _EPS else "unchanged"
+            gain = "unchanged"
+            if tc == "changed":
+                gain = "undetermined"
+            elif abs(dg[i, j]) >= s.gain - _EPS:
+                gain = "increased" if dg[i, j] > 0 else "decreased"
+            mismatch = delay != "unchanged" or tc == "changed" or abs(dg[i, j]) >= s.gain - _EPS
+            if not mismatch:
+                gain = "unchanged"
+            out[f"p{i + 1}{j + 1}"] = dict(mismatch=mismatch, delay=delay, time_constant=tc, gain=gain)
+    return out
+
+
+def expected_conclusions(expected: Mapping[str, Mapping[str, bool | str]]) -> dict[str, list[str]]:
+    """The paper-style conclusions of :func:`expected_verdicts` (as ``Diagnosis.conclusions()``)."""
+    out = {}
+    for name, v in expected.items():
+        flagged = [
+            p
+            for p, on in (
+                ("gain", v["gain"] in ("increased", "decreased")),
+                ("time_constant", v["time_constant"] == "changed"),
+                ("delay", v["delay"] != "unchanged"),
+            )
+            if on
+        ]
+        if flagged:
+            out[name] = flagged
+    return out
