@@ -1,0 +1,222 @@
+"""The model file of ``mpm diagnose``: the MPC's model plus how to read the plant's recorded data.
+
+It reuses the scenario schema's ``[model]``, ``[identification]`` and
+``[diagnosis]`` tables (same keys, same validators) and adds::
+
+    [columns]        # which CSV columns hold which signal (defaults: what `mpm simulate` writes)
+    time = "time"                    # optional; "" for no time column
+    setpoints = ["r_yT", "r_yB"]     # default r_<output>
+    inputs = ["u_R", "u_S"]          # default u_<input>
+    outputs = ["y_yT", "y_yB"]       # default y_<output>
+    measured = []                    # measured disturbances (default none)
+    [limits]         # optional input bounds, for the saturation check
+    u_min = [-inf, -inf]   u_max = [...]   (a number or one per input)
+    [data]           # optional record handling
+    nan = "split"          # NaN gaps: "split" into segments (the best one is used) or "refuse"
+    min_setpoint_changes = 5   # activity an informative segment needs, per setpoint
+    max_quiet = 0          # split at stretches longer than this without a setpoint change (0: never)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import sim
+
+from .errors import ScenarioError
+from .schema import _MODEL, _Anything, _check_diagnosis, _method, _model
+from .toml_io import check_keys, read_toml
+
+__all__ = ["ColumnMap", "ModelFile", "load_model_file", "model_file_from_dict"]
+
+_TOP = {"name", "description", "model", "identification", "diagnosis", "columns", "limits", "data"}
+_COLUMNS = {"time", "setpoints", "inputs", "outputs", "measured"}
+_DATA = {"nan", "min_setpoint_changes", "max_quiet"}
+
+
+@dataclass(frozen=True)
+class ColumnMap:
+    """CSV column of each signal; ``time`` is None when the record has no time column."""
+
+    setpoints: tuple[str, ...]
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    measured: tuple[str, ...] = ()
+    time: str | None = "time"
+
+    @property
+    def all(self) -> tuple[str, ...]:
+        """Every signal column, in the order setpoints, inputs, outputs, measured."""
+        return self.setpoints + self.inputs + self.outputs + self.measured
+
+
+@dataclass(frozen=True, eq=False)
+class ModelFile:
+    """A validated model file.
+
+    Attributes
+    ----------
+    model : sim.FOPTDModel
+        The MPC's model P0 (the reference without ``--baseline``).
+    columns : ColumnMap
+    u_limits : (u_min, u_max) of (inputs,) ndarray, or None
+    nan_policy : "split" or "refuse"
+    min_setpoint_changes, max_quiet : int
+    """
+
+    name: str
+    description: str
+    model: sim.FOPTDModel
+    method: str
+    lags: int
+    identification_options: dict[str, Any]
+    thresholds: dict[str, Any]
+    tolerance: dict[str, Any]
+    columns: ColumnMap
+    u_limits: tuple[np.ndarray, np.ndarray] | None
+    nan_policy: str
+    min_setpoint_changes: int
+    max_quiet: int
+    source: str = "<dict>"
+
+    def with_method(self, method: str | None) -> ModelFile:
+        """A copy with another identification method (the ``--method`` flag)."""
+        from dataclasses import replace
+
+        if method is None:
+            return self
+        return replace(self, method=_method("--method", method), identification_options={})
+
+
+def load_model_file(path: str | Path) -> ModelFile:
+    """Read and validate a model TOML file (``extends`` works as in scenario files).
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the file, the table, the key and the problem.
+    """
+    path = Path(path)
+    doc = read_toml(path)
+    doc.setdefault("name", path.stem)
+    return model_file_from_dict(doc, source=str(path))
+
+
+def _names(where: str, value, n: int | None) -> tuple[str, ...]:
+    if isinstance(value, str) or not isinstance(value, list):
+        raise ScenarioError(f"{where}: expected a list of column names, got {value!r}")
+    if not all(isinstance(s, str) and s for s in value):
+        raise ScenarioError(f"{where}: column names must be non-empty strings, got {value!r}")
+    if n is not None and len(value) != n:
+        raise ScenarioError(f"{where}: expected {n} column names (one per signal), got {len(value)}")
+    return tuple(value)
+
+
+def _int(where: str, v, low: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < low:
+        raise ScenarioError(f"{where} = {v!r}; give a whole number >= {low}")
+    return v
+
+
+def _limit(where: str, v, nu: int) -> np.ndarray:
+    try:
+        a = np.broadcast_to(np.array(v, dtype=float), (nu,)).copy()
+    except (TypeError, ValueError):
+        raise ScenarioError(f"{where}: expected a number or {nu} numbers, got {v!r}") from None
+    if np.any(np.isnan(a)):
+        raise ScenarioError(f"{where}: NaN is not a bound; omit the key for no bound")
+    return a
+
+
+def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> ModelFile:
+    """Validate a parsed model-file document (see the module docstring)."""
+    w = source
+    doc = check_keys(w, doc, _TOP)
+    name = doc.get("name", "model")
+    if not isinstance(name, str) or not name:
+        raise ScenarioError(f"{w}: name must be a non-empty string, got {name!r}")
+    desc = doc.get("description", "")
+    if not isinstance(desc, str):
+        raise ScenarioError(f"{w}: description must be a string")
+    if "model" not in doc:
+        raise ScenarioError(f"{w}: missing the [model] table")
+    model = _model(f"{w}: [model]", check_keys(f"{w}: [model]", doc["model"], _MODEL))
+    ny, nu = model.shape
+
+    it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
+    method = _method(f"{w}: [identification] method", it.get("method", "kernel"))
+    lags = it.get("lags", 80)
+    if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= 100_000:
+        raise ScenarioError(f"{w}: [identification] lags = {lags!r}; give a whole number from 2 to 100000")
+    opts = check_keys(f"{w}: [identification] options", it.get("options", {}), _Anything())
+
+    dg = check_keys(f"{w}: [diagnosis]", doc.get("diagnosis", {}), {"thresholds", "tolerance"})
+    thr = check_keys(f"{w}: [diagnosis] thresholds", dg.get("thresholds", {}), _Anything())
+    tol = check_keys(f"{w}: [diagnosis] tolerance", dg.get("tolerance", {}), _Anything())
+    _check_diagnosis(f"{w}: [diagnosis]", thr, tol)
+
+    ct = check_keys(f"{w}: [columns]", doc.get("columns", {}), _COLUMNS)
+    cw = f"{w}: [columns]"
+    time_col = ct.get("time", "time")
+    if not isinstance(time_col, str):
+        raise ScenarioError(f'{cw} time: expected a column name (or "" for none), got {time_col!r}')
+    cols = ColumnMap(
+        setpoints=_names(
+            f"{cw} setpoints", ct.get("setpoints", [f"r_{n}" for n in model.output_names]), None
+        ),
+        inputs=_names(f"{cw} inputs", ct.get("inputs", [f"u_{n}" for n in model.input_names]), nu),
+        outputs=_names(f"{cw} outputs", ct.get("outputs", [f"y_{n}" for n in model.output_names]), ny),
+        measured=_names(f"{cw} measured", ct.get("measured", []), None),
+        time=time_col or None,
+    )
+    if not cols.setpoints:
+        raise ScenarioError(f"{cw} setpoints: give at least one setpoint column")
+    seen: dict[str, str] = {}
+    for role in ("setpoints", "inputs", "outputs", "measured"):
+        for c in getattr(cols, role):
+            if c in seen or c == cols.time:
+                raise ScenarioError(f"{cw}: column {c!r} is used twice ({seen.get(c, 'time')} and {role})")
+            seen[c] = role
+
+    lt = check_keys(f"{w}: [limits]", doc.get("limits", {}), {"u_min", "u_max"})
+    limits = None
+    if lt:
+        lo = _limit(f"{w}: [limits] u_min", lt.get("u_min", -np.inf), nu)
+        hi = _limit(f"{w}: [limits] u_max", lt.get("u_max", np.inf), nu)
+        if np.any(lo > hi):
+            raise ScenarioError(
+                f"{w}: [limits] need u_min <= u_max per input, got {lo.tolist()}, {hi.tolist()}"
+            )
+        limits = (lo, hi)
+
+    dt = check_keys(f"{w}: [data]", doc.get("data", {}), _DATA)
+    nan = dt.get("nan", "split")
+    if nan not in ("split", "refuse"):
+        raise ScenarioError(f"{w}: [data] nan = {nan!r}; use 'split' or 'refuse'")
+    changes = _int(f"{w}: [data] min_setpoint_changes", dt.get("min_setpoint_changes", 5), 1)
+    quiet = _int(f"{w}: [data] max_quiet", dt.get("max_quiet", 0), 0)
+    if 0 < quiet < 2 * lags:
+        raise ScenarioError(
+            f"{w}: [data] max_quiet = {quiet} is shorter than 2 * lags = {2 * lags}; a step's response"
+            " must fit in a segment (give 0 to never split)"
+        )
+    return ModelFile(
+        name=name,
+        description=desc,
+        model=model,
+        method=method,
+        lags=lags,
+        identification_options=opts,
+        thresholds=thr,
+        tolerance=tol,
+        columns=cols,
+        u_limits=limits,
+        nan_policy=nan,
+        min_setpoint_changes=changes,
+        max_quiet=quiet,
+        source=source,
+    )
