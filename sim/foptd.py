@@ -103,6 +103,8 @@ class FOPTDModel:
     def __post_init__(self) -> None:
         set_ = object.__setattr__
         try:
+            if isinstance(self.sample_time, bool):  # float(True) == 1.0 would pass silently
+                raise TypeError
             ts = float(self.sample_time)
         except (TypeError, ValueError):
             raise ModelError(f"sample_time: expected a number > 0, got {self.sample_time!r}") from None

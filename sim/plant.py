@@ -77,6 +77,12 @@ class Plant:
         e.g. the feed flow F of the paper's Eq. (20); its response adds to the
         outputs.
 
+    Notes
+    -----
+    Timing: :meth:`output` is ``y_k``; :meth:`step` applies ``u_k`` and returns
+    ``y_{k+1}``, so ``y_k`` depends on ``u`` up to ``k - 1`` only (no
+    feed-through), and :meth:`simulate` gives the same numbers in one call.
+
     Examples
     --------
     >>> m = FOPTDModel([[1.0]], [[2.0]], [[0.0]])
