@@ -167,7 +167,7 @@ _COMMANDS = {"run": _cmd_run, "reproduce": _cmd_reproduce, "simulate": _cmd_simu
 
 # Commands that live in their own modules: each has ``add_parser(subparsers)``
 # (registering its sub-parser) and ``run(args) -> int``.
-_COMMAND_MODULES: tuple[str, ...] = ("scenarios.cmd_diagnose",)
+_COMMAND_MODULES: tuple[str, ...] = ("scenarios.cmd_diagnose", "scenarios.cmd_montecarlo")
 
 
 def _plugins():

@@ -105,7 +105,7 @@ def expected_verdicts(
                 gain = "undetermined"
             elif abs(dg[i, j]) >= s.gain - _EPS:
                 gain = "increased" if dg[i, j] > 0 else "decreased"
-            mismatch = delay != "unchanged" or tc == "changed" or abs(dg[i, j]) >= s.gain - _EPS
+            mismatch = bool(delay != "unchanged" or tc == "changed" or abs(dg[i, j]) >= s.gain - _EPS)
             if not mismatch:
                 gain = "unchanged"
             out[f"p{i + 1}{j + 1}"] = dict(mismatch=mismatch, delay=delay, time_constant=tc, gain=gain)

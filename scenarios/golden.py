@@ -1,0 +1,127 @@
+"""Golden files of detection accuracy: stored minimum rates, checked by ``mpm montecarlo --check``.
+
+A golden file holds, per scenario (table), channel and verdict, the observed
+rate and a bound: a *minimum* for detection rates and for ``all_match``, a
+*maximum* for false-alarm rates.  The bound is the Wilson score bound at
+``z`` (default 2) of the observed count, with the effective run count
+``n_g n_c / (n_g + n_c)`` of a golden study of ``n_g`` runs and a check of
+``n_c`` runs (default ``n_c = n_g``): the difference of two binomial estimates,
+so a correct estimator drops below the bound rarely, and a real loss of
+accuracy of more than the run count can resolve is caught.  Margins come from
+the counts only; they are never widened to make a check pass.
+
+File format (JSON)::
+
+    {"format": "mpm-golden/1", "method": "kernel", "z": 2.0, "check_runs": 20,
+     "tables": {"table2": {"runs": 20,
+                           "all_match": {"observed": 0.95, "min": 0.71},
+                           "channels": {"p11": {"gain": {"kind": "detection",
+                                                         "observed": 1.0, "min": 0.83}, ...}}}}}
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from .errors import ScenarioError
+from .mc_rates import wilson_interval
+from .report import write_json
+
+__all__ = ["FORMAT", "check_golden", "golden_doc", "read_golden", "save_golden"]
+
+FORMAT = "mpm-golden/1"
+
+
+def _bound(count: int, n: int, kind: str, z: float, check_runs: int) -> dict[str, Any]:
+    eff = n * check_runs / (n + check_runs)
+    lo, hi = wilson_interval(count * eff / n, eff, z)
+    obs = count / n
+    if kind == "false_alarm":
+        return {"kind": kind, "observed": obs, "max": round(hi, 4)}
+    return {"kind": kind, "observed": obs, "min": round(lo, 4)}
+
+
+def golden_doc(
+    rates: Mapping[str, Mapping[str, Any]], *, method: str, z: float = 2.0, check_runs: int | None = None
+) -> dict[str, Any]:
+    """A golden document from the rates of a study (``{table: study_rates(...)}``)."""
+    tables = {}
+    runs = None
+    for name, r in rates.items():
+        n = r["runs"]
+        runs = n if runs is None else runs
+        m = n if check_runs is None else check_runs
+        chans = {
+            c: {v: _bound(cell["count"], cell["n"], cell["kind"], z, m) for v, cell in cells.items()}
+            for c, cells in r["channels"].items()
+        }
+        tables[name] = {
+            "runs": n,
+            "all_match": _bound(r["all_match_count"], n, "all_match", z, m),
+            "channels": chans,
+        }
+    return {
+        "format": FORMAT,
+        "method": method,
+        "z": z,
+        "check_runs": runs if check_runs is None else check_runs,
+        "tables": tables,
+    }
+
+
+def save_golden(path: str | Path, doc: Mapping[str, Any]) -> None:
+    write_json(path, dict(doc))
+
+
+def read_golden(path: str | Path) -> dict[str, Any]:
+    """Read and check a golden file."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"--check {path}: no such file") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ScenarioError(f"--check {path}: not a readable JSON file ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise ScenarioError(f"--check {path}: not a golden file (format {FORMAT!r} expected)")
+    return doc
+
+
+def check_golden(golden: Mapping[str, Any], rates: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """Regressions of ``rates`` (``{table: study_rates(...)}``) against ``golden``; empty when none.
+
+    Tables of the golden file missing from ``rates`` are regressions too (nothing
+    was measured); tables measured but absent from the file are not checked.
+    """
+    out = []
+    for name, g in golden["tables"].items():
+        if name not in rates:
+            out.append(f"{name}: in the golden file but not measured")
+            continue
+        r = rates[name]
+        cells = [("all runs match", g["all_match"], r["all_match"])]
+        for c, gv in g["channels"].items():
+            for v, gcell in gv.items():
+                rc = r["channels"].get(c, {}).get(v)
+                if rc is None:
+                    out.append(f"{name} {c} {v}: not measured")
+                    continue
+                if rc["kind"] != gcell["kind"]:
+                    out.append(f"{name} {c} {v}: the truth changed ({gcell['kind']} -> {rc['kind']})")
+                    continue
+                cells.append((f"{c} {v} {gcell['kind'].replace('_', ' ')}", gcell, rc["rate"]))
+        for label, gcell, got in cells:
+            if "min" in gcell and not got >= gcell["min"]:
+                out.append(
+                    f"{name} {label}: {got:.1%} < minimum {gcell['min']:.1%} "
+                    f"(golden {gcell['observed']:.1%}, dropped by {gcell['observed'] - got:.1%})"
+                )
+            if "max" in gcell and not got <= gcell["max"]:
+                out.append(
+                    f"{name} {label}: {got:.1%} > maximum {gcell['max']:.1%} "
+                    f"(golden {gcell['observed']:.1%}, up by {got - gcell['observed']:.1%})"
+                )
+    return out

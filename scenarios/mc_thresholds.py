@@ -1,0 +1,303 @@
+"""Thresholds from nominal runs, power curves and ROC curves, all from stored Monte Carlo records.
+
+A record keeps the signatures η, σ, α, β of the monitored run and of its own
+baseline run, so any run can be diagnosed again offline with other thresholds
+or tolerances (:func:`rediagnose`): a threshold sweep costs no new simulation.
+
+Calibration (:func:`calibrate`).  On nominal runs (no mismatch) a channel raises
+a false alarm on a verdict only when its level I exceeds the threshold *and*
+its signature is beyond the maintenance tolerance.  Per channel the statistic
+is I where the signature is beyond tolerance and -1 (cannot alarm) elsewhere;
+the threshold is its empirical quantile leaving at most ``floor(p n)`` of ``n``
+runs above it, so the false-alarm rate of that verdict is at most ``p`` on
+these runs (mismatch: ``I^η``; gain: ``I^α``; time constant: ``I^β``).  The
+diagnosis takes one threshold per signature, so the one to paste is the largest
+over the channels.  Delay verdicts have no threshold (σ is an integer shift):
+their nominal rate is reported.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+import diagnose
+
+from .mc_truth import VERDICTS
+from .schema import Scenario
+from .tolerance import ToleranceSpec
+
+__all__ = [
+    "THRESHOLD_OF",
+    "Calibration",
+    "calibrate",
+    "flag_rates",
+    "power_table",
+    "rediagnose",
+    "roc_curves",
+    "scenario_tolerance",
+]
+
+# Which threshold decides which verdict.
+THRESHOLD_OF = {"mismatch": "eta", "gain": "alpha", "time_constant": "beta"}
+_NULL = ("unchanged", False)
+_CAP = 0.999  # thresholds must be < 1
+
+
+def scenario_tolerance(scenario: Scenario, spec: ToleranceSpec | None = None) -> diagnose.Tolerance:
+    """The scenario's ``[diagnosis] tolerance`` (or ``spec``) mapped through its control model."""
+    spec = ToleranceSpec.from_dict(scenario.tolerance) if spec is None else spec
+    h0 = scenario.model.markov(scenario.lags)
+    return diagnose.Tolerance.from_markov(
+        h0, delay=spec.delay, **spec.perturbed_markov(scenario.model, scenario.lags)
+    )
+
+
+def _signatures(per_channel: Mapping[str, Mapping[str, float]], peak: Mapping[str, float], shape):
+    arrays = {k: np.full(shape, np.nan) for k in ("eta", "alpha", "beta")}
+    sigma, h0_peak = np.zeros(shape, dtype=int), np.zeros(shape)
+    for i in range(shape[0]):
+        for j in range(shape[1]):
+            name = f"p{i + 1}{j + 1}"
+            if name not in per_channel:
+                continue
+            for k in arrays:
+                arrays[k][i, j] = per_channel[name][k]
+            sigma[i, j] = per_channel[name]["sigma"]
+            h0_peak[i, j] = peak[name]
+    return diagnose.Signatures(sigma=sigma, h0_peak=h0_peak, **arrays)
+
+
+def rediagnose(
+    record: Mapping[str, Any],
+    scenario: Scenario,
+    *,
+    thresholds: diagnose.Thresholds,
+    tolerance: diagnose.Tolerance,
+) -> diagnose.Diagnosis:
+    """Diagnose a stored run again with other ``thresholds`` and ``tolerance``.
+
+    With the scenario's own settings this returns the record's verdicts.
+    """
+    shape = scenario.model.shape
+    sig = _signatures(record["channels"], record["h0_peak"], shape)
+    base = None if record["baseline"] is None else _signatures(record["baseline"], record["h0_peak"], shape)
+    return diagnose.diagnose(sig, baseline=base, tolerance=tolerance, thresholds=thresholds)
+
+
+def _statistics(records, scenario, tolerance, relative: bool) -> dict[str, dict[str, np.ndarray]]:
+    zero = diagnose.Thresholds(eta=0.0, alpha=0.0, beta=0.0, relative_to_baseline=relative)
+    tol = tolerance.broadcast(scenario.model.shape)
+    out: dict[str, dict[str, list[float]]] = {}
+    for rec in records:
+        diag = rediagnose(rec, scenario, thresholds=zero, tolerance=tolerance)
+        for name, v in diag.channels.items():
+            i, j = int(name[1]) - 1, int(name[2]) - 1
+            beyond = {
+                "eta": v.eta > tol["eta"][i, j],
+                "alpha": not tol["alpha_lo"][i, j] <= v.alpha_change <= tol["alpha_hi"][i, j],
+                "beta": not tol["beta_lo"][i, j] <= v.beta_change <= tol["beta_hi"][i, j],
+            }
+            level = {"eta": v.I_eta, "alpha": v.I_alpha, "beta": v.I_beta}
+            d = out.setdefault(name, {"eta": [], "alpha": [], "beta": [], "delay": []})
+            for k in ("eta", "alpha", "beta"):
+                d[k].append(level[k] if beyond[k] else -1.0)
+            d["delay"].append(float(v.delay != "unchanged"))
+    return {c: {k: np.asarray(v) for k, v in d.items()} for c, d in out.items()}
+
+
+def _quantile(stat: np.ndarray, p: float) -> float:
+    allowed = math.floor(p * stat.size + 1e-9)
+    desc = np.sort(stat)[::-1]
+    t = float(desc[allowed]) if allowed < stat.size else -1.0
+    return min(max(t, 0.0), _CAP)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Thresholds calibrated on nominal runs.
+
+    Attributes
+    ----------
+    false_alarm : float
+        The wanted false-alarm rate per channel and verdict.
+    runs : int
+        Nominal runs used.
+    per_channel : dict
+        ``{channel: {"eta": t, "alpha": t, "beta": t}}``: each channel's own quantile.
+    thresholds : dict
+        ``{"eta", "alpha", "beta"}``: the largest over channels (one value per signature).
+    delay_false_alarm : dict
+        ``{channel: rate}`` of delay verdicts on the nominal runs (no threshold to tune).
+    unreachable : tuple of str
+        ``"p12 beta"`` entries whose quantile hit the cap 0.999 (the rate cannot be met).
+    """
+
+    false_alarm: float
+    runs: int
+    per_channel: dict[str, dict[str, float]]
+    thresholds: dict[str, float]
+    delay_false_alarm: dict[str, float]
+    unreachable: tuple[str, ...]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "false_alarm": self.false_alarm,
+            "runs": self.runs,
+            "thresholds": self.thresholds,
+            "per_channel": self.per_channel,
+            "delay_false_alarm": self.delay_false_alarm,
+            "unreachable": list(self.unreachable),
+        }
+
+    def to_toml(self, comment: str = "") -> str:
+        """A ``[diagnosis.thresholds]`` table to paste into a scenario file."""
+        lines = [f"[diagnosis.thresholds]  # {comment}".rstrip(" #")]
+        for k in ("eta", "alpha", "beta"):
+            per = ", ".join(f"{c} {v[k]:.3f}" for c, v in self.per_channel.items())
+            lines.append(f"{k} = {self.thresholds[k]:.4f}  # per channel: {per}")
+        return "\n".join(lines)
+
+
+def calibrate(
+    records: Sequence[Mapping[str, Any]],
+    scenario: Scenario,
+    *,
+    false_alarm: float = 0.01,
+    tolerance: diagnose.Tolerance | None = None,
+) -> Calibration:
+    """Thresholds giving at most ``false_alarm`` per channel and verdict on nominal ``records``.
+
+    Parameters
+    ----------
+    records : sequence of dict
+        Runs of a nominal scenario (failed runs are skipped).
+    scenario : Scenario
+        For the control model, lags and ``relative_to_baseline``.
+    false_alarm : float
+        In (0, 1).
+    tolerance : diagnose.Tolerance, optional
+        Default: the scenario's.
+    """
+    tolerance = scenario_tolerance(scenario) if tolerance is None else tolerance
+    relative = diagnose.Thresholds.from_dict(scenario.thresholds).relative_to_baseline
+    ok = [r for r in records if r["error"] is None]
+    stats = _statistics(ok, scenario, tolerance, relative)
+    per = {c: {k: _quantile(d[k], false_alarm) for k in ("eta", "alpha", "beta")} for c, d in stats.items()}
+    thr = {k: max(v[k] for v in per.values()) for k in ("eta", "alpha", "beta")}
+    bad = tuple(f"{c} {k}" for c, v in per.items() for k, t in v.items() if t >= _CAP)
+    delay = {c: float(d["delay"].mean()) for c, d in stats.items()}
+    return Calibration(false_alarm, len(ok), per, thr, delay, bad)
+
+
+def flag_rates(
+    records: Sequence[Mapping[str, Any]],
+    scenario: Scenario,
+    *,
+    thresholds: diagnose.Thresholds,
+    tolerance: diagnose.Tolerance,
+    want: Mapping[str, Any] | None = None,
+) -> dict[str, dict[str, float]]:
+    """Share of runs per channel and verdict whose verdict is ``want[verdict]`` (default: any change)."""
+    ok = [r for r in records if r["error"] is None]
+    counts: dict[str, dict[str, int]] = {}
+    for rec in ok:
+        diag = rediagnose(rec, scenario, thresholds=thresholds, tolerance=tolerance)
+        for name, v in diag.channels.items():
+            c = counts.setdefault(name, dict.fromkeys(VERDICTS, 0))
+            d = v.as_dict()
+            for verdict in VERDICTS:
+                hit = d[verdict] not in _NULL if want is None else d[verdict] == want[verdict]
+                c[verdict] += bool(hit)
+    return {c: {v: n / len(ok) for v, n in d.items()} for c, d in counts.items()} if ok else {}
+
+
+# What a detected change of each swept parameter reads as (positive sizes).
+POWER_VERDICT = {"gain": ("gain", "increased"), "time_constant": ("time_constant", "changed")}
+
+
+def power_table(
+    variants: Mapping[str, Mapping[float, Sequence[Mapping[str, Any]]]],
+    scenario: Scenario,
+    *,
+    thresholds: diagnose.Thresholds,
+    tolerance: diagnose.Tolerance,
+    power: float = 0.95,
+) -> dict[str, Any]:
+    """Detection probability against change size, per swept parameter and channel.
+
+    ``variants[param][size]`` are runs with every channel's ``param`` changed by
+    ``size`` (relative for gain and time constant, samples for delay).  A run
+    detects a change when its verdict for that parameter reads it ("increased"
+    gain, "changed" time constant, "increased" delay).  ``smallest`` is the
+    smallest size from which the power stays >= ``power``.
+    """
+    out: dict[str, Any] = {}
+    for param, by_size in variants.items():
+        verdict, value = POWER_VERDICT.get(param, ("delay", "increased"))
+        curve: dict[str, list[float]] = {}
+        sizes = sorted(by_size)
+        for size in sizes:
+            rates = flag_rates(
+                by_size[size],
+                scenario,
+                thresholds=thresholds,
+                tolerance=tolerance,
+                want=_want(verdict, value),
+            )
+            for c, r in rates.items():
+                curve.setdefault(c, []).append(r[verdict])
+        smallest = {}
+        for c, ys in curve.items():
+            ok = [s for k, s in enumerate(sizes) if all(y >= power for y in ys[k:])]
+            smallest[c] = ok[0] if ok else None
+        out[param] = {"sizes": sizes, "power": curve, "smallest": smallest, "verdict": f"{verdict} {value}"}
+    return out
+
+
+def _want(verdict: str, value: str) -> dict[str, Any]:
+    w: dict[str, Any] = dict.fromkeys(VERDICTS, object())  # never equal: only `verdict` is scored
+    w[verdict] = value
+    return w
+
+
+def roc_curves(
+    nominal: Sequence[Mapping[str, Any]],
+    positives: Mapping[str, Sequence[Mapping[str, Any]]],
+    scenario: Scenario,
+    *,
+    base: Mapping[str, float],
+    tolerance: diagnose.Tolerance,
+    grid: Sequence[float] = tuple(np.round(np.linspace(0.0, 0.98, 50), 4)),
+) -> dict[str, Any]:
+    """ROC curves per verdict and channel: (false-alarm, detection) as one threshold sweeps ``grid``.
+
+    ``positives[verdict]`` are runs where that verdict should fire (e.g. a 10 %
+    gain change for "mismatch" and "gain"); the other thresholds stay at
+    ``base``.  False alarms come from ``nominal``.
+    """
+    relative = diagnose.Thresholds.from_dict(scenario.thresholds).relative_to_baseline
+    out: dict[str, Any] = {}
+    for verdict, key in THRESHOLD_OF.items():
+        if verdict not in positives:
+            continue
+        fa: dict[str, list[float]] = {}
+        det: dict[str, list[float]] = {}
+        for t in grid:
+            thr = diagnose.Thresholds(**{**base, key: float(t)}, relative_to_baseline=relative)
+            f = flag_rates(nominal, scenario, thresholds=thr, tolerance=tolerance)
+            d = flag_rates(positives[verdict], scenario, thresholds=thr, tolerance=tolerance)
+            for c in f:
+                fa.setdefault(c, []).append(f[c][verdict])
+                det.setdefault(c, []).append(d[c][verdict])
+        out[verdict] = {
+            "threshold": key,
+            "grid": [float(t) for t in grid],
+            "false_alarm": fa,
+            "detection": det,
+        }
+    return out
