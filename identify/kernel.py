@@ -1,0 +1,262 @@
+"""Kernel-regularised closed-loop estimate: TC priors, hyperparameters by marginal likelihood.
+
+Two structures, both built on the closed-loop-consistent VARX predictor of
+:mod:`identify.varx` (regressors strictly in the past of the innovation):
+
+``structure="fir"`` (default).  Stage 1 fits the least-squares VARX
+``(I - A(q)) y = B(q) u + e`` (order by BIC).  Because ``B = (I - A) G``, the
+plant's Markov parameters enter the whitened equation
+
+    (I - Â(q)) y_t = Σ_{k=1}^{N} (I - Â(q)) h_k u_{t-k} + e_t
+
+linearly; stage 2 estimates all ``h`` jointly (outputs coupled through ``Â``,
+equations whitened by the stage-1 innovation covariance) under one TC prior
+per channel ``p_ij`` - the prior that matches a FOPTD impulse response's
+exponential decay, which is where the regularisation pays off.
+
+``structure="varx"``.  TC priors on every block of the VARX predictor itself
+(per output), ``h`` by the recursion of :func:`identify.predictor.markov`.
+
+Hyperparameters ``(c, λ)`` per block and the noise scale maximise the marginal
+likelihood (:mod:`identify.tc`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import cholesky, qr, solve_triangular
+from scipy.signal import lfilter
+
+from . import predictor
+from ._common import Run, whole
+from .checks import check_rank
+from .errors import IdentifyError, InsufficientExcitation
+from .hankel import past
+from .result import MarkovEstimate
+from .tc import Marginal, fit_hyper
+from .varx import DEFAULT_MAX_ORDER, fit_orders
+
+__all__ = ["kernel"]
+
+# Lags per regressor channel for structure="varx".  The predictor decays much
+# faster than the plant; on the Wood-Berry benchmark (6 seeds) orders 20, 40 and
+# 80 gave mean η0 (0.047, 0.062, 0.127, 0.072), (0.060, 0.066, 0.145, 0.080) and
+# (0.060, 0.064, 0.144, 0.079): the prior does not fully tame extra lags.
+DEFAULT_ORDER = 20
+MAX_ITER = 60
+STRUCTURES = ("fir", "varx")
+# A stage-1 Markov coefficient is "significant" beyond this many standard errors.
+SIGNIFICANT = 4.0
+
+_OPTIONS = {
+    "structure": "varx",
+    "order": None,
+    "max_order": DEFAULT_MAX_ORDER,
+    "max_iter": MAX_ITER,
+    "stderr": True,
+    "dead_time": True,
+}
+
+
+def _qr_parts(X: np.ndarray, Y: np.ndarray):
+    Q, R = qr(X, mode="economic", check_finite=False)
+    Z = Q.T @ Y
+    E = Y - Q @ Z
+    return R, Z, np.einsum("ti,ti->i", E, E)
+
+
+def _fir(run: Run, order, max_order, max_iter, want_se, shift):
+    rec, N = run.rec, run.lags
+    ny, nu = rec.ny, rec.nu
+    w = ny + nu
+    if order is None:
+        cap = min(max_order, rec.n // (1 + 3 * w) - 1)
+        if cap < 1:
+            raise InsufficientExcitation(f"kernel: {rec.n} samples are too few for a VARX prewhitening stage")
+        order, *_ = fit_orders(rec.y, rec.u, cap, "bic")
+    n = order
+    t0 = N + n
+    rows = rec.n - t0
+    n_par = ny * nu * N
+    if ny * rows <= n_par:
+        raise InsufficientExcitation(
+            f"kernel: {rec.n} samples are too few for lags = {N} with a prewhitening order {n};"
+            f" at least {t0 + n_par // ny + 1} needed"
+        )
+    # stage 1: least-squares VARX on the same rows
+    Phi = past(np.hstack([rec.y, rec.u]), n, t0, rec.n)
+    R1, Z1, _ = _qr_parts(Phi, rec.y[t0:])
+    check_rank("kernel", R1, f"order-{n} VARX regressor matrix")
+    theta1 = solve_triangular(R1, Z1, check_finite=False)
+    E1 = rec.y[t0:] - Phi @ theta1
+    Sigma = E1.T @ E1 / max(rows - n * w, 1)
+    A, _ = predictor.split(theta1, ny, nu)
+    # whitening W with W' W = Σ^{-1}:  W = L^{-1} for Σ = L L'
+    Lw = cholesky(Sigma, lower=True, check_finite=False)
+    W = solve_triangular(Lw, np.eye(ny), lower=True, check_finite=False)
+    # filtered outputs yF_i = y_i - Σ_j A_j[i,:] y_{t-j}, and filtered inputs
+    # v[i, a, b] = (δ_ia - Σ_j A_j[i, a] q^-j) u_b, then the regressors v shifted by k = 1..N
+    yF = rec.y[t0:] - Phi[:, : n * w].reshape(rows, n, w)[:, :, :ny].reshape(rows, n * ny) @ np.concatenate(
+        [A[j].T for j in range(n)]
+    )
+    Psi = np.zeros((ny, rows, ny, nu, N))  # equation i, row t, parameter (a, b, k)
+    for i in range(ny):
+        for a in range(ny):
+            poly = np.concatenate([[1.0 if i == a else 0.0], -A[:, i, a]])
+            v = lfilter(poly, [1.0], rec.u, axis=0)  # (samples, nu); v[t] uses u[t-n..t]
+            for k in range(1, N + 1):
+                Psi[i, :, a, :, k - 1] = v[t0 - k : rec.n - k]
+    # Leading lags that stage 1 finds insignificant get no parameter: a TC prior
+    # decays from lag 1 and would fight a dead time (it starts one lag early, to
+    # leave the data room to place the first nonzero coefficient).
+    B1 = predictor.split(theta1, ny, nu)[1]
+    h1 = predictor.markov(A, B1, N)
+    se1 = predictor.stderr_shared(predictor.markov_jacobian(A, B1, h1), R1, Sigma)
+    skip = np.zeros((ny, nu), dtype=int)
+    if shift:
+        for a in range(ny):
+            for b in range(nu):
+                sig = np.flatnonzero(np.abs(h1[:, a, b]) > SIGNIFICANT * se1[:, a, b])
+                skip[a, b] = max(0, int(sig[0]) - 1) if sig.size else 0
+    keep = np.concatenate([(a * nu + b) * N + np.arange(skip[a, b], N) for a in range(ny) for b in range(nu)])
+    sizes = [N - int(skip[a, b]) for a in range(ny) for b in range(nu)]
+    n_par = keep.size
+    Psi = Psi.reshape(ny, rows, ny * nu * N)[:, :, keep]
+    Xw = np.einsum("ij,jtp->itp", W, Psi).reshape(ny * rows, n_par)
+    yw = (yF @ W.T).T.reshape(ny * rows)
+    R, Z, perp = _qr_parts(Xw, yw[:, None])
+    cond = check_rank("kernel", R, f"whitened lag-{N} regressor matrix")
+    z = Z[:, 0]
+    obj = Marginal(R.T @ R, R.T @ z, float(z @ z), float(perp[0]), ny * rows, sizes)
+    theta_ls = solve_triangular(R, z, check_finite=False)
+    s2_ls = max(float(perp[0]) / max(ny * rows - n_par, 1), 1e-12)
+    res, (c, s2, _, L, th, _) = fit_hyper(obj, theta_ls, s2_ls, max_iter)
+    full = np.zeros(ny * nu * N)
+    full[keep] = th
+    h = full.reshape(ny, nu, N).transpose(2, 0, 1).copy()
+    se = None
+    if want_se:
+        Linv = solve_triangular(L, np.eye(n_par), lower=True, check_finite=False)
+        # skipped lags carry no parameter; report the stage-1 VARX error there
+        full = se1.transpose(1, 2, 0).reshape(-1).copy()
+        full[keep] = np.sqrt(s2 * np.einsum("ij,ij->j", Linv, Linv))
+        se = full.reshape(ny, nu, N).transpose(2, 0, 1)
+    nb = ny * nu
+    hyper = {
+        "c": c.reshape(ny, nu).tolist(),
+        "lambda": res.x[nb : 2 * nb].reshape(ny, nu).tolist(),
+        "sigma2": float(s2),
+        "objective": float(res.fun),
+        "iterations": int(res.nit),
+        "converged": bool(res.success),
+    }
+    settings = {"structure": "fir", "prewhitening_order": n, "kernel": "TC", "max_iter": max_iter}
+    info = {
+        "hyperparameters": hyper,
+        "prewhitening_order": n,
+        "condition": cond,
+        "innovation_cov": Sigma,
+        "skipped_lags": skip,
+    }
+    return h, se, settings, np.sqrt(np.diag(Sigma) * s2), info, [res.success]
+
+
+def _varx(run: Run, order, max_iter, want_se):
+    rec = run.rec
+    ny, nu = rec.ny, rec.nu
+    m = DEFAULT_ORDER if order is None else order
+    w = ny + nu
+    n_par = m * w
+    n_rows = rec.n - m
+    if n_rows <= n_par:
+        raise InsufficientExcitation(
+            f"kernel: order = {m} needs more than {n_par + m} samples, got {rec.n}; lower the order"
+        )
+    Phi = past(np.hstack([rec.y, rec.u]), m, m, rec.n)
+    perm = (np.arange(m)[None, :] * w + np.arange(w)[:, None]).ravel()  # channel-major blocks
+    R, Z, zres = _qr_parts(Phi[:, perm], rec.y[m:])
+    cond = check_rank("kernel", R, f"order-{m} VARX regressor matrix")
+    RtR = R.T @ R
+    theta_ls = solve_triangular(R, Z, check_finite=False)
+    theta_cm = np.zeros((n_par, ny))
+    factors, hyper, ok = [], [], []
+    for i in range(ny):
+        obj = Marginal(RtR, R.T @ Z[:, i], float(Z[:, i] @ Z[:, i]), float(zres[i]), n_rows, [m] * w)
+        s2_ls = max(float(zres[i]) / max(n_rows - n_par, 1), 1e-12 * float(np.var(rec.y[:, i])))
+        res, (c, s2, _, L, th, _) = fit_hyper(obj, theta_ls[:, i], s2_ls, max_iter)
+        theta_cm[:, i] = th
+        factors.append((L, s2))
+        ok.append(res.success)
+        hyper.append(
+            {
+                "c": c.tolist(),
+                "lambda": res.x[w : 2 * w].tolist(),
+                "sigma2": float(s2),
+                "objective": float(res.fun),
+                "iterations": int(res.nit),
+                "converged": bool(res.success),
+            }
+        )
+    theta = np.empty_like(theta_cm)
+    theta[perm] = theta_cm
+    A, B = predictor.split(theta, ny, nu)
+    h = predictor.markov(A, B, run.lags)
+    se = None
+    if want_se:
+        J = predictor.markov_jacobian(A, B, h)
+        se = predictor.stderr_per_output(J, factors, perm)
+    settings = {"structure": "varx", "order": m, "kernel": "TC", "max_iter": max_iter}
+    resid = np.sqrt([hp["sigma2"] for hp in hyper])
+    return h, se, settings, resid, {"hyperparameters": hyper, "condition": cond}, ok
+
+
+def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) -> MarkovEstimate:
+    """Markov parameters from a TC-kernel-regularised, closed-loop-consistent estimate.
+
+    Parameters
+    ----------
+    r : (samples, setpoints) array_like
+        Setpoints (excitation check; the regressions use ``u`` and ``y``).
+    u : (samples, inputs) array_like
+    y : (samples, outputs) array_like
+    lags : int
+        Number N of Markov parameters.
+    measured : (samples, k) array_like, optional
+        Measured disturbances, identified as extra input channels.
+    u_limits : (u_min, u_max), optional
+    **options
+        ``structure`` (``"fir"`` default or ``"varx"``, see the module doc),
+        ``order`` (int: VARX order; ``"fir"``: default by BIC over
+        ``1..max_order``; ``"varx"``: default 40), ``max_order`` (int, 40),
+        ``max_iter`` (int, 60: L-BFGS-B iterations), ``stderr`` (bool), and
+        the common options.
+
+    Returns
+    -------
+    MarkovEstimate
+        ``stderr``: ``"fir"`` - the posterior standard deviation of each
+        ``h_k`` (given the stage-1 whitening filter, whose own uncertainty is
+        ignored); ``"varx"`` - the posterior covariance of the predictor
+        propagated by linearisation, outputs taken as independent.
+        ``info["hyperparameters"]`` holds ``c``, ``lambda`` (per channel for
+        ``"fir"``, per regressor channel and output for ``"varx"``), ``sigma2``.
+
+    Notes
+    -----
+    On noise-free data the estimate is exact up to the regularisation bias,
+    which vanishes with the noise scale (floored at 1e-12).
+    """
+    run = Run("kernel", r, u, y, lags, measured, u_limits, options, _OPTIONS)
+    o = run.opts
+    if o["structure"] not in STRUCTURES:
+        raise IdentifyError(f"kernel: structure = {o['structure']!r}; use 'fir' or 'varx'")
+    order = whole("kernel", "order", o["order"], allow_none=True)
+    max_iter = whole("kernel", "max_iter", o["max_iter"])
+    if o["structure"] == "fir":
+        max_order = whole("kernel", "max_order", o["max_order"])
+        h, se, settings, resid, info, ok = _fir(run, order, max_order, max_iter, o["stderr"], o["dead_time"])
+    else:
+        h, se, settings, resid, info, ok = _varx(run, order, max_iter, o["stderr"])
+    if not all(ok):
+        run.warnings.append("kernel: the marginal-likelihood search stopped before converging (max_iter)")
+    return run.result(h, se, settings, residual_std=resid, info=info)
