@@ -304,8 +304,9 @@ def load_recording(path: str | Path, mf: ModelFile, *, lags: int | None = None) 
     need_n, need_c = 2 * lags + 2, mf.min_setpoint_changes
     ok = [s for s in segs if s[1] - s[0] >= need_n and np.all(s[2] >= need_c)]
     if not ok:
-        if not segs:  # pragma: no cover - every column NaN is caught as constant/empty above
-            raise ScenarioError(f"{src}: no rows without gaps")
+        if not segs:
+            c = int(np.argmax(nan.sum(axis=0)))
+            raise ScenarioError(f"{src}: every row has a gap (column {used[c]!r} is NaN or empty throughout)")
         longest = max(segs, key=lambda s: s[1] - s[0])
         s, e, c = longest
         span = f"rows {rows[s]}-{rows[e - 1]}"
