@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import os
 import sys
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -176,8 +177,16 @@ def _plugins():
     return [importlib.import_module(m) for m in _COMMAND_MODULES]
 
 
+# The regressions here are a few hundred columns wide: one BLAS thread is
+# fastest, and several threads per process on a small machine thrash (10x
+# slower measured on 2 cores).  Set before numpy loads; the user's setting wins.
+_BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``mpm``; returns the exit code."""
+    for var in _BLAS_THREAD_VARS:
+        os.environ.setdefault(var, "1")
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
