@@ -24,7 +24,7 @@ likelihood (:mod:`identify.tc`).
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cholesky, qr, solve_triangular
+from scipy.linalg import cholesky, lstsq, qr, solve_triangular
 from scipy.signal import lfilter
 
 from . import predictor
@@ -173,11 +173,15 @@ def _varx(run: Run, order, max_iter, want_se):
             f"kernel: order = {m} needs more than {n_par + m} samples, got {rec.n}; lower the order"
         )
     Phi = past(np.hstack([rec.y, rec.u]), m, m, rec.n)
-    perm = (np.arange(m)[None, :] * w + np.arange(w)[:, None]).ravel()  # channel-major blocks
+    # channel-major blocks, inputs first: R's leading block is then the QR of the input
+    # lags alone, whose rank is what identifiability needs (the output lags may be
+    # collinear with them - e.g. noise-free data - which the prior resolves).
+    chans = np.r_[np.arange(ny, w), np.arange(ny)]
+    perm = (np.arange(m)[None, :] * w + chans[:, None]).ravel()
     R, Z, zres = _qr_parts(Phi[:, perm], rec.y[m:])
-    cond = check_rank("kernel", R, f"order-{m} VARX regressor matrix")
+    cond = check_rank("kernel", R[: m * nu, : m * nu], f"order-{m} input-lag regressor matrix")
     RtR = R.T @ R
-    theta_ls = solve_triangular(R, Z, check_finite=False)
+    theta_ls = lstsq(R, Z, check_finite=False, lapack_driver="gelsy")[0]
     theta_cm = np.zeros((n_par, ny))
     factors, hyper, ok = [], [], []
     for i in range(ny):
@@ -190,6 +194,7 @@ def _varx(run: Run, order, max_iter, want_se):
         hyper.append(
             {
                 "c": c.tolist(),
+                "blocks": [f"{s} lags" for s in rec.input_names + rec.output_names],
                 "lambda": res.x[w : 2 * w].tolist(),
                 "sigma2": float(s2),
                 "objective": float(res.fun),

@@ -1,0 +1,342 @@
+"""identify: exact recovery on noise-free open-loop FIR data, numerics against independent oracles,
+and every user-facing error.
+
+Closed-loop consistency lives in ``test_identify_closed_loop.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import approx_fprime
+
+import identify
+from identify import (
+    METHODS,
+    IdentifyError,
+    InsufficientExcitation,
+    MarkovEstimate,
+    check_excitation,
+    estimate,
+    kernel,
+    subspace,
+    varx,
+)
+from identify.predictor import markov, markov_jacobian
+from identify.tc import Marginal, tc_kernel, tc_precision
+
+LAGS = 8
+
+
+def convolve(h: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Oracle: y[t] = Σ_{k=1}^{N} h_k u[t-k], by explicit loops (zero before the record)."""
+    n = u.shape[0]
+    y = np.zeros((n, h.shape[1]))
+    for t in range(n):
+        for k in range(1, min(t, h.shape[0]) + 1):
+            y[t] += h[k - 1] @ u[t - k]
+    return y
+
+
+def fir_record(n=600, seed=0, ny=2, nu=2, nm=0):
+    """Open-loop data from a random FIR of LAGS coefficients; r = u (its own instrument)."""
+    rng = np.random.default_rng(seed)
+    h = rng.standard_normal((LAGS, ny, nu + nm)) * np.exp(-0.3 * np.arange(LAGS))[:, None, None]
+    x = rng.standard_normal((n, nu + nm))
+    y = convolve(h, x)
+    return x[:, :nu], x[:, nu:], y, h
+
+
+@pytest.mark.parametrize(
+    ("fn", "tol", "kw"),
+    [
+        (subspace, 1e-6, {}),
+        (subspace, 1e-6, {"readout": "column"}),
+        (varx, 1e-6, {}),
+        # kernel: the TC prior biases the estimate by O(σ²/signal); with σ² -> its floor the
+        # bias is far below this tolerance, which states it.
+        (kernel, 1e-4, {}),
+        (kernel, 1e-4, {"structure": "fir"}),
+    ],
+    ids=["subspace-diag", "subspace-col", "varx", "kernel-varx", "kernel-fir"],
+)
+def test_noise_free_fir_recovered(fn, tol, kw):
+    u, _, y, h = fir_record()
+    est = fn(u, u, y, lags=LAGS, **kw)
+    assert isinstance(est, MarkovEstimate)
+    assert est.h.shape == (LAGS, 2, 2)
+    np.testing.assert_allclose(est.h, h, atol=tol)
+    assert est.n_samples == 600 and est.settings["lags"] == LAGS and est.elapsed > 0
+
+
+@pytest.mark.parametrize("method", sorted(METHODS))
+def test_measured_disturbance_is_a_channel(method):
+    u, m, y, h = fir_record(nm=1, seed=3)
+    est = estimate(method, u, u, y, lags=LAGS, measured=m, measured_names=["F"])
+    assert est.h.shape == (LAGS, 2, 3)
+    assert est.input_names == ("u1", "u2", "F")
+    np.testing.assert_allclose(est.h, h, atol=1e-4)
+
+
+def test_lags_longer_than_the_fir_give_zeros():
+    u, _, y, h = fir_record()
+    est = varx(u, u, y, lags=LAGS + 5)
+    np.testing.assert_allclose(est.h[:LAGS], h, atol=1e-6)
+    np.testing.assert_allclose(est.h[LAGS:], 0.0, atol=1e-6)
+
+
+def test_caller_arrays_untouched():
+    u, _, y, _ = fir_record()
+    u0, y0 = u.copy(), y.copy()
+    for fn in METHODS.values():
+        fn(u, u, y, lags=LAGS)
+    np.testing.assert_array_equal(u, u0)
+    np.testing.assert_array_equal(y, y0)
+
+
+def test_estimate_resolves_names_and_module_paths():
+    u, _, y, h = fir_record()
+    est = estimate("identify.varx:varx", u, u, y, lags=LAGS)
+    np.testing.assert_allclose(est.h, h, atol=1e-6)
+    assert identify.resolve("kernel") is kernel
+    with pytest.raises(IdentifyError, match=r"method = 'pem'; use one of subspace, varx, kernel"):
+        estimate("pem", u, u, y)
+    with pytest.raises(IdentifyError, match=r"method = 'nowhere.mod:fn' cannot be loaded"):
+        estimate("nowhere.mod:fn", u, u, y)
+    with pytest.raises(IdentifyError, match=r"returned int, expected a MarkovEstimate"):
+        estimate("test_identify:not_an_estimator", u, u, y)
+
+
+def not_an_estimator(r, u, y, **kw):
+    return 0
+
+
+# ------------------------------------------------------------------ oracles of the numerics
+def simulate_varx(A, B, u):
+    """Oracle: run y_t = Σ A_k y_{t-k} + Σ B_k u_{t-k} forward."""
+    n = u.shape[0]
+    y = np.zeros((n, A.shape[1]))
+    for t in range(n):
+        for k in range(1, A.shape[0] + 1):
+            if t - k >= 0:
+                y[t] += A[k - 1] @ y[t - k] + B[k - 1] @ u[t - k]
+    return y
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(1, 4), st.integers(1, 3), st.integers(1, 3), st.integers(0, 10_000))
+def test_predictor_markov_is_the_impulse_response(n, ny, nu, seed):
+    rng = np.random.default_rng(seed)
+    A = 0.3 * rng.standard_normal((n, ny, ny)) / n
+    B = rng.standard_normal((n, ny, nu))
+    lags = 12
+    h = markov(A, B, lags)
+    for j in range(nu):
+        imp = np.zeros((lags + 1, nu))
+        imp[0, j] = 1.0
+        y = simulate_varx(A, B, imp)
+        np.testing.assert_allclose(h[:, :, j], y[1:], atol=1e-10)
+
+
+def test_markov_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(5)
+    n, ny, nu, lags = 3, 2, 2, 7
+    w = ny + nu
+    theta = 0.3 * rng.standard_normal((n * w, ny))
+
+    def h_of(t):
+        blocks = t.reshape(n, w, ny).transpose(0, 2, 1)
+        return markov(blocks[:, :, :ny], blocks[:, :, ny:], lags)
+
+    blocks = theta.reshape(n, w, ny).transpose(0, 2, 1)
+    J = markov_jacobian(blocks[:, :, :ny], blocks[:, :, ny:], h_of(theta))
+    for p in range(n * w):
+        for a in range(ny):
+            d = np.zeros_like(theta)
+            d[p, a] = 1e-6
+            fd = (h_of(theta + d) - h_of(theta - d)) / 2e-6
+            np.testing.assert_allclose(J[:, :, :, a, p], fd, atol=1e-7)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 12), st.floats(0.5, 0.995), st.floats(0.01, 100.0))
+def test_tc_precision_is_the_inverse(m, lam, c):
+    K = tc_kernel(m, c, lam)
+    Q = tc_precision(m, c, lam)
+    np.testing.assert_allclose(Q @ K, np.eye(m), atol=1e-8 * np.abs(Q).max() * np.abs(K).max())
+    assert np.allclose(np.diag(Q, 2), 0.0) if m > 2 else True
+
+
+def test_marginal_likelihood_against_dense_formula_and_gradient():
+    rng = np.random.default_rng(2)
+    N, sizes = 60, [5, 4]
+    n = sum(sizes)
+    Phi = rng.standard_normal((N, n))
+    y = Phi @ rng.standard_normal(n) * 0.3 + 0.2 * rng.standard_normal(N)
+    Q, R = np.linalg.qr(Phi)
+    z = Q.T @ y
+    obj = Marginal(R.T @ R, R.T @ z, float(z @ z), float(y @ y - z @ z), N, sizes)
+    x = np.array([np.log(0.5), np.log(2.0), 0.8, 0.7, np.log(0.05)])
+    val, grad = obj.value_grad(x)
+    # oracle: the dense Gaussian log-density of y ~ N(0, Φ K Φ' + σ² I)
+    K = np.zeros((n, n))
+    K[:5, :5] = tc_kernel(5, 0.5, 0.8)
+    K[5:, 5:] = tc_kernel(4, 2.0, 0.7)
+    S = Phi @ K @ Phi.T + 0.05 * np.eye(N)
+    dense = np.linalg.slogdet(S)[1] + y @ np.linalg.solve(S, y)
+    assert val * N == pytest.approx(dense, rel=1e-9)
+    fd = approx_fprime(x, lambda v: obj.value_grad(v)[0], 1e-7)
+    np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-6)
+
+
+def test_stderr_shapes_and_positivity():
+    rng = np.random.default_rng(101)  # not fir_record's seed: the noise must be independent of u
+    u, _, y, _ = fir_record(seed=1)
+    y = y + 0.1 * rng.standard_normal(y.shape)
+    for fn in (varx, kernel):
+        est = fn(u, u, y, lags=LAGS)
+        assert est.stderr.shape == est.h.shape and np.all(est.stderr > 0)
+        assert est.residual_std == pytest.approx([0.1, 0.1], rel=0.2)
+    assert subspace(u, u, y, lags=LAGS).stderr is None
+
+
+def test_varx_stderr_matches_least_squares_formula_for_an_fir():
+    # order fixed, y on u only through B: with A estimated too, the h_1 standard error of a
+    # given order equals the textbook LS one computed directly from the regressor matrix
+    rng = np.random.default_rng(104)
+    u, _, y, _ = fir_record(seed=4)
+    y = y + 0.05 * rng.standard_normal(y.shape)
+    est = varx(u, u, y, lags=LAGS, order=LAGS)
+    X = np.hstack([np.hstack([y[LAGS - k : -k], u[LAGS - k : -k]]) for k in range(1, LAGS + 1)])
+    res = y[LAGS:] - X @ np.linalg.lstsq(X, y[LAGS:], rcond=None)[0]
+    s2 = (res**2).sum(0) / (X.shape[0] - X.shape[1])
+    cov = np.linalg.inv(X.T @ X)  # oracle only: the package never forms this inverse
+    for i in range(2):
+        for j in range(2):
+            assert est.stderr[0, i, j] == pytest.approx(np.sqrt(s2[i] * cov[2 + j, 2 + j]), rel=1e-8)
+
+
+# ------------------------------------------------------------------------ saturation
+def test_saturation_share_and_warning():
+    u, _, y, _ = fir_record()
+    uc = np.clip(u, -1.5, 1.5)
+    y = convolve(fir_record()[3], uc)
+    share = float(np.mean(np.any(np.abs(uc) >= 1.5, axis=1)))
+    est = varx(uc, uc, y, lags=LAGS, u_limits=([-1.5, -1.5], [1.5, 1.5]))
+    assert est.saturation == pytest.approx(share)
+    assert share > 0.05 and "inputs at a bound in" in est.warnings[0]
+    quiet = varx(uc, uc, y, lags=LAGS, u_limits=([-1.5, None], [1.5, None]), saturation_warn_share=0.5)
+    assert quiet.warnings == () and quiet.saturation < share
+    assert varx(uc, uc, y, lags=LAGS).saturation is None
+
+
+# ------------------------------------------------------------------------ user errors
+@pytest.fixture
+def rec():
+    u, _, y, _ = fir_record()
+    return u, u, y
+
+
+@pytest.mark.parametrize("fn", list(METHODS.values()), ids=list(METHODS))
+def test_shape_errors(fn, rec):
+    r, u, y = rec
+    with pytest.raises(IdentifyError, match=r"r: has 599 samples but y has 600"):
+        fn(r[1:], u, y, lags=LAGS)
+    with pytest.raises(
+        IdentifyError, match=r"u: expected a \(samples, channels\) array, got shape \(600, 2, 1\)"
+    ):
+        fn(r, u[:, :, None], y, lags=LAGS)
+    with pytest.raises(IdentifyError, match=r"r: 1 setpoints cannot instrument 2 inputs"):
+        fn(r[:, :1], u, y, lags=LAGS)
+    with pytest.raises(IdentifyError, match=r"lags = 0; it must be a whole number >= 1"):
+        fn(r, u, y, lags=0)
+
+
+@pytest.mark.parametrize("fn", list(METHODS.values()), ids=list(METHODS))
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_data(fn, rec, bad):
+    r, u, y = rec
+    y = y.copy()
+    y[17, 1] = bad
+    with pytest.raises(IdentifyError, match=rf"y: {bad} at sample 17, channel 1; remove or interpolate"):
+        fn(r, u, y, lags=LAGS)
+
+
+@pytest.mark.parametrize("fn", list(METHODS.values()), ids=list(METHODS))
+def test_unknown_option(fn, rec):
+    with pytest.raises(IdentifyError, match=r"unknown option 'horizon'; valid options are"):
+        fn(*rec, lags=LAGS, horizon=3)
+
+
+def test_bad_option_values(rec):
+    with pytest.raises(IdentifyError, match=r"readout = 'mean'; use 'diagonal' or 'column'"):
+        subspace(*rec, lags=LAGS, readout="mean")
+    with pytest.raises(IdentifyError, match=r"criterion = 'hqc'; use 'bic' or 'aic'"):
+        varx(*rec, lags=LAGS, criterion="hqc")
+    with pytest.raises(IdentifyError, match=r"varx: order = 0; it must be a whole number >= 1"):
+        varx(*rec, lags=LAGS, order=0)
+    with pytest.raises(IdentifyError, match=r"structure = 'oe'; use 'fir' or 'varx'"):
+        kernel(*rec, lags=LAGS, structure="oe")
+    with pytest.raises(IdentifyError, match=r"u_limits: need u_min <= u_max per input"):
+        varx(*rec, lags=LAGS, u_limits=([1, 1], [0, 0]))
+    with pytest.raises(IdentifyError, match=r"output_names: expected 2 non-empty strings"):
+        varx(*rec, lags=LAGS, output_names=["yT"])
+
+
+@pytest.mark.parametrize("fn", list(METHODS.values()), ids=list(METHODS))
+def test_too_short_record(fn, rec):
+    r, u, y = (x[:15] for x in rec)
+    with pytest.raises(InsufficientExcitation, match=r"y: 15 samples are too few for lags = 8; at least 18"):
+        fn(r, u, y, lags=LAGS)
+
+
+def test_too_short_for_the_horizons(rec):
+    r, u, y = (x[:60] for x in rec)
+    with pytest.raises(
+        InsufficientExcitation, match=r"subspace: 60 samples are too few for past = 8, future = 9"
+    ):
+        subspace(r, u, y, lags=LAGS, past=8)
+    with pytest.raises(
+        InsufficientExcitation, match=r"kernel: order = 20 needs more than 100 samples, got 60"
+    ):
+        kernel(r, u, y, lags=LAGS)
+
+
+@pytest.mark.parametrize("fn", list(METHODS.values()), ids=list(METHODS))
+def test_no_excitation(fn, rec):
+    r, u, y = rec
+    n = y.shape[0]
+    steps = np.zeros((n, 2))
+    steps[:, 0] = r[:, 0]
+    steps[200:, 1] = 1.0
+    steps[400:, 1] = -1.0
+    with pytest.raises(
+        InsufficientExcitation, match=r"r: setpoint yB changes 2 times in 600 samples; at least 5 needed"
+    ):
+        fn(steps, u, y, lags=LAGS, output_names=["yT", "yB"])
+    flat = u.copy()
+    flat[:, 1] = 0.3
+    with pytest.raises(InsufficientExcitation, match=r"u: u2 is constant over 600 samples"):
+        fn(r, flat, y, lags=LAGS)
+    with pytest.raises(InsufficientExcitation, match=r"measured: F is constant over 600 samples"):
+        fn(r, u, y, lags=LAGS, measured=np.ones((n, 1)), measured_names=["F"])
+
+
+def test_check_excitation_report_and_rank_failure(rec):
+    r, u, y = rec
+    rep = check_excitation(r, u, y, lags=LAGS)
+    assert rep["n_samples"] == 600 and min(rep["setpoint_changes"]) > 500
+    # u2 an exact copy of u1: the data matrices are rank deficient
+    u2 = np.column_stack([u[:, 0], u[:, 0]])
+    with pytest.raises(
+        InsufficientExcitation, match=r"varx: the order-\d+ VARX regressor matrix is numerically"
+    ):
+        varx(r, u2, y, lags=LAGS, order=LAGS)
+    with pytest.raises(
+        InsufficientExcitation, match=r"kernel: the order-20 input-lag regressor matrix is numerically"
+    ):
+        kernel(r, u2, y, lags=LAGS)
+    with pytest.raises(InsufficientExcitation, match=r"subspace: L_ur is rank deficient"):
+        subspace(r, u2, y, lags=LAGS, past=LAGS)

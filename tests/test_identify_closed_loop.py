@@ -1,0 +1,92 @@
+"""identify under feedback: the closed-loop estimators are consistent where plain least squares is not.
+
+Plant: ``plants.two_by_two(with_zero=False)`` (time constants 2.5-7, delays 0-4)
+under a decoupled velocity-form PI controller, so the loop really is closed;
+an unmeasured disturbance of white noise through first-order lags (a coloured,
+stationary disturbance) plus white measurement noise.  Seeds are fixed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from plants import two_by_two
+
+import sim
+from identify import METHODS
+from identify.hankel import past
+
+LAGS = 35  # > 4 of the slowest time constant (7) plus its delay (2)
+PLANT = two_by_two(with_zero=False)
+H0 = PLANT.markov(LAGS)
+DIST = sim.FOPTDModel([[1.0], [0.8]], [[8.0], [6.0]], [[0.0], [1.0]])
+
+
+class PI:
+    """Decoupled velocity-form PI: u_k = u_{k-1} + Kc (e_k - e_{k-1}) + Kc/Ti e_k."""
+
+    def __init__(self, kc=(0.4, 0.3), ti=(4.0, 3.0)):
+        self.kc = np.asarray(kc, float)
+        self.ki = self.kc / np.asarray(ti, float)
+        self.e = np.zeros(2)
+        self.u = np.zeros(2)
+
+    def step(self, y, r):
+        e = r - y
+        self.u = self.u + self.kc * (e - self.e) + self.ki * e
+        self.e = e
+        return self.u.copy()
+
+
+def record(n, seed=1):
+    rng = np.random.default_rng(seed)
+    r = sim.random_steps(n, [1.0, 1.0], (10, 40), rng)
+    w = sim.white(n, 1.0, rng, channels=1)
+    return sim.closed_loop(PLANT, PI(), r, disturbance_model=DIST, disturbance=w, noise_std=0.05, rng=rng)
+
+
+def fir_least_squares(res):
+    """The naive estimate: regress y on the past LAGS inputs (open-loop thinking)."""
+    X = past(res.u, LAGS, LAGS, res.n_samples)
+    theta = np.linalg.lstsq(X, res.y[LAGS:], rcond=None)[0]
+    return theta.reshape(LAGS, 2, 2).transpose(0, 2, 1)
+
+
+def rel_error(h):
+    return float(np.linalg.norm(h - H0) / np.linalg.norm(H0))
+
+
+@pytest.fixture(scope="module")
+def records():
+    return {n: record(n) for n in (2000, 16000)}
+
+
+def test_least_squares_fir_stays_biased(records):
+    # measured (seed 1): 0.99 at 2000 samples, 0.86 at 16000 - the bias does not go away
+    short, long = (rel_error(fir_least_squares(records[n])) for n in (2000, 16000))
+    assert long > 0.5
+    assert long > 0.7 * short
+
+
+# measured (seed 1) relative errors at 2000 / 16000 samples:
+#   varx 0.31 / 0.12, kernel 0.13 / 0.064, subspace 0.56 / 0.20  (shrinking ~ 1/sqrt(N))
+@pytest.mark.parametrize(("method", "bound"), [("varx", 0.2), ("kernel", 0.12), ("subspace", 0.3)])
+def test_closed_loop_estimators_converge(records, method, bound):
+    short, long = (
+        rel_error(METHODS[method](records[n].r, records[n].u, records[n].y, lags=LAGS).h)
+        for n in (2000, 16000)
+    )
+    assert long < 0.6 * short
+    assert long < bound
+
+
+def test_varx_stderr_is_calibrated():
+    # z = (h - h0) / stderr over all coefficients of 6 independent 3000-sample records:
+    # rms near 1 means the delta-method errors describe the actual scatter (measured: 0.98)
+    z = []
+    for seed in range(10, 16):
+        res = record(3000, seed)
+        est = METHODS["varx"](res.r, res.u, res.y, lags=LAGS)
+        z.append((est.h - H0) / est.stderr)
+    rms = float(np.sqrt(np.mean(np.square(z))))
+    assert 0.7 < rms < 1.5
