@@ -125,17 +125,32 @@ def _int(where: str, v, low: int) -> int:
 def _limit(where: str, v, nu: int) -> np.ndarray:
     try:
         a = np.broadcast_to(np.array(v, dtype=float), (nu,)).copy()
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ScenarioError(f"{where}: expected a number or {nu} numbers, got {v!r}") from None
     if np.any(np.isnan(a)):
         raise ScenarioError(f"{where}: NaN is not a bound; omit the key for no bound")
     return a
 
 
+def _check_ints(source: str, where: str, v) -> None:
+    """TOML integers are 64-bit; Python's parser accepts any size, and numpy cannot convert those."""
+    if isinstance(v, dict):
+        for k, x in v.items():
+            _check_ints(source, f"{where}.{k}" if where else str(k), x)
+    elif isinstance(v, list):
+        for x in v:
+            _check_ints(source, where, x)
+    elif isinstance(v, int) and not isinstance(v, bool) and not -(2**63) <= v < 2**63:
+        raise ScenarioError(
+            f"{source}: {where}: integer {str(v)[:12]}... is out of range (TOML integers are 64-bit)"
+        )
+
+
 def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> ModelFile:
     """Validate a parsed model-file document (see the module docstring)."""
     w = source
     doc = check_keys(w, doc, _TOP)
+    _check_ints(w, "", doc)
     name = doc.get("name", "model")
     if not isinstance(name, str) or not name:
         raise ScenarioError(f"{w}: name must be a non-empty string, got {name!r}")
