@@ -43,7 +43,5 @@ def future(x: np.ndarray, horizon: int, start: int, stop: int) -> np.ndarray:
         Requires ``stop + horizon - 1 <= samples``.
     """
     c = x.shape[1]
-    out = np.empty((stop - start, horizon * c))
-    for k in range(horizon):
-        out[:, k * c : (k + 1) * c] = x[start + k : stop + k]
-    return out
+    win = np.lib.stride_tricks.sliding_window_view(x[start : stop + horizon - 1], horizon, axis=0)
+    return win.transpose(0, 2, 1).reshape(stop - start, horizon * c)

@@ -3,7 +3,12 @@
 Two structures, both built on the closed-loop-consistent VARX predictor of
 :mod:`identify.varx` (regressors strictly in the past of the innovation):
 
-``structure="fir"`` (default).  Stage 1 fits the least-squares VARX
+``structure="varx"`` (default).  TC priors on every block of the VARX
+predictor itself (per output, one kernel per regressor channel, order 20),
+``h`` by the recursion of :func:`identify.predictor.markov`; standard errors
+from the posterior covariance by linearisation.
+
+``structure="fir"``.  Stage 1 fits the least-squares VARX
 ``(I - A(q)) y = B(q) u + e`` (order by BIC).  Because ``B = (I - A) G``, the
 plant's Markov parameters enter the whitened equation
 
@@ -11,11 +16,11 @@ plant's Markov parameters enter the whitened equation
 
 linearly; stage 2 estimates all ``h`` jointly (outputs coupled through ``Â``,
 equations whitened by the stage-1 innovation covariance) under one TC prior
-per channel ``p_ij`` - the prior that matches a FOPTD impulse response's
-exponential decay, which is where the regularisation pays off.
-
-``structure="varx"``.  TC priors on every block of the VARX predictor itself
-(per output), ``h`` by the recursion of :func:`identify.predictor.markov`.
+per channel ``p_ij``, skipping leading lags that stage 1 finds insignificant
+(``dead_time=True``).  Measured on the Wood–Berry benchmark it is *not* better
+than ``"varx"``: without the prior (c -> inf) stage 2 is unbiased, so its
+bias (~3 standard errors) is the ML-tuned TC prior shrinking the slow tails;
+kept as an option for other plants.
 
 Hyperparameters ``(c, λ)`` per block and the noise scale maximise the marginal
 likelihood (:mod:`identify.tc`).
@@ -43,7 +48,7 @@ __all__ = ["kernel"]
 # 80 gave mean η0 (0.047, 0.062, 0.127, 0.072), (0.060, 0.066, 0.145, 0.080) and
 # (0.060, 0.064, 0.144, 0.079): the prior does not fully tame extra lags.
 DEFAULT_ORDER = 20
-MAX_ITER = 60
+MAX_ITER = 200
 STRUCTURES = ("fir", "varx")
 # A stage-1 Markov coefficient is "significant" beyond this many standard errors.
 SIGNIFICANT = 4.0
@@ -230,11 +235,11 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
         Measured disturbances, identified as extra input channels.
     u_limits : (u_min, u_max), optional
     **options
-        ``structure`` (``"fir"`` default or ``"varx"``, see the module doc),
-        ``order`` (int: VARX order; ``"fir"``: default by BIC over
-        ``1..max_order``; ``"varx"``: default 40), ``max_order`` (int, 40),
-        ``max_iter`` (int, 60: L-BFGS-B iterations), ``stderr`` (bool), and
-        the common options.
+        ``structure`` (``"varx"`` default or ``"fir"``, see the module doc),
+        ``order`` (int: VARX order; ``"varx"``: default 20; ``"fir"``: default
+        by BIC over ``1..max_order``), ``max_order`` (int, 40), ``max_iter``
+        (int, 200: L-BFGS-B iterations), ``dead_time`` (bool, ``"fir"`` only),
+        ``stderr`` (bool), and the common options.
 
     Returns
     -------

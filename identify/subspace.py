@@ -36,7 +36,13 @@ __all__ = ["subspace", "read_toeplitz"]
 # The past horizon p is the VARX order chosen by BIC on the same record (searched
 # up to this value): the past must be long enough to stand in for the state,
 # which is exactly what the predictor order measures (Chiuso 2007).
-DEFAULT_MAX_PAST = 40
+DEFAULT_MAX_PAST = 20
+# Reading h out of L_u: averaging the f - k blocks of the k-th block sub-diagonal
+# ("diagonal", default) uses every estimated block; the first block column uses
+# one.  Wood-Berry benchmark (MPC, 20 seeds, mean / max η0 for p11 p12 p21 p22):
+# diagonal 0.142 0.107 0.277 0.120 / 0.173 0.171 0.368 0.216, column 0.148 0.107
+# 0.308 0.121 / 0.256 0.143 0.631 0.176 - equal on average where the channel is
+# well excited, but the column readout has much worse outliers (p21 max 0.63).
 READOUTS = ("diagonal", "column")
 
 _OPTIONS = {"past": None, "max_past": DEFAULT_MAX_PAST, "readout": "diagonal"}
@@ -89,7 +95,7 @@ def subspace(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options
         Per-input bounds for the saturation share.
     **options
         ``past`` (int: past horizon p; default: the BIC VARX order, searched
-        over ``1..max_past``), ``max_past`` (int, default 40), ``readout``
+        over ``1..max_past``), ``max_past`` (int, default 20), ``readout``
         (``"diagonal"`` default, or ``"column"``; see :func:`read_toeplitz`),
         and the common options.
 
@@ -125,23 +131,22 @@ def subspace(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options
             f" ({n_reg} regressors); at least {n_reg + p + f} samples needed"
         )
     Wp = past(np.hstack([rec.y, rec.u, rec.z]), p, start, stop)
-    Rf = future(rec.z, f, start, stop)
-    Yf = future(rec.y, f, start, stop)
-    Uf = future(rec.u, f, start, stop)
+    # [R_f, Y_f, U_f] in one array, so one projection serves both regressions of Eq. (13)
+    M = np.hstack([future(x, f, start, stop) for x in (rec.z, rec.y, rec.u)])
     # W_p is collinear by construction under an LTI controller (u_p is a function of
     # y_p and r_p), which leaves L_yr, L_ur untouched: keep an independent subset of
-    # W_p's columns (pivoted QR) and check only that R_f adds rank of its own.
-    _, Rw, piv = qr(Wp, mode="economic", pivoting=True, check_finite=False)
+    # W_p's columns (pivoted QR), project it out of [R_f, Y_f, U_f] (Frisch-Waugh),
+    # and check only that R_f keeps rank of its own.
+    Qw, Rw, _ = qr(Wp, mode="economic", pivoting=True, check_finite=False)
     dw = np.abs(np.diag(Rw))
-    keep = np.sort(piv[dw > 1e-10 * dw[0]])
-    X = np.hstack([Wp[:, keep], Rf])
-    # One factorisation for both regressions of Eq. (13).
-    Q, Rx = qr(X, mode="economic", check_finite=False)
-    k0 = keep.size
-    check_rank("subspace", Rx[k0:, k0:], "future-setpoint block R_f (given the past W_p)")
-    coef = lstsq(Rx, Q.T @ np.hstack([Yf, Uf]), check_finite=False, lapack_driver="gelsy")[0]
-    Lyr = coef[k0:, : f * ny].T  # (f ny, f nz)
-    Lur = coef[k0:, f * ny :].T  # (f nu, f nz)
+    Qw = Qw[:, dw > 1e-10 * dw[0]]
+    M -= Qw @ (Qw.T @ M)
+    nzf = f * nz
+    Q, Rr = qr(M[:, :nzf], mode="economic", check_finite=False)
+    check_rank("subspace", Rr, "future-setpoint block R_f (given the past W_p)")
+    coef = lstsq(Rr, Q.T @ M[:, nzf:], check_finite=False, lapack_driver="gelsy")[0]
+    Lyr = coef[:, : f * ny].T  # (f ny, f nz)
+    Lur = coef[:, f * ny :].T  # (f nu, f nz)
     # Eq. (14): L_u = L_yr L_ur^+, i.e. L_ur' L_u' = L_yr' in the least-squares sense.
     sv = np.linalg.svd(Lur, compute_uv=False)
     if sv[-1] <= 1e-8 * sv[0]:
@@ -151,7 +156,8 @@ def subspace(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options
         )
     Lu = lstsq(Lur.T, Lyr.T, check_finite=False, lapack_driver="gelsy")[0].T
     h, spread = read_toeplitz(Lu, f, ny, nu, run.lags, o["readout"])
-    resid = np.hstack([Yf[:, :ny]]) - Q @ (Q.T @ Yf[:, :ny])
+    yf0 = M[:, nzf : nzf + ny]
+    resid = yf0 - Q @ (Q.T @ yf0)
     return run.result(
         h,
         None,
