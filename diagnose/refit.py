@@ -32,6 +32,8 @@ __all__ = ["FOPTDFit", "refit_foptd", "foptd_markov"]
 # Time constants scanned, in samples (log-spaced); beyond the top the response
 # is indistinguishable from an integrator over any practical number of lags.
 _TAU_MIN, _TAU_MAX, _TAU_GRID = 0.02, 1e4, 240
+# Delays (best on the grid) refined by Brent's method before the least-residual choice.
+_REFINE = 3
 
 
 def foptd_markov(gain, time_constant, delay, *, sample_time: float, lags: int) -> np.ndarray:
@@ -170,9 +172,11 @@ def _fit_channel(h: np.ndarray, w: np.ndarray, ts: float, max_delay: int, grid: 
     if not np.any(h != 0):
         return np.nan, np.nan, 0, np.nan, np.nan, 0.0, 0.0, False
     a_grid = np.exp(-1.0 / grid)
-    best = []  # (rss, d, a)
-    for d in range(max_delay + 1):
-        prof = _profile(h, w, a_grid, d)
+    profiles = [_profile(h, w, a_grid, d) for d in range(max_delay + 1)]
+    best = [(float(np.min(p)), d, float(grid[int(np.argmin(p))])) for d, p in enumerate(profiles)]
+    # Brent refinement only for the few delays whose grid minimum is competitive.
+    for d in np.argsort([b[0] for b in best])[:_REFINE]:
+        prof = profiles[d]
         i = int(np.argmin(prof))
         lo, hi = np.log(grid[max(i - 1, 0)]), np.log(grid[min(i + 1, len(grid) - 1)])
         res = minimize_scalar(
@@ -181,8 +185,8 @@ def _fit_channel(h: np.ndarray, w: np.ndarray, ts: float, max_delay: int, grid: 
             method="bounded",
             options={"xatol": 1e-10},
         )
-        lt = float(res.x) if res.fun <= prof[i] else float(np.log(grid[i]))
-        best.append((min(float(res.fun), float(prof[i])), d, float(np.exp(lt))))
+        if res.fun < best[d][0]:
+            best[d] = (float(res.fun), int(d), float(np.exp(res.x)))
     rss_all = np.array([b[0] for b in best])
     _, d, tau = best[int(np.argmin(rss_all))]
     a = np.exp(-1.0 / tau)

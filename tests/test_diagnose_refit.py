@@ -179,3 +179,41 @@ def test_refit_imports_no_simulator():
     code = "import sys, diagnose.refit; print(any(m == 'sim' or m.startswith('sim.') for m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+# ------------------------------------------------------------- closed loop
+def _tol(true_change: float) -> float:
+    """The issue's accuracy: ±4 points for changes up to 20 %, ±8 points for the 50 % changes."""
+    return 0.04 if abs(true_change) <= 0.2 else 0.08
+
+
+@pytest.mark.parametrize("table", [8], ids=["table8"])  # gain, time-constant and delay changes at once
+def test_closed_loop_refit_recovers_the_injected_changes_in_most_seeds(table):
+    """Paper Table 8 through the closed loop (Tables 2-7 are measured in the report, not here, for
+    time): varx estimates of the monitored record and of a nominal record on the same seed (the
+    paper's baseline), refitted; the change of the refits matches the injected change within
+    tolerance in a majority of seeds, per channel and parameter."""
+    from pathlib import Path
+
+    from identify.varx import varx
+    from scenarios.run import simulate_record
+    from scenarios.schema import load_scenario
+
+    scn = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "paper" / f"table{table}.toml")
+    seeds = (0, 1, 2)
+    ok = {p: np.zeros(scn.model.shape, dtype=int) for p in ("gain", "time_constant", "delay")}
+    for seed in seeds:
+        fits = []
+        for plant in (None, scn.model):
+            rec = simulate_record(scn, seed, plant=plant)
+            est = varx(rec.r, rec.u, rec.y, lags=scn.lags)
+            fits.append(refit_foptd(est.h, sample_time=1.0, stderr=est.stderr))
+        fit, base = fits
+        rel = fit.relative_to(base.gain, base.time_constant, base.delay)
+        for p in ("gain", "time_constant"):
+            true = scn.mismatch[p]
+            tol = np.vectorize(_tol)(true)
+            ok[p] += np.abs(rel[p] - true) <= tol
+        ok["delay"] += rel["delay"] == scn.delay_shift
+    for p, hits in ok.items():
+        assert np.all(hits >= 2), (p, hits)
