@@ -34,7 +34,7 @@ import numpy as np
 import sim
 
 from .errors import ScenarioError
-from .toml_io import check_keys, read_toml
+from .toml_io import check_keys, read_toml, show
 
 __all__ = ["Scenario", "SignalSpec", "load_scenario", "scenario_from_dict"]
 
@@ -165,7 +165,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def _seed(where: str, v) -> int:
     if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-        raise ScenarioError(f"{where}: expected a whole number >= 0, got {v!r}")
+        raise ScenarioError(f"{where}: expected a whole number >= 0, got {show(v)}")
     return int(v)
 
 
@@ -174,7 +174,7 @@ def _method(where: str, v) -> str:
 
     if not isinstance(v, str) or not (v in METHODS or re.fullmatch(r"[\w.]+:\w+", v)):
         raise ScenarioError(
-            f"{where}: unknown method {v!r}; use one of {', '.join(METHODS)} or package.module:function"
+            f"{where}: unknown method {show(v)}; use one of {', '.join(METHODS)} or package.module:function"
         )
     return v
 
@@ -182,7 +182,7 @@ def _method(where: str, v) -> str:
 def _model(where: str, t: dict, *, outputs=None, ts=None) -> sim.FOPTDModel:
     for key in ("gain", "time_constant", "delay"):
         if key not in t:
-            raise ScenarioError(f"{where}: missing required key {key!r}")
+            raise ScenarioError(f"{where}: missing required key {show(key)}")
     try:
         return sim.FOPTDModel(
             gain=t["gain"],
@@ -200,12 +200,12 @@ def _signal(where: str, t, kinds) -> SignalSpec:
     t = check_keys(where, t, {"kind"} | set().union(*(_SIGNAL_KEYS[k] for k in kinds)))
     kind = t.pop("kind", None)
     if kind not in kinds:
-        raise ScenarioError(f"{where}: kind = {kind!r}; use one of {', '.join(kinds)}")
+        raise ScenarioError(f"{where}: kind = {show(kind)}; use one of {', '.join(kinds)}")
     allowed = _SIGNAL_KEYS[kind]
-    check_keys(f"{where} (kind {kind!r})", t, allowed)
+    check_keys(f"{where} (kind {show(kind)})", t, allowed)
     for k in sorted(allowed):
         if k not in t:
-            raise ScenarioError(f"{where}: kind {kind!r} needs key {k!r}")
+            raise ScenarioError(f"{where}: kind {show(kind)} needs key {show(k)}")
     return SignalSpec(kind, t)
 
 
@@ -219,9 +219,9 @@ def _mismatch(where: str, t, model: sim.FOPTDModel) -> dict[str, np.ndarray]:
         if key in _PARAMS:
             try:
                 arr = np.broadcast_to(np.array(val, dtype=float), (ny, nu))
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):
                 raise ScenarioError(
-                    f"{where}: {key} must be a number or a {ny}x{nu} matrix, got {val!r}"
+                    f"{where}: {key} must be a number or a {ny}x{nu} matrix, got {show(val)}"
                 ) from None
             out[key] = out[key] + arr
             given[key][:] = True
@@ -231,7 +231,7 @@ def _mismatch(where: str, t, model: sim.FOPTDModel) -> dict[str, np.ndarray]:
         ch = check_keys(f"{where}.{key}", val, set(_PARAMS))
         for p, v in ch.items():
             if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ScenarioError(f"{where}.{key}: {p} must be a number, got {v!r}")
+                raise ScenarioError(f"{where}.{key}: {p} must be a number, got {show(v)}")
             if given[p][i, j]:
                 raise ScenarioError(f"{where}: {p} of {key} given twice (matrix and channel table)")
             out[p][i, j] = float(v)
@@ -247,14 +247,14 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
     w = source
     name = doc.get("name", "scenario")
     if not isinstance(name, str) or not name:
-        raise ScenarioError(f"{w}: name must be a non-empty string, got {name!r}")
+        raise ScenarioError(f"{w}: name must be a non-empty string, got {show(name)}")
     desc = doc.get("description", "")
     if not isinstance(desc, str):
         raise ScenarioError(f"{w}: description must be a string")
     seed = _seed(f"{w}: seed", doc.get("seed", 0))
     samples = doc.get("samples", 3000)
     if isinstance(samples, bool) or not isinstance(samples, int) or not 10 <= samples <= 10_000_000:
-        raise ScenarioError(f"{w}: samples = {samples!r}; give a whole number from 10 to 10000000")
+        raise ScenarioError(f"{w}: samples = {show(samples)}; give a whole number from 10 to 10000000")
 
     if "model" not in doc:
         raise ScenarioError(f"{w}: missing the [model] table")
@@ -278,9 +278,9 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
     nt = check_keys(f"{w}: [noise]", doc.get("noise", {}), {"std"})
     try:
         noise = np.broadcast_to(np.array(nt.get("std", 0.0), dtype=float), (model.n_outputs,)).copy()
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ScenarioError(
-            f"{w}: [noise] std must be a number or {model.n_outputs} numbers, got {nt.get('std')!r}"
+            f"{w}: [noise] std must be a number or {model.n_outputs} numbers, got {show(nt.get('std'))}"
         ) from None
     if not np.all(np.isfinite(noise)) or np.any(noise < 0):
         raise ScenarioError(f"{w}: [noise] std must be finite and >= 0, got {noise.tolist()}")
@@ -297,14 +297,15 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
     lags = it.get("lags", 80)
     if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= samples // 4:
         raise ScenarioError(
-            f"{w}: [identification] lags = {lags!r}; give a whole number from 2 to samples/4 = {samples // 4}"
+            f"{w}: [identification] lags = {show(lags)};"
+            f" give a whole number from 2 to samples/4 = {samples // 4}"
         )
     opts = check_keys(f"{w}: [identification] options", it.get("options", {}), _Anything())
 
     dg = check_keys(f"{w}: [diagnosis]", doc.get("diagnosis", {}), {"baseline", "thresholds", "tolerance"})
     baseline = dg.get("baseline", "nominal")
     if baseline not in ("nominal", "model"):
-        raise ScenarioError(f"{w}: [diagnosis] baseline = {baseline!r}; use 'nominal' or 'model'")
+        raise ScenarioError(f"{w}: [diagnosis] baseline = {show(baseline)}; use 'nominal' or 'model'")
     thr = check_keys(f"{w}: [diagnosis] thresholds", dg.get("thresholds", {}), _Anything())
     tol = check_keys(f"{w}: [diagnosis] tolerance", dg.get("tolerance", {}), _Anything())
     _check_diagnosis(f"{w}: [diagnosis]", thr, tol)

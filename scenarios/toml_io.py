@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import reprlib
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -9,7 +10,7 @@ from typing import Any
 
 from .errors import ScenarioError
 
-__all__ = ["read_toml", "check_keys", "deep_merge"]
+__all__ = ["check_keys", "deep_merge", "read_toml", "show"]
 
 _MAX_EXTENDS = 16
 
@@ -81,3 +82,14 @@ def check_keys(where: str, table: Any, allowed: set[str] | frozenset[str]) -> di
         if k not in allowed:
             raise ScenarioError(f"{where}: unknown key {k!r}; allowed: {', '.join(sorted(allowed))}")
     return dict(table)
+
+
+_SHORT = reprlib.Repr()  # keyword arguments need Python 3.12; set the limits instead
+_SHORT.maxlong, _SHORT.maxstring, _SHORT.maxother = 24, 40, 40
+_SHORT.maxlist = _SHORT.maxtuple = _SHORT.maxdict = 6
+_SHORT.maxlevel = 3
+
+
+def show(value: Any) -> str:
+    """A short ``repr`` for error messages (a 400-digit integer or a huge list stays one short line)."""
+    return _SHORT.repr(value)

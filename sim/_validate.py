@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import reprlib
+
 import numpy as np
 
 from .errors import SignalError
@@ -14,7 +16,7 @@ def as_signal(name: str, x, n_channels: int | None = None, *, n_samples: int | N
     """
     try:
         a = np.array(x, dtype=float)  # copy: never alias the caller's array
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise SignalError(f"{name}: not a numeric array ({exc})") from None
     if a.ndim == 1:
         a = a[:, None]
@@ -40,8 +42,8 @@ def per_channel(name: str, value, n: int, *, nonnegative: bool = True) -> np.nda
     """Broadcast a scalar or length-``n`` sequence to a float vector of length ``n``."""
     try:
         v = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise SignalError(f"{name}: expected a number or a list of {n} numbers, got {value!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise SignalError(f"{name}: expected a number or a list of {n} numbers, got {show(value)}") from None
     if v.ndim == 0:
         v = np.full(n, float(v))
     if v.shape != (n,):
@@ -57,8 +59,8 @@ def as_vector(name: str, x, n: int) -> np.ndarray:
     """Return ``x`` as a finite float vector of length ``n`` (one sample), or raise :class:`SignalError`."""
     try:
         v = np.array(x, dtype=float)
-    except (TypeError, ValueError):
-        raise SignalError(f"{name}: expected {n} numbers, got {x!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise SignalError(f"{name}: expected {n} numbers, got {show(x)}") from None
     if v.ndim == 0 and n == 1:
         v = v.reshape(1)
     if v.shape != (n,):
@@ -71,5 +73,16 @@ def as_vector(name: str, x, n: int) -> np.ndarray:
 def count(name: str, n, *, minimum: int = 1) -> int:
     """A whole number ``>= minimum`` (not a bool), or raise :class:`SignalError`."""
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < minimum:
-        raise SignalError(f"{name} = {n!r}; it must be a whole number >= {minimum}")
+        raise SignalError(f"{name} = {show(n)}; it must be a whole number >= {minimum}")
     return int(n)
+
+
+_SHORT = reprlib.Repr()  # keyword arguments need Python 3.12; set the limits instead
+_SHORT.maxlong, _SHORT.maxstring, _SHORT.maxother = 24, 40, 40
+_SHORT.maxlist = _SHORT.maxtuple = _SHORT.maxdict = 6
+_SHORT.maxlevel = 3
+
+
+def show(value) -> str:
+    """A short ``repr`` for error messages: huge numbers and long lists stay one short line."""
+    return _SHORT.repr(value)

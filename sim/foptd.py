@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._validate import show
 from .errors import ModelError
 
 __all__ = ["FOPTDModel", "channel_name"]
@@ -29,8 +30,8 @@ def channel_name(i: int, j: int) -> str:
 def _matrix(name: str, value, shape: tuple[int, int] | None) -> np.ndarray:
     try:
         a = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ModelError(f"{name}: expected a numeric (outputs, inputs) matrix, got {value!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ModelError(f"{name}: expected a numeric (outputs, inputs) matrix, got {show(value)}") from None
     if a.ndim == 1 and shape is not None and shape[0] == 1:
         a = a[None, :]
     if a.ndim != 2:
@@ -48,11 +49,11 @@ def _names(name: str, value, n: int, default: str) -> tuple[str, ...]:
     if value is None:
         return tuple(f"{default}{k + 1}" for k in range(n))
     if isinstance(value, str):  # tuple("RS") would silently split a string into letters
-        raise ModelError(f"{name}: expected a list of {n} names, got the single string {value!r}")
+        raise ModelError(f"{name}: expected a list of {n} names, got the single string {show(value)}")
     try:
         names = tuple(value)
     except TypeError:
-        raise ModelError(f"{name}: expected a list of {n} names, got {value!r}") from None
+        raise ModelError(f"{name}: expected a list of {n} names, got {show(value)}") from None
     if len(names) != n or not all(isinstance(s, str) and s for s in names):
         raise ModelError(f"{name}: expected {n} non-empty strings, got {list(names)!r}")
     if len(set(names)) != n:
@@ -106,10 +107,10 @@ class FOPTDModel:
             if isinstance(self.sample_time, bool):  # float(True) == 1.0 would pass silently
                 raise TypeError
             ts = float(self.sample_time)
-        except (TypeError, ValueError):
-            raise ModelError(f"sample_time: expected a number > 0, got {self.sample_time!r}") from None
+        except (TypeError, ValueError, OverflowError):
+            raise ModelError(f"sample_time: expected a number > 0, got {show(self.sample_time)}") from None
         if not np.isfinite(ts) or ts <= 0:
-            raise ModelError(f"sample_time = {self.sample_time!r}; it must be a finite number > 0")
+            raise ModelError(f"sample_time = {show(self.sample_time)}; it must be a finite number > 0")
         set_(self, "sample_time", ts)
         k = _matrix("gain", self.gain, None)
         if k.size == 0:
@@ -334,7 +335,7 @@ class FOPTDModel:
 
 def _lags(lags) -> int:
     if isinstance(lags, bool) or not isinstance(lags, (int, np.integer)) or lags < 1:
-        raise ModelError(f"lags = {lags!r}; it must be a whole number >= 1")
+        raise ModelError(f"lags = {show(lags)}; it must be a whole number >= 1")
     return int(lags)
 
 
@@ -342,8 +343,8 @@ def _broadcast(name: str, value, shape) -> np.ndarray:
     try:
         a = np.array(value, dtype=float)
         a = np.broadcast_to(a, shape).copy()
-    except (TypeError, ValueError):
-        raise ModelError(f"{name}: expected a number or an {shape} matrix, got {value!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ModelError(f"{name}: expected a number or an {shape} matrix, got {show(value)}") from None
     if not np.all(np.isfinite(a)):
         raise ModelError(f"{name}: must be finite, got {a.tolist()}")
     return a

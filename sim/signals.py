@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import max_len_seq
 
-from ._validate import as_signal, count, per_channel
+from ._validate import as_signal, count, per_channel, show
 from .errors import SignalError
 
 __all__ = ["random_steps", "piecewise_constant", "prbs", "white", "given", "as_generator"]
@@ -21,7 +21,7 @@ def as_generator(rng) -> np.random.Generator:
         return rng
     if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool) and rng >= 0:
         return np.random.default_rng(int(rng))
-    raise SignalError(f"rng: expected a numpy.random.Generator or a seed >= 0, got {rng!r}")
+    raise SignalError(f"rng: expected a numpy.random.Generator or a seed >= 0, got {show(rng)}")
 
 
 def _n_samples(n) -> int:
@@ -37,10 +37,10 @@ def _dwell(dwell) -> tuple[int, int]:
     try:
         lo, hi = (int(v) for v in dwell)
         ok = ok and all(float(v) == int(v) for v in dwell)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         ok = False
     if not ok or lo < 1 or hi < lo:
-        raise SignalError(f"dwell = {dwell!r}; give [min, max] whole samples with 1 <= min <= max")
+        raise SignalError(f"dwell = {show(dwell)}; give [min, max] whole samples with 1 <= min <= max")
     return lo, hi
 
 
@@ -95,7 +95,7 @@ def piecewise_constant(n_samples: int, steps) -> np.ndarray:
     n = _n_samples(n_samples)
     try:
         steps = [(s, np.atleast_1d(np.asarray(v, dtype=float))) for s, v in steps]
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise SignalError("steps: expected a list of [start_sample, values] pairs") from None
     if not steps:
         raise SignalError("steps: give at least one [start_sample, values] pair")
@@ -106,7 +106,7 @@ def piecewise_constant(n_samples: int, steps) -> np.ndarray:
         whole = isinstance(s, (int, float, np.integer, np.floating)) and not isinstance(s, bool)
         if not whole or not float(s).is_integer() or s < 0 or s <= prev:
             raise SignalError(
-                f"steps[{idx}]: start sample {s!r} must be a whole number >= 0, after the previous start"
+                f"steps[{idx}]: start sample {show(s)} must be a whole number >= 0, after the previous start"
             )
         if v.size != nch or not np.all(np.isfinite(v)):
             raise SignalError(f"steps[{idx}]: expected {nch} finite values, got {v.tolist()}")
@@ -143,7 +143,7 @@ def prbs(n_samples: int, amplitude, clock: int, rng, *, channels: int | None = N
     nch = _n_channels(channels, amplitude)
     amp = per_channel("amplitude", amplitude, nch)
     if isinstance(clock, bool) or not isinstance(clock, (int, np.integer)) or clock < 1:
-        raise SignalError(f"clock = {clock!r}; it must be a whole number of samples >= 1")
+        raise SignalError(f"clock = {show(clock)}; it must be a whole number of samples >= 1")
     g = as_generator(rng)
     bits_needed = -(-n // int(clock))
     # Long enough not to repeat within the record, and to give every channel its own shift.
