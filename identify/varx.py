@@ -30,6 +30,8 @@ __all__ = ["varx", "fit_orders"]
 
 # Largest VARX order searched by default; the criterion usually stops far below.
 DEFAULT_MAX_ORDER = 40
+# A residual below this share of the output energy is rounding error (noise-free data).
+EXACT_FIT = 1e-20
 # Rows per regressor the order search insists on (keeps the covariance estimate sane).
 ROWS_PER_PARAM = 3
 
@@ -46,8 +48,10 @@ def fit_orders(y: np.ndarray, u: np.ndarray, max_order: int, criterion: str, met
     Returns
     -------
     order : int
-        The order minimising the criterion (``"bic"``: ``N log det Σ + p log N``,
-        ``"aic"``: ``N log det Σ + 2 p``; ``p`` = number of parameters).
+        The first order whose residual is rounding error (``<= 1e-20`` of the
+        output energy: noise-free data), otherwise the order minimising the
+        criterion (``"bic"``: ``N log det Σ + p log N``, ``"aic"``: ``N log det Σ + 2 p``;
+        ``p`` = number of parameters).
     crit : (max_order,) ndarray
     R : (params, params) ndarray, Z : (params, ny) ndarray, perp : (ny, ny) ndarray
         ``R`` factor, ``Q' Y`` and the residual cross-product beyond all regressors.
@@ -64,19 +68,19 @@ def fit_orders(y: np.ndarray, u: np.ndarray, max_order: int, criterion: str, met
     E = Y - Q @ Z
     perp = E.T @ E
     crit = np.full(max_order, np.inf)
+    scale = float(np.trace(Y.T @ Y))
+    exact = None
     for k in range(1, max_order + 1):
         rest = Z[k * w :]
         S = (perp + rest.T @ rest) / n_rows
+        if exact is None and np.trace(S) * n_rows <= EXACT_FIT * scale:
+            exact = k  # noise-free data: the first order that fits to rounding error
         sign, logdet = np.linalg.slogdet(S)
-        if sign <= 0:
-            logdet = -np.inf if sign == 0 else logdet
+        logdet = logdet if sign > 0 else -np.inf
         npar = k * w * ny
         pen = npar * np.log(n_rows) if criterion == "bic" else 2.0 * npar
         crit[k - 1] = n_rows * logdet + pen
-    if np.all(np.isneginf(crit)):
-        order = int(np.argmax(np.isneginf(crit))) + 1  # noise-free: the first exact order
-    else:
-        order = int(np.argmin(crit)) + 1
+    order = exact if exact is not None else int(np.argmin(crit)) + 1
     return order, crit, R, Z, perp, n_rows
 
 
