@@ -61,7 +61,7 @@ class _Est:
 
 
 def _estimate(mf: ModelFile, rec: Recording) -> _Est:
-    import identify
+    from identify.errors import IdentifyError
 
     from .run import resolve_method
 
@@ -72,7 +72,7 @@ def _estimate(mf: ModelFile, rec: Recording) -> _Est:
     where = f"{rec.source}: rows {rec.rows[0]}-{rec.rows[1]}"
     try:
         est = fn(rec.r, rec.u, rec.y, **kw)
-    except identify.errors.IdentifyError as exc:
+    except IdentifyError as exc:
         raise ScenarioError(f"{where}: {str(exc).splitlines()[0]}") from None
     ny, nu = mf.model.shape
     h = np.asarray(getattr(est, "h", None), dtype=float)

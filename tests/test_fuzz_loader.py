@@ -133,13 +133,8 @@ def test_model_file_rejects_integers_beyond_64_bits():
         model_file_from_dict(doc, source="fuzz")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=OverflowError,
-    reason="bug for the scenarios/sim owners: tomllib accepts integers beyond 64 bits and"
-    " sim/foptd.py _matrix and scenarios/schema.py _mismatch catch only TypeError/ValueError",
-)
 def test_scenario_loader_rejects_integers_beyond_64_bits():
+    # found by the fuzz test above (an OverflowError escaped); fixed in f9e5e35
     doc = _merge(WOOD_BERRY, {"mismatch": {"gain": 10**400}})
-    with pytest.raises(ScenarioError):
+    with pytest.raises(ScenarioError, match=r"fuzz: \[mismatch\]: gain must be a number or a 2x2 matrix"):
         scenario_from_dict(doc, source="fuzz")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -277,9 +278,18 @@ def test_simulate_then_diagnose_finds_the_p12_delay(records, capsys, tmp_path):
 
 def test_diagnose_with_a_baseline_record(records, capsys, tmp_path):
     out = tmp_path / "d.json"
-    args = ["diagnose", "--data", str(records / "t4.csv"), "--model", str(MODEL_TOML)]
+    args = [
+        "diagnose",
+        "--data",
+        str(records / "t4.csv"),
+        "--model",
+        str(MODEL_TOML),
+        "--plot",
+        str(tmp_path),
+    ]
     rc = main([*args, "--baseline", str(records / "nominal.csv"), "--method", "varx", "--json", str(out)])
     text = capsys.readouterr().out
+    assert (tmp_path / "markov.png").read_bytes()[:4] == b"\x89PNG"
     assert rc == 0
     doc = json.loads(out.read_text())
     assert doc["baseline"] == "record" and doc["method"] == "varx"
@@ -291,3 +301,12 @@ def test_diagnose_with_a_baseline_record(records, capsys, tmp_path):
         assert abs(c["gain_change"]) < 0.06 and abs(c["time_constant_change"]) < 0.06
     assert list(doc["summary"]) == ["p12"]
     assert "refit vs baseline record" in text and "conclusions: p12: delay" in text
+
+
+def test_saturated_inputs_are_a_warning(records, capsys, tmp_path):
+    model = tmp_path / "m.toml"
+    model.write_text(f'extends = "{MODEL_TOML}"\n[limits]\nu_min = -0.2\nu_max = 0.2\n')
+    rc = main(["diagnose", "--data", str(records / "t4.csv"), "--model", str(model), "--method", "varx"])
+    err = capsys.readouterr().err
+    assert rc == 0
+    assert re.search(r"^mpm: warning: inputs at a bound in \d+\.\d % of samples", err, re.M), err
