@@ -103,8 +103,10 @@ def piecewise_constant(n_samples: int, steps) -> np.ndarray:
     out = np.zeros((n, nch))
     prev = -1
     for idx, (s, v) in enumerate(steps):
-        whole = isinstance(s, (int, float, np.integer, np.floating)) and not isinstance(s, bool)
-        if not whole or not float(s).is_integer() or s < 0 or s <= prev:
+        whole = isinstance(s, (int, np.integer)) or (
+            isinstance(s, (float, np.floating)) and float(s).is_integer()
+        )
+        if isinstance(s, bool) or not whole or s < 0 or s <= prev:
             raise SignalError(
                 f"steps[{idx}]: start sample {show(s)} must be a whole number >= 0, after the previous start"
             )

@@ -99,6 +99,8 @@ BAD_MODELS = [
     ("Ts_nan", dict(sample_time=float("nan")), r"^sample_time = nan; it must be a finite number > 0"),
     ("Ts_text", dict(sample_time="fast"), r"^sample_time: expected a number > 0, got 'fast'"),
     ("Ts_bool", dict(sample_time=True), r"^sample_time: expected a number > 0, got True"),
+    ("Ts_huge", dict(sample_time=10**400), r"^sample_time: expected a number > 0, got 1000"),
+    ("gain_huge", dict(gain=[[1.0, 10**400]]), r"^gain: expected a numeric \(outputs, inputs\) matrix, got"),
     ("inputs_count", dict(input_names=("R",)), r"^input_names: expected 2 non-empty strings, got \['R'\]"),
     ("inputs_string", dict(input_names="RS"), r"^input_names: expected a list of 2 names, got the single"),
     ("inputs_int", dict(input_names=3), r"^input_names: expected a list of 2 names, got 3"),

@@ -182,6 +182,13 @@ BAD_PLANTS = [
     ("step_u_nan", lambda: Plant(siso()).step([np.nan]), SignalError, r"^u: must be finite, got \[nan\]"),
     ("step_u_text", lambda: Plant(siso()).step("x"), SignalError, r"^u: expected 1 numbers, got 'x'"),
     (
+        "step_u_huge",
+        lambda: Plant(siso()).step([10**400]),
+        SignalError,
+        r"^u: expected 1 numbers, got \[1000",
+    ),
+    ("sim_u_huge", lambda: Plant(siso()).simulate([10**400]), SignalError, r"^u: not a numeric array"),
+    (
         "step_d_none",
         lambda: Plant(siso()).step([1.0], [1.0]),
         SignalError,

@@ -53,6 +53,9 @@ def test_piecewise_constant_by_hand():
     np.testing.assert_array_equal(r, np.array(expected, dtype=float))
     np.testing.assert_array_equal(piecewise_constant(4, [(2, 1.5)]), [[0.0], [0.0], [1.5], [1.5]])
     np.testing.assert_array_equal(piecewise_constant(3, [(1.0, 2)])[:, 0], [0.0, 2.0, 2.0])
+    np.testing.assert_array_equal(
+        piecewise_constant(3, [(np.int64(2), 1), (10**400, 5)])[:, 0], [0.0, 0.0, 1.0]
+    )
 
 
 # ------------------------------------------------------------------------------ PRBS
@@ -247,6 +250,11 @@ BAD = [
     ),
     ("steps_none", lambda: piecewise_constant(10, [(None, 1.0)]), r"^steps\[0\]: start sample None must"),
     ("steps_str", lambda: piecewise_constant(10, [("3", 1.0)]), r"^steps\[0\]: start sample '3' must"),
+    ("steps_bool", lambda: piecewise_constant(10, [(True, 1.0)]), r"^steps\[0\]: start sample True must"),
+    ("steps_inf", lambda: piecewise_constant(10, [(np.inf, 1.0)]), r"^steps\[0\]: start sample inf must"),
+    ("steps_huge_value", lambda: piecewise_constant(10, [(0, 10**400)]), r"^steps: expected a list of"),
+    ("dwell_inf", lambda: random_steps(10, 1.0, (1, np.inf), 0), r"^dwell = \(1, inf\); give \[min, max\]"),
+    ("std_huge", lambda: white(10, 10**400, 0), r"^std: expected a number or a list of 1 numbers, got 1000"),
     (
         "steps_width",
         lambda: piecewise_constant(10, [(0, [1.0, 2.0]), (3, [1.0])]),
