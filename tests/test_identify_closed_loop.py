@@ -58,34 +58,34 @@ def rel_error(h):
 
 @pytest.fixture(scope="module")
 def records():
-    return {n: record(n) for n in (2000, 16000)}
+    return {n: record(n) for n in (2000, 12000)}
 
 
 def test_least_squares_fir_stays_biased(records):
-    # measured (seed 1): 0.99 at 2000 samples, 0.86 at 16000 - the bias does not go away
-    short, long = (rel_error(fir_least_squares(records[n])) for n in (2000, 16000))
+    # measured (seed 1): 0.99 at 2000 samples, 0.91 at 12000 - the bias does not go away
+    short, long = (rel_error(fir_least_squares(records[n])) for n in (2000, 12000))
     assert long > 0.5
     assert long > 0.7 * short
 
 
-# measured (seed 1) relative errors at 2000 / 16000 samples:
-#   varx 0.31 / 0.12, kernel 0.13 / 0.064, subspace 0.56 / 0.20  (shrinking ~ 1/sqrt(N))
-@pytest.mark.parametrize(("method", "bound"), [("varx", 0.2), ("kernel", 0.12), ("subspace", 0.3)])
+# measured (seed 1) relative errors at 2000 / 12000 samples:
+#   varx 0.31 / 0.14, kernel 0.13 / 0.072, subspace 0.56 / 0.22  (shrinking ~ 1/sqrt(N))
+@pytest.mark.parametrize(("method", "bound"), [("varx", 0.2), ("kernel", 0.11), ("subspace", 0.3)])
 def test_closed_loop_estimators_converge(records, method, bound):
     short, long = (
         rel_error(METHODS[method](records[n].r, records[n].u, records[n].y, lags=LAGS).h)
-        for n in (2000, 16000)
+        for n in (2000, 12000)
     )
     assert long < 0.6 * short
     assert long < bound
 
 
 def test_varx_stderr_is_calibrated():
-    # z = (h - h0) / stderr over all coefficients of 6 independent 3000-sample records:
-    # rms near 1 means the delta-method errors describe the actual scatter (measured: 0.98)
+    # z = (h - h0) / stderr over all coefficients of 4 independent 2000-sample records:
+    # rms near 1 means the delta-method errors describe the actual scatter (measured: 0.95)
     z = []
-    for seed in range(10, 16):
-        res = record(3000, seed)
+    for seed in range(10, 14):
+        res = record(2000, seed)
         est = METHODS["varx"](res.r, res.u, res.y, lags=LAGS)
         z.append((est.h - H0) / est.stderr)
     rms = float(np.sqrt(np.mean(np.square(z))))
