@@ -76,8 +76,12 @@ class FOPTDFit:
     gain_stderr, time_constant_stderr : (outputs, inputs) ndarray
         Linearised standard errors from the Jacobian at the optimum.  With
         ``stderr`` given they use those weights, inflated by the reduced χ² when
-        it exceeds 1 (the identified coefficients are correlated, so the stated
-        errors are a floor); without, the residual variance sets the scale.
+        it exceeds 1; without, the residual variance sets the scale.  They treat
+        the coefficients' errors as independent, so they are a floor: on the
+        Wood-Berry closed loop (identify.kernel/varx, 3000 samples, unmeasured
+        feed disturbance) the scatter of gain and time constant around the truth
+        is about 5x the stated error when compared with the model, and about
+        1.3x when compared with a baseline record sharing the disturbance.
     delay_stderr : (outputs, inputs) ndarray
         Spread of the delay: the standard deviation over candidate delays
         weighted by ``exp(-Δχ²/2)`` (0 when one delay is clearly best).
@@ -233,6 +237,7 @@ def _fit_channel(h: np.ndarray, w: np.ndarray, ts: float, max_delay: int, grid: 
     ds = np.arange(max_delay + 1)
     mean = np.sum(p * ds) / np.sum(p)
     se_d = float(np.sqrt(np.sum(p * (ds - mean) ** 2) / np.sum(p)))
+    se_d = se_d if se_d > 1e-9 else 0.0  # exp(-Δχ²/2) of a clear winner leaves 1e-100-sized dust
     return K, T, d, se_k, se_t, se_d, rss, at_bound
 
 
