@@ -214,7 +214,6 @@ def informative_segments(
     max_quiet : int
         Split where no setpoint moves for more than this many samples (0: never).
     """
-    n = r.shape[0]
     out = []
     idx = np.flatnonzero(valid)
     if idx.size == 0:
@@ -232,7 +231,7 @@ def informative_segments(
         for g in groups:
             s, e = max(a, int(g[0]) - lags), min(b, int(g[-1]) + lags)
             out.append((s, e, np.sum(_changes(r[s:e]), axis=0)))
-    return [(s, e, c) for s, e, c in out if e <= n]
+    return out
 
 
 def load_recording(path: str | Path, mf: ModelFile, *, lags: int | None = None) -> Recording:
