@@ -10,7 +10,6 @@ disturbance and noise and differ only by the mismatch.
 
 from __future__ import annotations
 
-import importlib
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -67,21 +66,11 @@ def simulate_record(
 
 
 def resolve_method(method: str):
-    """A built-in estimator name, or ``package.module:function`` with the estimators' signature."""
-    if method in identify.METHODS:
-        return identify.METHODS[method]
-    mod_name, _, fn_name = method.partition(":")
-    try:
-        fn = getattr(importlib.import_module(mod_name), fn_name)
-    except (ImportError, AttributeError) as exc:
-        raise ScenarioError(f"method {method!r}: cannot import it ({exc})") from None
-    if not callable(fn):
-        raise ScenarioError(f"method {method!r}: {fn_name} is not callable")
-    return fn
+    """A built-in estimator name, or ``package.module:function`` (see :func:`identify.resolve`)."""
+    return identify.resolve(method)
 
 
 def _estimate(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
-    fn = resolve_method(method)
     settings = MPCSettings.from_dict(scenario.mpc)
     nu = scenario.model.n_inputs
     limits = (
@@ -89,9 +78,7 @@ def _estimate(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
         np.broadcast_to(np.asarray(settings.u_max, dtype=float), (nu,)),
     )
     opts = scenario.identification_options if method == scenario.method else {}
-    est = fn(rec.r, rec.u, rec.y, lags=scenario.lags, u_limits=limits, **opts)
-    if not isinstance(est, identify.MarkovEstimate) and not hasattr(est, "h"):
-        raise ScenarioError(f"method {method!r}: returned {type(est).__name__}, expected a MarkovEstimate")
+    est = identify.estimate(method, rec.r, rec.u, rec.y, lags=scenario.lags, u_limits=limits, **opts)
     h = np.asarray(est.h)
     if h.shape != (scenario.lags, scenario.model.n_outputs, nu):
         raise ScenarioError(
