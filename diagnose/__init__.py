@@ -11,6 +11,7 @@ Plain arrays in, one result object out::
 
 from .errors import DiagnoseError
 from .lag import first_nonzero_lag
+from .refit import FOPTDFit, foptd_markov, refit_foptd
 from .settings import LagRule, Thresholds
 from .signatures import Signatures, signatures
 from .significance import significance
@@ -29,4 +30,7 @@ __all__ = [
     "Diagnosis",
     "ChannelVerdict",
     "DiagnoseError",
+    "refit_foptd",
+    "FOPTDFit",
+    "foptd_markov",
 ]
