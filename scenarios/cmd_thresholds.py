@@ -30,6 +30,11 @@ def _nominal_key(path: str) -> str:
     )
 
 
+def _roc_size(by_size, tolerance: float) -> float:
+    big = [s for s in by_size if s >= 2 * tolerance - 1e-12]
+    return min(big) if big else max(by_size)
+
+
 def thresholds(args, executor, study, report_errors) -> int:
     import diagnose
 
@@ -82,12 +87,17 @@ def thresholds(args, executor, study, report_errors) -> int:
                 report_errors(st)
                 variants[param][value] = st.records
     power = power_table(variants, scn, thresholds=thr, tolerance=tol, power=args.power)
-    pos = {}
-    if spec.gain in variants["gain"]:
-        pos["mismatch"] = pos["gain"] = variants["gain"][spec.gain]
-    if spec.time_constant in variants["time_constant"]:
-        pos["time_constant"] = variants["time_constant"][spec.time_constant]
+    # ROC positives: the smallest swept change at least twice the tolerance (a change exactly at
+    # the tolerance is a coin toss even without noise), else the largest swept
+    g = _roc_size(variants["gain"], spec.gain)
+    t = _roc_size(variants["time_constant"], spec.time_constant)
+    pos = {
+        "mismatch": variants["gain"][g],
+        "gain": variants["gain"][g],
+        "time_constant": variants["time_constant"][t],
+    }
     roc = roc_curves(nominal_records, pos, scn, base=cal.thresholds, tolerance=tol)
+    roc["positives"] = {"mismatch": {"gain": g}, "gain": {"gain": g}, "time_constant": {"time_constant": t}}
     print()
     print(f"Power with the calibrated thresholds (tolerance {spec.gain:g} gain, {spec.time_constant:g} τ):")
     for param, p in power.items():

@@ -40,15 +40,17 @@ def plot_power(power: Mapping[str, Any], path: str | Path) -> None:
 def plot_roc(roc: Mapping[str, Any], path: str | Path) -> None:
     """One panel per verdict: detection against false-alarm rate as its threshold sweeps."""
     plt = _pyplot()
-    n = max(len(roc), 1)
+    n = max(len([k for k in roc if k != "positives"]), 1)
     fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.8), squeeze=False)
-    for ax, (verdict, r) in zip(axes[0], roc.items(), strict=False):
+    curves = {k: v for k, v in roc.items() if k != "positives"}
+    for ax, (verdict, r) in zip(axes[0], curves.items(), strict=False):
         for c in r["false_alarm"]:
             ax.plot(r["false_alarm"][c], r["detection"][c], marker=".", label=c)
         ax.plot([0, 1], [0, 1], color="grey", lw=0.8, ls=":")
         ax.set_xlabel("false-alarm rate")
         ax.set_ylabel("detection rate")
-        ax.set_title(f"{verdict} (threshold on I^{r['threshold']})")
+        what = ", ".join(f"{p} {v:g}" for p, v in roc.get("positives", {}).get(verdict, {}).items())
+        ax.set_title(f"{verdict} (I^{r['threshold']} swept; {what})")
         ax.set_xlim(-0.02, 1.02)
         ax.set_ylim(-0.02, 1.02)
         ax.legend(fontsize=8)

@@ -213,3 +213,24 @@ def test_cli_errors(argv, msg, capsys, tmp_path):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("mpm: error:")
     assert __import__("re").search(msg, err), err
+
+
+def test_thresholds_command_prints_a_pasteable_table(tmp_path, capsys):
+    out = tmp_path / "th"
+    argv = ["thresholds", SMALL, "--runs", "4", "--workers", "0", "--out", str(out), "--no-progress"]
+    argv += ["--false-alarm", "0.25", "--gain-sizes", "0.2", "--tc-sizes", "0.5", "--delay-sizes", "1"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    doc = json.loads((out / "thresholds.json").read_text())
+    block = text[text.index("[diagnosis.thresholds]") :].split("\n\n")[0].split("delay false-alarm")[0]
+    assert block.strip() == doc["toml"]
+    scn_file = tmp_path / "calibrated.toml"
+    scn_file.write_text(f'extends = "{Path(SMALL).resolve()}"\n{block}')
+    scn = load_variant(str(scn_file))
+    assert scn.thresholds == pytest.approx(doc["calibration"]["thresholds"], abs=1e-4)
+    power = json.loads((out / "power.json").read_text())
+    assert set(power) == {"gain", "time_constant", "delay"} and power["delay"]["sizes"] == [1]
+    assert set(power["gain"]["power"]) == {"p11", "p12", "p21", "p22"}
+    roc = json.loads((out / "roc.json").read_text())
+    assert roc["positives"]["gain"] == {"gain": 0.2} and len(roc["mismatch"]["grid"]) == 50
+    assert (out / "power.png").stat().st_size > 0 and (out / "roc.png").stat().st_size > 0
