@@ -1,12 +1,12 @@
-"""Kernel-regularised closed-loop estimate: TC priors, hyperparameters by marginal likelihood.
+"""Kernel-regularised closed-loop estimate: TC/DC priors, hyperparameters by marginal likelihood.
 
 Two structures, both built on the closed-loop-consistent VARX predictor of
 :mod:`identify.varx` (regressors strictly in the past of the innovation):
 
-``structure="varx"`` (default).  TC priors on every block of the VARX
-predictor itself (per output, one kernel per regressor channel, order 20),
-``h`` by the recursion of :func:`identify.predictor.markov`; standard errors
-from the posterior covariance by linearisation.
+``structure="varx"`` (default).  Priors on every block of the VARX predictor
+itself (per output, one kernel per regressor channel, order 20), ``h`` by the
+recursion of :func:`identify.predictor.markov`; standard errors from the
+posterior covariance by linearisation.
 
 ``structure="fir"``.  Stage 1 fits the least-squares VARX
 ``(I - A(q)) y = B(q) u + e`` (order by BIC).  Because ``B = (I - A) G``, the
@@ -15,15 +15,20 @@ plant's Markov parameters enter the whitened equation
     (I - Â(q)) y_t = Σ_{k=1}^{N} (I - Â(q)) h_k u_{t-k} + e_t
 
 linearly; stage 2 estimates all ``h`` jointly (outputs coupled through ``Â``,
-equations whitened by the stage-1 innovation covariance) under one TC prior
-per channel ``p_ij``, skipping leading lags that stage 1 finds insignificant
-(``dead_time=True``).  Measured on the Wood–Berry benchmark it is *not* better
-than ``"varx"``: without the prior (c -> inf) stage 2 is unbiased, so its
-bias (~3 standard errors) is the ML-tuned TC prior shrinking the slow tails;
-kept as an option for other plants.
+equations whitened by the stage-1 innovation covariance) under one prior per
+channel ``p_ij`` that starts at the channel's dead time (``dead_time=True``):
+the first lag stage 1 finds significant, ``lead`` lags earlier (default 0),
+and up to ``delay_search`` earlier starts (default 1) compared by marginal
+likelihood.  With the DC kernel (``kernel="dc"``) the prior then fits a
+first-order-plus-dead-time tail almost exactly (ML drives ρ -> 1 and λ to the
+square of the pole).  Wood–Berry benchmark (MPC, feed-flow disturbance, 20
+seeds), mean η0 p11, p12, p21, p22: fir + DC 0.028, 0.025, 0.038, 0.026;
+varx + TC 0.057, 0.066, 0.147, 0.078; fir + TC 0.046, 0.053, 0.073, 0.057.
+With the prior starting one lag before the dead time (``lead=1``) ML fits
+the jump from 0 by a too-fast decay (fir + TC p21 0.13).
 
-Hyperparameters ``(c, λ)`` per block and the noise scale maximise the marginal
-likelihood (:mod:`identify.tc`).
+Hyperparameters ``(c, λ)`` (DC: ``(c, λ, ρ)``) per block and the noise scale
+maximise the marginal likelihood (:mod:`identify.tc`).
 """
 
 from __future__ import annotations
@@ -38,7 +43,7 @@ from .checks import check_rank
 from .errors import IdentifyError, InsufficientExcitation
 from .hankel import past
 from .result import MarkovEstimate
-from .tc import Marginal, fit_hyper
+from .tc import KERNELS, Marginal, fit_hyper
 from .varx import DEFAULT_MAX_ORDER, fit_orders
 
 __all__ = ["kernel"]
@@ -60,6 +65,9 @@ _OPTIONS = {
     "max_iter": MAX_ITER,
     "stderr": True,
     "dead_time": True,
+    "kernel": "tc",
+    "lead": 0,
+    "delay_search": 1,
 }
 
 
@@ -70,7 +78,7 @@ def _qr_parts(X: np.ndarray, Y: np.ndarray):
     return R, Z, np.einsum("ti,ti->i", E, E)
 
 
-def _fir(run: Run, order, max_order, max_iter, want_se, shift):
+def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, search):
     rec, N = run.rec, run.lags
     ny, nu = rec.ny, rec.nu
     w = ny + nu
@@ -111,31 +119,59 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift):
             v = lfilter(poly, [1.0], rec.u, axis=0)  # (samples, nu); v[t] uses u[t-n..t]
             for k in range(1, N + 1):
                 Psi[i, :, a, :, k - 1] = v[t0 - k : rec.n - k]
-    # Leading lags that stage 1 finds insignificant get no parameter: a TC prior
-    # decays from lag 1 and would fight a dead time (it starts one lag early, to
-    # leave the data room to place the first nonzero coefficient).
+    # Leading lags that stage 1 finds insignificant get no parameter: a TC/DC prior
+    # decays from its first lag and fights a dead time.  Starting it ``lead`` lags
+    # before the first significant one costs accuracy: with lead = 1 the prior has
+    # to fit a jump from 0 to the peak, which drives ML to a too-fast decay λ
+    # (Wood-Berry, 6 seeds, TC: mean η0 p21 0.128 with lead 1, 0.066 with lead 0).
+    # A weak first coefficient can miss the threshold, so the ``search`` earlier
+    # starts of each channel are compared by marginal likelihood (at the fitted
+    # hyperparameters; refitted when a start moves).
     B1 = predictor.split(theta1, ny, nu)[1]
     h1 = predictor.markov(A, B1, N)
     se1 = predictor.stderr_shared(predictor.markov_jacobian(A, B1, h1), R1, Sigma)
-    skip = np.zeros((ny, nu), dtype=int)
+    nb = ny * nu
+    skip = np.zeros(nb, dtype=int)  # channel-major (a, b)
     if shift:
-        for a in range(ny):
-            for b in range(nu):
-                sig = np.flatnonzero(np.abs(h1[:, a, b]) > SIGNIFICANT * se1[:, a, b])
-                skip[a, b] = max(0, int(sig[0]) - 1) if sig.size else 0
-    keep = np.concatenate([(a * nu + b) * N + np.arange(skip[a, b], N) for a in range(ny) for b in range(nu)])
-    sizes = [N - int(skip[a, b]) for a in range(ny) for b in range(nu)]
-    n_par = keep.size
-    Psi = Psi.reshape(ny, rows, ny * nu * N)[:, :, keep]
-    Xw = np.einsum("ij,jtp->itp", W, Psi).reshape(ny * rows, n_par)
+        for ch in range(nb):
+            sig = np.flatnonzero(np.abs(h1[:, ch // nu, ch % nu]) > SIGNIFICANT * se1[:, ch // nu, ch % nu])
+            skip[ch] = max(0, int(sig[0]) - lead) if sig.size else 0
+    lo = np.maximum(skip - search, 0) if shift else skip
+    offs = np.concatenate([[0], np.cumsum(N - lo)[:-1]])
+    keep_lo = np.concatenate([ch * N + np.arange(lo[ch], N) for ch in range(nb)])
+    Psi = Psi.reshape(ny, rows, ny * nu * N)[:, :, keep_lo]
+    Xw = np.einsum("ij,jtp->itp", W, Psi).reshape(ny * rows, keep_lo.size)
     yw = (yF @ W.T).T.reshape(ny * rows)
     R, Z, perp = _qr_parts(Xw, yw[:, None])
     cond = check_rank("kernel", R, f"whitened lag-{N} regressor matrix")
     z = Z[:, 0]
-    obj = Marginal(R.T @ R, R.T @ z, float(z @ z), float(perp[0]), ny * rows, sizes)
-    theta_ls = solve_triangular(R, z, check_finite=False)
-    s2_ls = max(float(perp[0]) / max(ny * rows - n_par, 1), 1e-12)
-    res, (c, s2, _, L, th, _) = fit_hyper(obj, theta_ls, s2_ls, max_iter)
+
+    def problem(sk):
+        cols = np.concatenate([offs[ch] + np.arange(sk[ch] - lo[ch], N - lo[ch]) for ch in range(nb)])
+        Rs = R[:, cols]
+        obj = Marginal(Rs.T @ Rs, Rs.T @ z, float(z @ z), float(perp[0]), ny * rows, N - sk, kern)
+        return obj, Rs
+
+    obj, Rs = problem(skip)
+    theta_ls = lstsq(Rs, z, check_finite=False)[0]
+    s2_ls = max(float(perp[0]) / max(ny * rows - Rs.shape[1], 1), 1e-12)
+    res, parts = fit_hyper(obj, theta_ls, s2_ls, max_iter)
+    best, moved = float(res.fun), False
+    for ch in range(nb):
+        for start in range(skip[ch] - 1, lo[ch] - 1, -1):
+            trial = skip.copy()
+            trial[ch] = start
+            val = float(problem(trial)[0].value_grad(res.x)[0])
+            if val >= best:
+                break
+            best, skip, moved = val, trial, True
+    if moved:
+        obj, Rs = problem(skip)
+        res, parts = fit_hyper(obj, lstsq(Rs, z, check_finite=False)[0], s2_ls, max_iter, x0=res.x)
+    c, s2, _, L, th, _ = parts
+    n_par = int(np.sum(N - skip))
+    keep = np.concatenate([ch * N + np.arange(skip[ch], N) for ch in range(nb)])
+    skip = skip.reshape(ny, nu)
     full = np.zeros(ny * nu * N)
     full[keep] = th
     h = full.reshape(ny, nu, N).transpose(2, 0, 1).copy()
@@ -146,16 +182,23 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift):
         full = se1.transpose(1, 2, 0).reshape(-1).copy()
         full[keep] = np.sqrt(s2 * np.einsum("ij,ij->j", Linv, Linv))
         se = full.reshape(ny, nu, N).transpose(2, 0, 1)
-    nb = ny * nu
     hyper = {
         "c": c.reshape(ny, nu).tolist(),
         "lambda": res.x[nb : 2 * nb].reshape(ny, nu).tolist(),
+        **({"rho": res.x[2 * nb : 3 * nb].reshape(ny, nu).tolist()} if kern == "dc" else {}),
         "sigma2": float(s2),
         "objective": float(res.fun),
         "iterations": int(res.nit),
         "converged": bool(res.success),
     }
-    settings = {"structure": "fir", "prewhitening_order": n, "kernel": "TC", "max_iter": max_iter}
+    settings = {
+        "structure": "fir",
+        "prewhitening_order": n,
+        "kernel": kern.upper(),
+        "lead": lead,
+        "delay_search": search,
+        "max_iter": max_iter,
+    }
     info = {
         "hyperparameters": hyper,
         "prewhitening_order": n,
@@ -166,7 +209,7 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift):
     return h, se, settings, np.sqrt(np.diag(Sigma) * s2), info, [res.success]
 
 
-def _varx(run: Run, order, max_iter, want_se):
+def _varx(run: Run, order, max_iter, want_se, kern):
     rec = run.rec
     ny, nu = rec.ny, rec.nu
     m = DEFAULT_ORDER if order is None else order
@@ -190,7 +233,7 @@ def _varx(run: Run, order, max_iter, want_se):
     theta_cm = np.zeros((n_par, ny))
     factors, hyper, ok = [], [], []
     for i in range(ny):
-        obj = Marginal(RtR, R.T @ Z[:, i], float(Z[:, i] @ Z[:, i]), float(zres[i]), n_rows, [m] * w)
+        obj = Marginal(RtR, R.T @ Z[:, i], float(Z[:, i] @ Z[:, i]), float(zres[i]), n_rows, [m] * w, kern)
         s2_ls = max(float(zres[i]) / max(n_rows - n_par, 1), 1e-12 * float(np.var(rec.y[:, i])))
         res, (c, s2, _, L, th, _) = fit_hyper(obj, theta_ls[:, i], s2_ls, max_iter)
         theta_cm[:, i] = th
@@ -201,6 +244,7 @@ def _varx(run: Run, order, max_iter, want_se):
                 "c": c.tolist(),
                 "blocks": [f"{s} lags" for s in rec.input_names + rec.output_names],
                 "lambda": res.x[w : 2 * w].tolist(),
+                **({"rho": res.x[2 * w : 3 * w].tolist()} if kern == "dc" else {}),
                 "sigma2": float(s2),
                 "objective": float(res.fun),
                 "iterations": int(res.nit),
@@ -215,7 +259,7 @@ def _varx(run: Run, order, max_iter, want_se):
     if want_se:
         J = predictor.markov_jacobian(A, B, h)
         se = predictor.stderr_per_output(J, factors, perm)
-    settings = {"structure": "varx", "order": m, "kernel": "TC", "max_iter": max_iter}
+    settings = {"structure": "varx", "order": m, "kernel": kern.upper(), "max_iter": max_iter}
     resid = np.sqrt([hp["sigma2"] for hp in hyper])
     return h, se, settings, resid, {"hyperparameters": hyper, "condition": cond}, ok
 
@@ -236,10 +280,12 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
     u_limits : (u_min, u_max), optional
     **options
         ``structure`` (``"varx"`` default or ``"fir"``, see the module doc),
-        ``order`` (int: VARX order; ``"varx"``: default 20; ``"fir"``: default
-        by BIC over ``1..max_order``), ``max_order`` (int, 40), ``max_iter``
-        (int, 200: L-BFGS-B iterations), ``dead_time`` (bool, ``"fir"`` only),
-        ``stderr`` (bool), and the common options.
+        ``kernel`` (``"tc"`` default or ``"dc"``), ``order`` (int: VARX
+        order; ``"varx"``: default 20; ``"fir"``: default by BIC over
+        ``1..max_order``), ``max_order`` (int, 40), ``max_iter`` (int, 200:
+        L-BFGS-B iterations), ``"fir"`` only: ``dead_time`` (bool),
+        ``lead`` (int >= 0, 0) and ``delay_search`` (int >= 0, 1); ``stderr``
+        (bool), and the common options.
 
     Returns
     -------
@@ -260,13 +306,19 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
     o = run.opts
     if o["structure"] not in STRUCTURES:
         raise IdentifyError(f"kernel: structure = {o['structure']!r}; use 'fir' or 'varx'")
+    if o["kernel"] not in KERNELS:
+        raise IdentifyError(f"kernel: kernel = {o['kernel']!r}; use 'tc' or 'dc'")
     order = whole("kernel", "order", o["order"], allow_none=True)
     max_iter = whole("kernel", "max_iter", o["max_iter"])
+    lead = whole("kernel", "lead", o["lead"], minimum=0)
+    search = whole("kernel", "delay_search", o["delay_search"], minimum=0)
     if o["structure"] == "fir":
         max_order = whole("kernel", "max_order", o["max_order"])
-        h, se, settings, resid, info, ok = _fir(run, order, max_order, max_iter, o["stderr"], o["dead_time"])
+        h, se, settings, resid, info, ok = _fir(
+            run, order, max_order, max_iter, o["stderr"], o["dead_time"], o["kernel"], lead, search
+        )
     else:
-        h, se, settings, resid, info, ok = _varx(run, order, max_iter, o["stderr"])
+        h, se, settings, resid, info, ok = _varx(run, order, max_iter, o["stderr"], o["kernel"])
     if not all(ok):
         run.warnings.append("kernel: the marginal-likelihood search stopped before converging (max_iter)")
     return run.result(h, se, settings, residual_std=resid, info=info)

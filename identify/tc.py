@@ -1,13 +1,15 @@
-"""TC (stable-spline) kernels and the marginal likelihood of a kernel-regularised regression.
+"""TC and DC (stable-spline) kernels and the marginal likelihood of a kernel-regularised regression.
 
 For ``y = Φ θ + e``, ``e ~ N(0, σ² I)``, prior ``θ ~ N(0, K)`` with ``K``
-block-diagonal, one TC kernel ``K_b[k, l] = c_b λ_b^max(k, l)`` per block
-(Chen, Ohlsson & Ljung 2012), and ``P = Φ'Φ + σ² K^{-1}``:
+block-diagonal, one kernel per block - TC ``K_b[k, l] = c_b λ_b^max(k, l)`` or
+DC ``K_b[k, l] = c_b λ_b^((k+l)/2) ρ_b^|k-l|`` (Chen, Ohlsson & Ljung 2012;
+TC is DC with ``ρ = √λ``) - and ``P = Φ'Φ + σ² K^{-1}``:
 
     -2 log L = (N - n) log σ² + log det K + log det P + (||y - Φθ̂||² + σ² θ̂'K^{-1}θ̂) / σ².
 
-``K^{-1}`` of a TC kernel is tridiagonal in closed form (a Brownian-motion
-covariance at times ``λ^k``), so each evaluation costs one Cholesky of ``P``,
+``K^{-1}`` of both kernels is tridiagonal in closed form (TC: a Brownian-motion
+covariance at times ``λ^k``; DC: ``D T D`` with ``D = diag(λ^(k/2))`` and the
+AR(1) correlation ``T = ρ^|k-l|``), so each evaluation costs one Cholesky of ``P``,
 and the gradient follows in closed form from the band of the posterior moments.
 The data enter only through ``Φ'Φ`` (as ``R'R`` from a QR factor), ``Φ'y``,
 ``y'y`` and the residual outside ``range(Φ)``.
@@ -26,9 +28,14 @@ import numpy as np
 from scipy.linalg import LinAlgError, cho_solve, cholesky, solve_triangular
 from scipy.optimize import minimize
 
-__all__ = ["tc_kernel", "tc_precision", "Marginal", "fit_hyper"]
+__all__ = ["tc_kernel", "tc_precision", "dc_kernel", "dc_precision", "Marginal", "fit_hyper", "KERNELS"]
 
 LAMBDA_BOUNDS = (0.5, 0.995)
+# DC correlation between neighbouring lags; ρ -> 1 makes the prior a single
+# scaled exponential (singular), so it stops just short.
+RHO_BOUNDS = (-0.99, 0.999)
+KERNELS = ("tc", "dc")
+RHO0 = 0.9  # DC start for ρ
 
 
 def tc_kernel(m: int, c: float, lam: float) -> np.ndarray:
@@ -69,13 +76,59 @@ def tc_precision(m: int, c: float, lam: float) -> np.ndarray:
     return Q / c
 
 
+def dc_kernel(m: int, c: float, lam: float, rho: float) -> np.ndarray:
+    """DC kernel ``K[k, l] = c λ^((k+l)/2) ρ^|k-l|``, ``k, l = 1..m``; shape ``(m, m)``."""
+    k = np.arange(1, m + 1, dtype=float)
+    return c * lam ** (np.add.outer(k, k) / 2.0) * rho ** np.abs(np.subtract.outer(k, k))
+
+
+def _dc_precision_parts(m: int, lam: float, rho: float):
+    """Tridiagonal inverse of the unit-``c`` DC kernel, log det, and their (λ, ρ)-derivatives.
+
+    ``T^{-1} = tridiag(-ρ, [1, 1+ρ², ..., 1+ρ², 1], -ρ) / (1 - ρ²)`` and
+    ``K^{-1} = D^{-1} T^{-1} D^{-1}`` with ``D = diag(λ^(k/2))``.
+    """
+    k = np.arange(1, m + 1, dtype=float)
+    a = 1.0 / (1.0 - rho**2)
+    da = 2.0 * rho * a * a
+    t_d = np.full(m, (1.0 + rho**2) * a)
+    dt_d = np.full(m, 2.0 * rho * a + (1.0 + rho**2) * da)
+    t_d[[0, -1]], dt_d[[0, -1]] = a, da
+    if m == 1:
+        t_d[:], dt_d[:] = 1.0, 0.0
+    t_o = np.full(m - 1, -rho * a)
+    dt_o = np.full(m - 1, -a - rho * da)
+    s_d, s_o = lam**-k, lam ** -(k[:-1] + 0.5)
+    diag, off = t_d * s_d, t_o * s_o
+    lam_part = (-k / lam * diag, -(k[:-1] + 0.5) / lam * off, float(k.sum() / lam))
+    rho_part = (dt_d * s_d, dt_o * s_o, float(-2.0 * rho * (m - 1) * a))
+    logdet = float(k.sum() * np.log(lam) + (m - 1) * np.log1p(-(rho**2)))
+    return diag, off, logdet, [lam_part, rho_part]
+
+
+def dc_precision(m: int, c: float, lam: float, rho: float) -> np.ndarray:
+    """Closed-form inverse of :func:`dc_kernel`, shape ``(m, m)`` (tridiagonal)."""
+    diag, off, *_ = _dc_precision_parts(m, lam, rho)
+    return (np.diag(diag) + np.diag(off, -1) + np.diag(off, 1)) / c
+
+
+def _parts(kernel: str, m: int, shape) -> tuple:
+    """``(diag, off, log det, [(d diag, d off, d log det) per shape parameter])`` of a unit-c kernel."""
+    if kernel == "dc":
+        return _dc_precision_parts(m, float(shape[0]), float(shape[1]))
+    diag, off, ddiag, doff, ld, dld = _tc_precision_parts(m, float(shape[0]))
+    return diag, off, ld, [(ddiag, doff, dld)]
+
+
 def _band_trace(diag, off, E_diag, E_off) -> float:
     """``tr(Q E)`` for symmetric tridiagonal ``Q`` and symmetric ``E`` (only E's band needed)."""
     return float(diag @ E_diag + 2.0 * off @ E_off)
 
 
 class Marginal:
-    """-2 log marginal likelihood (divided by N) and its gradient in ``x = [log c (nb), λ (nb), log σ²]``.
+    """-2 log marginal likelihood (divided by N) and its gradient in ``x = [log c, λ, (ρ,) log σ²]``.
+
+    ``log c``, ``λ`` and (DC only) ``ρ`` have one entry per block.
 
     Parameters
     ----------
@@ -90,25 +143,29 @@ class Marginal:
     n_rows : int
         N, the number of equations.
     sizes : sequence of int
-        Block sizes (consecutive parameters sharing one TC kernel).
+        Block sizes (consecutive parameters sharing one kernel).
+    kernel : {"tc", "dc"}
     """
 
-    def __init__(self, RtR, Pty, yty, zres, n_rows, sizes):
+    def __init__(self, RtR, Pty, yty, zres, n_rows, sizes, kernel: str = "tc"):
         self.RtR, self.Pty, self.yty, self.zres = RtR, Pty, yty, zres
         self.N = n_rows
         self.sizes = [int(m) for m in sizes]
         self.starts = np.concatenate([[0], np.cumsum(self.sizes)[:-1]]).astype(int)
         self.nb = len(self.sizes)
         self.n = int(sum(self.sizes))
+        self.kernel = kernel
+        self.n_shape = 2 if kernel == "dc" else 1
 
     def parts(self, x):
         nb = self.nb
-        logc, lam, logs2 = x[:nb], x[nb : 2 * nb], x[-1]
+        logc, logs2 = x[:nb], x[-1]
+        shape = np.reshape(x[nb : nb * (1 + self.n_shape)], (self.n_shape, nb))
         c, s2 = np.exp(logc), np.exp(logs2)
-        pre = [_tc_precision_parts(m, float(lam_b)) for m, lam_b in zip(self.sizes, lam, strict=True)]
+        pre = [_parts(self.kernel, m, shape[:, b]) for b, m in enumerate(self.sizes)]
         P = self.RtR.copy()
         logdetK = 0.0
-        for b, (diag, off, _, _, ld, _) in enumerate(pre):
+        for b, (diag, off, ld, _) in enumerate(pre):
             m, s = self.sizes[b], self.starts[b]
             idx = np.arange(s, s + m)
             P[idx, idx] += s2 * diag / c[b]
@@ -134,14 +191,15 @@ class Marginal:
         Po = np.einsum("ij,ij->j", Linv[:, 1:], Linv[:, :-1])
         g = np.zeros_like(x)
         tr_PinvKinv = 0.0
-        for b, (diag, off, ddiag, doff, _, dld) in enumerate(pre):
+        for b, (diag, off, _, ders) in enumerate(pre):
             m, s = self.sizes[b], self.starts[b]
             tb = theta[s : s + m]
             quad += (diag @ tb**2 + 2.0 * off @ (tb[1:] * tb[:-1])) / c[b]
             ed = s2 * Pd[s : s + m] + tb**2  # band of E = Σ_post + θθ'
             eo = s2 * Po[s : s + m - 1] + tb[1:] * tb[:-1]
             g[b] = m - _band_trace(diag, off, ed, eo) / c[b]  # ∂/∂log c_b
-            g[nb + b] = dld + _band_trace(ddiag, doff, ed, eo) / c[b]  # ∂/∂λ_b
+            for j, (ddiag, doff, dld) in enumerate(ders):  # ∂/∂λ_b, ∂/∂ρ_b
+                g[nb * (1 + j) + b] = dld + _band_trace(ddiag, doff, ed, eo) / c[b]
             tr_PinvKinv += _band_trace(diag, off, Pd[s : s + m], Po[s : s + m - 1]) / c[b]
         logdetP = 2.0 * np.sum(np.log(np.diag(L)))
         val = (N - n) * np.log(s2) + logdetK + logdetP + (fit + self.zres) / s2 + quad
@@ -149,21 +207,55 @@ class Marginal:
         return val / N, g / N
 
 
-def fit_hyper(obj: Marginal, theta_ls: np.ndarray, s2: float, max_iter: int):
+def fit_hyper(obj: Marginal, theta_ls: np.ndarray, s2: float, max_iter: int, x0=None):
     """Maximise the marginal likelihood from a least-squares start; return ``(x, result, parts)``.
 
-    Start: ``λ_b = 0.9``, ``c_b`` from the first least-squares coefficients of
-    block ``b``, ``σ²`` the least-squares residual variance.
+    Start: ``x0`` when given (a warm start), else ``λ_b = 0.9`` (DC: ``ρ_b = 0.9``),
+    ``c_b`` from the first least-squares coefficients of block ``b``, ``σ²`` the
+    least-squares residual variance.
     """
+    start = x0
     nb = obj.nb
     lam0 = 0.9
     blocks = [theta_ls[s : s + m] for s, m in zip(obj.starts, obj.sizes, strict=True)]
     floor = 1e-12 * max(float(np.max(theta_ls**2)), 1e-300)
     c0 = np.array([max(float(np.mean(tb[:5] ** 2)) / lam0**3, floor) for tb in blocks])
-    bounds = [(-40.0, 20.0)] * nb + [LAMBDA_BOUNDS] * nb + [(-60.0, 20.0)]
-    x0 = np.concatenate([np.log(c0), np.full(nb, lam0), [np.log(s2)]])
+    bounds = [(-40.0, 20.0)] * nb + [LAMBDA_BOUNDS] * nb
+    x0 = [np.log(c0), np.full(nb, lam0)]
+    if obj.n_shape == 2:
+        bounds += [RHO_BOUNDS] * nb
+        x0.append(np.full(nb, RHO0))
+    bounds += [(-60.0, 20.0)]
+    x0 = np.concatenate([*x0, [np.log(s2)]]) if start is None else np.asarray(start, dtype=float)
     x0 = np.clip(x0, [b[0] for b in bounds], [b[1] for b in bounds])
+    if obj.kernel == "tc":
+        res = minimize(
+            obj.value_grad, x0, jac=True, method="L-BFGS-B", bounds=bounds, options={"maxiter": max_iter}
+        )
+        return res, obj.parts(res.x)
+    # DC: the optimum sits near λ, ρ -> 1, where the objective is steep in λ, ρ;
+    # searching in log(1 - λ), log(1 - ρ) makes it well scaled (TC iterations:
+    # ~50; DC in (λ, ρ): > 200 on the Wood-Berry benchmark).  The value is a
+    # per-row mean, so the stopping rule is set to 1e-3 in -2 log L.
+    shape = slice(nb, nb * 3)
+
+    def to_x(z):
+        x = z.copy()
+        x[shape] = 1.0 - np.exp(z[shape])
+        return x
+
+    def fun(z):
+        x = to_x(z)
+        val, g = obj.value_grad(x)
+        g = g.copy()
+        g[shape] *= -np.exp(z[shape])
+        return val, g
+
+    z0 = x0.copy()
+    z0[shape] = np.log1p(-x0[shape])
+    zb = [b if i < nb or i >= 3 * nb else (np.log1p(-b[1]), np.log1p(-b[0])) for i, b in enumerate(bounds)]
     res = minimize(
-        obj.value_grad, x0, jac=True, method="L-BFGS-B", bounds=bounds, options={"maxiter": max_iter}
+        fun, z0, jac=True, method="L-BFGS-B", bounds=zb, options={"maxiter": max_iter, "ftol": 1e-3 / obj.N}
     )
+    res.x = to_x(res.x)
     return res, obj.parts(res.x)

@@ -25,7 +25,7 @@ from identify import (
     varx,
 )
 from identify.predictor import markov, markov_jacobian
-from identify.tc import Marginal, tc_kernel, tc_precision
+from identify.tc import Marginal, dc_kernel, dc_precision, tc_kernel, tc_precision
 
 LAGS = 8
 
@@ -59,8 +59,18 @@ def fir_record(n=600, seed=0, ny=2, nu=2, nm=0):
         # bias is far below this tolerance, which states it.
         (kernel, 1e-4, {}),
         (kernel, 1e-4, {"structure": "fir"}),
+        (kernel, 1e-4, {"structure": "fir", "kernel": "dc"}),
+        (kernel, 1e-4, {"kernel": "dc"}),
     ],
-    ids=["subspace-diag", "subspace-col", "varx", "kernel-varx", "kernel-fir"],
+    ids=[
+        "subspace-diag",
+        "subspace-col",
+        "varx",
+        "kernel-varx",
+        "kernel-fir",
+        "kernel-fir-dc",
+        "kernel-varx-dc",
+    ],
 )
 def test_noise_free_fir_recovered(fn, tol, kw):
     u, _, y, h = fir_record()
@@ -167,6 +177,39 @@ def test_tc_precision_is_the_inverse(m, lam, c):
     Q = tc_precision(m, c, lam)
     np.testing.assert_allclose(Q @ K, np.eye(m), atol=1e-8 * np.abs(Q).max() * np.abs(K).max())
     assert np.allclose(np.diag(Q, 2), 0.0) if m > 2 else True
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 12), st.floats(0.5, 0.995), st.floats(-0.99, 0.999), st.floats(0.01, 100.0))
+def test_dc_precision_is_the_inverse(m, lam, rho, c):
+    K = dc_kernel(m, c, lam, rho)
+    Q = dc_precision(m, c, lam, rho)
+    # DC with ρ = √λ is TC (independent closed form)
+    np.testing.assert_allclose(dc_kernel(m, c, lam, np.sqrt(lam)), tc_kernel(m, c, lam), rtol=1e-12)
+    cond = np.linalg.cond(K)
+    np.testing.assert_allclose(Q @ K, np.eye(m), atol=1e-9 * cond)
+    assert np.allclose(np.diag(Q, 2), 0.0) if m > 2 else True
+
+
+def test_dc_marginal_likelihood_against_dense_formula_and_gradient():
+    rng = np.random.default_rng(3)
+    N, sizes = 60, [5, 4]
+    n = sum(sizes)
+    Phi = rng.standard_normal((N, n))
+    y = Phi @ rng.standard_normal(n) * 0.3 + 0.2 * rng.standard_normal(N)
+    Q, R = np.linalg.qr(Phi)
+    z = Q.T @ y
+    obj = Marginal(R.T @ R, R.T @ z, float(z @ z), float(y @ y - z @ z), N, sizes, "dc")
+    x = np.array([np.log(0.5), np.log(2.0), 0.8, 0.7, 0.95, -0.3, np.log(0.05)])
+    val, grad = obj.value_grad(x)
+    K = np.zeros((n, n))
+    K[:5, :5] = dc_kernel(5, 0.5, 0.8, 0.95)
+    K[5:, 5:] = dc_kernel(4, 2.0, 0.7, -0.3)
+    S = Phi @ K @ Phi.T + 0.05 * np.eye(N)
+    dense = np.linalg.slogdet(S)[1] + y @ np.linalg.solve(S, y)
+    assert val * N == pytest.approx(dense, rel=1e-9)
+    fd = approx_fprime(x, lambda v: obj.value_grad(v)[0], 1e-7)
+    np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-6)
 
 
 def test_marginal_likelihood_against_dense_formula_and_gradient():
@@ -279,6 +322,10 @@ def test_bad_option_values(rec):
         varx(*rec, lags=LAGS, order=0)
     with pytest.raises(IdentifyError, match=r"structure = 'oe'; use 'fir' or 'varx'"):
         kernel(*rec, lags=LAGS, structure="oe")
+    with pytest.raises(IdentifyError, match=r"kernel: kernel = 'ss'; use 'tc' or 'dc'"):
+        kernel(*rec, lags=LAGS, kernel="ss")
+    with pytest.raises(IdentifyError, match=r"kernel: lead = -1; it must be a whole number >= 0"):
+        kernel(*rec, lags=LAGS, structure="fir", lead=-1)
     with pytest.raises(IdentifyError, match=r"u_limits: need u_min <= u_max per input"):
         varx(*rec, lags=LAGS, u_limits=([1, 1], [0, 0]))
     with pytest.raises(IdentifyError, match=r"output_names: expected 2 non-empty strings"):
@@ -340,3 +387,22 @@ def test_check_excitation_report_and_rank_failure(rec):
         kernel(r, u2, y, lags=LAGS)
     with pytest.raises(InsufficientExcitation, match=r"subspace: L_ur is rank deficient"):
         subspace(r, u2, y, lags=LAGS, past=LAGS)
+
+
+@pytest.mark.parametrize("lead", [0, 1])
+def test_fir_prior_starts_lead_lags_before_the_dead_time(lead):
+    # open-loop Wood-Berry (integer delays 1, 3, 7, 3 samples), small noise: the first
+    # significant stage-1 coefficient is the first nonzero one, lag delay_samples + 1
+    import sim
+
+    model = sim.wood_berry()
+    rng = np.random.default_rng(5)
+    u = sim.random_steps(1500, [1.0, 1.0], (5, 20), rng)
+    y = model.simulate(u) + 0.01 * rng.standard_normal((1500, 2))
+    est = kernel(u, u, y, lags=80, structure="fir", kernel="dc", lead=lead, stderr=False)
+    np.testing.assert_array_equal(est.info["skipped_lags"], np.asarray(model.delay_samples) - lead)
+    assert est.settings["lead"] == lead and est.settings["kernel"] == "DC"
+    assert set(est.info["hyperparameters"]) >= {"c", "lambda", "rho", "sigma2"}
+    # measured η0 (lead 0 / 1): p11 0.011 / 0.013, p12 0.027 / 0.027, p21 0.003 / 0.010, p22 0.008 / 0.009
+    h0 = model.markov(80)
+    assert np.all(np.abs(est.h - h0).sum(0) / np.abs(h0).sum(0) < 0.04)

@@ -90,3 +90,16 @@ def test_varx_stderr_is_calibrated():
         z.append((est.h - H0) / est.stderr)
     rms = float(np.sqrt(np.mean(np.square(z))))
     assert 0.7 < rms < 1.5
+
+
+def test_kernel_fir_delay_search_keeps_a_weak_first_coefficient(records):
+    # p12 (gain -0.8, T 7, delay 2) starts with a weak coefficient that the stage-1 VARX
+    # finds insignificant at 12000 samples; without the marginal-likelihood search the DC
+    # prior starts one lag late and drops it (measured: rel. error 0.138 vs 0.042)
+    res = records[12000]
+    kw = {"lags": LAGS, "structure": "fir", "kernel": "dc", "stderr": False}
+    fixed = METHODS["kernel"](res.r, res.u, res.y, delay_search=0, **kw)
+    searched = METHODS["kernel"](res.r, res.u, res.y, **kw)
+    assert fixed.info["skipped_lags"][0, 1] == PLANT.delay_samples[0][1] + 1
+    np.testing.assert_array_equal(searched.info["skipped_lags"], PLANT.delay_samples)
+    assert rel_error(searched.h) < 0.07 < rel_error(fixed.h)
