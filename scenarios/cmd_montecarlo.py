@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import signal
 import sys
 from pathlib import Path
 
@@ -215,10 +216,22 @@ def _montecarlo(args) -> int:
     return 0
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt  # a SIGTERM closes the pool like Ctrl-C (no orphaned workers)
+
+
 def run(args) -> int:
     _pin_here()
-    if args.command == "montecarlo":
-        return _montecarlo(args)
-    from .cmd_thresholds import thresholds
+    try:
+        old = signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread: leave signals alone
+        old = None
+    try:
+        if args.command == "montecarlo":
+            return _montecarlo(args)
+        from .cmd_thresholds import thresholds
 
-    return thresholds(args, _executor, _study, _report_errors)
+        return thresholds(args, _executor, _study, _report_errors)
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
