@@ -51,7 +51,8 @@ def main() -> None:
     print(f"Table 8, method {st.method}, {a.workers} worker processes (BLAS pinned to 1 thread each)")
     print(f"  {a.runs} runs: {wall:.1f} s wall ({a.runs / wall:.2f} runs/s), {len(st.errors)} failed")
     print(f"  per run (in a worker): mean {mean:.3f} s, median {statistics.median(per_run):.3f} s")
-    print(f"  => 1000 runs: {1000 / a.runs * wall:.0f} s projected (target <= 60 s)")
+    how = "measured" if a.runs == 1000 else f"projected from {a.runs}"
+    print(f"  => 1000 runs: {1000 / a.runs * wall:.0f} s {how} (target <= 60 s)")
     need = 60 * a.workers / 1000
     print(f"  the target needs <= {need:.3f} s per run on {a.workers} workers ({mean / need:.1f}x faster)")
     if a.no_dask:
