@@ -5,8 +5,10 @@ Three estimators with one signature (plain arrays in, one
 
 - :func:`subspace` - the paper's closed-loop subspace method (Eqs. 8-14);
 - :func:`varx` - a high-order VARX predictor (PBSID/SSARX family);
-- :func:`kernel` - the VARX predictor with TC-kernel regularisation and
-  hyperparameters by marginal likelihood.
+- :func:`kernel` - kernel-regularised estimates with hyperparameters by
+  marginal likelihood: by default a VARX-prewhitened FIR of ``h`` under DC
+  priors that start at each channel's dead time (``structure="varx"``: TC/DC
+  priors on the VARX predictor itself).
 
 ``fn(r, u, y, *, lags=80, measured=None, u_limits=None, **options)``.
 """

@@ -3,12 +3,12 @@
 Two structures, both built on the closed-loop-consistent VARX predictor of
 :mod:`identify.varx` (regressors strictly in the past of the innovation):
 
-``structure="varx"`` (default).  Priors on every block of the VARX predictor
+``structure="varx"``.  Priors on every block of the VARX predictor
 itself (per output, one kernel per regressor channel, order 20), ``h`` by the
 recursion of :func:`identify.predictor.markov`; standard errors from the
 posterior covariance by linearisation.
 
-``structure="fir"``.  Stage 1 fits the least-squares VARX
+``structure="fir"`` (default).  Stage 1 fits the least-squares VARX
 ``(I - A(q)) y = B(q) u + e`` (order by BIC).  Because ``B = (I - A) G``, the
 plant's Markov parameters enter the whitened equation
 
@@ -19,7 +19,7 @@ equations whitened by the stage-1 innovation covariance) under one prior per
 channel ``p_ij`` that starts at the channel's dead time (``dead_time=True``):
 the first lag stage 1 finds significant, ``lead`` lags earlier (default 0),
 and up to ``delay_search`` earlier starts (default 1) compared by marginal
-likelihood.  With the DC kernel (``kernel="dc"``) the prior then fits a
+likelihood.  With the DC kernel (``kernel="dc"``, default) the prior then fits a
 first-order-plus-dead-time tail almost exactly (ML drives ρ -> 1 and λ to the
 square of the pole).  Wood–Berry benchmark (MPC, feed-flow disturbance, 20
 seeds), mean η0 p11, p12, p21, p22: fir + DC 0.028, 0.025, 0.038, 0.026;
@@ -59,13 +59,13 @@ STRUCTURES = ("fir", "varx")
 SIGNIFICANT = 4.0
 
 _OPTIONS = {
-    "structure": "varx",
+    "structure": "fir",
     "order": None,
     "max_order": DEFAULT_MAX_ORDER,
     "max_iter": MAX_ITER,
     "stderr": True,
     "dead_time": True,
-    "kernel": "tc",
+    "kernel": "dc",
     "lead": 0,
     "delay_search": 1,
 }
@@ -279,8 +279,8 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
         Measured disturbances, identified as extra input channels.
     u_limits : (u_min, u_max), optional
     **options
-        ``structure`` (``"varx"`` default or ``"fir"``, see the module doc),
-        ``kernel`` (``"tc"`` default or ``"dc"``), ``order`` (int: VARX
+        ``structure`` (``"fir"`` default or ``"varx"``, see the module doc),
+        ``kernel`` (``"dc"`` default or ``"tc"``), ``order`` (int: VARX
         order; ``"varx"``: default 20; ``"fir"``: default by BIC over
         ``1..max_order``), ``max_order`` (int, 40), ``max_iter`` (int, 200:
         L-BFGS-B iterations), ``"fir"`` only: ``dead_time`` (bool),
@@ -295,7 +295,9 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
         ignored); ``"varx"`` - the posterior covariance of the predictor
         propagated by linearisation, outputs taken as independent.
         ``info["hyperparameters"]`` holds ``c``, ``lambda`` (per channel for
-        ``"fir"``, per regressor channel and output for ``"varx"``), ``sigma2``.
+        ``"fir"``, per regressor channel and output for ``"varx"``), ``rho``
+        (DC only), ``sigma2``; ``"fir"``: ``info["skipped_lags"]`` (outputs,
+        inputs) - the lags before each channel's prior starts (``h`` = 0 there).
 
     Notes
     -----

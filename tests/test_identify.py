@@ -55,12 +55,12 @@ def fir_record(n=600, seed=0, ny=2, nu=2, nm=0):
         (subspace, 1e-6, {}),
         (subspace, 1e-6, {"readout": "column"}),
         (varx, 1e-6, {}),
-        # kernel: the TC prior biases the estimate by O(σ²/signal); with σ² -> its floor the
+        # kernel: the TC/DC prior biases the estimate by O(σ²/signal); with σ² -> its floor the
         # bias is far below this tolerance, which states it.
+        (kernel, 1e-4, {"structure": "varx", "kernel": "tc"}),
+        (kernel, 1e-4, {"structure": "fir", "kernel": "tc"}),
         (kernel, 1e-4, {}),
-        (kernel, 1e-4, {"structure": "fir"}),
-        (kernel, 1e-4, {"structure": "fir", "kernel": "dc"}),
-        (kernel, 1e-4, {"kernel": "dc"}),
+        (kernel, 1e-4, {"structure": "varx", "kernel": "dc"}),
     ],
     ids=[
         "subspace-diag",
@@ -68,7 +68,7 @@ def fir_record(n=600, seed=0, ny=2, nu=2, nm=0):
         "varx",
         "kernel-varx",
         "kernel-fir",
-        "kernel-fir-dc",
+        "kernel-fir-dc (default)",
         "kernel-varx-dc",
     ],
 )
@@ -348,7 +348,12 @@ def test_too_short_for_the_horizons(rec):
     with pytest.raises(
         InsufficientExcitation, match=r"kernel: order = 20 needs more than 100 samples, got 60"
     ):
-        kernel(r, u, y, lags=LAGS)
+        kernel(r, u, y, lags=LAGS, structure="varx")
+    with pytest.raises(
+        InsufficientExcitation,
+        match=r"kernel: 25 samples are too few for a VARX prewhitening stage",
+    ):
+        kernel(r[:25], u[:25], y[:25], lags=LAGS)
 
 
 @pytest.mark.parametrize("fn", list(METHODS.values()), ids=list(METHODS))
@@ -383,6 +388,10 @@ def test_check_excitation_report_and_rank_failure(rec):
         varx(r, u2, y, lags=LAGS, order=LAGS)
     with pytest.raises(
         InsufficientExcitation, match=r"kernel: the order-20 input-lag regressor matrix is numerically"
+    ):
+        kernel(r, u2, y, lags=LAGS, structure="varx")
+    with pytest.raises(
+        InsufficientExcitation, match=r"kernel: the order-\d+ VARX regressor matrix is numerically"
     ):
         kernel(r, u2, y, lags=LAGS)
     with pytest.raises(InsufficientExcitation, match=r"subspace: L_ur is rank deficient"):

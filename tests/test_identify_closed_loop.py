@@ -69,8 +69,9 @@ def test_least_squares_fir_stays_biased(records):
 
 
 # measured (seed 1) relative errors at 2000 / 12000 samples:
-#   varx 0.31 / 0.14, kernel 0.13 / 0.072, subspace 0.56 / 0.22  (shrinking ~ 1/sqrt(N))
-@pytest.mark.parametrize(("method", "bound"), [("varx", 0.2), ("kernel", 0.11), ("subspace", 0.3)])
+#   varx 0.31 / 0.14, kernel (fir + DC) 0.096 / 0.042, subspace 0.56 / 0.22  (shrinking ~ 1/sqrt(N));
+#   kernel structure="varx" + TC: 0.13 / 0.072
+@pytest.mark.parametrize(("method", "bound"), [("varx", 0.2), ("kernel", 0.07), ("subspace", 0.3)])
 def test_closed_loop_estimators_converge(records, method, bound):
     short, long = (
         rel_error(METHODS[method](records[n].r, records[n].u, records[n].y, lags=LAGS).h)
