@@ -16,7 +16,9 @@ BLAS runs single-threaded unless OPENBLAS_NUM_THREADS / OMP_NUM_THREADS are
 set: on the shared 2-core machine threaded BLAS oversubscribes and the timings
 become meaningless.
 
-    python benchmarks/identification.py [--seeds 20] [--samples 3000] [--controller mpc|pi]
+``--no-disturbance`` drops F (measurement noise only).
+
+    python benchmarks/identification.py [--seeds 20] [--samples 3000] [--controller mpc|pi] [--no-disturbance]
 """
 
 from __future__ import annotations
@@ -41,8 +43,9 @@ ESTIMATORS = [
     ("subspace (diagonal)", "subspace", {}),
     ("subspace (column)", "subspace", {"readout": "column"}),
     ("varx", "varx", {}),
-    ("kernel (varx)", "kernel", {}),
-    ("kernel (fir)", "kernel", {"structure": "fir"}),
+    ("kernel (fir, DC)", "kernel", {}),
+    ("kernel (fir, TC)", "kernel", {"kernel": "tc"}),
+    ("kernel (varx, TC)", "kernel", {"structure": "varx", "kernel": "tc"}),
 ]
 
 
@@ -72,10 +75,10 @@ def make_controller(kind: str):
     return ctrl, (np.broadcast_to(s.u_min, (2,)).tolist(), np.broadcast_to(s.u_max, (2,)).tolist())
 
 
-def record(seed: int, n: int, controller: str):
+def record(seed: int, n: int, controller: str, disturbance: bool = True):
     rng = np.random.default_rng(seed)
     r = sim.random_steps(n, amplitude=[1.0, 1.0], dwell=(30, 90), rng=rng)
-    F = sim.random_steps(n, 0.1, (50, 200), rng, channels=1)
+    F = sim.random_steps(n, 0.1, (50, 200), rng, channels=1) * float(disturbance)
     ctrl, limits = make_controller(controller)
     res = sim.closed_loop(
         sim.wood_berry(),
@@ -99,14 +102,16 @@ def main(argv=None) -> None:
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--samples", type=int, default=3000)
     ap.add_argument("--controller", choices=("mpc", "pi"), default="mpc")
+    ap.add_argument("--no-disturbance", action="store_true", help="no feed-flow disturbance F")
     args = ap.parse_args(argv)
     h0 = sim.wood_berry().markov(LAGS)
     t0 = time.perf_counter()
-    recs = [record(s, args.samples, args.controller) for s in range(args.seeds)]
+    recs = [record(s, args.samples, args.controller, not args.no_disturbance) for s in range(args.seeds)]
     t_sim = time.perf_counter() - t0
     sat = [identify.varx(res.r, res.u, res.y, lags=LAGS, u_limits=lim).saturation for res, lim in recs]
     print(
         f"Wood-Berry nominal, controller={args.controller}, {args.samples} samples, noise 0.032,"
+        f" F {'off' if args.no_disturbance else 'on'},"
         f" {args.seeds} seeds, lags {LAGS}; BLAS threads {os.environ['OPENBLAS_NUM_THREADS']};"
         f" simulation {t_sim:.1f} s"
     )
