@@ -7,9 +7,11 @@ over the process pool.  Prints what it measures; asserts nothing about time.
     python benchmarks/montecarlo.py [--runs 1000] [--compare-runs 200] [--workers 2]
                                     [--method kernel] [--repeat 1] [--no-dask]
 
-Each timing includes starting the workers (spawned interpreters importing numpy,
-scipy and the package; a Dask cluster's scheduler and nannies): that is what a
-user waits for.  On a shared machine run it 2-3 times and take the best.
+The first timing includes starting the workers (spawned interpreters importing
+numpy, scipy and the package; a Dask cluster's scheduler and nannies): that is
+what a user waits for.  The second starts the clock at the first submission
+(pool workers still spawn lazily then; the Dask cluster is already up).
+On a shared machine run it 2-3 times and take the best.
 """
 
 from __future__ import annotations
@@ -26,13 +28,15 @@ TABLE8 = Path(__file__).resolve().parents[1] / "scenarios" / "paper" / "table8.t
 
 
 def _timed(runs: int, method: str | None, **kw):
-    best, study = float("inf"), None
+    """Best wall time with start-up, best of the study alone (executor already up), and the study."""
+    best, best_study, study = float("inf"), float("inf"), None
     for _ in range(kw.pop("repeat", 1)):
         t0 = time.perf_counter()
         with open_executor(**kw) as ex:
             study = run_study(TABLE8, runs, executor=ex, method=method)
         best = min(best, time.perf_counter() - t0)
-    return best, study
+        best_study = min(best_study, study.elapsed)
+    return best, best_study, study
 
 
 def main() -> None:
@@ -45,7 +49,7 @@ def main() -> None:
     p.add_argument("--no-dask", action="store_true")
     a = p.parse_args()
 
-    wall, st = _timed(a.runs, a.method, workers=a.workers, repeat=a.repeat)
+    wall, _, st = _timed(a.runs, a.method, workers=a.workers, repeat=a.repeat)
     per_run = [r["timings"]["total"] for r in st.records if r["error"] is None]
     mean = statistics.fmean(per_run)
     print(f"Table 8, method {st.method}, {a.workers} worker processes (BLAS pinned to 1 thread each)")
@@ -58,14 +62,13 @@ def main() -> None:
     if a.no_dask:
         return
     m = min(a.compare_runs, a.runs)
-    if m == a.runs:
-        pool_wall, pool = wall, st
-    else:
-        pool_wall, pool = _timed(m, a.method, workers=a.workers, repeat=a.repeat)
-    dask_wall, dk = _timed(m, a.method, workers=a.workers, local_cluster=True, repeat=a.repeat)
+    pool_wall, pool_study, pool = _timed(m, a.method, workers=a.workers, repeat=a.repeat)
+    dask_wall, dask_study, dk = _timed(m, a.method, workers=a.workers, local_cluster=True, repeat=a.repeat)
     same = [strip_timings(r) for r in pool.records] == [strip_timings(r) for r in dk.records]
-    print(f"{m} runs: process pool {pool_wall:.1f} s, Dask LocalCluster {dask_wall:.1f} s")
+    print(f"{m} runs, with start-up: process pool {pool_wall:.1f} s, Dask LocalCluster {dask_wall:.1f} s")
     print(f"  Dask overhead {100 * (dask_wall / pool_wall - 1):+.1f} % (target <= 20 %)")
+    print(f"  the study alone (cluster already up): pool {pool_study:.1f} s, Dask {dask_study:.1f} s")
+    print(f"  Dask overhead {100 * (dask_study / pool_study - 1):+.1f} %")
     print(f"  records identical (timings aside): {'yes' if same else 'NO'}")
 
 
