@@ -113,7 +113,7 @@ def add_parser(subparsers) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="maintenance tolerance for the power curves, e.g. gain=0.02 (default: the scenario's)",
+        help="tolerance for the calibration and power curves, e.g. gain=0.02 (default: the scenario's)",
     )
     th.add_argument("--gain-sizes", type=_sizes, default=(0.02, 0.05, 0.1, 0.2, 0.5), help="relative")
     th.add_argument("--tc-sizes", type=_sizes, default=(0.05, 0.1, 0.2, 0.5), help="relative")

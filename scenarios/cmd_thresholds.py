@@ -59,7 +59,11 @@ def thresholds(args, executor, study, report_errors) -> int:
             first = first or st
             nominal_records += st.records
         scn = first.scenario
-        cal = calibrate(nominal_records, scn, false_alarm=args.false_alarm)
+        # calibrated under the tolerances the power curves use: a smaller tolerance lets more
+        # nominal runs past it, and the thresholds must then be higher for the same rate
+        spec = ToleranceSpec.from_dict({**scn.tolerance, **dict(args.tolerance)})
+        tol = scenario_tolerance(scn, spec)
+        cal = calibrate(nominal_records, scn, false_alarm=args.false_alarm, tolerance=tol)
         origin = f"{cal.runs} nominal runs, {scn.method}, {args.false_alarm:g} false alarm per channel"
         print()
         print(f"Calibrated on {origin}:")
@@ -71,8 +75,6 @@ def thresholds(args, executor, study, report_errors) -> int:
             + ", ".join(f"{c} {r:.1%}" for c, r in cal.delay_false_alarm.items())
         )
 
-        spec = ToleranceSpec.from_dict({**scn.tolerance, **dict(args.tolerance)})
-        tol = scenario_tolerance(scn, spec)
         relative = diagnose.Thresholds.from_dict(scn.thresholds).relative_to_baseline
         thr = diagnose.Thresholds(**cal.thresholds, relative_to_baseline=relative)
         sizes = {"gain": args.gain_sizes, "time_constant": args.tc_sizes, "delay": args.delay_sizes}
