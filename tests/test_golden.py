@@ -1,15 +1,14 @@
-"""Regression test of detection accuracy: Tables 1, 2, 4, 8, 20 runs each, against a golden file.
+"""Regression test of detection accuracy: Tables 1-8, 20 runs each, against a golden file of minimum rates.
 
 The golden file ``tests/data/golden_tables_varx.json`` was written by::
 
-    mpm montecarlo scenarios/paper/table{1,2,4,8}.toml --runs 20 --method varx --workers 2 \\
+    mpm montecarlo scenarios/paper/table{1,2,3,4,5,6,7,8}.toml --runs 20 --method varx --workers 2 \\
         --save-golden tests/data/golden_tables_varx.json
 
 Its bounds are Wilson bounds (z = 2) of the observed counts (see :mod:`scenarios.golden`), not
-widened to pass.  CI size: varx is the fastest built-in estimator (0.3 s a run against 2 s for
-kernel), and Tables 1 (nominal), 2 (gains), 4 (delay) and 8 (gain, time constant and delay
-together) cover every verdict in 80 runs; all eight tables took 113 s on the loaded 2-core
-development machine, these four about half.
+widened to pass.  CI size: varx is the fastest built-in estimator (0.14-0.2 s a run against ~1 s
+for the default kernel), so the 160 runs take ~15 s on 2 idle cores (113 s on the loaded
+development machine).
 """
 
 from __future__ import annotations
@@ -26,7 +25,7 @@ from scenarios.mc_rates import wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = Path(__file__).parent / "data" / "golden_tables_varx.json"
-KEYS = (1, 2, 4, 8)
+KEYS = tuple(range(1, 9))
 TABLES = [str(ROOT / "scenarios" / "paper" / f"table{k}.toml") for k in KEYS]
 
 
@@ -118,7 +117,7 @@ def test_check_exits_1_on_a_regression(tmp_path, capsys):
     rc = main(
         [
             "montecarlo",
-            TABLES[2],
+            TABLES[3],
             "--runs",
             "2",
             "--method",
