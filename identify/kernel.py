@@ -68,7 +68,16 @@ _OPTIONS = {
     "kernel": "dc",
     "lead": 0,
     "delay_search": 1,
+    "fir_lags": None,
 }
+
+# The "fir" structure estimates this many times the requested lags and returns
+# the first ``lags``: a FIR cut off while the response is still live pushes the
+# rest of it into the prewhitening noise model and shrinks the tail.  Measured on
+# Wood-Berry with p12's time constant +50 % (T = 31.5 min, 8 % of its peak left
+# at lag 80), 6 seeds: β of p12 -0.023..-0.043 at 80 internal lags, -0.062..-0.074
+# at 120 (noise-free -0.069); nominal η0 unchanged.
+FIR_LAG_FACTOR = 1.5
 
 
 def _qr_parts(X: np.ndarray, Y: np.ndarray):
@@ -78,8 +87,8 @@ def _qr_parts(X: np.ndarray, Y: np.ndarray):
     return R, Z, np.einsum("ti,ti->i", E, E)
 
 
-def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, search):
-    rec, N = run.rec, run.lags
+def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, search, n_fir):
+    rec, N = run.rec, n_fir
     ny, nu = rec.ny, rec.nu
     w = ny + nu
     if order is None:
@@ -206,7 +215,10 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
         "innovation_cov": Sigma,
         "skipped_lags": skip,
     }
-    return h, se, settings, np.sqrt(np.diag(Sigma) * s2), info, [res.success]
+    settings["fir_lags"] = N
+    out = run.lags
+    se = None if se is None else se[:out]
+    return h[:out], se, settings, np.sqrt(np.diag(Sigma) * s2), info, [res.success]
 
 
 def _varx(run: Run, order, max_iter, want_se, kern):
@@ -284,7 +296,9 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
         order; ``"varx"``: default 20; ``"fir"``: default by BIC over
         ``1..max_order``), ``max_order`` (int, 40), ``max_iter`` (int, 200:
         L-BFGS-B iterations), ``"fir"`` only: ``dead_time`` (bool),
-        ``lead`` (int >= 0, 0) and ``delay_search`` (int >= 0, 1); ``stderr``
+        ``lead`` (int >= 0, 0), ``delay_search`` (int >= 0, 1) and
+        ``fir_lags`` (int >= lags; default 1.5 x lags: lags estimated before
+        the result is truncated to ``lags``, see ``FIR_LAG_FACTOR``); ``stderr``
         (bool), and the common options.
 
     Returns
@@ -314,10 +328,14 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
     max_iter = whole("kernel", "max_iter", o["max_iter"])
     lead = whole("kernel", "lead", o["lead"], minimum=0)
     search = whole("kernel", "delay_search", o["delay_search"], minimum=0)
+    n_fir = o["fir_lags"]
+    if n_fir is None:
+        n_fir = int(np.ceil(FIR_LAG_FACTOR * run.lags))
+    n_fir = whole("kernel", "fir_lags", n_fir, minimum=run.lags)
     if o["structure"] == "fir":
         max_order = whole("kernel", "max_order", o["max_order"])
         h, se, settings, resid, info, ok = _fir(
-            run, order, max_order, max_iter, o["stderr"], o["dead_time"], o["kernel"], lead, search
+            run, order, max_order, max_iter, o["stderr"], o["dead_time"], o["kernel"], lead, search, n_fir
         )
     else:
         h, se, settings, resid, info, ok = _varx(run, order, max_iter, o["stderr"], o["kernel"])

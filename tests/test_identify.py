@@ -415,3 +415,24 @@ def test_fir_prior_starts_lead_lags_before_the_dead_time(lead):
     # measured η0 (lead 0 / 1): p11 0.011 / 0.013, p12 0.027 / 0.027, p21 0.003 / 0.010, p22 0.008 / 0.009
     h0 = model.markov(80)
     assert np.all(np.abs(est.h - h0).sum(0) / np.abs(h0).sum(0) < 0.04)
+
+
+def test_kernel_fir_estimates_past_the_requested_lags():
+    """A response that outlives ``lags`` must not leak into the prewhitening model (tail shrinkage).
+
+    Noise-free open-loop data from a slowly decaying FIR 1.4x longer than the requested lags: the
+    default (1.5x internal lags) recovers the requested ones to the kernel's stated 1e-4; estimating
+    only the requested lags (the old behaviour) cannot, since the FIR then misses part of the plant.
+    """
+    rng = np.random.default_rng(11)
+    n_true, want = 42, 30
+    h = rng.standard_normal((n_true, 1, 1)) * 0.2 + np.exp(-np.arange(n_true) / 25.0)[:, None, None]
+    u = rng.standard_normal((900, 1))
+    y = convolve(h, u)
+    est = kernel(u, u, y, lags=want)
+    assert est.h.shape == (want, 1, 1) and est.settings["fir_lags"] == 45
+    np.testing.assert_allclose(est.h, h[:want], atol=1e-4)
+    short = kernel(u, u, y, lags=want, fir_lags=want)
+    assert np.abs(short.h - h[:want]).max() > 1e-2
+    with pytest.raises(IdentifyError, match=r"fir_lags = 20; it must be a whole number >= 30"):
+        kernel(u, u, y, lags=want, fir_lags=20)
