@@ -137,3 +137,21 @@ def test_help_on_every_command():
     for cmd in ([], ["run"], ["reproduce"], ["simulate"]):
         p = mpm(*cmd, "--help")
         assert p.returncode == 0 and "usage: mpm" in p.stdout
+
+
+def test_reproduce_writes_every_artefact_and_matches_the_paper(tmp_path):
+    out = tmp_path / "out"
+    p = mpm("reproduce", "--out", out)
+    assert p.returncode == 0, p.stderr
+    progress = [line for line in p.stdout.splitlines() if line.startswith("[")]
+    assert len(progress) == 8 and all("verdicts match the paper" in line for line in progress)
+    assert "8/8 tables match the paper's conclusions with kernel" in p.stdout
+    for k in range(1, 9):
+        doc = json.loads((out / f"table{k}.json").read_text())
+        assert doc["table"] == k and doc["matches_paper"] is True
+        assert doc["paper"]["eta"] == PAPER["tables"][str(k)]["eta"]
+        assert "paper_method" in doc and doc["paper_method"]["method"] == "subspace"
+    for name in ("fig2_signals.png", "fig3_markov.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "| 8 |" in (out / "report.md").read_text()
+    assert not list(out.glob(".*.tmp"))  # no half-written files
