@@ -23,6 +23,7 @@ import numpy as np
 
 from .errors import ScenarioError
 from .model_file import ModelFile
+from .toml_io import read_bytes
 
 __all__ = ["Table", "Recording", "read_table", "load_recording", "informative_segments"]
 
@@ -66,14 +67,7 @@ def _to_float(cell: str) -> float:
 
 
 def _read_csv(path: Path) -> Table:
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise ScenarioError(f"{path}: is a directory, expected a CSV file") from None
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
+    raw = read_bytes(path, "a CSV file")
     if b"\0" in raw:
         raise ScenarioError(f"{path}: binary data (NUL bytes), expected a CSV text file")
     try:

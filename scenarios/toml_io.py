@@ -2,28 +2,34 @@
 
 from __future__ import annotations
 
-import reprlib
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from sim._validate import show
+
 from .errors import ScenarioError
 
-__all__ = ["check_keys", "deep_merge", "read_toml", "show"]
+__all__ = ["check_keys", "deep_merge", "read_bytes", "read_toml", "show"]
 
 _MAX_EXTENDS = 16
 
 
-def _parse(path: Path) -> dict[str, Any]:
+def read_bytes(path: Path, what: str) -> bytes:
+    """The bytes of ``path``, or a one-line :class:`ScenarioError` (``what``: e.g. "a .toml file")."""
     try:
-        raw = path.read_bytes()
+        return path.read_bytes()
     except FileNotFoundError:
         raise ScenarioError(f"{path}: no such file") from None
     except IsADirectoryError:
-        raise ScenarioError(f"{path}: is a directory, expected a .toml file") from None
+        raise ScenarioError(f"{path}: is a directory, expected {what}") from None
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
+
+
+def _parse(path: Path) -> dict[str, Any]:
+    raw = read_bytes(path, "a .toml file")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
@@ -82,14 +88,3 @@ def check_keys(where: str, table: Any, allowed: set[str] | frozenset[str]) -> di
         if k not in allowed:
             raise ScenarioError(f"{where}: unknown key {k!r}; allowed: {', '.join(sorted(allowed))}")
     return dict(table)
-
-
-_SHORT = reprlib.Repr()  # keyword arguments need Python 3.12; set the limits instead
-_SHORT.maxlong, _SHORT.maxstring, _SHORT.maxother = 24, 40, 40
-_SHORT.maxlist = _SHORT.maxtuple = _SHORT.maxdict = 6
-_SHORT.maxlevel = 3
-
-
-def show(value: Any) -> str:
-    """A short ``repr`` for error messages (a 400-digit integer or a huge list stays one short line)."""
-    return _SHORT.repr(value)
