@@ -104,6 +104,15 @@ class Diagnosis:
         return {k: v.as_dict() for k, v in self.channels.items()}
 
 
+def delay_verdict(shift, min_shift: int) -> str:
+    """Proposition 2 with a tolerance: "increased" / "decreased" once |shift| >= ``min_shift`` samples."""
+    if shift >= min_shift:
+        return "increased"
+    if shift <= -min_shift:
+        return "decreased"
+    return "unchanged"
+
+
 def diagnose(
     sig: Signatures,
     *,
@@ -220,11 +229,7 @@ def diagnose(
             if not present[i, j]:
                 absent.append(name)
                 continue
-            delay = "unchanged"
-            if shift[i, j] >= tolerance.delay:
-                delay = "increased"
-            elif shift[i, j] <= -tolerance.delay:
-                delay = "decreased"
+            delay = delay_verdict(shift[i, j], tolerance.delay)
             eta_sig = i_eta[i, j] > thresholds.eta and sig.eta[i, j] > tol["eta"][i, j]
             mismatch = bool(eta_sig or delay != "unchanged")
             tc, gain = "unchanged", "unchanged"

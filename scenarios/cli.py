@@ -116,16 +116,13 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_reproduce(args) -> int:
+    from .report import format_table
     from .reproduce import reproduce
 
     res = reproduce(args.out, seed=args.seed, method=args.method, progress=lambda s: print(s, flush=True))
-    from .report import format_table
-    from .reproduce import paper_tables
-
-    paper = paper_tables()
     for k, doc in res.tables.items():
         print()
-        print(format_table(doc, paper["tables"][k], title=f"Table {k}: {doc['title']} ({doc['method']})"))
+        print(format_table(doc, doc["paper"], title=f"Table {k}: {doc['title']} ({doc['method']})"))
         print(f"verdicts {'match' if doc['matches_paper'] else 'DO NOT match'} the paper's conclusions")
     n_ok = sum(d["matches_paper"] for d in res.tables.values())
     print()

@@ -16,8 +16,11 @@ from typing import Any
 
 import numpy as np
 
+from diagnose.verdict import delay_verdict
+
 from .errors import ScenarioError
 from .schema import Scenario
+from .toml_io import check_keys
 
 __all__ = ["VERDICTS", "Significance", "expected_conclusions", "expected_verdicts"]
 
@@ -56,11 +59,7 @@ class Significance:
     @classmethod
     def from_dict(cls, table: Mapping[str, Any]) -> Significance:
         """From ``{"gain": 0.1, ...}``; unknown keys raise :class:`ScenarioError`."""
-        allowed = {f.name for f in fields(cls)}
-        for k in table:
-            if k not in allowed:
-                raise ScenarioError(f"significance: unknown key {k!r}; allowed: {', '.join(sorted(allowed))}")
-        return cls(**table)
+        return cls(**check_keys("significance", table, {f.name for f in fields(cls)}))
 
     def as_dict(self) -> dict[str, float | int]:
         return {"gain": self.gain, "time_constant": self.time_constant, "delay": self.delay}
@@ -94,11 +93,7 @@ def expected_verdicts(
         for j in range(nu):
             if gain0[i, j] == 0:
                 continue
-            delay = "unchanged"
-            if shift[i, j] >= s.delay:
-                delay = "increased"
-            elif shift[i, j] <= -s.delay:
-                delay = "decreased"
+            delay = delay_verdict(shift[i, j], s.delay)
             tc = "changed" if abs(dtc[i, j]) >= s.time_constant - _EPS else "unchanged"
             gain = "unchanged"
             if tc == "changed":

@@ -28,7 +28,7 @@ import numpy as np
 import sim
 
 from .errors import ScenarioError
-from .schema import _MODEL, _Anything, _check_diagnosis, _method, _model
+from .schema import _MODEL, _Anything, _check_diagnosis, _method, _model, _name_and_description
 from .toml_io import check_keys, read_toml
 
 __all__ = ["ColumnMap", "ModelFile", "load_model_file", "model_file_from_dict"]
@@ -151,12 +151,7 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
     w = source
     doc = check_keys(w, doc, _TOP)
     _check_ints(w, "", doc)
-    name = doc.get("name", "model")
-    if not isinstance(name, str) or not name:
-        raise ScenarioError(f"{w}: name must be a non-empty string, got {name!r}")
-    desc = doc.get("description", "")
-    if not isinstance(desc, str):
-        raise ScenarioError(f"{w}: description must be a string")
+    name, desc = _name_and_description(w, doc, "model")
     if "model" not in doc:
         raise ScenarioError(f"{w}: missing the [model] table")
     model = _model(f"{w}: [model]", check_keys(f"{w}: [model]", doc["model"], _MODEL))

@@ -90,7 +90,6 @@ def reproduce(
     """
     t_start = time.perf_counter()
     out = Path(out_dir)
-    paper = paper_tables()
     base = load_scenario(PAPER_DIR / "table1.toml").with_overrides(seed=seed, method=method)
     seed, method = base.seed, base.method
     b_rec = simulate_record(base, seed, plant=base.model)
@@ -125,7 +124,7 @@ def reproduce(
     elapsed = time.perf_counter() - t_start
     n_paper_ok = sum(d["paper_method"]["matches_paper"] for d in docs.values())
     all_ok = all(d["matches_paper"] for d in docs.values())
-    atomic_write(out / "report.md", _report(docs, paper, method, seed, elapsed, n_paper_ok))
+    atomic_write(out / "report.md", _report(docs, method, seed, elapsed, n_paper_ok))
     return ReproduceResult(docs, all_ok, n_paper_ok, out, elapsed)
 
 
@@ -134,7 +133,7 @@ def _same(got: dict[str, list[str]], want: dict[str, list[str]]) -> bool:
     return norm(got) == norm(want)
 
 
-def _report(docs, paper, method, seed, elapsed, n_paper_ok) -> str:
+def _report(docs, method, seed, elapsed, n_paper_ok) -> str:
     lines = [
         "# Reproduction of Wang, Song & Xie (2012), Tables 1–8",
         "",
@@ -154,6 +153,6 @@ def _report(docs, paper, method, seed, elapsed, n_paper_ok) -> str:
         )
     lines.append("")
     for k, d in docs.items():
-        lines += [f"## Table {k}: {d['title']}", "", "```", format_table(d, paper["tables"][k]), "```", ""]
+        lines += [f"## Table {k}: {d['title']}", "", "```", format_table(d, d["paper"]), "```", ""]
     lines += ["Figures: `fig2_signals.png` (setpoints and noise), `fig3_markov.png` (Markov parameters).", ""]
     return "\n".join(lines)

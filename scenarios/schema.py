@@ -241,16 +241,22 @@ def _mismatch(where: str, t, model: sim.FOPTDModel) -> dict[str, np.ndarray]:
     return out
 
 
+def _name_and_description(where: str, doc: dict[str, Any], default: str) -> tuple[str, str]:
+    """The optional ``name`` (non-empty string) and ``description`` (string) of a document."""
+    name = doc.get("name", default)
+    if not isinstance(name, str) or not name:
+        raise ScenarioError(f"{where}: name must be a non-empty string, got {show(name)}")
+    desc = doc.get("description", "")
+    if not isinstance(desc, str):
+        raise ScenarioError(f"{where}: description must be a string")
+    return name, desc
+
+
 def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenario:
     """Validate a parsed scenario document (see the module docstring for the schema)."""
     doc = check_keys(source, doc, _TOP)
     w = source
-    name = doc.get("name", "scenario")
-    if not isinstance(name, str) or not name:
-        raise ScenarioError(f"{w}: name must be a non-empty string, got {show(name)}")
-    desc = doc.get("description", "")
-    if not isinstance(desc, str):
-        raise ScenarioError(f"{w}: description must be a string")
+    name, desc = _name_and_description(w, doc, "scenario")
     seed = _seed(f"{w}: seed", doc.get("seed", 0))
     samples = doc.get("samples", 3000)
     if isinstance(samples, bool) or not isinstance(samples, int) or not 10 <= samples <= 10_000_000:
