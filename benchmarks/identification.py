@@ -16,9 +16,11 @@ BLAS runs single-threaded unless OPENBLAS_NUM_THREADS / OMP_NUM_THREADS are
 set: on the shared 2-core machine threaded BLAS oversubscribes and the timings
 become meaningless.
 
-``--no-disturbance`` drops F (measurement noise only).
+``--no-disturbance`` drops F (measurement noise only); ``--only kernel`` runs only the
+estimators whose label starts with "kernel" (repeatable; any label prefix).
 
     python benchmarks/identification.py [--seeds 20] [--samples 3000] [--controller mpc|pi] [--no-disturbance]
+                                        [--only LABEL-PREFIX ...]
 """
 
 from __future__ import annotations
@@ -103,7 +105,17 @@ def main(argv=None) -> None:
     ap.add_argument("--samples", type=int, default=3000)
     ap.add_argument("--controller", choices=("mpc", "pi"), default="mpc")
     ap.add_argument("--no-disturbance", action="store_true", help="no feed-flow disturbance F")
+    ap.add_argument(
+        "--only",
+        action="append",
+        metavar="PREFIX",
+        help="run only estimators whose label starts with PREFIX (e.g. 'kernel', 'kernel (fir, DC)')",
+    )
     args = ap.parse_args(argv)
+    chosen = [e for e in ESTIMATORS if not args.only or any(e[0].startswith(p) for p in args.only)]
+    if not chosen:
+        labels = [e[0] for e in ESTIMATORS]
+        ap.error(f"--only {args.only}: no estimator label starts with that; labels: {labels}")
     h0 = sim.wood_berry().markov(LAGS)
     t0 = time.perf_counter()
     recs = [record(s, args.samples, args.controller, not args.no_disturbance) for s in range(args.seeds)]
@@ -121,7 +133,7 @@ def main(argv=None) -> None:
         f"{'estimator':22s} {'':4s} {'p11':>7s} {'p12':>7s} {'p21':>7s} {'p22':>7s}   s/estimate (mean, best)"
     )
     print(f"{'paper Table 1':22s} {'':4s} " + " ".join(f"{v:7.3f}" for v in PAPER))
-    for label, method, kw in ESTIMATORS:
+    for label, method, kw in chosen:
         etas, times, notes = [], [], set()
         for res, lim in recs:
             est = identify.estimate(method, res.r, res.u, res.y, lags=LAGS, u_limits=lim, **kw)
