@@ -34,7 +34,7 @@ maximise the marginal likelihood (:mod:`identify.tc`).
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cholesky, lstsq, qr, solve_triangular
+from scipy.linalg import LinAlgError, cho_solve, cholesky, lstsq, qr, solve_triangular
 from scipy.signal import lfilter
 
 from . import predictor
@@ -80,11 +80,57 @@ _OPTIONS = {
 FIR_LAG_FACTOR = 1.5
 
 
+# The Gram route computes the residual outside the regressors as y'y - z'z; it is
+# used only while that cancellation costs less than this relative accuracy
+# (~ eps cond(R)² z'z / residual), else - noise-free data, near-collinear
+# regressors - the explicit regressor is QR-factored as before.
+GRAM_TOL = 1e-8
+
+
 def _qr_parts(X: np.ndarray, Y: np.ndarray):
     Q, R = qr(X, mode="economic", check_finite=False)
     Z = Q.T @ Y
     E = Y - Q @ Z
     return R, Z, np.einsum("ti,ti->i", E, E)
+
+
+def _lag_gram(s: np.ndarray, lags: int, start: int):
+    """Cross-products of the lagged regressor ``H = past(s, lags, start, samples)`` without a ``H'H``.
+
+    ``C[k, l] = Σ_{t=start}^{n-1} s[t-k] s[t-l]`` obeys
+    ``C[k+1, l+1] = C[k, l] + s[start-1-k] s[start-1-l] - s[n-1-k] s[n-1-l]``: the
+    first block row by correlation, the rest by sums along the diagonals.
+
+    Returns
+    -------
+    G : (lags * m, lags * m) ndarray
+        ``H'H`` (lag-major, the column order of :func:`identify.hankel.past`).
+    H : (samples - start, lags * m) ndarray
+    """
+    n, m = s.shape
+    H = past(s, lags, start, n)
+    first = (H.T @ H[:, :m]).reshape(lags, m, m)  # C[k, 1][a, b]
+    C = np.empty((lags, m, lags, m))
+    C[:, :, 0, :] = first
+    C[0] = first.transpose(2, 0, 1)
+    alpha, beta = s[start - 2 :: -1][: lags - 1], s[n - 2 :: -1][: lags - 1]
+    for k in range(lags - 1):
+        step = alpha[k][:, None, None] * alpha[None] - beta[k][:, None, None] * beta[None]
+        C[k + 1, :, 1:, :] = C[k, :, :-1, :] + step
+    return C.reshape(lags * m, lags * m), H
+
+
+def _gram_parts(G: np.ndarray, B: np.ndarray, YY: np.ndarray):
+    """``(R, Z, E'E)`` as :func:`_qr_parts` would give them from ``X'X, X'Y, Y'Y``; None if inexact."""
+    try:
+        R = cholesky(G, lower=False, check_finite=False)
+    except LinAlgError:
+        return None
+    Z = solve_triangular(R, B, trans="T", check_finite=False)
+    EE = YY - Z.T @ Z
+    d = np.abs(np.diag(R))
+    err = np.finfo(float).eps * (d.max() / d.min()) ** 2 * np.einsum("ij,ij->j", Z, Z)
+    return (R, Z, EE) if np.all(err <= GRAM_TOL * np.diag(EE)) else None
 
 
 def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, search, n_fir):
@@ -106,12 +152,19 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
             f" at least {t0 + n_par // ny + 1} needed"
         )
     # stage 1: least-squares VARX on the same rows
-    Phi = past(np.hstack([rec.y, rec.u]), n, t0, rec.n)
-    R1, Z1, _ = _qr_parts(Phi, rec.y[t0:])
+    Y = rec.y[t0:]
+    G1, Phi = _lag_gram(np.hstack([rec.y, rec.u]), n, t0)
+    parts1 = _gram_parts(G1, Phi.T @ Y, Y.T @ Y)
+    if parts1 is None:
+        R1, Z1, _ = _qr_parts(Phi, Y)
+    else:
+        R1, Z1, EE1 = parts1
     check_rank("kernel", R1, f"order-{n} VARX regressor matrix")
     theta1 = solve_triangular(R1, Z1, check_finite=False)
-    E1 = rec.y[t0:] - Phi @ theta1
-    Sigma = E1.T @ E1 / max(rows - n * w, 1)
+    if parts1 is None:
+        E1 = Y - Phi @ theta1
+        EE1 = E1.T @ E1
+    Sigma = EE1 / max(rows - n * w, 1)
     A, _ = predictor.split(theta1, ny, nu)
     # whitening W with W' W = Σ^{-1}:  W = L^{-1} for Σ = L L'
     Lw = cholesky(Sigma, lower=True, check_finite=False)
@@ -121,13 +174,11 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     yF = rec.y[t0:] - Phi[:, : n * w].reshape(rows, n, w)[:, :, :ny].reshape(rows, n * ny) @ np.concatenate(
         [A[j].T for j in range(n)]
     )
-    Psi = np.zeros((ny, rows, ny, nu, N))  # equation i, row t, parameter (a, b, k)
+    V = np.empty((ny, rec.n, ny, nu))  # equation i, sample, channel (a, b)
     for i in range(ny):
         for a in range(ny):
             poly = np.concatenate([[1.0 if i == a else 0.0], -A[:, i, a]])
-            v = lfilter(poly, [1.0], rec.u, axis=0)  # (samples, nu); v[t] uses u[t-n..t]
-            for k in range(1, N + 1):
-                Psi[i, :, a, :, k - 1] = v[t0 - k : rec.n - k]
+            V[i, :, a] = lfilter(poly, [1.0], rec.u, axis=0)  # (samples, nu); v[t] uses u[t-n..t]
     # Leading lags that stage 1 finds insignificant get no parameter: a TC/DC prior
     # decays from its first lag and fights a dead time.  Starting it ``lead`` lags
     # before the first significant one costs accuracy: with lead = 1 the prior has
@@ -148,12 +199,28 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     lo = np.maximum(skip - search, 0) if shift else skip
     offs = np.concatenate([[0], np.cumsum(N - lo)[:-1]])
     keep_lo = np.concatenate([ch * N + np.arange(lo[ch], N) for ch in range(nb)])
-    Psi = Psi.reshape(ny, rows, ny * nu * N)[:, :, keep_lo]
-    Xw = np.einsum("ij,jtp->itp", W, Psi).reshape(ny * rows, keep_lo.size)
-    yw = (yF @ W.T).T.reshape(ny * rows)
-    R, Z, perp = _qr_parts(Xw, yw[:, None])
+    # whitened equations i' = Σ_i W[i', i] (equation i): Xw'Xw and Xw'yw from the
+    # lag cross-products of the whitened signals, never the (ny rows, n_par) matrix
+    Vw = np.einsum("ij,jtp->itp", W, V.reshape(ny, rec.n, nb))
+    Yw = yF @ W.T
+    G = np.zeros((nb * N, nb * N))
+    bw = np.zeros(nb * N)
+    for i in range(ny):
+        Gi, Hi = _lag_gram(Vw[i], N, t0)  # lag-major (k, channel) -> channel-major below
+        G += Gi.reshape(N, nb, N, nb).transpose(1, 0, 3, 2).reshape(nb * N, nb * N)
+        bw += (Hi.T @ Yw[:, i]).reshape(N, nb).T.reshape(-1)
+    gram = _gram_parts(G[np.ix_(keep_lo, keep_lo)], bw[keep_lo, None], np.array([[np.sum(Yw * Yw)]]))
+    if gram is None:
+        Psi = np.zeros((ny, rows, nb, N))  # equation i, row t, parameter (a, b, k)
+        for k in range(1, N + 1):
+            Psi[:, :, :, k - 1] = V[:, t0 - k : rec.n - k].reshape(ny, rows, nb)
+        Xw = np.einsum("ij,jtp->itp", W, Psi.reshape(ny, rows, nb * N)[:, :, keep_lo])
+        R, Z, perp = _qr_parts(Xw.reshape(ny * rows, keep_lo.size), Yw.T.reshape(ny * rows, 1))
+    else:
+        R, Z, perp = gram[0], gram[1], np.diag(gram[2])
     cond = check_rank("kernel", R, f"whitened lag-{N} regressor matrix")
     z = Z[:, 0]
+    exact_route = gram is None
 
     def problem(sk):
         cols = np.concatenate([offs[ch] + np.arange(sk[ch] - lo[ch], N - lo[ch]) for ch in range(nb)])
@@ -161,8 +228,13 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
         obj = Marginal(Rs.T @ Rs, Rs.T @ z, float(z @ z), float(perp[0]), ny * rows, N - sk, kern)
         return obj, Rs
 
+    def least_squares(Rs):
+        if exact_route:
+            return lstsq(Rs, z, check_finite=False)[0]
+        return cho_solve((cholesky(Rs.T @ Rs, check_finite=False), False), Rs.T @ z, check_finite=False)
+
     obj, Rs = problem(skip)
-    theta_ls = lstsq(Rs, z, check_finite=False)[0]
+    theta_ls = least_squares(Rs)
     s2_ls = max(float(perp[0]) / max(ny * rows - Rs.shape[1], 1), 1e-12)
     res, parts = fit_hyper(obj, theta_ls, s2_ls, max_iter)
     best, moved = float(res.fun), False
@@ -176,7 +248,7 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
             best, skip, moved = val, trial, True
     if moved:
         obj, Rs = problem(skip)
-        res, parts = fit_hyper(obj, lstsq(Rs, z, check_finite=False)[0], s2_ls, max_iter, x0=res.x)
+        res, parts = fit_hyper(obj, least_squares(Rs), s2_ls, max_iter, x0=res.x)
     c, s2, _, L, th, _ = parts
     n_par = int(np.sum(N - skip))
     keep = np.concatenate([ch * N + np.arange(skip[ch], N) for ch in range(nb)])

@@ -25,7 +25,8 @@ in regularized least squares problems in system identification. Automatica 49(7)
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_solve, cholesky, solve_triangular
+from scipy.linalg import LinAlgError
+from scipy.linalg.lapack import dpotrf, dpotrs, dtrtri
 from scipy.optimize import minimize
 
 __all__ = ["tc_kernel", "tc_precision", "dc_kernel", "dc_precision", "Marginal", "fit_hyper", "KERNELS"]
@@ -156,53 +157,89 @@ class Marginal:
         self.n = int(sum(self.sizes))
         self.kernel = kernel
         self.n_shape = 2 if kernel == "dc" else 1
+        # P's off-diagonal neighbours (k, k+1) that lie inside one block (the rest stay 0)
+        self._inner = np.ones(max(self.n - 1, 0), dtype=bool)
+        self._inner[self.starts[1:] - 1] = False
 
-    def parts(self, x):
+    def _band(self, pre, c, s2):
+        """``s2 K^{-1}``'s diagonal and first off-diagonal over all blocks, and ``log det K``."""
+        d = np.concatenate([diag / c[b] for b, (diag, *_) in enumerate(pre)])
+        o = np.zeros(max(self.n - 1, 0))
+        o[self._inner] = np.concatenate([off / c[b] for b, (_, off, *_) in enumerate(pre)])
+        logdetK = float(np.dot(self.sizes, np.log(c)) + sum(p[2] for p in pre))
+        return s2 * d, s2 * o, logdetK
+
+    def _factor(self, x):
+        """``(c, s2, pre, U, logdetK)`` with ``P = U'U`` (``U`` upper triangular, Fortran order)."""
         nb = self.nb
         logc, logs2 = x[:nb], x[-1]
         shape = np.reshape(x[nb : nb * (1 + self.n_shape)], (self.n_shape, nb))
         c, s2 = np.exp(logc), np.exp(logs2)
         pre = [_parts(self.kernel, m, shape[:, b]) for b, m in enumerate(self.sizes)]
-        P = self.RtR.copy()
-        logdetK = 0.0
-        for b, (diag, off, ld, _) in enumerate(pre):
-            m, s = self.sizes[b], self.starts[b]
-            idx = np.arange(s, s + m)
-            P[idx, idx] += s2 * diag / c[b]
-            P[idx[1:], idx[:-1]] += s2 * off / c[b]
-            P[idx[:-1], idx[1:]] += s2 * off / c[b]
-            logdetK += m * logc[b] + ld
-        L = cholesky(P, lower=True, check_finite=False)
-        theta = cho_solve((L, True), self.Pty, check_finite=False)
-        return c, s2, pre, L, theta, logdetK
+        d, o, logdetK = self._band(pre, c, s2)
+        # P is symmetric, so the transpose of a C-ordered copy is the Fortran array LAPACK wants
+        P = np.array(self.RtR, order="F", copy=True)
+        flat = P.reshape(-1, order="F")
+        n = self.n
+        flat[:: n + 1] += d
+        flat[1 :: n + 1] += o
+        flat[n :: n + 1] += o
+        U, info = dpotrf(P, lower=0, clean=1, overwrite_a=1)
+        if info != 0:
+            raise LinAlgError(f"P is not positive definite (dpotrf info {info})")
+        return c, s2, pre, U, logdetK
+
+    def parts(self, x):
+        """``(c, s2, pre, L, theta, log det K)`` at ``x``; ``L`` lower triangular with ``L L' = P``."""
+        c, s2, pre, U, logdetK = self._factor(x)
+        theta = dpotrs(U, self.Pty, lower=0)[0]
+        return c, s2, pre, U.T, theta, logdetK
+
+    def _value(self, x, c, s2, U, logdetK, theta, pre):
+        fit = max(self.yty - 2.0 * theta @ self.Pty + theta @ (self.RtR @ theta), 0.0)
+        quad = 0.0
+        for b, (diag, off, *_) in enumerate(pre):
+            tb = theta[self.starts[b] : self.starts[b] + self.sizes[b]]
+            quad += (diag @ tb**2 + 2.0 * off @ (tb[1:] * tb[:-1])) / c[b]
+        logdetP = 2.0 * np.sum(np.log(np.diag(U)))
+        val = (self.N - self.n) * np.log(s2) + logdetK + logdetP + (fit + self.zres) / s2 + quad
+        return val, fit
+
+    def value(self, x) -> float:
+        """The objective alone (one Cholesky, no inverse); ``inf`` where ``P`` is not positive definite."""
+        try:
+            c, s2, pre, U, logdetK = self._factor(x)
+        except LinAlgError:
+            return np.inf
+        theta = dpotrs(U, self.Pty, lower=0)[0]
+        return float(self._value(x, c, s2, U, logdetK, theta, pre)[0] / self.N)
 
     def value_grad(self, x):
         nb, N, n = self.nb, self.N, self.n
         try:
-            c, s2, pre, L, theta, logdetK = self.parts(x)
+            c, s2, pre, U, logdetK = self._factor(x)
         except LinAlgError:
             return np.inf, np.zeros_like(x)
+        theta = dpotrs(U, self.Pty, lower=0)[0]
         # ||Q'y - Rθ||² = y'y - 2θ'Φ'y + θ'R'Rθ (in range(Φ))
-        fit = max(self.yty - 2.0 * theta @ self.Pty + theta @ (self.RtR @ theta), 0.0)
-        quad = 0.0
-        Linv = solve_triangular(L, np.eye(n), lower=True, check_finite=False)
-        # only the band of P^{-1} = Linv' Linv is needed
-        Pd = np.einsum("ij,ij->j", Linv, Linv)
-        Po = np.einsum("ij,ij->j", Linv[:, 1:], Linv[:, :-1])
+        val, fit = self._value(x, c, s2, U, logdetK, theta, pre)
+        # only the band of P^{-1} = U^{-1} U^{-T} is needed: row products of U^{-1}
+        Ui, info = dtrtri(U, lower=0, overwrite_c=1)
+        if info != 0:
+            return np.inf, np.zeros_like(x)
+        Pd = np.einsum("ij,ij->i", Ui, Ui)
+        Po = np.einsum("ij,ij->i", Ui[1:], Ui[:-1])
         g = np.zeros_like(x)
         tr_PinvKinv = 0.0
         for b, (diag, off, _, ders) in enumerate(pre):
             m, s = self.sizes[b], self.starts[b]
             tb = theta[s : s + m]
-            quad += (diag @ tb**2 + 2.0 * off @ (tb[1:] * tb[:-1])) / c[b]
             ed = s2 * Pd[s : s + m] + tb**2  # band of E = Σ_post + θθ'
             eo = s2 * Po[s : s + m - 1] + tb[1:] * tb[:-1]
             g[b] = m - _band_trace(diag, off, ed, eo) / c[b]  # ∂/∂log c_b
             for j, (ddiag, doff, dld) in enumerate(ders):  # ∂/∂λ_b, ∂/∂ρ_b
                 g[nb * (1 + j) + b] = dld + _band_trace(ddiag, doff, ed, eo) / c[b]
             tr_PinvKinv += _band_trace(diag, off, Pd[s : s + m], Po[s : s + m - 1]) / c[b]
-        logdetP = 2.0 * np.sum(np.log(np.diag(L)))
-        val = (N - n) * np.log(s2) + logdetK + logdetP + (fit + self.zres) / s2 + quad
         g[-1] = (N - n) + s2 * tr_PinvKinv - (fit + self.zres) / s2
         return val / N, g / N
 
