@@ -45,8 +45,23 @@ class Thresholds:
         Thresholds on ``I^η``, ``I^α``, ``I^β``, each in [0, 1).
     relative_to_baseline : bool
         Compare the gain and β changes *relative to the baseline* with the
-        tolerances (default True, see :func:`diagnose.diagnose`); False compares
-        the raw α and β / max|h0|.
+        tolerances (see :func:`diagnose.diagnose`); default False: the raw α and
+        β / max|h0| are compared.  Subtracting a baseline removes the estimator's
+        shared bias but adds the baseline's own noise; with independent nominal
+        and monitored records (Monte Carlo, or a real engineer's older window) and
+        a nearly unbiased estimator that doubles the variance for nothing.
+        Measured with the default kernel estimator on Table 3 (185 runs): nominal
+        β / max|h0| bias -0.002 ... +0.003 against a spread of 0.004-0.007, and
+        the standard deviation of p21's β 0.0049 raw, 0.0065 relative.  Turn it
+        on for a biased estimator (the paper's subspace method).
+    attribution : bool
+        A channel is mismatched only when η is significant **and** a gain or
+        time-constant verdict is beyond its tolerance, or the delay changed
+        (default True).  An FOPTD channel cannot change beyond tolerance without
+        one of them; a large η that none of them explains is estimation error
+        (Table 3, p21 with a 5 % time-constant change: 4 of 185 runs had
+        η > 0.10 from a noisy tail, none with α or β beyond tolerance).  False:
+        η alone decides, Proposition 1 as stated.
 
     Notes
     -----
@@ -59,14 +74,15 @@ class Thresholds:
     eta: float = 0.15
     alpha: float = 0.15
     beta: float = 0.15
-    relative_to_baseline: bool = True
+    relative_to_baseline: bool = False
+    attribution: bool = True
 
     def __post_init__(self) -> None:
-        if not isinstance(self.relative_to_baseline, (bool, np.bool_)):
-            raise DiagnoseError(
-                f"thresholds.relative_to_baseline = {self.relative_to_baseline!r}; give true or false"
-            )
-        object.__setattr__(self, "relative_to_baseline", bool(self.relative_to_baseline))
+        for name in ("relative_to_baseline", "attribution"):
+            v = getattr(self, name)
+            if not isinstance(v, (bool, np.bool_)):
+                raise DiagnoseError(f"thresholds.{name} = {v!r}; give true or false")
+            object.__setattr__(self, name, bool(v))
         for f in fields(self)[:3]:
             v = real_number(
                 f"thresholds.{f.name}",

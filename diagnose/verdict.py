@@ -127,7 +127,9 @@ def diagnose(
     form) **and** beyond the maintenance tolerance (Section 4.3):
 
     * mismatch (Proposition 1): η significant (``I^η > thresholds.eta`` and
-      η > ``tolerance.eta``), or a delay change;
+      η > ``tolerance.eta``) and - with ``thresholds.attribution`` (default) -
+      the gain or time-constant test below beyond its tolerance, or a delay
+      change;
     * delay (Proposition 2): "increased" / "decreased" when
       ``σ - σ0 >= tolerance.delay`` / ``<= -tolerance.delay`` (σ0 of the
       baseline corrects a systematic onset offset of the estimator; it is 0
@@ -138,8 +140,8 @@ def diagnose(
       "increased" / "decreased" when ``I^α > thresholds.alpha`` and the α change
       is above ``alpha_hi`` / below ``alpha_lo``, else "unchanged".
 
-    The changes compared with the tolerances are taken relative to the baseline
-    (``thresholds.relative_to_baseline``, default True): the gain ratio
+    With ``thresholds.relative_to_baseline`` (default False) the changes
+    compared with the tolerances are taken relative to the baseline: the gain ratio
     ``(1 + α) / (1 + α0) - 1`` and ``β/max|h0| - β0/max|h0|``, so that the
     estimator's own nominal bias, shared by a baseline run on the same
     excitation, cancels.  With the paper's Tables 2 and 1 this turns
@@ -231,18 +233,21 @@ def diagnose(
                 continue
             delay = delay_verdict(shift[i, j], tolerance.delay)
             eta_sig = i_eta[i, j] > thresholds.eta and sig.eta[i, j] > tol["eta"][i, j]
-            mismatch = bool(eta_sig or delay != "unchanged")
+            b, a = beta_change[i, j], alpha_change[i, j]
+            inside = tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
+            tc_beyond = i_beta[i, j] > thresholds.beta and not inside
+            gain_up = i_alpha[i, j] > thresholds.alpha and a > tol["alpha_hi"][i, j]
+            gain_down = i_alpha[i, j] > thresholds.alpha and a < tol["alpha_lo"][i, j]
+            explained = tc_beyond or gain_up or gain_down or not thresholds.attribution
+            mismatch = bool((eta_sig and explained) or delay != "unchanged")
             tc, gain = "unchanged", "unchanged"
             if mismatch:
-                b = beta_change[i, j]
-                if i_beta[i, j] > thresholds.beta and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]:
-                    tc = "changed"
-                a = alpha_change[i, j]
-                if tc == "changed":
+                tc = "changed" if tc_beyond else "unchanged"
+                if tc_beyond:
                     gain = "undetermined"
-                elif i_alpha[i, j] > thresholds.alpha and a > tol["alpha_hi"][i, j]:
+                elif gain_up:
                     gain = "increased"
-                elif i_alpha[i, j] > thresholds.alpha and a < tol["alpha_lo"][i, j]:
+                elif gain_down:
                     gain = "decreased"
             channels[name] = ChannelVerdict(
                 channel=name,

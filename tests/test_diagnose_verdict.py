@@ -190,12 +190,30 @@ def test_thresholds_are_overridable(wb_tolerance):
 
 
 def test_the_noise_floor_matters():
-    """A tolerance-only check (thresholds 0) flags Table 3's 5 % channels p21/p22 as mismatched."""
+    """A tolerance-only η check (thresholds 0, no attribution) flags Table 3's 5 % channels p21/p22."""
     tol = Tolerance(eta=0.1, alpha_hi=0.1, alpha_lo=-0.1, beta_hi=0.02, beta_lo=-0.02)
     args = dict(baseline=table_signatures("1"), tolerance=tol)
-    loose = diagnose(table_signatures("3"), thresholds=Thresholds(0, 0, 0), **args)
+    loose = diagnose(table_signatures("3"), thresholds=Thresholds(0, 0, 0, attribution=False), **args)
     assert {"p21", "p22"} <= set(loose.mismatched)
     assert diagnose(table_signatures("3"), **args).mismatched == ("p12",)
+    no_floor = Thresholds(0, 0, 0, attribution=False, relative_to_baseline=True)
+    assert {"p21", "p22"} <= set(diagnose(table_signatures("3"), thresholds=no_floor, **args).mismatched)
+
+
+def test_attribution_needs_a_parameter_beyond_tolerance():
+    """η beyond its tolerance that no gain, time-constant or delay change explains is not a mismatch."""
+    m = wood_berry()
+    h0 = m.markov(N)
+    noisy_tail = h0.copy()
+    noisy_tail[40:, 1, 0] += 0.3 * np.abs(h0[:, 1, 0]).max() * np.sin(np.arange(N - 40)) * 0.5
+    sig = signatures(noisy_tail, h0)
+    assert sig.eta[1, 0] > 0.1 and abs(sig.alpha[1, 0]) < 0.1  # η beyond tolerance, α within
+    tol = Tolerance(eta=0.1, alpha_hi=0.1, alpha_lo=-0.1, beta_hi=0.05, beta_lo=-0.05)
+    assert abs(sig.beta_scaled[1, 0]) < 0.05
+    assert diagnose(sig, tolerance=tol).mismatched == ()
+    assert diagnose(sig, tolerance=tol, thresholds=Thresholds(attribution=False)).mismatched == ("p21",)
+    gain = signatures(m.perturbed(gain=[[0, 0], [0.3, 0]]).markov(N), h0)
+    assert diagnose(gain, tolerance=tol).conclusions() == {"p21": ["gain"]}
 
 
 def test_the_tolerance_matters():
@@ -210,8 +228,11 @@ def test_the_tolerance_matters():
 def test_plain_number_tolerance_broadcasts_and_matrices_work(wb_tolerance):
     wide = Tolerance(eta=0.1, alpha_hi=[[0.5, 0.1], [0.1, 0.1]], alpha_lo=-0.1, beta_hi=0.05, beta_lo=-0.05)
     d = diagnose(table_signatures("2"), baseline=table_signatures("1"), tolerance=wide)
-    assert d.channels["p11"].mismatch and d.channels["p11"].gain == "unchanged"
+    assert not d.channels["p11"].mismatch  # its 20 % gain change is within the 50 % tolerance
     assert d.conclusions() == {"p21": ["gain"]}
+    eta_only = Thresholds(attribution=False)
+    d = diagnose(table_signatures("2"), baseline=table_signatures("1"), tolerance=wide, thresholds=eta_only)
+    assert d.channels["p11"].mismatch and d.channels["p11"].gain == "unchanged"
 
 
 def test_tolerance_from_markov_closed_forms():
@@ -233,7 +254,10 @@ def test_tolerance_from_markov_closed_forms():
 def test_changes_relative_to_baseline(wb_tolerance):
     """Table 2 against Table 1: the gain ratio (1+α)/(1+α0) - 1 is close to the true 20, 5, 50, 2 %."""
     t1, t2 = PAPER["tables"]["1"], PAPER["tables"]["2"]
-    d = diagnose(table_signatures("2"), baseline=table_signatures("1"), tolerance=wb_tolerance)
+    relative = Thresholds(relative_to_baseline=True)
+    d = diagnose(
+        table_signatures("2"), baseline=table_signatures("1"), tolerance=wb_tolerance, thresholds=relative
+    )
     got = [d.channels[c].alpha_change for c in PAPER["channels"]]
     want = [(1 + a) / (1 + a0) - 1 for a, a0 in zip(t2["alpha"], t1["alpha"], strict=True)]
     np.testing.assert_allclose(got, want, rtol=1e-12)
@@ -241,13 +265,8 @@ def test_changes_relative_to_baseline(wb_tolerance):
     peak = table_signatures("1").h0_peak.ravel()
     b_change = [d.channels[c].beta_change for c in PAPER["channels"]]
     np.testing.assert_allclose(b_change, (np.array(t2["beta"]) - t1["beta"]) / peak, rtol=1e-12)
-    raw = diagnose(
-        table_signatures("2"),
-        baseline=table_signatures("1"),
-        tolerance=wb_tolerance,
-        thresholds=Thresholds(relative_to_baseline=False),
-    )
-    assert raw.channels["p11"].alpha_change == t2["alpha"][0]
+    raw = diagnose(table_signatures("2"), baseline=table_signatures("1"), tolerance=wb_tolerance)
+    assert raw.channels["p11"].alpha_change == t2["alpha"][0]  # the default compares raw values
 
 
 def test_relative_change_needs_a_positive_nominal_gain_ratio(wb_tolerance):
@@ -258,7 +277,12 @@ def test_relative_change_needs_a_positive_nominal_gain_ratio(wb_tolerance):
     with pytest.raises(
         DiagnoseError, match=r"baseline: alpha of p11 is -1.0; a nominal gain ratio 1 \+ α <= 0"
     ):
-        diagnose(table_signatures("2"), baseline=bad, tolerance=wb_tolerance)
+        diagnose(
+            table_signatures("2"),
+            baseline=bad,
+            tolerance=wb_tolerance,
+            thresholds=Thresholds(relative_to_baseline=True),
+        )
     ok = diagnose(
         table_signatures("2"),
         baseline=bad,
@@ -293,7 +317,8 @@ def test_absent_channel_is_not_diagnosed():
     [
         (
             {"gamma": 0.1},
-            r"Thresholds: unknown key 'gamma'; allowed keys: eta, alpha, beta, relative_to_baseline$",
+            r"Thresholds: unknown key 'gamma'; allowed keys: eta, alpha, beta, relative_to_baseline,"
+            r" attribution$",
         ),
         ({"eta": 1.0}, r"thresholds.eta = 1.0; it must be a number in \[0, 1\)"),
         ({"beta": "x"}, r"thresholds.beta = 'x'; it must be a number in \[0, 1\)"),
