@@ -43,7 +43,14 @@ class Signatures:
     Attributes
     ----------
     beta_scaled : (outputs, inputs) ndarray
-        Scale-free ``β / max|h0|`` (NaN for absent channels), compared with tolerances.
+        Scale-free ``β / max|h0|`` (NaN for absent channels).
+    beta_shape : (outputs, inputs) ndarray
+        ``β / ((1 + α) max|h0|)``: β relative to the fitted size of the channel,
+        the time-constant statistic the verdicts compare with tolerances.  A gain
+        change scales β with the channel (Table 8's p21, +50 % gain, carries
+        1.5 times the β of its 5 % time-constant change); dividing by the fitted
+        gain ratio leaves the shape alone.  NaN where ``1 + α <= 0`` (the fit
+        reversed the channel's sign) and for absent channels.
     present : (outputs, inputs) ndarray of bool
         Channels present in the model (``h0_peak > 0``).
     """
@@ -58,6 +65,7 @@ class Signatures:
     lags: int | None = None
     lag_rule: LagRule | None = None
     beta_scaled: np.ndarray = field(init=False, repr=False)
+    beta_shape: np.ndarray = field(init=False, repr=False)
     present: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -102,9 +110,13 @@ class Signatures:
             raise DiagnoseError(f"lag_rule: expected a LagRule, got {self.lag_rule!r}")
         with np.errstate(divide="ignore", invalid="ignore"):
             scaled = np.where(present, self.beta / np.where(present, peak, 1.0), np.nan)
+            ratio = 1.0 + self.alpha
+            shape_ = np.where(present & (ratio > 0), scaled / np.where(ratio > 0, ratio, 1.0), np.nan)
         scaled.setflags(write=False)
+        shape_.setflags(write=False)
         present.setflags(write=False)
         set_(self, "beta_scaled", scaled)
+        set_(self, "beta_shape", shape_)
         set_(self, "present", present)
 
     @property

@@ -59,8 +59,8 @@ class Tolerance:
         > 0 and < 0; the gain increased when α > ``alpha_hi``, decreased when
         α < ``alpha_lo``.
     beta_hi, beta_lo : float or (outputs, inputs) array_like
-        > 0 and < 0, on the scale-free β / max|h0|; the time constant changed
-        when that lies outside [``beta_lo``, ``beta_hi``].
+        > 0 and < 0, on ``Signatures.beta_shape`` = β / ((1 + α) max|h0|); the
+        time constant changed when that lies outside [``beta_lo``, ``beta_hi``].
     delay : int
         >= 1 samples; the delay changed when |σ - σ0| >= ``delay``.
 
@@ -119,10 +119,10 @@ class Tolerance:
         Tolerance
             ``eta``: the smallest η among the perturbations (the least change that
             matters); ``alpha_hi/lo``: α of the gain perturbations; ``beta_hi/lo``:
-            β / max|h0| of the time-constant perturbations (its sign follows the
-            gain's sign and the direction).  A bound with one side missing (only
-            ``gain_up`` given, say) is mirrored.  Channels absent from the model
-            (h0 ≡ 0) get infinite bounds.
+            ``Signatures.beta_shape`` (β / ((1 + α) max|h0|)) of the time-constant
+            perturbations (its sign follows the gain's sign and the direction).  A
+            bound with one side missing (only ``gain_up`` given, say) is mirrored.
+            Channels absent from the model (h0 ≡ 0) get infinite bounds.
 
         Raises
         ------
@@ -157,7 +157,7 @@ class Tolerance:
             "gain", [given[k].alpha for k in ("gain_up", "gain_down") if k in given], present
         )
         b_lo, b_hi = _interval(
-            "tc", [given[k].beta_scaled for k in ("tc_up", "tc_down") if k in given], present
+            "tc", [given[k].beta_shape for k in ("tc_up", "tc_down") if k in given], present
         )
         return cls(
             eta=np.where(present, eta, np.inf),

@@ -142,12 +142,13 @@ def diagnose(
 
     With ``thresholds.relative_to_baseline`` (default False) the changes
     compared with the tolerances are taken relative to the baseline: the gain ratio
-    ``(1 + α) / (1 + α0) - 1`` and ``β/max|h0| - β0/max|h0|``, so that the
+    ``(1 + α) / (1 + α0) - 1`` and the difference of ``Signatures.beta_shape``
+    (β / ((1 + α) max|h0|), β relative to the channel's fitted size), so that the
     estimator's own nominal bias, shared by a baseline run on the same
     excitation, cancels.  With the paper's Tables 2 and 1 this turns
     α = 0.1615, 0.0233, 0.3912, -0.0180 into 0.189, 0.054, 0.473, 0.022 for true
     changes of 20, 5, 50 and 2 %.  Without a baseline (or with the option off)
-    the raw α and β / max|h0| are compared.  The significance levels I always
+    the raw α and ``beta_shape`` are compared.  The significance levels I always
     use the raw values, as the paper does.
 
     A channel without a mismatch verdict reports all three parameters "unchanged".
@@ -198,7 +199,7 @@ def diagnose(
                 " compute both against the same h0"
             )
         eta0, alpha0, beta0, sigma0 = baseline.eta, baseline.alpha, baseline.beta, baseline.sigma
-        bs0 = baseline.beta_scaled
+        bs0 = baseline.beta_shape
     else:
         eta0 = alpha0 = beta0 = bs0 = np.zeros(shape)
         sigma0 = np.zeros(shape, dtype=int)
@@ -216,7 +217,7 @@ def diagnose(
     with np.errstate(invalid="ignore", divide="ignore"):
         # the change relative to nominal: the estimator's own gain bias is a ratio, its β offset a shift
         alpha_change = np.where(sig.present, (sig.alpha - alpha_ref) / (1.0 + alpha_ref), np.nan)
-        beta_change = sig.beta_scaled - bs_ref
+        beta_change = sig.beta_shape - bs_ref
     tol = tolerance.broadcast(shape)
     present = sig.present
     i_eta = significance(np.where(present, sig.eta, 0), np.where(present, eta0, 0))
@@ -234,8 +235,9 @@ def diagnose(
             delay = delay_verdict(shift[i, j], tolerance.delay)
             eta_sig = i_eta[i, j] > thresholds.eta and sig.eta[i, j] > tol["eta"][i, j]
             b, a = beta_change[i, j], alpha_change[i, j]
-            inside = tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
-            tc_beyond = i_beta[i, j] > thresholds.beta and not inside
+            # NaN: the fit reversed the channel's sign, its shape cannot be read (the gain can)
+            outside = not np.isnan(b) and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
+            tc_beyond = i_beta[i, j] > thresholds.beta and outside
             gain_up = i_alpha[i, j] > thresholds.alpha and a > tol["alpha_hi"][i, j]
             gain_down = i_alpha[i, j] > thresholds.alpha and a < tol["alpha_lo"][i, j]
             explained = tc_beyond or gain_up or gain_down or not thresholds.attribution

@@ -264,9 +264,28 @@ def test_changes_relative_to_baseline(wb_tolerance):
     np.testing.assert_allclose(got, [0.20, 0.05, 0.50, 0.02], atol=0.03)
     peak = table_signatures("1").h0_peak.ravel()
     b_change = [d.channels[c].beta_change for c in PAPER["channels"]]
-    np.testing.assert_allclose(b_change, (np.array(t2["beta"]) - t1["beta"]) / peak, rtol=1e-12)
+    a2, a1 = 1 + np.array(t2["alpha"]), 1 + np.array(t1["alpha"])
+    want_b = (np.array(t2["beta"]) / a2 - np.array(t1["beta"]) / a1) / peak  # β per fitted channel size
+    np.testing.assert_allclose(b_change, want_b, rtol=1e-12)
     raw = diagnose(table_signatures("2"), baseline=table_signatures("1"), tolerance=wb_tolerance)
     assert raw.channels["p11"].alpha_change == t2["alpha"][0]  # the default compares raw values
+    raw_b = [raw.channels[c].beta_change for c in PAPER["channels"]]
+    np.testing.assert_allclose(raw_b, np.array(t2["beta"]) / a2 / peak, rtol=1e-12)
+
+
+def test_beta_shape_ignores_a_gain_change():
+    """β of a time-constant change grows with the gain; β / ((1 + α) max|h0|) does not."""
+    m = wood_berry()
+    h0 = m.markov(N)
+    tc = signatures(m.perturbed(time_constant=0.2).markov(N), h0)
+    both = signatures(m.perturbed(time_constant=0.2, gain=0.5).markov(N), h0)
+    np.testing.assert_allclose(both.beta_scaled, 1.5 * tc.beta_scaled, rtol=1e-9)
+    np.testing.assert_allclose(both.beta_shape, tc.beta_shape, rtol=1e-9)
+    flipped = Signatures(eta=[[2.0]], sigma=[[0]], alpha=[[-1.5]], beta=[[0.1]], h0_peak=[[1.0]])
+    assert np.isnan(flipped.beta_shape[0, 0]) and flipped.beta_scaled[0, 0] == 0.1
+    tol = Tolerance(eta=0.1, alpha_hi=0.1, alpha_lo=-0.1, beta_hi=0.02, beta_lo=-0.02)
+    v = diagnose(flipped, tolerance=tol).channels["p11"]
+    assert v.mismatch and v.time_constant == "unchanged" and v.gain == "decreased"
 
 
 def test_relative_change_needs_a_positive_nominal_gain_ratio(wb_tolerance):
