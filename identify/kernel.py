@@ -34,7 +34,9 @@ maximise the marginal likelihood (:mod:`identify.tc`).
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_solve, cholesky, lstsq, qr, solve_triangular
+from scipy.fft import irfft, next_fast_len, rfft
+from scipy.linalg import LinAlgError, cholesky, lstsq, qr, solve_triangular
+from scipy.linalg.lapack import dtrtri
 from scipy.signal import lfilter
 
 from . import predictor
@@ -78,6 +80,11 @@ _OPTIONS = {
 # at lag 80), 6 seeds: β of p12 -0.023..-0.043 at 80 internal lags, -0.062..-0.074
 # at 120 (noise-free -0.069); nominal η0 unchanged.
 FIR_LAG_FACTOR = 1.5
+# Hyperparameter start (see _start): λ range for the stage-1 decay, and ρ.
+START_LAMBDA = (0.6, 0.99)
+START_RHO = 0.999
+# Stage-1 standard errors are first computed for this many lags (see _fir).
+SE1_LAGS = 30
 
 
 # The Gram route computes the residual outside the regressors as y'y - z'z; it is
@@ -94,22 +101,35 @@ def _qr_parts(X: np.ndarray, Y: np.ndarray):
     return R, Z, np.einsum("ti,ti->i", E, E)
 
 
-def _lag_gram(s: np.ndarray, lags: int, start: int):
-    """Cross-products of the lagged regressor ``H = past(s, lags, start, samples)`` without a ``H'H``.
+def _lag_gram(s: np.ndarray, lags: int, start: int, y: np.ndarray):
+    """``H'H`` and ``H'y`` for the lagged regressor ``H = past(s, lags, start, samples)``, without ``H``.
 
     ``C[k, l] = Σ_{t=start}^{n-1} s[t-k] s[t-l]`` obeys
     ``C[k+1, l+1] = C[k, l] + s[start-1-k] s[start-1-l] - s[n-1-k] s[n-1-l]``: the
-    first block row by correlation, the rest by sums along the diagonals.
+    first block row (and ``H'y``) by FFT correlation, the rest by sums along the
+    diagonals - O(samples log samples + lags² m²) instead of O(samples lags² m²).
+
+    Parameters
+    ----------
+    s : (samples, m) ndarray
+    y : (samples - start, p) ndarray
+        Targets on the rows ``t = start .. samples-1``.
 
     Returns
     -------
     G : (lags * m, lags * m) ndarray
-        ``H'H`` (lag-major, the column order of :func:`identify.hankel.past`).
-    H : (samples - start, lags * m) ndarray
+        Lag-major (the column order of :func:`identify.hankel.past`).
+    Hy : (lags * m, p) ndarray
     """
     n, m = s.shape
-    H = past(s, lags, start, n)
-    first = (H.T @ H[:, :m]).reshape(lags, m, m)  # C[k, 1][a, b]
+    size = next_fast_len(n + lags, real=True)
+    # correlation partners on the rows t >= start: s[t-1] (the first block row), then y[t]
+    partner = np.zeros((n, m + y.shape[1]))
+    partner[start:, :m] = s[start - 1 : n - 1]
+    partner[start:, m:] = y
+    spec = np.conj(rfft(s, size, axis=0))[:, :, None] * rfft(partner, size, axis=0)[:, None, :]
+    corr = irfft(spec, size, axis=0)[1 : lags + 1]  # corr[k-1, a, j] = Σ_t s[t-k, a] partner[t, j]
+    first = corr[:, :, :m]  # C[k, 1][a, b]
     C = np.empty((lags, m, lags, m))
     C[:, :, 0, :] = first
     C[0] = first.transpose(2, 0, 1)
@@ -117,7 +137,29 @@ def _lag_gram(s: np.ndarray, lags: int, start: int):
     for k in range(lags - 1):
         step = alpha[k][:, None, None] * alpha[None] - beta[k][:, None, None] * beta[None]
         C[k + 1, :, 1:, :] = C[k, :, :-1, :] + step
-    return C.reshape(lags * m, lags * m), H
+    return C.reshape(lags * m, lags * m), corr[:, :, m:].reshape(lags * m, -1)
+
+
+def _order(y: np.ndarray, u: np.ndarray, cap: int) -> int:
+    """The BIC order of :func:`identify.varx.fit_orders` from the lag Gram instead of a QR.
+
+    Falls back to ``fit_orders`` itself where the Gram route is inexact (that
+    includes every record whose residual is rounding error, so its exact-fit rule
+    never applies here).
+    """
+    ny, w = y.shape[1], y.shape[1] + u.shape[1]
+    Y = y[cap:]
+    gram = _gram_parts(*_lag_gram(np.hstack([y, u]), cap, cap, Y), Y.T @ Y)
+    if gram is None:
+        return fit_orders(y, u, cap, "bic")[0]
+    _, Z, perp = gram
+    n_rows = Y.shape[0]
+    crit = np.full(cap, np.inf)
+    for k in range(1, cap + 1):
+        rest = Z[k * w :]
+        sign, logdet = np.linalg.slogdet((perp + rest.T @ rest) / n_rows)
+        crit[k - 1] = n_rows * (logdet if sign > 0 else -np.inf) + k * w * ny * np.log(n_rows)
+    return int(np.argmin(crit)) + 1
 
 
 def _gram_parts(G: np.ndarray, B: np.ndarray, YY: np.ndarray):
@@ -133,6 +175,23 @@ def _gram_parts(G: np.ndarray, B: np.ndarray, YY: np.ndarray):
     return (R, Z, EE) if np.all(err <= GRAM_TOL * np.diag(EE)) else None
 
 
+def _start(h1: np.ndarray, skip: np.ndarray, nu: int, s2: float, kern: str) -> np.ndarray:
+    """Hyperparameter start from the stage-1 Markov estimate ``h1 (lags, outputs, inputs)``.
+
+    Per channel the decay ``a`` of ``h1`` past its dead time gives ``λ = a²`` (the
+    DC optimum for a first-order tail), ``c`` matches ``Σ h_k² = c Σ λ^k``, and ``ρ``
+    starts at its upper bound, where ML puts it for such tails.
+    """
+    c, lam = [], []
+    for ch, sk in enumerate(skip):
+        hk = h1[sk:, ch // nu, ch % nu]
+        a = float(hk[1:] @ hk[:-1]) / max(float(hk[:-1] @ hk[:-1]), 1e-300)
+        lam.append(float(np.clip(max(a, 0.0) ** 2, *START_LAMBDA)))
+        c.append(max(float(hk @ hk) / float(np.sum(lam[-1] ** np.arange(1, hk.size + 1))), 1e-300))
+    x0 = [np.log(c), lam] + ([np.full(len(c), START_RHO)] if kern == "dc" else [])
+    return np.concatenate([*x0, [np.log(s2)]])
+
+
 def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, search, n_fir):
     rec, N = run.rec, n_fir
     ny, nu = rec.ny, rec.nu
@@ -141,7 +200,7 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
         cap = min(max_order, rec.n // (1 + 3 * w) - 1)
         if cap < 1:
             raise InsufficientExcitation(f"kernel: {rec.n} samples are too few for a VARX prewhitening stage")
-        order, *_ = fit_orders(rec.y, rec.u, cap, "bic")
+        order = _order(rec.y, rec.u, cap)
     n = order
     t0 = N + n
     rows = rec.n - t0
@@ -153,8 +212,8 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
         )
     # stage 1: least-squares VARX on the same rows
     Y = rec.y[t0:]
-    G1, Phi = _lag_gram(np.hstack([rec.y, rec.u]), n, t0)
-    parts1 = _gram_parts(G1, Phi.T @ Y, Y.T @ Y)
+    Phi = past(np.hstack([rec.y, rec.u]), n, t0, rec.n)
+    parts1 = _gram_parts(*_lag_gram(np.hstack([rec.y, rec.u]), n, t0, Y), Y.T @ Y)
     if parts1 is None:
         R1, Z1, _ = _qr_parts(Phi, Y)
     else:
@@ -189,7 +248,13 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     # hyperparameters; refitted when a start moves).
     B1 = predictor.split(theta1, ny, nu)[1]
     h1 = predictor.markov(A, B1, N)
-    se1 = predictor.stderr_shared(predictor.markov_jacobian(A, B1, h1), R1, Sigma)
+    # stage-1 standard errors: only the lags up to each channel's first significant one
+    # are ever used (the test below, and the skipped lags' reported errors)
+    se1 = np.full_like(h1, np.inf)
+    for upto in (min(SE1_LAGS, N), N):
+        se1[:upto] = predictor.stderr_shared(predictor.markov_jacobian(A, B1, h1[:upto]), R1, Sigma)
+        if np.all(np.any(np.abs(h1[:upto]) > SIGNIFICANT * se1[:upto], axis=0)) or upto == N:
+            break
     nb = ny * nu
     skip = np.zeros(nb, dtype=int)  # channel-major (a, b)
     if shift:
@@ -206,9 +271,9 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     G = np.zeros((nb * N, nb * N))
     bw = np.zeros(nb * N)
     for i in range(ny):
-        Gi, Hi = _lag_gram(Vw[i], N, t0)  # lag-major (k, channel) -> channel-major below
+        Gi, bi = _lag_gram(Vw[i], N, t0, Yw[:, i : i + 1])  # lag-major (k, channel) -> channel-major
         G += Gi.reshape(N, nb, N, nb).transpose(1, 0, 3, 2).reshape(nb * N, nb * N)
-        bw += (Hi.T @ Yw[:, i]).reshape(N, nb).T.reshape(-1)
+        bw += bi.reshape(N, nb).T.reshape(-1)
     gram = _gram_parts(G[np.ix_(keep_lo, keep_lo)], bw[keep_lo, None], np.array([[np.sum(Yw * Yw)]]))
     if gram is None:
         Psi = np.zeros((ny, rows, nb, N))  # equation i, row t, parameter (a, b, k)
@@ -222,35 +287,33 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     z = Z[:, 0]
     exact_route = gram is None
 
+    if exact_route:
+        Gk, bk = R.T @ R, R.T @ z
+    else:
+        Gk, bk = G[np.ix_(keep_lo, keep_lo)], bw[keep_lo]
+    zz, n_eq = float(z @ z), ny * rows
+
     def problem(sk):
         cols = np.concatenate([offs[ch] + np.arange(sk[ch] - lo[ch], N - lo[ch]) for ch in range(nb)])
-        Rs = R[:, cols]
-        obj = Marginal(Rs.T @ Rs, Rs.T @ z, float(z @ z), float(perp[0]), ny * rows, N - sk, kern)
-        return obj, Rs
+        return Marginal(Gk[np.ix_(cols, cols)], bk[cols], zz, float(perp[0]), n_eq, N - sk, kern), cols
 
-    def least_squares(Rs):
-        if exact_route:
-            return lstsq(Rs, z, check_finite=False)[0]
-        return cho_solve((cholesky(Rs.T @ Rs, check_finite=False), False), Rs.T @ z, check_finite=False)
-
-    obj, Rs = problem(skip)
-    theta_ls = least_squares(Rs)
-    s2_ls = max(float(perp[0]) / max(ny * rows - Rs.shape[1], 1), 1e-12)
-    res, parts = fit_hyper(obj, theta_ls, s2_ls, max_iter)
+    obj, cols = problem(skip)
+    s2_ls = max(float(perp[0]) / max(n_eq - cols.size, 1), 1e-12)
+    x0 = _start(h1, skip, nu, s2_ls, kern)
+    res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=x0, profile=True, scale_search=True)
     best, moved = float(res.fun), False
     for ch in range(nb):
         for start in range(skip[ch] - 1, lo[ch] - 1, -1):
             trial = skip.copy()
             trial[ch] = start
-            val = float(problem(trial)[0].value_grad(res.x)[0])
+            val = problem(trial)[0].value(res.x)
             if val >= best:
                 break
             best, skip, moved = val, trial, True
     if moved:
-        obj, Rs = problem(skip)
-        res, parts = fit_hyper(obj, least_squares(Rs), s2_ls, max_iter, x0=res.x)
+        obj, cols = problem(skip)
+        res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=res.x, profile=True)
     c, s2, _, L, th, _ = parts
-    n_par = int(np.sum(N - skip))
     keep = np.concatenate([ch * N + np.arange(skip[ch], N) for ch in range(nb)])
     skip = skip.reshape(ny, nu)
     full = np.zeros(ny * nu * N)
@@ -258,10 +321,10 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     h = full.reshape(ny, nu, N).transpose(2, 0, 1).copy()
     se = None
     if want_se:
-        Linv = solve_triangular(L, np.eye(n_par), lower=True, check_finite=False)
+        Ui = dtrtri(L.T, lower=0)[0]  # P^{-1} = Ui Ui' (L.T is upper, Fortran-ordered)
         # skipped lags carry no parameter; report the stage-1 VARX error there
         full = se1.transpose(1, 2, 0).reshape(-1).copy()
-        full[keep] = np.sqrt(s2 * np.einsum("ij,ij->j", Linv, Linv))
+        full[keep] = np.sqrt(s2 * np.einsum("ij,ij->i", Ui, Ui))
         se = full.reshape(ny, nu, N).transpose(2, 0, 1)
     hyper = {
         "c": c.reshape(ny, nu).tolist(),

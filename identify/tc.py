@@ -37,6 +37,16 @@ LAMBDA_BOUNDS = (0.5, 0.995)
 RHO_BOUNDS = (-0.99, 0.999)
 KERNELS = ("tc", "dc")
 RHO0 = 0.9  # DC start for ρ
+GAMMA_BOUNDS = (-80.0, 80.0)
+# log κ tried by _common_scale (κ = 1, 1/3, 1/9, 1/27, 1/81)
+SCALE_GRID = -np.log(3.0) * np.arange(5.0)  # log(c / σ²) when σ² is profiled out
+S2_FLOOR = float(np.exp(-60.0))  # the lower bound of log σ²
+# DC stopping rule: relative change of the per-row objective below FTOL / rows, i.e.
+# a change below FTOL in -2 log L (statistically nothing).  With σ² profiled out
+# (the "fir" structure) 1e-3 and 1e-2 give the same Wood-Berry η0 (20 seeds) within
+# 0.0003; 1e-2 saves ~15 % of the iterations.
+FTOL = 1e-3
+FTOL_PROFILED = 1e-2
 
 
 def tc_kernel(m: int, c: float, lam: float) -> np.ndarray:
@@ -196,6 +206,7 @@ class Marginal:
         return c, s2, pre, U.T, theta, logdetK
 
     def _value(self, x, c, s2, U, logdetK, theta, pre):
+        """``(-2 log L, ||y - Φθ||² in range(Φ), θ'K^{-1}θ)``."""
         fit = max(self.yty - 2.0 * theta @ self.Pty + theta @ (self.RtR @ theta), 0.0)
         quad = 0.0
         for b, (diag, off, *_) in enumerate(pre):
@@ -203,7 +214,7 @@ class Marginal:
             quad += (diag @ tb**2 + 2.0 * off @ (tb[1:] * tb[:-1])) / c[b]
         logdetP = 2.0 * np.sum(np.log(np.diag(U)))
         val = (self.N - self.n) * np.log(s2) + logdetK + logdetP + (fit + self.zres) / s2 + quad
-        return val, fit
+        return val, fit, quad
 
     def value(self, x) -> float:
         """The objective alone (one Cholesky, no inverse); ``inf`` where ``P`` is not positive definite."""
@@ -215,14 +226,42 @@ class Marginal:
         return float(self._value(x, c, s2, U, logdetK, theta, pre)[0] / self.N)
 
     def value_grad(self, x):
-        nb, N, n = self.nb, self.N, self.n
         try:
             c, s2, pre, U, logdetK = self._factor(x)
         except LinAlgError:
             return np.inf, np.zeros_like(x)
         theta = dpotrs(U, self.Pty, lower=0)[0]
+        return self._value_grad(x, c, s2, pre, U, logdetK, theta)
+
+    def profiled(self, xr, grad: bool = True):
+        """Value and gradient in ``xr = [log(c/σ²), shape]``, ``σ²`` at its optimum; and the full ``x``.
+
+        With ``c_b = σ² γ_b``, ``P = Φ'Φ + K(γ)^{-1}`` does not depend on ``σ²``, and
+        ``-2 log L = N log σ² + log det K(γ) + log det P + (||y - Φθ̂||² + θ̂'K(γ)^{-1}θ̂) / σ²``
+        is minimised by ``σ² = (||y - Φθ̂||² + θ̂'K(γ)^{-1}θ̂) / N``.  The gradient in
+        ``log γ`` is the full one in ``log c`` there (its ``log σ²`` part along fixed
+        ``γ`` vanishes).  ``grad=False``: one Cholesky, gradient ``None``.
+        """
+        x = np.append(xr, 0.0)
+        try:
+            gam, _, pre, U, logdetK = self._factor(x)  # c = γ, σ² = 1
+        except LinAlgError:
+            return np.inf, (np.zeros_like(xr) if grad else None), x
+        theta = dpotrs(U, self.Pty, lower=0)[0]
+        _, fit, quad = self._value(x, gam, 1.0, U, logdetK, theta, pre)
+        s2 = max((fit + self.zres + quad) / self.N, S2_FLOOR)
+        x[: self.nb] += np.log(s2)
+        x[-1] = np.log(s2)
+        if not grad:
+            val = self._value(x, gam * s2, s2, U, logdetK + self.n * np.log(s2), theta, pre)[0]
+            return float(val / self.N), None, x
+        val, g = self._value_grad(x, gam * s2, s2, pre, U, logdetK + self.n * np.log(s2), theta)
+        return val, g[:-1], x
+
+    def _value_grad(self, x, c, s2, pre, U, logdetK, theta):
+        nb, N, n = self.nb, self.N, self.n
         # ||Q'y - Rθ||² = y'y - 2θ'Φ'y + θ'R'Rθ (in range(Φ))
-        val, fit = self._value(x, c, s2, U, logdetK, theta, pre)
+        val, fit, _ = self._value(x, c, s2, U, logdetK, theta, pre)
         # only the band of P^{-1} = U^{-1} U^{-T} is needed: row products of U^{-1}
         Ui, info = dtrtri(U, lower=0, overwrite_c=1)
         if info != 0:
@@ -244,28 +283,55 @@ class Marginal:
         return val / N, g / N
 
 
-def fit_hyper(obj: Marginal, theta_ls: np.ndarray, s2: float, max_iter: int, x0=None):
-    """Maximise the marginal likelihood from a least-squares start; return ``(x, result, parts)``.
+def _common_scale(obj: Marginal, xr: np.ndarray) -> float:
+    """``log κ`` maximising the profiled likelihood of ``c_b -> κ c_b`` (one Cholesky per grid point).
+
+    A grid in ``log κ`` refined by a parabola through the best point and its neighbours.
+    """
+    vals = []
+    for s in SCALE_GRID:
+        x = xr.copy()
+        x[: obj.nb] += s
+        vals.append(obj.profiled(x, grad=False)[0])
+    i = int(np.argmin(vals))
+    if 0 < i < SCALE_GRID.size - 1 and np.all(np.isfinite(vals[i - 1 : i + 2])):
+        a, b, c = vals[i - 1 : i + 2]
+        if a - 2.0 * b + c > 0:
+            step = SCALE_GRID[1] - SCALE_GRID[0]
+            return float(SCALE_GRID[i] + 0.5 * step * (a - c) / (a - 2.0 * b + c))
+    return float(SCALE_GRID[i])
+
+
+def fit_hyper(
+    obj: Marginal,
+    theta_ls: np.ndarray | None,
+    s2: float,
+    max_iter: int,
+    x0=None,
+    profile: bool = False,
+    scale_search: bool = False,
+):
+    """Maximise the marginal likelihood from a least-squares start; return ``(result, parts)``.
 
     Start: ``x0`` when given (a warm start), else ``λ_b = 0.9`` (DC: ``ρ_b = 0.9``),
     ``c_b`` from the first least-squares coefficients of block ``b``, ``σ²`` the
-    least-squares residual variance.
+    least-squares residual variance.  ``profile``: search ``c / σ²`` and the shape
+    with ``σ²`` in closed form (:meth:`Marginal.profiled`; one dimension fewer and
+    no stiff ``σ²`` direction); ``result.x`` is the full ``[log c, shape, log σ²]``.
     """
-    start = x0
     nb = obj.nb
-    lam0 = 0.9
-    blocks = [theta_ls[s : s + m] for s, m in zip(obj.starts, obj.sizes, strict=True)]
-    floor = 1e-12 * max(float(np.max(theta_ls**2)), 1e-300)
-    c0 = np.array([max(float(np.mean(tb[:5] ** 2)) / lam0**3, floor) for tb in blocks])
-    bounds = [(-40.0, 20.0)] * nb + [LAMBDA_BOUNDS] * nb
-    x0 = [np.log(c0), np.full(nb, lam0)]
-    if obj.n_shape == 2:
-        bounds += [RHO_BOUNDS] * nb
-        x0.append(np.full(nb, RHO0))
+    bounds = [(-40.0, 20.0)] * nb + [LAMBDA_BOUNDS] * nb + [RHO_BOUNDS] * nb * (obj.n_shape - 1)
     bounds += [(-60.0, 20.0)]
-    x0 = np.concatenate([*x0, [np.log(s2)]]) if start is None else np.asarray(start, dtype=float)
+    if x0 is None:
+        lam0 = 0.9
+        blocks = [theta_ls[s : s + m] for s, m in zip(obj.starts, obj.sizes, strict=True)]
+        floor = 1e-12 * max(float(np.max(theta_ls**2)), 1e-300)
+        c0 = np.array([max(float(np.mean(tb[:5] ** 2)) / lam0**3, floor) for tb in blocks])
+        x0 = [np.log(c0), np.full(nb, lam0)] + [np.full(nb, RHO0)] * (obj.n_shape - 1)
+        x0 = np.concatenate([*x0, [np.log(s2)]])
+    x0 = np.asarray(x0, dtype=float)
     x0 = np.clip(x0, [b[0] for b in bounds], [b[1] for b in bounds])
-    if obj.kernel == "tc":
+    if obj.kernel == "tc" and not profile:
         res = minimize(
             obj.value_grad, x0, jac=True, method="L-BFGS-B", bounds=bounds, options={"maxiter": max_iter}
         )
@@ -273,8 +339,14 @@ def fit_hyper(obj: Marginal, theta_ls: np.ndarray, s2: float, max_iter: int, x0=
     # DC: the optimum sits near λ, ρ -> 1, where the objective is steep in λ, ρ;
     # searching in log(1 - λ), log(1 - ρ) makes it well scaled (TC iterations:
     # ~50; DC in (λ, ρ): > 200 on the Wood-Berry benchmark).  The value is a
-    # per-row mean, so the stopping rule is set to 1e-3 in -2 log L.
-    shape = slice(nb, nb * 3)
+    # per-row mean, so the stopping rule is set in -2 log L (FTOL, FTOL_PROFILED).
+    shape = slice(nb, nb * (1 + obj.n_shape)) if obj.kernel == "dc" else slice(0, 0)
+    if profile:  # search [log γ, shape] with γ = c / σ², σ² in closed form
+        x0 = np.concatenate([x0[:nb] - x0[-1], x0[nb:-1]])
+        bounds = [GAMMA_BOUNDS] * nb + bounds[nb:-1]
+        if scale_search:
+            x0[:nb] += _common_scale(obj, x0)
+    last = {}
 
     def to_x(z):
         x = z.copy()
@@ -283,16 +355,25 @@ def fit_hyper(obj: Marginal, theta_ls: np.ndarray, s2: float, max_iter: int, x0=
 
     def fun(z):
         x = to_x(z)
-        val, g = obj.value_grad(x)
+        if profile:
+            val, g, last[z.tobytes()] = obj.profiled(x)
+        else:
+            val, g = obj.value_grad(x)
         g = g.copy()
         g[shape] *= -np.exp(z[shape])
         return val, g
 
     z0 = x0.copy()
     z0[shape] = np.log1p(-x0[shape])
-    zb = [b if i < nb or i >= 3 * nb else (np.log1p(-b[1]), np.log1p(-b[0])) for i, b in enumerate(bounds)]
-    res = minimize(
-        fun, z0, jac=True, method="L-BFGS-B", bounds=zb, options={"maxiter": max_iter, "ftol": 1e-3 / obj.N}
-    )
-    res.x = to_x(res.x)
+    inside = range(shape.start, shape.stop)
+    zb = [(np.log1p(-b[1]), np.log1p(-b[0])) if i in inside else b for i, b in enumerate(bounds)]
+    opts = {"maxiter": max_iter}
+    if obj.kernel == "dc":
+        opts["ftol"] = (FTOL_PROFILED if profile else FTOL) / obj.N
+    res = minimize(fun, z0, jac=True, method="L-BFGS-B", bounds=zb, options=opts)
+    if profile:
+        full = last.get(res.x.tobytes())
+        res.x = obj.profiled(to_x(res.x))[2] if full is None else full
+    else:
+        res.x = to_x(res.x)
     return res, obj.parts(res.x)
