@@ -36,10 +36,16 @@ def _roc_size(by_size, tolerance: float) -> float:
 
 
 def thresholds(args, executor, study, report_errors) -> int:
-    import diagnose
-
     from .mc_plots import plot_power, plot_roc
-    from .mc_thresholds import calibrate, power_table, roc_curves, scenario_tolerance
+    from .mc_thresholds import (
+        calibrate,
+        calibrate_bands,
+        flag_rates,
+        power_table,
+        roc_curves,
+        scenario_thresholds,
+        scenario_tolerance,
+    )
     from .plots import have_matplotlib
     from .report import write_json
     from .tolerance import ToleranceSpec
@@ -75,8 +81,7 @@ def thresholds(args, executor, study, report_errors) -> int:
             + ", ".join(f"{c} {r:.1%}" for c, r in cal.delay_false_alarm.items())
         )
 
-        relative = diagnose.Thresholds.from_dict(scn.thresholds).relative_to_baseline
-        thr = diagnose.Thresholds(**cal.thresholds, relative_to_baseline=relative)
+        thr = scenario_thresholds(scn, **cal.thresholds)
         sizes = {"gain": args.gain_sizes, "time_constant": args.tc_sizes, "delay": args.delay_sizes}
         variants: dict[str, dict[float, list]] = {}
         for param, grid in sizes.items():
@@ -89,6 +94,10 @@ def thresholds(args, executor, study, report_errors) -> int:
                 report_errors(st)
                 variants[param][value] = st.records
     power = power_table(variants, scn, thresholds=thr, tolerance=tol, power=args.power)
+    bands = calibrate_bands(nominal_records, scn, false_alarm=args.false_alarm)
+    zero = scenario_thresholds(scn, eta=0.0, alpha=0.0, beta=0.0)
+    limits = power_table(variants, scn, thresholds=zero, tolerance=bands, power=args.power)
+    limits["nominal_flag_rate"] = flag_rates(nominal_records, scn, thresholds=zero, tolerance=bands)
     # ROC positives: the smallest swept change at least twice the tolerance (a change exactly at
     # the tolerance is a coin toss even without noise), else the largest swept
     g = _roc_size(variants["gain"], spec.gain)
@@ -102,23 +111,42 @@ def thresholds(args, executor, study, report_errors) -> int:
     roc["positives"] = {"mismatch": {"gain": g}, "gain": {"gain": g}, "time_constant": {"time_constant": t}}
     print()
     print(f"Power with the calibrated thresholds (tolerance {spec.gain:g} gain, {spec.time_constant:g} τ):")
-    for param, p in power.items():
-        unit = "samples" if param == "delay" else "relative"
-        print(f"  {param} ({p['verdict']}; sizes {', '.join(f'{s:g}' for s in p['sizes'])} {unit}):")
-        for c, ys in p["power"].items():
-            sm = p["smallest"][c]
-            tail = (
-                f"smallest with >= {args.power:.0%}: {sm:g}" if sm is not None else f"never {args.power:.0%}"
-            )
-            print(f"    {c}: {'  '.join(f'{y:6.1%}' for y in ys)}   {tail}")
+    _print_power(power, args.power)
+    b = bands.broadcast(scn.model.shape)
+    print()
+    print(
+        f"Detection limits: noise-floor bands at {args.false_alarm:g} false alarm, no maintenance tolerance"
+        f" (thresholds 0; {cal.runs} nominal runs)"
+    )
+    for c, rates in limits["nominal_flag_rate"].items():
+        i, j = int(c[1]) - 1, int(c[2]) - 1
+        print(
+            f"  {c}: gain change outside [{b['alpha_lo'][i, j]:+.4f}, {b['alpha_hi'][i, j]:+.4f}],"
+            f" time-constant statistic outside [{b['beta_lo'][i, j]:+.4f}, {b['beta_hi'][i, j]:+.4f}];"
+            f" nominal flags: mismatch {rates['mismatch']:.1%}, gain {rates['gain']:.1%},"
+            f" time constant {rates['time_constant']:.1%}"
+        )
+    _print_power({k: v for k, v in limits.items() if k != "nominal_flag_rate"}, args.power)
+    limits["bands"] = {k: v.tolist() for k, v in b.items()}
     doc = {"calibration": cal.as_dict(), "tolerance": spec.__dict__, "toml": cal.to_toml(origin)}
     write_json(out / "thresholds.json", doc)
     write_json(out / "power.json", power)
     write_json(out / "roc.json", roc)
-    written = ["thresholds.json", "power.json", "roc.json"]
+    write_json(out / "limits.json", limits)
+    written = ["thresholds.json", "power.json", "roc.json", "limits.json"]
     if have_matplotlib():
         plot_power(power, out / "power.png")
         plot_roc(roc, out / "roc.png")
         written += ["power.png", "roc.png"]
     print(f"wrote {', '.join(written)} to {out}/")
     return 0
+
+
+def _print_power(power, want: float) -> None:
+    for param, p in power.items():
+        unit = "samples" if param == "delay" else "relative"
+        print(f"  {param} ({p['verdict']}; sizes {', '.join(f'{s:g}' for s in p['sizes'])} {unit}):")
+        for c, ys in p["power"].items():
+            sm = p["smallest"][c]
+            tail = f"smallest with >= {want:.0%}: {sm:g}" if sm is not None else f"never {want:.0%}"
+            print(f"    {c}: {'  '.join(f'{y:6.1%}' for y in ys)}   {tail}")

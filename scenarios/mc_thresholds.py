@@ -14,19 +14,31 @@ these runs (mismatch: ``I^η``; gain: ``I^α``; time constant: ``I^β``).  The
 diagnosis takes one threshold per signature, so the one to paste is the largest
 over the channels.  Delay verdicts have no threshold (σ is an integer shift):
 their nominal rate is reported.
+
+Detection limits (:func:`calibrate_bands`).  The levels I compare a signature
+with one noisy baseline draw, so they separate small changes poorly.  For the
+smallest change the data can reveal, the bands themselves are calibrated
+instead: per channel, the range nominal runs keep the gain change α and the
+time-constant statistic ``beta_shape`` within, at ``false_alarm / 4`` in each
+tail.  Diagnosed with these bands as the tolerance (η does not gate; with
+attribution a mismatch then needs α or β outside its band), a nominal run raises
+a gain or time-constant alarm at most ``false_alarm / 2`` and a mismatch at most
+``false_alarm`` of the time; the power curves under these bands give the
+smallest detectable change per channel.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 import diagnose
 
+from .errors import ScenarioError
 from .mc_truth import VERDICTS
 from .schema import Scenario
 from .tolerance import ToleranceSpec
@@ -35,10 +47,12 @@ __all__ = [
     "THRESHOLD_OF",
     "Calibration",
     "calibrate",
+    "calibrate_bands",
     "flag_rates",
     "power_table",
     "rediagnose",
     "roc_curves",
+    "scenario_thresholds",
     "scenario_tolerance",
 ]
 
@@ -89,8 +103,13 @@ def rediagnose(
     return diagnose.diagnose(sig, baseline=base, tolerance=tolerance, thresholds=thresholds)
 
 
-def _statistics(records, scenario, tolerance, relative: bool) -> dict[str, dict[str, np.ndarray]]:
-    zero = diagnose.Thresholds(eta=0.0, alpha=0.0, beta=0.0, relative_to_baseline=relative)
+def scenario_thresholds(scenario: Scenario, **override: float) -> diagnose.Thresholds:
+    """The scenario's ``[diagnosis] thresholds`` with some values replaced (its switches kept)."""
+    return replace(diagnose.Thresholds.from_dict(scenario.thresholds), **override)
+
+
+def _statistics(records, scenario, tolerance) -> dict[str, dict[str, np.ndarray]]:
+    zero = scenario_thresholds(scenario, eta=0.0, alpha=0.0, beta=0.0)
     tol = tolerance.broadcast(scenario.model.shape)
     out: dict[str, dict[str, list[float]]] = {}
     for rec in records:
@@ -177,21 +196,73 @@ def calibrate(
     records : sequence of dict
         Runs of a nominal scenario (failed runs are skipped).
     scenario : Scenario
-        For the control model, lags and ``relative_to_baseline``.
+        For the control model, lags and the thresholds' switches.
     false_alarm : float
         In (0, 1).
     tolerance : diagnose.Tolerance, optional
         Default: the scenario's.
     """
     tolerance = scenario_tolerance(scenario) if tolerance is None else tolerance
-    relative = diagnose.Thresholds.from_dict(scenario.thresholds).relative_to_baseline
     ok = [r for r in records if r["error"] is None]
-    stats = _statistics(ok, scenario, tolerance, relative)
+    stats = _statistics(ok, scenario, tolerance)
     per = {c: {k: _quantile(d[k], false_alarm) for k in ("eta", "alpha", "beta")} for c, d in stats.items()}
     thr = {k: max(v[k] for v in per.values()) for k in ("eta", "alpha", "beta")}
     bad = tuple(f"{c} {k}" for c, v in per.items() for k, t in v.items() if t >= _CAP)
     delay = {c: float(d["delay"].mean()) for c, d in stats.items()}
     return Calibration(false_alarm, len(ok), per, thr, delay, bad)
+
+
+def calibrate_bands(
+    records: Sequence[Mapping[str, Any]], scenario: Scenario, *, false_alarm: float = 0.01
+) -> diagnose.Tolerance:
+    """Noise-floor bands per channel from nominal ``records`` (see the module notes).
+
+    Returns
+    -------
+    diagnose.Tolerance
+        ``alpha_lo/hi`` and ``beta_lo/hi``: the ``false_alarm / 4`` and
+        ``1 - false_alarm / 4`` empirical quantiles (conservative order statistics:
+        with 200 runs at 1 %, the extremes) of the gain change and of the
+        time-constant statistic (as :func:`diagnose.diagnose` forms them under the
+        scenario's thresholds), pushed just past 0 if a quantile has the wrong
+        sign; ``eta``: the smallest positive number (no gate); the scenario's delay
+        tolerance.
+    """
+    ok = [r for r in records if r["error"] is None]
+    if not ok:
+        raise ScenarioError("calibrate_bands: no nominal run without error")
+    if not 0 < false_alarm < 1:
+        raise ScenarioError(f"false_alarm = {false_alarm!r}; give a fraction in (0, 1)")
+    shape = scenario.model.shape
+    open_tol = diagnose.Tolerance(
+        eta=np.inf, alpha_hi=np.inf, alpha_lo=-np.inf, beta_hi=np.inf, beta_lo=-np.inf
+    )
+    zero = scenario_thresholds(scenario, eta=0.0, alpha=0.0, beta=0.0)
+    a = {c: [] for c in _names(shape)}
+    b = {c: [] for c in _names(shape)}
+    for rec in ok:
+        for c, v in rediagnose(rec, scenario, thresholds=zero, tolerance=open_tol).channels.items():
+            a[c].append(v.alpha_change)
+            b[c].append(v.beta_change)
+    q = false_alarm / 4
+    out = {k: np.full(shape, np.inf) for k in ("alpha_hi", "beta_hi")}
+    out.update({k: np.full(shape, -np.inf) for k in ("alpha_lo", "beta_lo")})
+    tiny = np.finfo(float).tiny
+    for c in a:
+        i, j = int(c[1]) - 1, int(c[2]) - 1
+        for key, vals in (("alpha", a[c]), ("beta", b[c])):
+            v = np.asarray(vals, dtype=float)
+            v = v[np.isfinite(v)]
+            if v.size == 0:
+                continue
+            out[f"{key}_lo"][i, j] = min(float(np.quantile(v, q, method="lower")), -tiny)
+            out[f"{key}_hi"][i, j] = max(float(np.quantile(v, 1 - q, method="higher")), tiny)
+    spec = ToleranceSpec.from_dict(scenario.tolerance)
+    return diagnose.Tolerance(eta=tiny, delay=spec.delay, **out)
+
+
+def _names(shape) -> list[str]:
+    return [f"p{i + 1}{j + 1}" for i in range(shape[0]) for j in range(shape[1])]
 
 
 def flag_rates(
@@ -280,7 +351,6 @@ def roc_curves(
     gain change for "mismatch" and "gain"); the other thresholds stay at
     ``base``.  False alarms come from ``nominal``.
     """
-    relative = diagnose.Thresholds.from_dict(scenario.thresholds).relative_to_baseline
     out: dict[str, Any] = {}
     for verdict, key in THRESHOLD_OF.items():
         if verdict not in positives:
@@ -288,7 +358,7 @@ def roc_curves(
         fa: dict[str, list[float]] = {}
         det: dict[str, list[float]] = {}
         for t in grid:
-            thr = diagnose.Thresholds(**{**base, key: float(t)}, relative_to_baseline=relative)
+            thr = scenario_thresholds(scenario, **{**base, key: float(t)})
             f = flag_rates(nominal, scenario, thresholds=thr, tolerance=tolerance)
             d = flag_rates(positives[verdict], scenario, thresholds=thr, tolerance=tolerance)
             for c in f:

@@ -37,12 +37,12 @@ class ToleranceSpec:
     The paper counts 20 % and 50 % gain changes, a 50 % time-constant change and
     one sample of delay as significant, 2 % and 5 % changes as not.  The gain
     tolerance sits at the geometric middle of 5 and 20 %.  The time-constant one
-    is set by the noise of β, which is weakest where the tables need it: with
-    the default kernel estimator (3000 samples, Table 3, 185 runs) β / max|h0|
-    of p21 under a 5 % change is 0.0036 ± 0.0049, of p12 under a 50 % change
-    -0.075 ± 0.0067.  At 25 % the bands (p21 +0.024, p12 -0.047) sit 4.1 and
-    4.1 standard deviations from them; at 20 % p21's is 3.2 away (about one
-    false alarm in 1000 per channel), at 30 % p12's 3.1.
+    is set by the noise of the time-constant statistic (``beta_shape``), which is
+    weakest where the tables need it: with the default kernel estimator (3000
+    samples, Table 3, 200 runs) p21 under a 5 % change reads 0.0044 ± 0.0051 and
+    p12 under a 50 % change -0.113 ± 0.011.  At 25 % their bands (+0.028 and
+    -0.059) sit 4.7 and 5.1 standard deviations away; at 20 % 3.5 and 6.2, at
+    30 % 5.9 and 3.9.
     """
 
     gain: float = 0.10

@@ -21,7 +21,7 @@ import identify
 from scenarios.cli import main
 from scenarios.errors import ScenarioError
 from scenarios.mc_exec import open_executor
-from scenarios.mc_thresholds import calibrate, flag_rates, rediagnose, scenario_tolerance
+from scenarios.mc_thresholds import calibrate, calibrate_bands, flag_rates, rediagnose, scenario_tolerance
 from scenarios.montecarlo import BASELINE_KEY, load_variant, run_one, run_seeds, run_study, strip_timings
 from scenarios.run import run_scenario
 
@@ -179,6 +179,28 @@ def test_calibrated_thresholds_meet_the_false_alarm_rate_on_nominal_runs():
     assert all(tight.thresholds[k] >= cal.thresholds[k] for k in cal.thresholds)
 
 
+def test_noise_floor_bands_are_the_nominal_quantiles():
+    with open_executor(0) as ex:
+        nominal = run_study(SMALL, 6, executor=ex, mismatch={})
+    scn = nominal.scenario
+    p = 0.4
+    bands = calibrate_bands(nominal.records, scn, false_alarm=p).broadcast(scn.model.shape)
+    for c in ("p11", "p12", "p21", "p22"):
+        i, j = int(c[1]) - 1, int(c[2]) - 1
+        rows = [r["channels"][c] for r in nominal.records]
+        alpha = np.array([r["alpha"] for r in rows])  # raw: the default thresholds compare raw values
+        shape = np.array([r["beta"] for r in rows]) / nominal.records[0]["h0_peak"][c] / (1 + alpha)
+        for key, v in (("alpha", alpha), ("beta", shape)):
+            lo, hi = np.quantile(v, p / 4, method="lower"), np.quantile(v, 1 - p / 4, method="higher")
+            assert bands[f"{key}_lo"][i, j] == pytest.approx(min(lo, 0.0), abs=1e-12)
+            assert bands[f"{key}_hi"][i, j] == pytest.approx(max(hi, 0.0), abs=1e-12)
+    assert np.all(bands["eta"] < 1e-300)  # η does not gate
+    with pytest.raises(ScenarioError, match=r"false_alarm = 1.5; give a fraction in \(0, 1\)"):
+        calibrate_bands(nominal.records, scn, false_alarm=1.5)
+    with pytest.raises(ScenarioError, match=r"calibrate_bands: no nominal run without error"):
+        calibrate_bands([{**nominal.records[0], "error": "x"}], scn)
+
+
 def test_study_errors(tmp_path):
     with pytest.raises(ScenarioError, match=r"runs = 0; give a whole number >= 1"):
         run_study(SMALL, 0)
@@ -234,3 +256,8 @@ def test_thresholds_command_prints_a_pasteable_table(tmp_path, capsys):
     roc = json.loads((out / "roc.json").read_text())
     assert roc["positives"]["gain"] == {"gain": 0.2} and len(roc["mismatch"]["grid"]) == 50
     assert (out / "power.png").stat().st_size > 0 and (out / "roc.png").stat().st_size > 0
+    limits = json.loads((out / "limits.json").read_text())
+    assert set(limits) == {"gain", "time_constant", "delay", "nominal_flag_rate", "bands"}
+    assert "Detection limits: noise-floor bands at 0.25 false alarm" in text
+    for c, rates in limits["nominal_flag_rate"].items():  # in-sample: the extremes sit on the bands
+        assert rates["gain"] == 0 and rates["time_constant"] == 0 and rates["mismatch"] == 0, c
