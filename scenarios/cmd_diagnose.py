@@ -279,6 +279,10 @@ def run(args) -> int:
         if res.h_baseline is not None:
             est["baseline record"] = res.h_baseline
         plot_markov(
-            res.h0, est, (mf.model.input_names, mf.model.output_names), Path(args.plot) / "markov.png"
+            res.h0,
+            est,
+            (mf.model.input_names, mf.model.output_names),
+            Path(args.plot) / "markov.png",
+            reference="control model",
         )
     return 0

@@ -55,14 +55,24 @@ def plot_signals(record, path: str | Path) -> None:
     plt.close(fig)
 
 
-def plot_markov(h0: np.ndarray, estimates: dict[str, np.ndarray], names, path: str | Path) -> None:
-    """True vs identified Markov parameters per channel (the paper's Fig. 3).
+def plot_markov(
+    h0: np.ndarray,
+    estimates: dict[str, np.ndarray],
+    names,
+    path: str | Path,
+    *,
+    reference: str = "true plant",
+) -> None:
+    """Reference vs identified Markov parameters per channel (the paper's Fig. 3).
 
     Parameters
     ----------
     h0 : (lags, outputs, inputs) ndarray
+        The reference: the true plant in a simulation, the control model for recorded data.
     estimates : dict of label -> (lags, outputs, inputs) ndarray
     names : (input_names, output_names)
+    reference : str
+        Legend label of ``h0``.
     """
     plt = _pyplot()
     lags, ny, nu = h0.shape
@@ -72,7 +82,7 @@ def plot_markov(h0: np.ndarray, estimates: dict[str, np.ndarray], names, path: s
     for i in range(ny):
         for j in range(nu):
             ax = axes[i, j]
-            ax.plot(k, h0[:, i, j], "k-", lw=1.6, label="true plant")
+            ax.plot(k, h0[:, i, j], "k-", lw=1.6, label=reference)
             for (label, h), style in zip(estimates.items(), ("--", ":", "-."), strict=False):
                 ax.plot(k, h[:, i, j], style, lw=1.2, label=label)
             ax.set_title(f"p{i + 1}{j + 1}: {ins[j]} → {outs[i]}")
