@@ -38,6 +38,12 @@ RHO_BOUNDS = (-0.99, 0.999)
 KERNELS = ("tc", "dc")
 RHO0 = 0.9  # DC start for ρ
 GAMMA_BOUNDS = (-80.0, 80.0)
+# Units of the profiled search: the objective is ~10x flatter in log γ than in
+# log(1 - λ), log(1 - ρ).  Wood-Berry benchmark (20 seeds): 5.8 L-BFGS-B
+# iterations instead of 11.5, and a lower mean -2 log L (5706.01 vs 5706.04);
+# only the ratio matters much (2/0.2, 3/0.3, 5/0.5 alike; 3/1 8.6, 10/0.1 14.3).
+STEP_GAMMA = 3.0
+STEP_SHAPE = 0.3
 # log κ tried by _common_scale (κ = 1, 1/3, 1/9, 1/27, 1/81)
 SCALE_GRID = -np.log(3.0) * np.arange(5.0)  # log(c / σ²) when σ² is profiled out
 S2_FLOOR = float(np.exp(-60.0))  # the lower bound of log σ²
@@ -348,29 +354,38 @@ def fit_hyper(
             x0[:nb] += _common_scale(obj, x0)
     last = {}
 
-    def to_x(z):
+    # L-BFGS-B starts from an identity Hessian; the profiled search runs in units of
+    # log γ / STEP_GAMMA and log(1 - λ) / STEP_SHAPE (see the constants)
+    sc = np.ones(x0.size)
+    if profile:
+        sc[:nb], sc[shape] = STEP_GAMMA, STEP_SHAPE
+
+    def to_x(w):
+        z = w * sc
         x = z.copy()
         x[shape] = 1.0 - np.exp(z[shape])
         return x
 
-    def fun(z):
-        x = to_x(z)
+    def fun(w):
+        z = w * sc
+        x = to_x(w)
         if profile:
-            val, g, last[z.tobytes()] = obj.profiled(x)
+            val, g, last[w.tobytes()] = obj.profiled(x)
         else:
             val, g = obj.value_grad(x)
         g = g.copy()
         g[shape] *= -np.exp(z[shape])
-        return val, g
+        return val, g * sc
 
     z0 = x0.copy()
     z0[shape] = np.log1p(-x0[shape])
     inside = range(shape.start, shape.stop)
     zb = [(np.log1p(-b[1]), np.log1p(-b[0])) if i in inside else b for i, b in enumerate(bounds)]
+    zb = [(lo_ / sc[i], hi_ / sc[i]) for i, (lo_, hi_) in enumerate(zb)]
     opts = {"maxiter": max_iter}
     if obj.kernel == "dc":
         opts["ftol"] = (FTOL_PROFILED if profile else FTOL) / obj.N
-    res = minimize(fun, z0, jac=True, method="L-BFGS-B", bounds=zb, options=opts)
+    res = minimize(fun, z0 / sc, jac=True, method="L-BFGS-B", bounds=zb, options=opts)
     if profile:
         full = last.get(res.x.tobytes())
         res.x = obj.profiled(to_x(res.x))[2] if full is None else full
