@@ -300,7 +300,7 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     obj, cols = problem(skip)
     s2_ls = max(float(perp[0]) / max(n_eq - cols.size, 1), 1e-12)
     x0 = _start(h1, skip, nu, s2_ls, kern)
-    res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=x0, profile=True, scale_search=True)
+    res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=x0, profile=True)
     best, moved = float(res.fun), False
     for ch in range(nb):
         for start in range(skip[ch] - 1, lo[ch] - 1, -1):

@@ -37,15 +37,14 @@ LAMBDA_BOUNDS = (0.5, 0.995)
 RHO_BOUNDS = (-0.99, 0.999)
 KERNELS = ("tc", "dc")
 RHO0 = 0.9  # DC start for ρ
-GAMMA_BOUNDS = (-80.0, 80.0)
+GAMMA_BOUNDS = (-80.0, 80.0)  # log(c / σ²) when σ² is profiled out
 # Units of the profiled search: the objective is ~10x flatter in log γ than in
-# log(1 - λ), log(1 - ρ).  Wood-Berry benchmark (20 seeds): 5.8 L-BFGS-B
-# iterations instead of 11.5, and a lower mean -2 log L (5706.01 vs 5706.04);
-# only the ratio matters much (2/0.2, 3/0.3, 5/0.5 alike; 3/1 8.6, 10/0.1 14.3).
+# log(1 - λ), log(1 - ρ).  Wood-Berry benchmark (20 seeds, start from the stage-1
+# estimate): 7.5 L-BFGS-B iterations instead of 19, lower mean -2 log L (5706.01
+# vs 5706.07), same η0; mostly the ratio matters (2/0.2, 5/0.5 alike; 3/1: 11.9,
+# 10/0.1: 16.7 iterations).
 STEP_GAMMA = 3.0
 STEP_SHAPE = 0.3
-# log κ tried by _common_scale (κ = 1, 1/3, 1/9, 1/27, 1/81)
-SCALE_GRID = -np.log(3.0) * np.arange(5.0)  # log(c / σ²) when σ² is profiled out
 S2_FLOOR = float(np.exp(-60.0))  # the lower bound of log σ²
 # DC stopping rule: relative change of the per-row objective below FTOL / rows, i.e.
 # a change below FTOL in -2 log L (statistically nothing).  With σ² profiled out
@@ -289,25 +288,6 @@ class Marginal:
         return val / N, g / N
 
 
-def _common_scale(obj: Marginal, xr: np.ndarray) -> float:
-    """``log κ`` maximising the profiled likelihood of ``c_b -> κ c_b`` (one Cholesky per grid point).
-
-    A grid in ``log κ`` refined by a parabola through the best point and its neighbours.
-    """
-    vals = []
-    for s in SCALE_GRID:
-        x = xr.copy()
-        x[: obj.nb] += s
-        vals.append(obj.profiled(x, grad=False)[0])
-    i = int(np.argmin(vals))
-    if 0 < i < SCALE_GRID.size - 1 and np.all(np.isfinite(vals[i - 1 : i + 2])):
-        a, b, c = vals[i - 1 : i + 2]
-        if a - 2.0 * b + c > 0:
-            step = SCALE_GRID[1] - SCALE_GRID[0]
-            return float(SCALE_GRID[i] + 0.5 * step * (a - c) / (a - 2.0 * b + c))
-    return float(SCALE_GRID[i])
-
-
 def fit_hyper(
     obj: Marginal,
     theta_ls: np.ndarray | None,
@@ -315,7 +295,6 @@ def fit_hyper(
     max_iter: int,
     x0=None,
     profile: bool = False,
-    scale_search: bool = False,
 ):
     """Maximise the marginal likelihood from a least-squares start; return ``(result, parts)``.
 
@@ -350,8 +329,6 @@ def fit_hyper(
     if profile:  # search [log γ, shape] with γ = c / σ², σ² in closed form
         x0 = np.concatenate([x0[:nb] - x0[-1], x0[nb:-1]])
         bounds = [GAMMA_BOUNDS] * nb + bounds[nb:-1]
-        if scale_search:
-            x0[:nb] += _common_scale(obj, x0)
     last = {}
 
     # L-BFGS-B starts from an identity Hessian; the profiled search runs in units of

@@ -250,12 +250,12 @@ def test_profiled_search_reaches_the_full_search_optimum(monkeypatch):
     obj = _marginal(seed=3)
     x0 = np.array([0.0, 0.0, 0.8, 0.8, 0.9, 0.9, np.log(0.1)])
     full, _ = fit_hyper(obj, None, 0.1, 500, x0=x0)
-    loose, _ = fit_hyper(obj, None, 0.1, 500, x0=x0, profile=True, scale_search=True)
+    loose, _ = fit_hyper(obj, None, 0.1, 500, x0=x0, profile=True)
     # the default stop (progress < 1e-2 in -2 log L per iteration) ends within a
     # statistically irrelevant distance (< 0.5 in -2 log L) of the optimum
     assert loose.fun * obj.N < full.fun * obj.N + 0.5
     monkeypatch.setattr(tc, "FTOL_PROFILED", 1e-10)
-    tight, _ = fit_hyper(obj, None, 0.1, 500, x0=x0, profile=True, scale_search=True)
+    tight, _ = fit_hyper(obj, None, 0.1, 500, x0=x0, profile=True)
     assert tight.x.shape == full.x.shape
     assert tight.fun * obj.N < full.fun * obj.N + 1e-3
     np.testing.assert_allclose(tight.x[2:], full.x[2:], atol=1e-3)  # λ, ρ, log σ² (log c is flat)
