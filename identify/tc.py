@@ -164,7 +164,7 @@ class Marginal:
     """
 
     def __init__(self, RtR, Pty, yty, zres, n_rows, sizes, kernel: str = "tc"):
-        self.RtR, self.Pty, self.yty, self.zres = RtR, Pty, yty, zres
+        self.RtR, self.Pty, self.yty, self.zres = np.ascontiguousarray(RtR, dtype=float), Pty, yty, zres
         self.N = n_rows
         self.sizes = [int(m) for m in sizes]
         self.starts = np.concatenate([[0], np.cumsum(self.sizes)[:-1]]).astype(int)
@@ -193,13 +193,13 @@ class Marginal:
         pre = [_parts(self.kernel, m, shape[:, b]) for b, m in enumerate(self.sizes)]
         d, o, logdetK = self._band(pre, c, s2)
         # P is symmetric, so the transpose of a C-ordered copy is the Fortran array LAPACK wants
-        P = np.array(self.RtR, order="F", copy=True)
-        flat = P.reshape(-1, order="F")
+        P = self.RtR.copy()
+        flat = P.reshape(-1)
         n = self.n
         flat[:: n + 1] += d
         flat[1 :: n + 1] += o
         flat[n :: n + 1] += o
-        U, info = dpotrf(P, lower=0, clean=1, overwrite_a=1)
+        U, info = dpotrf(P.T, lower=0, clean=1, overwrite_a=1)
         if info != 0:
             raise LinAlgError(f"P is not positive definite (dpotrf info {info})")
         return c, s2, pre, U, logdetK
