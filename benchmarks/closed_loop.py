@@ -6,6 +6,11 @@ timed is the whole of :func:`sim.closed_loop` (plant, noise, recording) with
 setpoint random steps of amplitude 1 held 30–90 samples, feed-flow steps of
 0.1 held 50–200 samples through the Eq. (20) disturbance block, noise 0.032.
 
+Two loops are timed: the fast path (the MPC's ``linear_law``: controller and
+plant fused into one linear recursion, ``MPC.step`` only where a bound may
+bind) and the plain loop (the same MPC behind a wrapper that hides the
+protocol, so ``MPC.step`` runs on every sample).
+
 Compared, in the same run, with
 (a) the same loop solving every step with ``qpsolvers.solve_qp(..., solver="osqp")``
     (OSQP set up on every call, same tolerances, no shortcut), and
@@ -31,6 +36,7 @@ import sim
 from mpc import MPC, MPCSettings
 
 TARGET_STEPS_PER_S = 30_000
+TARGET_MS = 8.0  # one 3000-sample loop on the fast path (Monte Carlo: 1000 runs of 2 loops in 60 s)
 TARGET_A, TARGET_B = 10.0, 1000.0
 
 
@@ -41,12 +47,20 @@ def excitation(n: int, seed: int):
     return r, f, rng
 
 
-def loop(settings: MPCSettings, n: int, seed: int) -> sim.ClosedLoopResult:
+class Plain:
+    """The MPC without its fast-path protocol: ``closed_loop`` steps it on every sample."""
+
+    def __init__(self, controller):
+        self.step, self.stats = controller.step, controller.stats
+
+
+def loop(settings: MPCSettings, n: int, seed: int, plain: bool = False) -> sim.ClosedLoopResult:
     r, f, rng = excitation(n, seed)
     model = sim.wood_berry()
+    mpc = MPC(model, settings)
     return sim.closed_loop(
         model,
-        MPC(model, settings),
+        Plain(mpc) if plain else mpc,
         r,
         disturbance_model=sim.wood_berry_disturbance(),
         disturbance=f,
@@ -100,16 +114,26 @@ def main() -> None:
     )
     runs = [loop(s, n, args.seed) for _ in range(args.repeats)]
     best = min(runs, key=lambda res: res.elapsed)
+    plain_runs = [loop(s, n, args.seed, plain=True) for _ in range(args.repeats)]
+    plain = min(plain_runs, key=lambda res: res.elapsed)
     info = best.controller_info
     per = best.elapsed / n
     print(
-        f"ours  persistent OSQP + exact shortcut: best of {args.repeats}: {best.elapsed * 1e3:.1f} ms"
-        f" = {1 / per:,.0f} closed-loop steps/s = {per * 1e6:.1f} µs/step"
+        f"ours  fast path (fused linear law + OSQP): best of {args.repeats}: {best.elapsed * 1e3:.1f} ms"
+        f" = {1 / per:,.0f} closed-loop steps/s = {per * 1e6:.2f} µs/step"
     )
     print(
         f"      solver needed on {info['solver_calls']}/{n} steps ({info['solver_calls'] / n:.2%}),"
         f" fallbacks {info['fallbacks']}, {info['solve_time'] / max(info['solver_calls'], 1) * 1e6:.0f}"
         f" µs per OSQP solve; all runs (ms): {', '.join(f'{r.elapsed * 1e3:.1f}' for r in runs)}"
+    )
+    same = all(info[k] == plain.controller_info[k] for k in ("steps", "solver_calls", "shortcut_steps"))
+    print(
+        f"      plain loop (MPC.step every sample): best of {args.repeats}: {plain.elapsed * 1e3:.1f} ms"
+        f" = {plain.elapsed / n * 1e6:.2f} µs/step; speed-up {plain.elapsed / best.elapsed:.1f}x;"
+        f" max |u - u_plain| = {np.abs(plain.u - best.u).max():.1e},"
+        f" |y - y_plain| = {np.abs(plain.y - best.y).max():.1e}; same counters: {same};"
+        f" all runs (ms): {', '.join(f'{r.elapsed * 1e3:.1f}' for r in plain_runs)}"
     )
 
     slow = loop(dataclasses.replace(s, solver="qpsolvers:osqp", shortcut=False), n, args.seed)
@@ -128,6 +152,8 @@ def main() -> None:
         )
     ok = lambda c: "PASS" if c else "FAIL"  # noqa: E731
     line = f"targets: >= {TARGET_STEPS_PER_S:,} steps/s {ok(1 / per >= TARGET_STEPS_PER_S)},"
+    if n == 3000:
+        line += f" <= {TARGET_MS:.0f} ms per loop {ok(best.elapsed * 1e3 <= TARGET_MS)},"
     line += f" (a) >= {TARGET_A:.0f}x {ok(per_a / per >= TARGET_A)}"
     if not args.skip_python_control:
         line += f", (b) >= {TARGET_B:.0f}x {ok(per_b / per >= TARGET_B)}"

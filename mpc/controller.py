@@ -16,6 +16,11 @@ law and the slack of every finite bound over the control horizon.  When no
 bound is violated that optimum *is* the QP's optimum (the QP is strictly
 convex and its unconstrained minimiser is feasible), so the solver is
 skipped; otherwise OSQP solves the QP.
+
+The same matrix is the controller's :class:`sim.LinearLaw` (``linear_law``,
+``linear_state``, ``linear_sync``), with which :func:`sim.closed_loop` runs
+the shortcut steps fused with the plant and calls :meth:`MPC.step` only
+where a bound may bind.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import time
 import numpy as np
 
 from sim import FOPTDModel
+from sim.closed_loop import LinearLaw
 
 from .errors import MPCSettingsError, SignalError
 from .prediction import prediction
@@ -38,33 +44,34 @@ __all__ = ["MPC"]
 class MPC:
     """Linear MPC on the control model P0, with the ``step(y_measured, r) -> u`` protocol of :mod:`sim`.
 
-    Signals are deviation variables; the controller starts with the model at
-    rest and ``u_prev = 0``.
+        Signals are deviation variables; the controller starts with the model at
+        rest and ``u_prev = 0``.
 
-    Parameters
-    ----------
-    model : sim.FOPTDModel
-        The control model P0 (never the perturbed plant).
-    settings : MPCSettings, optional
-        Defaults to ``MPCSettings()`` (tuned for Wood–Berry, Eq. (20)).
+        Parameters
+        ----------
+        model : sim.FOPTDModel
+            The control model P0 (never the perturbed plant).
+        settings : MPCSettings, optional
+            Defaults to ``MPCSettings()`` (tuned for Wood–Berry, Eq. (20)).
 
-    Raises
-    ------
-    MPCSettingsError
-        A per-channel setting has the wrong length for ``model``, the
-        prediction horizon does not reach past an input's shortest delay, or
-        the solver is not installed.
-    SolverError
-        OSQP could not be set up.
+        Raises
+        ------
+        MPCSettingsError
+            A per-channel setting has the wrong length for ``model``, the
+            prediction horizon does not reach past an input's shortest delay, or
+            the solver is not installed.
+        SolverError
+            OSQP could not be set up.
 
-    Examples
-    --------
-    >>> from sim import FOPTDModel
-    >>> m = FOPTDModel([[2.0]], [[5.0]], [[1.0]])
-    >>> mpc = MPC(m, MPCSettings(prediction_horizon=10, control_horizon=2))
-    >>> u = mpc.step([0.0], [1.0])
-    >>> bool(0 < u[0] <= 0.5), mpc.stats()["steps"]
-    (True, 1)
+        Examples
+        --------
+        >>> from sim import FOPTDModel
+    from sim.closed_loop import LinearLaw
+        >>> m = FOPTDModel([[2.0]], [[5.0]], [[1.0]])
+        >>> mpc = MPC(m, MPCSettings(prediction_horizon=10, control_horizon=2))
+        >>> u = mpc.step([0.0], [1.0])
+        >>> bool(0 < u[0] <= 0.5), mpc.stats()["steps"]
+        (True, 1)
     """
 
     def __init__(self, model: FOPTDModel, settings: MPCSettings | None = None) -> None:
@@ -227,6 +234,32 @@ class MPC:
             "solve_time": self._solve_time,
             "statuses": dict(self._statuses),
         }
+
+    # ------------------------------------------------------------------ sim.closed_loop fast path
+    def linear_law(self) -> LinearLaw | None:
+        """The shortcut law as a :class:`sim.LinearLaw`, or ``None`` when ``shortcut`` is off.
+
+        The state is ``c = [x, u_prev]`` (model state, previous input); on a step
+        where every slack is <= 0, :meth:`step` takes exactly this affine law.
+        """
+        if not self._shortcut:
+            return None
+        H, n, ns = self._H, self._n, self._n_state
+        cols = np.r_[np.arange(H.shape[1])[self._ixu], np.arange(H.shape[1])[self._iy]]
+        cols = np.r_[cols, np.arange(H.shape[1])[self._ir], H.shape[1] - 1]
+        rows = np.r_[np.arange(ns), np.arange(n, ns), np.arange(ns, H.shape[0])]
+        return LinearLaw(matrix=H[np.ix_(rows, cols)], n_state=ns)
+
+    def linear_state(self) -> np.ndarray:
+        """``c = [x, u_prev]``, ``(states + inputs,)``: a copy of the controller's state."""
+        return self._z[self._ixu].copy()
+
+    def linear_sync(self, state, steps: int) -> None:
+        """Set ``c = [x, u_prev]`` after ``steps`` samples that followed :meth:`linear_law` (counted as
+        shortcut steps)."""
+        self._z[self._ixu] = state
+        self._steps += steps
+        self._shortcut_steps += steps
 
     # ------------------------------------------------------------------ internals
     def _solve(self, z: np.ndarray) -> np.ndarray:

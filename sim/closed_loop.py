@@ -11,6 +11,18 @@ in place cannot corrupt the result.  A controller must return ``inputs``
 numbers per sample (no silent broadcasting of a scalar).  The per-sample loop
 does one matrix product and a few copies besides the controller, because
 ``elapsed`` (and the closed-loop benchmark) counts the whole loop.
+
+Fast path.  A controller whose law is affine on most steps (the MPC off its
+bounds) may say so with ``linear_law() -> LinearLaw``, ``linear_state()`` and
+``linear_sync(state, steps)`` (see :class:`LinearLaw`).  The loop then runs the
+controller and the plant as one stacked linear recursion — one matrix-vector
+product per sample, the measured signals folded in from rows prepared for the
+whole record — and checks the law's slacks a block of samples at a time with
+one matrix product.  The first sample of a block whose slack is not safely
+negative (or whose state is not finite) goes through the controller's own
+``step`` after its state is synced; the rest of that block is recomputed.
+The record equals the plain loop's up to floating-point re-association.
+Controllers without ``linear_law`` (or returning ``None``) get the plain loop.
 """
 
 from __future__ import annotations
@@ -27,12 +39,58 @@ from .foptd import FOPTDModel
 from .plant import realise
 from .signals import as_generator
 
-__all__ = ["Controller", "ClosedLoopResult", "closed_loop"]
+__all__ = ["Controller", "ClosedLoopResult", "LinearLaw", "closed_loop"]
+
+# A law step is taken only when every slack is <= -_MARGIN * max(1, |bound|): a slack this close to
+# zero goes to the controller, which decides it with its own arithmetic, so re-association in the
+# fused product can never flip which samples reach its constrained path.
+_MARGIN = 1e-9
+_MAX_BLOCK, _AFTER_HANDOVER = 256, 4
 
 
 class Controller(Protocol):
     def step(self, y_measured: np.ndarray, r: np.ndarray) -> np.ndarray:  # pragma: no cover
         """Return the input ``u_k`` ``(inputs,)`` for measurement ``y_k`` and setpoint ``r_k``."""
+
+
+@dataclass(frozen=True, eq=False)
+class LinearLaw:
+    """A controller's exact affine law, offered by ``controller.linear_law()`` for the fast loop.
+
+    With the controller's internal state ``c_k`` (``n_state`` numbers, read by
+    ``controller.linear_state()``) and ``v_k = [c_k, y_k, r_k, 1]``, the product
+    ``w = matrix @ v_k`` stacks ``[c_{k+1}; u_k; slack_k]``.  The promise: when
+    every entry of ``slack_k`` is <= 0, ``controller.step(y_k, r_k)`` would
+    return ``u_k`` and move the state to ``c_{k+1}`` (and count one step).
+    ``controller.linear_sync(state, steps)`` sets the state and counts
+    ``steps`` samples that followed the law, as ``step`` would have.
+
+    Attributes
+    ----------
+    matrix : (n_state + inputs + slacks, n_state + 2 * outputs + 1) ndarray
+        Rows ``[c_{k+1}; u_k; slack_k]``; columns ``[c_k, y_k, r_k, 1]``.
+    n_state : int
+        Length of ``c_k``.
+    """
+
+    matrix: np.ndarray
+    n_state: int
+
+    def __post_init__(self) -> None:
+        m = np.array(self.matrix, dtype=float)
+        if m.ndim != 2:
+            raise SignalError(f"LinearLaw.matrix: expected a 2-D array, got shape {m.shape}")
+        if not np.all(np.isfinite(m)):
+            raise SignalError(
+                "LinearLaw.matrix: has NaN or inf entries; leave out the slack rows of absent bounds"
+            )
+        if isinstance(self.n_state, bool) or not isinstance(self.n_state, int | np.integer):
+            raise SignalError(f"LinearLaw.n_state = {self.n_state!r}; expected an int >= 0")
+        if not 0 <= self.n_state <= m.shape[0]:
+            raise SignalError(f"LinearLaw.n_state = {self.n_state}; expected 0 <= n_state <= {m.shape[0]}")
+        m.flags.writeable = False
+        object.__setattr__(self, "matrix", m)
+        object.__setattr__(self, "n_state", int(self.n_state))
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,7 +162,8 @@ def closed_loop(
     plant : FOPTDModel
         The true process P (possibly a perturbed control model).
     controller : object with ``step(y_measured, r) -> u``
-        Fresh controller; it is stepped once per sample.
+        Fresh controller; it is stepped once per sample (or, on the fast
+        path, follows its :class:`LinearLaw` between ``step`` calls).
     setpoints : (samples, outputs) array_like
         ``r_k``; the record has as many samples.
     disturbance_model : FOPTDModel, optional
@@ -125,7 +184,7 @@ def closed_loop(
         raise SignalError(f"plant: expected an FOPTDModel, got {type(plant).__name__}")
     if not callable(getattr(controller, "step", None)):
         raise SignalError("controller: needs a step(y_measured, r) -> u method")
-    ny, nu = plant.shape
+    ny = plant.n_outputs
     r = as_signal("setpoints", setpoints, ny)
     n = r.shape[0]
     if disturbance_model is not None:
@@ -157,29 +216,13 @@ def closed_loop(
     y_off = y_dist + noise  # what adds to C x in every measurement
 
     A, B, C = realise(plant)
-    ns = A.shape[0]
-    # One product per sample advances the state and gives the next noise-free output:
-    # [x_{k+1}; C x_{k+1}] = [[A, B], [C A, C B]] [x_k; u_k].
-    step_map = np.block([[A, B], [C @ A, C @ B]])
-    xu = np.zeros(ns + nu)
-    y_off = np.vstack([y_off, np.zeros((1, ny))])  # row n is never measured; it saves a branch
-    u_rec = np.empty((n, nu))
-    y_rec = np.empty((n, ny))
     r_seen = r.copy()  # the controller gets views of a copy: mutating them cannot corrupt the record
-    step = controller.step
-    ndarray, u_shape = np.ndarray, (nu,)
     t0 = time.perf_counter()
-    yk = y_off[0].copy()  # the plant starts at rest: y_0 = C 0 + offsets
-    for k in range(n):
-        y_rec[k] = yk  # recorded before the controller sees (and might mutate) yk
-        uk = step(yk, r_seen[k])
-        if type(uk) is not ndarray or uk.shape != u_shape:
-            uk = _input(uk, nu, k)
-        u_rec[k] = uk
-        xu[ns:] = uk
-        w = step_map @ xu
-        xu[:ns] = w[:ns]
-        yk = w[ns:] + y_off[k + 1]
+    law = _law(controller)
+    if law is not None:
+        u_rec, y_rec = _linear_loop(law, controller, (A, B, C), r_seen, y_off)
+    else:
+        u_rec, y_rec = _plain_loop(controller, (A, B, C), r_seen, y_off)
     elapsed = time.perf_counter() - t0
     if not np.all(np.isfinite(u_rec)):
         k = int(np.argwhere(~np.isfinite(u_rec))[0, 0])
@@ -201,6 +244,135 @@ def closed_loop(
         controller_info=info,
         elapsed=elapsed,
     )
+
+
+def _plain_loop(controller, abc, r_seen: np.ndarray, y_off: np.ndarray):
+    """``(u, y)`` records, stepping the controller on every sample."""
+    A, B, C = abc
+    (n, ny), ns, nu = r_seen.shape, A.shape[0], B.shape[1]
+    # One product per sample advances the state and gives the next noise-free output:
+    # [x_{k+1}; C x_{k+1}] = [[A, B], [C A, C B]] [x_k; u_k].
+    step_map = np.block([[A, B], [C @ A, C @ B]])
+    xu = np.zeros(ns + nu)
+    y_off = np.vstack([y_off, np.zeros((1, ny))])  # row n is never measured; it saves a branch
+    u_rec = np.empty((n, nu))
+    y_rec = np.empty((n, ny))
+    step = controller.step
+    ndarray, u_shape = np.ndarray, (nu,)
+    yk = y_off[0].copy()  # the plant starts at rest: y_0 = C 0 + offsets
+    for k in range(n):
+        y_rec[k] = yk  # recorded before the controller sees (and might mutate) yk
+        uk = step(yk, r_seen[k])
+        if type(uk) is not ndarray or uk.shape != u_shape:
+            uk = _input(uk, nu, k)
+        u_rec[k] = uk
+        xu[ns:] = uk
+        w = step_map @ xu
+        xu[:ns] = w[:ns]
+        yk = w[ns:] + y_off[k + 1]
+    return u_rec, y_rec
+
+
+def _law(controller) -> LinearLaw | None:
+    """The controller's :class:`LinearLaw`, or ``None`` for the plain loop."""
+    get = getattr(controller, "linear_law", None)
+    law = get() if callable(get) else None
+    if law is None:
+        return None
+    if not isinstance(law, LinearLaw):
+        raise SignalError(
+            f"controller: linear_law() returned {type(law).__name__}; expected a sim LinearLaw or None"
+        )
+    for name in ("linear_state", "linear_sync"):
+        if not callable(getattr(controller, name, None)):
+            raise SignalError(
+                f"controller: has linear_law() but no {name}() method; add it or drop linear_law"
+            )
+    return law
+
+
+def _linear_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.ndarray):
+    """``(u, y)`` records of the fused controller-plant recursion (see the module docstring).
+
+    Row ``k`` of the work array is ``[y_off_k, r_k, 1, c_k, x_k, u_{k-1}]``;
+    sample ``k`` writes everything after the exogenous part of row ``k + 1``
+    with a single product of ``fused`` and the first ``n_in`` entries of row ``k``.
+    """
+    A, B, C = abc
+    (n, ny), ns, nu = r_seen.shape, A.shape[0], B.shape[1]
+    nc, L = law.n_state, law.matrix
+    if L.shape[1] != nc + 2 * ny + 1 or L.shape[0] < nc + nu:
+        raise SignalError(
+            f"controller: linear_law() matrix has shape {L.shape}; expected ({nc} + {nu} + slacks,"
+            f" {nc + 2 * ny + 1}) for n_state = {nc}, {nu} inputs and {ny} outputs"
+        )
+    c0 = np.array(controller.linear_state(), dtype=float)
+    if c0.shape != (nc,):
+        raise SignalError(f"controller: linear_state() has shape {c0.shape}; expected ({nc},)")
+    ly, lr, l1, lc = L[:, nc : nc + ny], L[:, nc + ny : nc + 2 * ny], L[:, -1:], L[:, :nc]
+    ne = 2 * ny + 1
+    n_in = ne + nc + ns
+    law_rows = np.hstack([ly, lr, l1, lc, ly @ C])  # the law on [y_off, r, 1, c, x], y = C x + y_off
+    to_u = law_rows[nc : nc + nu]
+    plant_rows = B @ to_u
+    plant_rows[:, ne + nc :] += A
+    fused = np.vstack([law_rows[:nc], plant_rows, to_u])  # -> [c_{k+1}, x_{k+1}, u_k]
+    # The last column sums the row minus 1e300: -1e300 while the row is finite, inf or NaN once it
+    # is not, so one product and one max check every slack and that the loop has not diverged.
+    guard = np.ones((n_in, 1))
+    guard[2 * ny] = -1e300
+    slack = np.hstack([law_rows[nc + nu :].T, guard])
+    margin = _MARGIN * max(1.0, float(np.abs(l1[nc + nu :]).max(initial=0.0)))
+
+    work = np.zeros((n + 1, n_in + nu))
+    work[:n, :ny] = y_off
+    work[:n, ny : 2 * ny] = r_seen
+    work[:n, 2 * ny] = 1.0
+    work[0, ne : ne + nc] = c0
+    rows_in, rows_out = work[:n, :n_in], work[1:, ne:]
+    # Constrained samples cluster where the setpoint moves: such a sample is checked on its own,
+    # so a handover there wastes no fused steps; elsewhere blocks grow after a handover.
+    moves = np.zeros(n, dtype=bool)
+    moves[1:] = np.any(r_seen[1:] != r_seen[:-1], axis=1)
+    next_move = np.r_[np.flatnonzero(moves), n][np.cumsum(moves)]  # first move after each sample
+    handed = {}  # sample -> the y the controller was shown
+    caller_err = np.geterr()
+    step, dot, ndarray, u_shape = controller.step, np.dot, np.ndarray, (nu,)
+    k = synced = 0
+    block = _MAX_BLOCK
+    with np.errstate(all="ignore"):  # a diverging loop is handed to the controller, which reports it
+        while k < n:
+            k1 = k + 1 if moves[k] else min(k + block, int(next_move[k]))
+            for v, w in zip(rows_in[k:k1], rows_out[k:k1], strict=True):
+                dot(fused, v, out=w)
+            worst = (rows_in[k:k1] @ slack).max(axis=1)
+            if worst.max() <= -margin:  # NaN compares false
+                block = _MAX_BLOCK if k1 == k + 1 else min(2 * block, _MAX_BLOCK)
+                k = k1
+                continue
+            j = k + int(np.argmin(worst <= -margin))
+            controller.linear_sync(work[j, ne : ne + nc].copy(), j - synced)
+            xj = work[j, ne + nc : n_in]
+            yj = C @ xj + y_off[j]
+            handed[j] = yj.copy()  # recorded before the controller sees (and might mutate) it
+            with np.errstate(**caller_err):
+                uj = step(yj, r_seen[j])
+            if type(uj) is not ndarray or uj.shape != u_shape:
+                uj = _input(uj, nu, j)
+            cj = np.array(controller.linear_state(), dtype=float)
+            if cj.shape != (nc,):
+                raise SignalError(f"controller: linear_state() has shape {cj.shape}; expected ({nc},)")
+            work[j + 1, ne : ne + nc] = cj
+            work[j + 1, ne + nc : n_in] = A @ xj + B @ uj
+            work[j + 1, n_in:] = uj
+            k = synced = j + 1
+            block = _AFTER_HANDOVER
+    controller.linear_sync(work[n, ne : ne + nc].copy(), n - synced)
+    u_rec = work[1:, n_in:].copy()
+    y_rec = work[:n, ne + nc : n_in] @ C.T + y_off
+    for j, yj in handed.items():
+        y_rec[j] = yj
+    return u_rec, y_rec
 
 
 def _input(uk, nu: int, k: int) -> np.ndarray:
