@@ -21,6 +21,8 @@ whole record — and checks the law's slacks a block of samples at a time with
 one matrix product.  The first sample of a block whose slack is not safely
 negative (or whose state is not finite) goes through the controller's own
 ``step`` after its state is synced; the rest of that block is recomputed.
+Samples where the setpoint moves (where bounds bind in practice) are checked
+one at a time, so a handover there wastes no fused steps.
 The record equals the plain loop's up to floating-point re-association.
 Controllers without ``linear_law`` (or returning ``None``) get the plain loop.
 """
