@@ -1,6 +1,6 @@
 """Discrete-time MIMO FOPTD plants, excitation signals and the closed loop."""
 
-from .closed_loop import ClosedLoopResult, Controller, closed_loop
+from .closed_loop import ClosedLoopResult, Controller, LinearLaw, closed_loop
 from .errors import ModelError, SignalError, SimError
 from .foptd import FOPTDModel, channel_name
 from .models import wood_berry, wood_berry_disturbance
@@ -15,6 +15,7 @@ __all__ = [
     "closed_loop",
     "ClosedLoopResult",
     "Controller",
+    "LinearLaw",
     "random_steps",
     "piecewise_constant",
     "prbs",
