@@ -300,8 +300,15 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     zz, n_eq = float(Z[:, 0] @ Z[:, 0]), ny * rows
 
     def problem(sk):
-        cols = np.concatenate([offs[ch] + np.arange(sk[ch] - lo[ch], N - lo[ch]) for ch in range(nb)])
-        return Marginal(Gk[np.ix_(cols, cols)], bk[cols], zz, float(perp[0]), n_eq, N - sk, kern), cols
+        # the kept columns are one contiguous run per channel: copy blocks, not elements
+        runs = [slice(offs[ch] + sk[ch] - lo[ch], offs[ch] + N - lo[ch]) for ch in range(nb)]
+        cols = np.concatenate([np.arange(r.start, r.stop) for r in runs])
+        at = np.concatenate([[0], np.cumsum(N - sk)])
+        Gs = np.empty((cols.size, cols.size))
+        for i, r in enumerate(runs):
+            for j, c in enumerate(runs):
+                Gs[at[i] : at[i + 1], at[j] : at[j + 1]] = Gk[r, c]
+        return Marginal(Gs, bk[cols], zz, float(perp[0]), n_eq, N - sk, kern), cols
 
     obj, cols = problem(skip)
     s2_ls = max(float(perp[0]) / max(n_eq - cols.size, 1), 1e-12)

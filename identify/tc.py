@@ -175,6 +175,7 @@ class Marginal:
         # P's off-diagonal neighbours (k, k+1) that lie inside one block (the rest stay 0)
         self._inner = np.ones(max(self.n - 1, 0), dtype=bool)
         self._inner[self.starts[1:] - 1] = False
+        self._last = (None, None)  # (x bytes, factor) of the last profiled evaluation
 
     def _band(self, pre, c, s2):
         """``s2 K^{-1}``'s diagonal and first off-diagonal over all blocks, and ``log det K``."""
@@ -206,8 +207,12 @@ class Marginal:
 
     def parts(self, x):
         """``(c, s2, pre, L, theta, log det K)`` at ``x``; ``L`` lower triangular with ``L L' = P``."""
-        c, s2, pre, U, logdetK = self._factor(x)
-        theta = dpotrs(U, self.Pty, lower=0)[0]
+        key, hit = self._last
+        if key == np.asarray(x, dtype=float).tobytes():
+            c, s2, pre, U, logdetK, theta = hit
+        else:
+            c, s2, pre, U, logdetK = self._factor(x)
+            theta = dpotrs(U, self.Pty, lower=0)[0]
         return c, s2, pre, U.T, theta, logdetK
 
     def _value(self, x, c, s2, U, logdetK, theta, pre):
@@ -260,15 +265,18 @@ class Marginal:
         if not grad:
             val = self._value(x, gam * s2, s2, U, logdetK + self.n * np.log(s2), theta, pre)[0]
             return float(val / self.N), None, x
-        val, g = self._value_grad(x, gam * s2, s2, pre, U, logdetK + self.n * np.log(s2), theta)
+        c, logdetK = gam * s2, logdetK + self.n * np.log(s2)
+        # the search ends at an evaluated point: keep its factor for parts()
+        self._last = (x.tobytes(), (c, s2, pre, U, logdetK, theta))
+        val, g = self._value_grad(x, c, s2, pre, U, logdetK, theta, keep=True)
         return val, g[:-1], x
 
-    def _value_grad(self, x, c, s2, pre, U, logdetK, theta):
+    def _value_grad(self, x, c, s2, pre, U, logdetK, theta, keep=False):
         nb, N, n = self.nb, self.N, self.n
         # ||Q'y - Rθ||² = y'y - 2θ'Φ'y + θ'R'Rθ (in range(Φ))
         val, fit, _ = self._value(x, c, s2, U, logdetK, theta, pre)
         # only the band of P^{-1} = U^{-1} U^{-T} is needed: row products of U^{-1}
-        Ui, info = dtrtri(U, lower=0, overwrite_c=1)
+        Ui, info = dtrtri(U, lower=0, overwrite_c=int(not keep))
         if info != 0:
             return np.inf, np.zeros_like(x)
         Pd = np.einsum("ij,ij->i", Ui, Ui)
