@@ -33,9 +33,9 @@ maximise the marginal likelihood (:mod:`identify.tc`).
 Computation (``"fir"``).  The whitened regressor (``outputs x rows`` by
 ``outputs x inputs x fir_lags``) is never formed: its columns are lagged copies
 of a few filtered signals, so ``Xw'Xw`` and ``Xw'yw`` follow from lag
-cross-products (:func:`_lag_gram`), and the VARX order search and stage 1 use
+cross-products (:func:`identify.gram.lag_gram`), and the VARX order search and stage 1 use
 Gram matrices the same way.  Where the Gram route's ``y'y - z'z`` would lose
-more than ``GRAM_TOL`` (noise-free data, near-collinear inputs) the explicit
+more than ``identify.gram.GRAM_TOL`` (noise-free data, near-collinear inputs) the explicit
 matrices are QR-factored instead.  The hyperparameter search starts from the
 stage-1 Markov estimate (:func:`_start`) with ``σ²`` profiled out.  Wood-Berry
 (3000 samples, lags 80): ~0.08 s per estimate instead of 0.8 s, same η0.
@@ -44,8 +44,7 @@ stage-1 Markov estimate (:func:`_start`) with ``σ²`` profiled out.  Wood-Berry
 from __future__ import annotations
 
 import numpy as np
-from scipy.fft import irfft, next_fast_len, rfft
-from scipy.linalg import LinAlgError, cholesky, lstsq, qr, solve_triangular
+from scipy.linalg import cholesky, lstsq, solve_triangular
 from scipy.linalg.lapack import dtrtri
 from scipy.signal import lfilter
 
@@ -53,6 +52,7 @@ from . import predictor
 from ._common import Run, whole
 from .checks import check_rank
 from .errors import IdentifyError, InsufficientExcitation
+from .gram import gram_parts, lag_gram, qr_parts
 from .hankel import past
 from .result import MarkovEstimate
 from .tc import KERNELS, Marginal, fit_hyper
@@ -97,60 +97,6 @@ START_RHO = 0.999
 SE1_LAGS = 30
 
 
-# The Gram route computes the residual outside the regressors as y'y - z'z; it is
-# used only while that cancellation costs less than this relative accuracy
-# (~ eps cond(R)² z'z / residual), else - noise-free data, near-collinear
-# regressors - the explicit regressor is QR-factored as before.
-GRAM_TOL = 1e-8
-
-
-def _qr_parts(X: np.ndarray, Y: np.ndarray):
-    Q, R = qr(X, mode="economic", check_finite=False)
-    Z = Q.T @ Y
-    E = Y - Q @ Z
-    return R, Z, np.einsum("ti,ti->i", E, E)
-
-
-def _lag_gram(s: np.ndarray, lags: int, start: int, y: np.ndarray):
-    """``H'H`` and ``H'y`` for the lagged regressor ``H = past(s, lags, start, samples)``, without ``H``.
-
-    ``C[k, l] = Σ_{t=start}^{n-1} s[t-k] s[t-l]`` obeys
-    ``C[k+1, l+1] = C[k, l] + s[start-1-k] s[start-1-l] - s[n-1-k] s[n-1-l]``: the
-    first block row (and ``H'y``) by FFT correlation, the rest by sums along the
-    diagonals - O(samples log samples + lags² m²) instead of O(samples lags² m²).
-
-    Parameters
-    ----------
-    s : (samples, m) ndarray
-    y : (samples - start, p) ndarray
-        Targets on the rows ``t = start .. samples-1``.
-
-    Returns
-    -------
-    G : (lags * m, lags * m) ndarray
-        Lag-major (the column order of :func:`identify.hankel.past`).
-    Hy : (lags * m, p) ndarray
-    """
-    n, m = s.shape
-    size = next_fast_len(n + lags, real=True)
-    # correlation partners on the rows t >= start: s[t-1] (the first block row), then y[t]
-    partner = np.zeros((n, m + y.shape[1]))
-    partner[start:, :m] = s[start - 1 : n - 1]
-    partner[start:, m:] = y
-    spec = np.conj(rfft(s, size, axis=0))[:, :, None] * rfft(partner, size, axis=0)[:, None, :]
-    corr = irfft(spec, size, axis=0)[1 : lags + 1]  # corr[k-1, a, j] = Σ_t s[t-k, a] partner[t, j]
-    first = corr[:, :, :m]  # C[k, 1][a, b]
-    C = np.empty((lags, m, lags, m))
-    C[:, :, 0, :] = first
-    C[0] = first.transpose(2, 0, 1)
-    alpha, beta = s[start - 2 :: -1][: lags - 1], s[n - 2 :: -1][: lags - 1]
-    ab = np.stack([alpha.reshape(-1), beta.reshape(-1)], axis=1)
-    step = (ab @ (ab * [1.0, -1.0]).T).reshape(lags - 1, m, lags - 1, m)  # α⊗α - β⊗β
-    for k in range(lags - 1):
-        np.add(C[k, :, :-1, :], step[k], out=C[k + 1, :, 1:, :])
-    return C.reshape(lags * m, lags * m), corr[:, :, m:].reshape(lags * m, -1)
-
-
 def _order(y: np.ndarray, u: np.ndarray, cap: int) -> int:
     """The BIC order of :func:`identify.varx.fit_orders` from the lag Gram instead of a QR.
 
@@ -160,7 +106,7 @@ def _order(y: np.ndarray, u: np.ndarray, cap: int) -> int:
     """
     ny, w = y.shape[1], y.shape[1] + u.shape[1]
     Y = y[cap:]
-    gram = _gram_parts(*_lag_gram(np.hstack([y, u]), cap, cap, Y), Y.T @ Y)
+    gram = gram_parts(*lag_gram(np.hstack([y, u]), cap, cap, Y), Y.T @ Y)
     if gram is None:
         return fit_orders(y, u, cap, "bic")[0]
     _, Z, perp = gram
@@ -171,19 +117,6 @@ def _order(y: np.ndarray, u: np.ndarray, cap: int) -> int:
         sign, logdet = np.linalg.slogdet((perp + rest.T @ rest) / n_rows)
         crit[k - 1] = n_rows * (logdet if sign > 0 else -np.inf) + k * w * ny * np.log(n_rows)
     return int(np.argmin(crit)) + 1
-
-
-def _gram_parts(G: np.ndarray, B: np.ndarray, YY: np.ndarray):
-    """``(R, Z, E'E)`` as :func:`_qr_parts` would give them from ``X'X, X'Y, Y'Y``; None if inexact."""
-    try:
-        R = cholesky(G, lower=False, check_finite=False)
-    except LinAlgError:
-        return None
-    Z = solve_triangular(R, B, trans="T", check_finite=False)
-    EE = YY - Z.T @ Z
-    d = np.abs(np.diag(R))
-    err = np.finfo(float).eps * (d.max() / d.min()) ** 2 * np.einsum("ij,ij->j", Z, Z)
-    return (R, Z, EE) if np.all(err <= GRAM_TOL * np.diag(EE)) else None
 
 
 def _start(h1: np.ndarray, skip: np.ndarray, nu: int, s2: float, kern: str) -> np.ndarray:
@@ -224,9 +157,9 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     # stage 1: least-squares VARX on the same rows
     Y = rec.y[t0:]
     Phi = past(np.hstack([rec.y, rec.u]), n, t0, rec.n)
-    parts1 = _gram_parts(*_lag_gram(np.hstack([rec.y, rec.u]), n, t0, Y), Y.T @ Y)
+    parts1 = gram_parts(*lag_gram(np.hstack([rec.y, rec.u]), n, t0, Y), Y.T @ Y)
     if parts1 is None:
-        R1, Z1, _ = _qr_parts(Phi, Y)
+        R1, Z1, _ = qr_parts(Phi, Y)
     else:
         R1, Z1, EE1 = parts1
     check_rank("kernel", R1, f"order-{n} VARX regressor matrix")
@@ -282,17 +215,17 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     G = np.zeros((nb * N, nb * N))
     bw = np.zeros(nb * N)
     for i in range(ny):
-        Gi, bi = _lag_gram(Vw[i], N, t0, Yw[:, i : i + 1])  # lag-major (k, channel) -> channel-major
+        Gi, bi = lag_gram(Vw[i], N, t0, Yw[:, i : i + 1])  # lag-major (k, channel) -> channel-major
         G += Gi.reshape(N, nb, N, nb).transpose(1, 0, 3, 2).reshape(nb * N, nb * N)
         bw += bi.reshape(N, nb).T.reshape(-1)
     Gk, bk = G[np.ix_(keep_lo, keep_lo)], bw[keep_lo]
-    gram = _gram_parts(Gk, bk[:, None], np.array([[np.sum(Yw * Yw)]]))
+    gram = gram_parts(Gk, bk[:, None], np.array([[np.sum(Yw * Yw)]]))
     if gram is None:
         Psi = np.zeros((ny, rows, nb, N))  # equation i, row t, parameter (a, b, k)
         for k in range(1, N + 1):
             Psi[:, :, :, k - 1] = V[:, t0 - k : rec.n - k].reshape(ny, rows, nb)
         Xw = np.einsum("ij,jtp->itp", W, Psi.reshape(ny, rows, nb * N)[:, :, keep_lo])
-        R, Z, perp = _qr_parts(Xw.reshape(ny * rows, keep_lo.size), Yw.T.reshape(ny * rows, 1))
+        R, Z, perp = qr_parts(Xw.reshape(ny * rows, keep_lo.size), Yw.T.reshape(ny * rows, 1))
         Gk, bk = R.T @ R, R.T @ Z[:, 0]
     else:
         R, Z, perp = gram[0], gram[1], np.diag(gram[2])
@@ -386,7 +319,7 @@ def _varx(run: Run, order, max_iter, want_se, kern):
     # collinear with them - e.g. noise-free data - which the prior resolves).
     chans = np.r_[np.arange(ny, w), np.arange(ny)]
     perm = (np.arange(m)[None, :] * w + chans[:, None]).ravel()
-    R, Z, zres = _qr_parts(Phi[:, perm], rec.y[m:])
+    R, Z, zres = qr_parts(Phi[:, perm], rec.y[m:])
     cond = check_rank("kernel", R[: m * nu, : m * nu], f"order-{m} input-lag regressor matrix")
     RtR = R.T @ R
     theta_ls = lstsq(R, Z, check_finite=False, lapack_driver="gelsy")[0]

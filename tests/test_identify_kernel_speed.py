@@ -23,7 +23,7 @@ from scipy.signal import lfilter
 
 import identify
 import sim
-from identify import predictor, tc
+from identify import gram, predictor, tc
 from identify.hankel import past
 from identify.tc import Marginal, fit_hyper
 from identify.varx import fit_orders
@@ -180,7 +180,7 @@ def test_gram_route_and_qr_fallback_agree(monkeypatch):
     monkeypatch.setattr(kmod, "fit_hyper", spy)
     fast = identify.kernel(r, u, y, lags=lags)
     calls = len(seen)
-    monkeypatch.setattr(kmod, "GRAM_TOL", -1.0)
+    monkeypatch.setattr(gram, "GRAM_TOL", -1.0)
     slow = identify.kernel(r, u, y, lags=lags)
     assert fast.info["prewhitening_order"] == slow.info["prewhitening_order"]
     assert len(seen) == 2 * calls
@@ -211,7 +211,7 @@ def test_lag_gram_recursion_equals_the_explicit_cross_products(n_extra, m, lags,
     s = rng.standard_normal((n, m)) * rng.uniform(0.1, 10.0, m)
     y = rng.standard_normal((n - start, p))
     H = past(s, lags, start, n)
-    G, Hy = kmod._lag_gram(s, lags, start, y)
+    G, Hy = gram.lag_gram(s, lags, start, y)
     np.testing.assert_allclose(G, H.T @ H, rtol=0, atol=1e-12 * np.max(np.abs(H.T @ H)))
     np.testing.assert_allclose(Hy, H.T @ y, rtol=0, atol=1e-12 * np.max(np.abs(H)) * np.max(np.abs(y)) * n)
 
