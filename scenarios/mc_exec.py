@@ -115,7 +115,8 @@ def open_executor(
         through ``Client.get_executor()``.  The workers must import this package and
         read the scenario file at the same path.
     local_cluster : bool
-        Start a Dask ``LocalCluster`` of ``workers`` processes, one thread each.
+        Start a Dask ``LocalCluster`` of ``workers`` processes, one thread each, with
+        the workers' statistical profiler off.
 
     Yields
     ------
@@ -134,8 +135,13 @@ def open_executor(
     if scheduler is not None or local_cluster:
         distributed = _dask()
         if local_cluster:
+            import dask
+
             with (
                 pinned_blas(),
+                # the workers' statistical profiler samples the task thread's stack every 10 ms;
+                # on these Python-heavy runs that cost ~5 % of the compute (measured, 60 runs)
+                dask.config.set({"distributed.worker.profile.enabled": False}),
                 distributed.LocalCluster(
                     n_workers=max(n, 1),
                     threads_per_worker=1,
