@@ -1,14 +1,15 @@
 """Regression test of detection accuracy: Tables 1-8, 20 runs each, against a golden file of minimum rates.
 
-The golden file ``tests/data/golden_tables_varx.json`` was written by::
+The golden file ``tests/data/golden_tables_kernel.json`` (the default estimator) was written by::
 
-    mpm montecarlo scenarios/paper/table{1,2,3,4,5,6,7,8}.toml --runs 20 --method varx --workers 2 \\
-        --save-golden tests/data/golden_tables_varx.json
+    mpm montecarlo scenarios/paper/table{1,2,3,4,5,6,7,8}.toml --runs 20 --workers 2 \\
+        --save-golden tests/data/golden_tables_kernel.json
 
 Its bounds are Wilson bounds (z = 2) of the observed counts (see :mod:`scenarios.golden`), not
-widened to pass.  CI size: varx is the fastest built-in estimator (0.14-0.2 s a run against ~1 s
-for the default kernel), so the 160 runs take ~15 s on 2 idle cores (113 s on the loaded
-development machine).
+widened to pass.  All 160 runs matched the expected verdicts (every detection rate 100 %, every
+false-alarm rate 0 %), so the bounds are those of 20/20 and 0/20 at an effective n of 10.
+CI size: the 160 runs took 16 s on 2 idle cores (~0.2 s a run: two closed loops and two kernel
+estimates).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from scenarios.golden import check_golden, golden_doc, read_golden
 from scenarios.mc_rates import wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
-GOLDEN = Path(__file__).parent / "data" / "golden_tables_varx.json"
+GOLDEN = Path(__file__).parent / "data" / "golden_tables_kernel.json"
 KEYS = tuple(range(1, 9))
 TABLES = [str(ROOT / "scenarios" / "paper" / f"table{k}.toml") for k in KEYS]
 
@@ -74,7 +75,7 @@ def test_check_reports_what_dropped_and_by_how_much():
 def test_golden_file_is_honest():
     doc = read_golden(GOLDEN)
     assert (
-        doc["method"] == "varx"
+        doc["method"] == "kernel"
         and doc["check_runs"] == 20
         and set(doc["tables"]) == {f"table{k}" for k in KEYS}
     )
@@ -99,7 +100,7 @@ def test_read_golden_errors(tmp_path):
 
 
 def test_detection_accuracy_has_not_regressed(tmp_path, capsys):
-    argv = ["montecarlo", *TABLES, "--runs", "20", "--method", "varx", "--workers", "2"]
+    argv = ["montecarlo", *TABLES, "--runs", "20", "--workers", "2"]  # the scenarios' default estimator
     rc = main([*argv, "--out", str(tmp_path), "--no-progress", "--check", str(GOLDEN)])
     out = capsys.readouterr().out
     assert rc == 0, out
