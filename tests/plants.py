@@ -2,11 +2,12 @@
 
 Other test modules import from here (as qpsolvers' ``tests/problems.py``)::
 
-    from plants import wood_berry, siso, foptd_channels, foptd_models
+    from plants import wood_berry, siso, foptd_channels, foptd_models, PI
 """
 
 from __future__ import annotations
 
+import numpy as np
 from hypothesis import strategies as st
 
 from sim import FOPTDModel
@@ -21,7 +22,25 @@ __all__ = [
     "sample_times",
     "foptd_channels",
     "foptd_models",
+    "PI",
 ]
+
+
+class PI:
+    """Decoupled velocity-form PI: ``u_k = u_{k-1} + Kc (e_k - e_{k-1}) + Kc/Ti e_k`` (closes a loop
+    so that u depends on past noise, without the MPC)."""
+
+    def __init__(self, kc=(0.4, 0.3), ti=(4.0, 3.0)):
+        self.kc = np.asarray(kc, float)
+        self.ki = self.kc / np.asarray(ti, float)
+        self.e = np.zeros(self.kc.size)
+        self.u = np.zeros(self.kc.size)
+
+    def step(self, y, r):
+        e = r - y
+        self.u = self.u + self.kc * (e - self.e) + self.ki * e
+        self.e = e
+        return self.u.copy()
 
 
 def wood_berry() -> FOPTDModel:

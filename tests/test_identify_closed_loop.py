@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from plants import two_by_two
+from plants import PI, two_by_two
 
 import sim
 from identify import METHODS
@@ -20,22 +20,6 @@ LAGS = 35  # > 4 of the slowest time constant (7) plus its delay (2)
 PLANT = two_by_two(with_zero=False)
 H0 = PLANT.markov(LAGS)
 DIST = sim.FOPTDModel([[1.0], [0.8]], [[8.0], [6.0]], [[0.0], [1.0]])
-
-
-class PI:
-    """Decoupled velocity-form PI: u_k = u_{k-1} + Kc (e_k - e_{k-1}) + Kc/Ti e_k."""
-
-    def __init__(self, kc=(0.4, 0.3), ti=(4.0, 3.0)):
-        self.kc = np.asarray(kc, float)
-        self.ki = self.kc / np.asarray(ti, float)
-        self.e = np.zeros(2)
-        self.u = np.zeros(2)
-
-    def step(self, y, r):
-        e = r - y
-        self.u = self.u + self.kc * (e - self.e) + self.ki * e
-        self.e = e
-        return self.u.copy()
 
 
 def record(n, seed=1):

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from plants import two_by_two, wood_berry
+from plants import PI, two_by_two, wood_berry
 from scipy.linalg import cholesky, qr, solve_triangular
 from scipy.optimize import approx_fprime
 from scipy.signal import lfilter
@@ -29,22 +29,6 @@ from identify.tc import Marginal, fit_hyper
 from identify.varx import fit_orders
 
 kmod = sys.modules["identify.kernel"]  # the module (the package re-exports the function)
-
-
-class PI:
-    """Decoupled velocity-form PI (closes the loop so u depends on past noise)."""
-
-    def __init__(self, kc, ti):
-        self.kc = np.asarray(kc, float)
-        self.ki = self.kc / np.asarray(ti, float)
-        self.e = np.zeros(2)
-        self.u = np.zeros(2)
-
-    def step(self, y, r):
-        e = r - y
-        self.u = self.u + self.kc * (e - self.e) + self.ki * e
-        self.e = e
-        return self.u.copy()
 
 
 def _record(plant, ctrl, n, seed, dwell):
