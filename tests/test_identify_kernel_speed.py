@@ -114,6 +114,18 @@ def _close(a, b, rtol):
     np.testing.assert_allclose(a, b, rtol=0, atol=rtol * float(np.max(np.abs(b))))
 
 
+def _spy_on_fit_hyper(monkeypatch) -> list:
+    """Record every Marginal problem the kernel estimator hands to ``fit_hyper``."""
+    seen = []
+
+    def spy(obj, *args, **kw):
+        seen.append(obj)
+        return fit_hyper(obj, *args, **kw)
+
+    monkeypatch.setattr(kmod, "fit_hyper", spy)
+    return seen
+
+
 @pytest.mark.parametrize("name", list(RECORDS), ids=list(RECORDS))
 def test_fast_fir_reduction_and_posterior_match_the_dense_reference(name, monkeypatch):
     """Same marginal-likelihood inputs, and the same h and stderr at the hyperparameters found.
@@ -124,13 +136,7 @@ def test_fast_fir_reduction_and_posterior_match_the_dense_reference(name, monkey
     """
     (r, u, y), lags = RECORDS[name]()
     ref = reference_fir(r, u, y, lags)
-    seen = []
-
-    def spy(obj, *args, **kw):
-        seen.append(obj)
-        return fit_hyper(obj, *args, **kw)
-
-    monkeypatch.setattr(kmod, "fit_hyper", spy)
+    seen = _spy_on_fit_hyper(monkeypatch)
     est = identify.kernel(r, u, y, lags=lags)
     assert est.info["prewhitening_order"] == ref["order"]
     assert seen[0].sizes == list(int(np.ceil(kmod.FIR_LAG_FACTOR * lags)) - ref["skip"])
@@ -155,13 +161,7 @@ def test_fast_fir_reduction_and_posterior_match_the_dense_reference(name, monkey
 def test_gram_route_and_qr_fallback_agree(monkeypatch):
     # GRAM_TOL < 0 sends the order search, stage 1 and stage 2 down the QR route
     (r, u, y), lags = RECORDS["two_by_two PI"]()
-    seen = []
-
-    def spy(obj, *args, **kw):
-        seen.append(obj)
-        return fit_hyper(obj, *args, **kw)
-
-    monkeypatch.setattr(kmod, "fit_hyper", spy)
+    seen = _spy_on_fit_hyper(monkeypatch)
     fast = identify.kernel(r, u, y, lags=lags)
     calls = len(seen)
     monkeypatch.setattr(gram, "GRAM_TOL", -1.0)
