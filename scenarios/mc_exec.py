@@ -26,7 +26,7 @@ from contextlib import contextmanager
 
 from .errors import ScenarioError
 
-__all__ = ["BLAS_VARIABLES", "open_executor", "pinned_blas", "single_blas_thread_here"]
+__all__ = ["BLAS_VARIABLES", "QUIET_DASK", "open_executor", "pinned_blas", "single_blas_thread_here"]
 
 BLAS_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -90,6 +90,21 @@ def single_blas_thread_here() -> Iterator[None]:
                 getattr(lib, sym % "set")(n)
 
 
+# Dask settings for a LocalCluster.  A run is ~0.2 s of Python-heavy work holding the GIL; every
+# wake-up of a worker's event loop (the 20 ms tick monitor, the 10 ms stack-sampling profiler, the
+# memory and system monitors) has to take the GIL from it, and on a fully loaded machine the waking
+# thread waits for a core, so the compute stalls.  Measured, 80 runs of Table 8 on 2 cores, twice:
+# per-run time in the worker 0.305 / 0.273 s with Dask's defaults, 0.254 / 0.262 s with these
+# (profiler off alone: ~5 %), 0.235 s in the process pool.
+QUIET_DASK = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "2s",
+    "distributed.scheduler.work-stealing": False,
+}
+
+
 def _dask():
     try:
         import distributed
@@ -116,7 +131,7 @@ def open_executor(
         read the scenario file at the same path.
     local_cluster : bool
         Start a Dask ``LocalCluster`` of ``workers`` processes, one thread each, with
-        the workers' statistical profiler off.
+        the settings of ``QUIET_DASK`` (profiler off, slow monitors, no work stealing).
 
     Yields
     ------
@@ -139,9 +154,7 @@ def open_executor(
 
             with (
                 pinned_blas(),
-                # the workers' statistical profiler samples the task thread's stack every 10 ms;
-                # on these Python-heavy runs that cost ~5 % of the compute (measured, 60 runs)
-                dask.config.set({"distributed.worker.profile.enabled": False}),
+                dask.config.set(QUIET_DASK),
                 distributed.LocalCluster(
                     n_workers=max(n, 1),
                     threads_per_worker=1,
