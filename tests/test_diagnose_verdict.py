@@ -1,4 +1,4 @@
-"""Significance levels, tolerances and verdicts (paper Sections 4.3 and 5).
+"""Tolerances and verdicts (paper Sections 4.3 and 5); Eq. (19) itself is in test_diagnose_significance.py.
 
 Oracles: the paper's own Tables 1-8, the levels quoted in the text of Section 5
 and its conclusions (``data/paper_tables.json``), and closed forms for the
@@ -12,8 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 from plants import two_by_two, wood_berry
 
 from diagnose import (
@@ -26,7 +24,6 @@ from diagnose import (
     Tolerance,
     diagnose,
     signatures,
-    significance,
 )
 
 PAPER = json.loads((Path(__file__).parent / "data" / "paper_tables.json").read_text())
@@ -59,46 +56,11 @@ def wb_tolerance():
     return tolerance_of(wood_berry())
 
 
-# ----------------------------------------------------------------- significance (Eq. 19)
-@pytest.mark.parametrize("table", ["2", "3", "4", "5"], ids=lambda t: f"table{t}")
-def test_quoted_significance_levels(table):
-    """Every level quoted in Section 5, to the paper's rounding (±0.5 %)."""
-    base, mon = PAPER["tables"]["1"], PAPER["tables"][table]
-    chans = PAPER["channels"]
-    for key, per_channel in PAPER["quoted_significance_levels"][table].items():
-        x = key.split("_")[1]
-        for ch, level in per_channel.items():
-            k = chans.index(ch)
-            assert float(significance(mon[x][k], base[x][k])) == pytest.approx(level, abs=0.005), (key, ch)
-
-
+# ----------------------------------------------------------------- significance (Eq. 19) in diagnose
 def test_quoted_levels_also_come_out_of_diagnose(wb_tolerance):
     d = diagnose(table_signatures("3"), baseline=table_signatures("1"), tolerance=wb_tolerance)
     p12 = d.channels["p12"]
     assert (round(p12.I_eta, 2), round(p12.I_alpha, 2), round(p12.I_beta, 2)) == (0.56, 0.85, 0.85)
-
-
-def test_significance_zero_over_zero_and_signs():
-    np.testing.assert_array_equal(significance([0.0, 0.0, 1.0], [0.0, 1.0, 0.0]), [0.0, -1.0, 1.0])
-    assert float(significance(-0.372, -0.0292)) == pytest.approx((0.372 - 0.0292) / (0.372 + 0.0292))
-
-
-finite = st.floats(-1e6, 1e6, allow_subnormal=False)
-
-
-@settings(max_examples=100, deadline=None)
-@given(x=finite, x0=finite)
-def test_significance_bounded_and_antisymmetric(x, x0):
-    i = float(significance(x, x0))
-    assert -1.0 <= i <= 1.0
-    assert i == -float(significance(x0, x))
-
-
-def test_significance_rejects_nan():
-    with pytest.raises(DiagnoseError, match=r"significance: x0 contains nan; values must be finite"):
-        significance([1.0], [np.nan])
-    with pytest.raises(DiagnoseError, match=r"significance: x and x0 must be broadcastable"):
-        significance([1.0, 2.0], [1.0, 2.0, 3.0])
 
 
 # ----------------------------------------------------------------- the paper's verdicts
