@@ -46,7 +46,7 @@ class Thresholds:
     relative_to_baseline : bool
         Compare the gain and β changes *relative to the baseline* with the
         tolerances (see :func:`diagnose.diagnose`); default False: the raw α and
-        β / max|h0| are compared.  Subtracting a baseline removes the estimator's
+        ``Signatures.beta_shape`` are compared.  Subtracting a baseline removes the estimator's
         shared bias but adds the baseline's own noise; with independent nominal
         and monitored records (Monte Carlo, or a real engineer's older window) and
         a nearly unbiased estimator that doubles the variance for nothing.

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 import diagnose
+import sim
 
 from .errors import ScenarioError
 from .mc_truth import VERDICTS
@@ -238,20 +239,17 @@ def calibrate_bands(
         eta=np.inf, alpha_hi=np.inf, alpha_lo=-np.inf, beta_hi=np.inf, beta_lo=-np.inf
     )
     zero = scenario_thresholds(scenario, eta=0.0, alpha=0.0, beta=0.0)
-    a = {c: [] for c in _names(shape)}
-    b = {c: [] for c in _names(shape)}
-    for rec in ok:
-        for c, v in rediagnose(rec, scenario, thresholds=zero, tolerance=open_tol).channels.items():
-            a[c].append(v.alpha_change)
-            b[c].append(v.beta_change)
+    diags = [rediagnose(rec, scenario, thresholds=zero, tolerance=open_tol).channels for rec in ok]
     q = false_alarm / 4
     out = {k: np.full(shape, np.inf) for k in ("alpha_hi", "beta_hi")}
     out.update({k: np.full(shape, -np.inf) for k in ("alpha_lo", "beta_lo")})
     tiny = np.finfo(float).tiny
-    for c in a:
-        i, j = int(c[1]) - 1, int(c[2]) - 1
-        for key, vals in (("alpha", a[c]), ("beta", b[c])):
-            v = np.asarray(vals, dtype=float)
+    for i, j in np.ndindex(shape):
+        name = sim.channel_name(i, j)
+        if name not in diags[0]:  # absent from the model: never beyond
+            continue
+        for key in ("alpha", "beta"):
+            v = np.array([getattr(d[name], f"{key}_change") for d in diags])
             v = v[np.isfinite(v)]
             if v.size == 0:
                 continue
@@ -259,10 +257,6 @@ def calibrate_bands(
             out[f"{key}_hi"][i, j] = max(float(np.quantile(v, 1 - q, method="higher")), tiny)
     spec = ToleranceSpec.from_dict(scenario.tolerance)
     return diagnose.Tolerance(eta=tiny, delay=spec.delay, **out)
-
-
-def _names(shape) -> list[str]:
-    return [f"p{i + 1}{j + 1}" for i in range(shape[0]) for j in range(shape[1])]
 
 
 def flag_rates(
