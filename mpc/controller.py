@@ -30,8 +30,7 @@ import time
 
 import numpy as np
 
-from sim import FOPTDModel
-from sim.closed_loop import LinearLaw
+from sim import FOPTDModel, LinearLaw
 
 from .errors import MPCSettingsError, SignalError
 from .prediction import prediction
@@ -44,34 +43,33 @@ __all__ = ["MPC"]
 class MPC:
     """Linear MPC on the control model P0, with the ``step(y_measured, r) -> u`` protocol of :mod:`sim`.
 
-        Signals are deviation variables; the controller starts with the model at
-        rest and ``u_prev = 0``.
+    Signals are deviation variables; the controller starts with the model at
+    rest and ``u_prev = 0``.
 
-        Parameters
-        ----------
-        model : sim.FOPTDModel
-            The control model P0 (never the perturbed plant).
-        settings : MPCSettings, optional
-            Defaults to ``MPCSettings()`` (tuned for Wood–Berry, Eq. (20)).
+    Parameters
+    ----------
+    model : sim.FOPTDModel
+        The control model P0 (never the perturbed plant).
+    settings : MPCSettings, optional
+        Defaults to ``MPCSettings()`` (tuned for Wood–Berry, Eq. (20)).
 
-        Raises
-        ------
-        MPCSettingsError
-            A per-channel setting has the wrong length for ``model``, the
-            prediction horizon does not reach past an input's shortest delay, or
-            the solver is not installed.
-        SolverError
-            OSQP could not be set up.
+    Raises
+    ------
+    MPCSettingsError
+        A per-channel setting has the wrong length for ``model``, the
+        prediction horizon does not reach past an input's shortest delay, or
+        the solver is not installed.
+    SolverError
+        OSQP could not be set up.
 
-        Examples
-        --------
-        >>> from sim import FOPTDModel
-    from sim.closed_loop import LinearLaw
-        >>> m = FOPTDModel([[2.0]], [[5.0]], [[1.0]])
-        >>> mpc = MPC(m, MPCSettings(prediction_horizon=10, control_horizon=2))
-        >>> u = mpc.step([0.0], [1.0])
-        >>> bool(0 < u[0] <= 0.5), mpc.stats()["steps"]
-        (True, 1)
+    Examples
+    --------
+    >>> from sim import FOPTDModel
+    >>> m = FOPTDModel([[2.0]], [[5.0]], [[1.0]])
+    >>> mpc = MPC(m, MPCSettings(prediction_horizon=10, control_horizon=2))
+    >>> u = mpc.step([0.0], [1.0])
+    >>> bool(0 < u[0] <= 0.5), mpc.stats()["steps"]
+    (True, 1)
     """
 
     def __init__(self, model: FOPTDModel, settings: MPCSettings | None = None) -> None:
