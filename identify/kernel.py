@@ -57,7 +57,7 @@ from .hankel import past
 from .kernel_varx import kernel_varx
 from .result import MarkovEstimate
 from .tc import KERNELS, Marginal, fit_hyper
-from .varx import DEFAULT_MAX_ORDER, fit_orders
+from .varx import DEFAULT_MAX_ORDER, fit_orders, select_order
 
 __all__ = ["kernel"]
 
@@ -100,19 +100,13 @@ def _order(y: np.ndarray, u: np.ndarray, cap: int) -> int:
     includes every record whose residual is rounding error, so its exact-fit rule
     never applies here).
     """
-    ny, w = y.shape[1], y.shape[1] + u.shape[1]
+    w = y.shape[1] + u.shape[1]
     Y = y[cap:]
     gram = gram_parts(*lag_gram(np.hstack([y, u]), cap, cap, Y), Y.T @ Y)
     if gram is None:
         return fit_orders(y, u, cap, "bic")[0]
     _, Z, perp = gram
-    n_rows = Y.shape[0]
-    crit = np.full(cap, np.inf)
-    for k in range(1, cap + 1):
-        rest = Z[k * w :]
-        sign, logdet = np.linalg.slogdet((perp + rest.T @ rest) / n_rows)
-        crit[k - 1] = n_rows * (logdet if sign > 0 else -np.inf) + k * w * ny * np.log(n_rows)
-    return int(np.argmin(crit)) + 1
+    return select_order(Z, perp, Y.shape[0], w, cap, "bic")[0]
 
 
 def _start(h1: np.ndarray, skip: np.ndarray, nu: int, s2: float, kern: str) -> np.ndarray:

@@ -38,6 +38,33 @@ ROWS_PER_PARAM = 3
 _OPTIONS = {"order": None, "max_order": DEFAULT_MAX_ORDER, "criterion": "bic", "stderr": True}
 
 
+def select_order(
+    Z: np.ndarray, perp: np.ndarray, n_rows: int, w: int, max_order: int, criterion: str, scale=None
+):
+    """``(order, crit)`` from one factorisation of the lag-major order-``max_order`` regressor.
+
+    ``Z`` = ``Q' Y`` (params, ny), ``perp`` the residual cross-product beyond all
+    regressors, ``w`` channels per lag.  With ``scale`` (the output energy) the first
+    order whose residual is ``<= EXACT_FIT * scale`` wins (noise-free data); otherwise
+    the criterion's minimum (see :func:`fit_orders`).
+    """
+    ny = Z.shape[1]
+    crit = np.full(max_order, np.inf)
+    exact = None
+    for k in range(1, max_order + 1):
+        rest = Z[k * w :]
+        S = (perp + rest.T @ rest) / n_rows
+        if scale is not None and exact is None and np.trace(S) * n_rows <= EXACT_FIT * scale:
+            exact = k  # noise-free data: the first order that fits to rounding error
+        sign, logdet = np.linalg.slogdet(S)
+        logdet = logdet if sign > 0 else -np.inf
+        npar = k * w * ny
+        pen = npar * np.log(n_rows) if criterion == "bic" else 2.0 * npar
+        crit[k - 1] = n_rows * logdet + pen
+    order = exact if exact is not None else int(np.argmin(crit)) + 1
+    return order, crit
+
+
 def fit_orders(y: np.ndarray, u: np.ndarray, max_order: int, criterion: str, method: str = "varx"):
     """Least-squares VARX fits of every order ``1..max_order`` from one QR.
 
@@ -67,20 +94,7 @@ def fit_orders(y: np.ndarray, u: np.ndarray, max_order: int, criterion: str, met
     Z = Q.T @ Y
     E = Y - Q @ Z
     perp = E.T @ E
-    crit = np.full(max_order, np.inf)
-    scale = float(np.trace(Y.T @ Y))
-    exact = None
-    for k in range(1, max_order + 1):
-        rest = Z[k * w :]
-        S = (perp + rest.T @ rest) / n_rows
-        if exact is None and np.trace(S) * n_rows <= EXACT_FIT * scale:
-            exact = k  # noise-free data: the first order that fits to rounding error
-        sign, logdet = np.linalg.slogdet(S)
-        logdet = logdet if sign > 0 else -np.inf
-        npar = k * w * ny
-        pen = npar * np.log(n_rows) if criterion == "bic" else 2.0 * npar
-        crit[k - 1] = n_rows * logdet + pen
-    order = exact if exact is not None else int(np.argmin(crit)) + 1
+    order, crit = select_order(Z, perp, n_rows, w, max_order, criterion, scale=float(np.trace(Y.T @ Y)))
     return order, crit, R, Z, perp, n_rows
 
 
