@@ -308,9 +308,7 @@ def _linear_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.
             f"controller: linear_law() matrix has shape {L.shape}; expected ({nc} + {nu} + slacks,"
             f" {nc + 2 * ny + 1}) for n_state = {nc}, {nu} inputs and {ny} outputs"
         )
-    c0 = np.array(controller.linear_state(), dtype=float)
-    if c0.shape != (nc,):
-        raise SignalError(f"controller: linear_state() has shape {c0.shape}; expected ({nc},)")
+    c0 = _linear_state(controller, nc)
     ly, lr, l1, lc = L[:, nc : nc + ny], L[:, nc + ny : nc + 2 * ny], L[:, -1:], L[:, :nc]
     ne = 2 * ny + 1
     n_in = ne + nc + ns
@@ -361,10 +359,7 @@ def _linear_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.
                 uj = step(yj, r_seen[j])
             if type(uj) is not ndarray or uj.shape != u_shape:
                 uj = _input(uj, nu, j)
-            cj = np.array(controller.linear_state(), dtype=float)
-            if cj.shape != (nc,):
-                raise SignalError(f"controller: linear_state() has shape {cj.shape}; expected ({nc},)")
-            work[j + 1, ne : ne + nc] = cj
+            work[j + 1, ne : ne + nc] = _linear_state(controller, nc)
             work[j + 1, ne + nc : n_in] = A @ xj + B @ uj
             work[j + 1, n_in:] = uj
             k = synced = j + 1
@@ -375,6 +370,14 @@ def _linear_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.
     for j, yj in handed.items():
         y_rec[j] = yj
     return u_rec, y_rec
+
+
+def _linear_state(controller, nc: int) -> np.ndarray:
+    """``controller.linear_state()`` as an ``(n_state,)`` float array, or a :class:`SignalError`."""
+    c = np.array(controller.linear_state(), dtype=float)
+    if c.shape != (nc,):
+        raise SignalError(f"controller: linear_state() has shape {c.shape}; expected ({nc},)")
+    return c
 
 
 def _input(uk, nu: int, k: int) -> np.ndarray:
