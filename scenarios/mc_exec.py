@@ -13,6 +13,18 @@ uses the "spawn" start method and the parent's environment holds
 lives (workers start lazily, on submission); the previous values come back when
 it closes.  Dask's nanny sets the same variables in its workers by default
 (``distributed.nanny.pre-spawn-environ``).
+
+Why set glibc's malloc thresholds.  A run allocates and frees numpy temporaries
+of a few MB (the whitened Gram and its Cholesky factor, ~1.7 MB each, at every
+evaluation of the marginal likelihood).  With glibc's default dynamic thresholds
+the heap top is trimmed and regrown, so fresh pages fault in again and again;
+with ``MALLOC_TRIM_THRESHOLD_ = 65536`` (Dask's nanny default) every such array
+is its own ``mmap``.  Workers this module starts get ``WORKER_MALLOC``
+(``mmap`` only above 32 MB, trim only above 64 MB free).  Measured on Table 8,
+15 runs in one worker, median per run: pool 0.21 s default, 0.17 s with
+``WORKER_MALLOC``, 0.26 s with Dask's 65536; a Dask worker 0.21 s with Dask's
+value, 0.18 s without it.  Glibc reads the variables when a process starts, so
+they are set like the BLAS ones; other C libraries ignore them.
 """
 
 from __future__ import annotations
@@ -22,28 +34,51 @@ import multiprocessing
 import os
 from collections.abc import Iterator
 from concurrent.futures import Executor, ProcessPoolExecutor
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 
 from .errors import ScenarioError
 
-__all__ = ["BLAS_VARIABLES", "QUIET_DASK", "open_executor", "pinned_blas", "single_blas_thread_here"]
+__all__ = [
+    "BLAS_VARIABLES",
+    "QUIET_DASK",
+    "WORKER_MALLOC",
+    "open_executor",
+    "pinned_blas",
+    "single_blas_thread_here",
+    "worker_environ",
+]
 
 BLAS_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+# glibc malloc tunables for worker processes (see the module doc)
+WORKER_MALLOC = {"MALLOC_MMAP_THRESHOLD_": str(32 << 20), "MALLOC_TRIM_THRESHOLD_": str(64 << 20)}
 
 
 @contextmanager
-def pinned_blas() -> Iterator[None]:
-    """Set the BLAS thread variables to 1 in ``os.environ`` for the duration (children inherit them)."""
-    old = {v: os.environ.get(v) for v in BLAS_VARIABLES}
-    os.environ.update(dict.fromkeys(BLAS_VARIABLES, "1"))
+def _environ(values: dict[str, str]) -> Iterator[None]:
+    """``os.environ`` updated with ``values`` for the duration, then restored *exactly*.
+
+    Exactly: a Dask nanny writes its ``pre-spawn-environ`` into the environment of
+    the process that runs it (a ``LocalCluster``'s nannies run in ours), and those
+    values must not outlive the cluster.
+    """
+    old = dict(os.environ)
+    os.environ.update(values)
     try:
         yield
     finally:
-        for v, val in old.items():
-            if val is None:
-                os.environ.pop(v, None)
-            else:
-                os.environ[v] = val
+        for k in set(os.environ) - set(old):
+            del os.environ[k]
+        os.environ.update(old)
+
+
+def pinned_blas() -> AbstractContextManager[None]:
+    """Set the BLAS thread variables to 1 in ``os.environ`` for the duration (children inherit them)."""
+    return _environ(dict.fromkeys(BLAS_VARIABLES, "1"))
+
+
+def worker_environ() -> AbstractContextManager[None]:
+    """``os.environ`` for starting worker processes: one BLAS thread, ``WORKER_MALLOC`` (restored after)."""
+    return _environ({**dict.fromkeys(BLAS_VARIABLES, "1"), **WORKER_MALLOC})
 
 
 _OPENBLAS_NAMES = (("scipy_openblas", "64_"), ("openblas", "64_"), ("scipy_openblas", ""), ("openblas", ""))
@@ -95,13 +130,17 @@ def single_blas_thread_here() -> Iterator[None]:
 # memory and system monitors) has to take the GIL from it, and on a fully loaded machine the waking
 # thread waits for a core, so the compute stalls.  Measured, 80 runs of Table 8 on 2 cores, twice:
 # per-run time in the worker 0.305 / 0.273 s with Dask's defaults, 0.254 / 0.262 s with these
-# (profiler off alone: ~5 %), 0.235 s in the process pool.
+# (profiler off alone: ~5 %), 0.235 s in the process pool.  The larger part of the remaining gap
+# was the nanny's malloc setting, replaced here by WORKER_MALLOC: with it, 200 runs take 19.9 s
+# through the LocalCluster against 19.6 s in the pool (benchmarks/montecarlo.py).
 QUIET_DASK = {
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "1s",
     "distributed.admin.system-monitor.interval": "2s",
     "distributed.worker.memory.monitor-interval": "2s",
     "distributed.scheduler.work-stealing": False,
+    # the nanny's default MALLOC_TRIM_THRESHOLD_ = 65536 slows a run by ~20 % (module doc)
+    **{f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in WORKER_MALLOC.items()},
 }
 
 
@@ -153,7 +192,7 @@ def open_executor(
             import dask
 
             with (
-                pinned_blas(),
+                worker_environ(),
                 dask.config.set(QUIET_DASK),
                 distributed.LocalCluster(
                     n_workers=max(n, 1),
@@ -176,7 +215,7 @@ def open_executor(
         with single_blas_thread_here():
             yield None
         return
-    with pinned_blas():
+    with worker_environ():
         pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
         try:
             yield pool

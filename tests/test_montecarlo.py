@@ -20,7 +20,7 @@ import diagnose
 import identify
 from scenarios.cli import main
 from scenarios.errors import ScenarioError
-from scenarios.mc_exec import open_executor
+from scenarios.mc_exec import BLAS_VARIABLES, WORKER_MALLOC, open_executor
 from scenarios.mc_thresholds import calibrate, calibrate_bands, flag_rates, rediagnose, scenario_tolerance
 from scenarios.montecarlo import BASELINE_KEY, load_variant, run_one, run_seeds, run_study, strip_timings
 from scenarios.run import run_scenario
@@ -35,6 +35,11 @@ def flaky_varx(r, u, y, *, lags=80, measured=None, u_limits=None, **options):
     if r[:, 0].mean() > 0:
         raise RuntimeError("flaky estimator refused this record")
     return identify.varx(r, u, y, lags=lags, measured=measured, u_limits=u_limits, **options)
+
+
+def _worker_env():
+    """What a worker process sees of the variables ``open_executor`` sets for it."""
+    return {k: os.environ.get(k) for k in (*BLAS_VARIABLES, *WORKER_MALLOC)}
 
 
 def _records(path):
@@ -78,8 +83,11 @@ def test_any_run_recomputes_alone(serial):
 
 def test_identical_records_on_process_pool_and_dask(serial, tmp_path):
     want = [strip_timings(r) for r in serial.records]
+    env = {**dict.fromkeys(BLAS_VARIABLES, "1"), **WORKER_MALLOC}
+    before = dict(os.environ)
     with open_executor(2) as ex:
         pool = run_study(SMALL, 5, executor=ex, out=tmp_path / "pool.jsonl")
+        assert ex.submit(_worker_env).result() == env
     assert [strip_timings(r) for r in pool.records] == want
     # the file holds the same records, in completion order
     _, on_disk = _records(tmp_path / "pool.jsonl")
@@ -87,7 +95,11 @@ def test_identical_records_on_process_pool_and_dask(serial, tmp_path):
     pytest.importorskip("distributed")
     with open_executor(2, local_cluster=True) as ex:
         dask = run_study(SMALL, 5, executor=ex)
+        # the nanny's default MALLOC_TRIM_THRESHOLD_ (65536) is replaced
+        assert ex.submit(_worker_env).result() == env
     assert [strip_timings(r) for r in dask.records] == want
+    # the nannies wrote their pre-spawn environment into this process; it is undone
+    assert dict(os.environ) == before
 
 
 def test_resume_after_kill_completes_with_identical_records(serial, tmp_path):
