@@ -37,8 +37,12 @@ cross-products (:func:`identify.gram.lag_gram`), and the VARX order search and s
 Gram matrices the same way.  Where the Gram route's ``y'y - z'z`` would lose
 more than ``identify.gram.GRAM_TOL`` (noise-free data, near-collinear inputs) the explicit
 matrices are QR-factored instead.  The hyperparameter search starts from the
-stage-1 Markov estimate (:func:`_start`) with ``σ²`` profiled out.  Wood-Berry
-(3000 samples, lags 80): ~0.08 s per estimate instead of 0.8 s, same η0.
+stage-1 Markov estimate (:func:`_start`) with ``σ²`` profiled out and, with
+several outputs, one output's channels at a time, the others integrated out
+exactly (:mod:`identify.blocks`); the estimate is the full coupled posterior.
+Wood-Berry (3000 samples, lags 80, ``benchmarks/identification.py``): 0.059 s per
+estimate (joint search 0.076 s, dense QR route 0.8 s); mean η0 0.021 / 0.031 / 0.037 /
+0.031 (joint 0.020 / 0.029 / 0.036 / 0.030).
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ from scipy.linalg import cholesky, solve_triangular
 from scipy.linalg.lapack import dtrtri
 from scipy.signal import lfilter
 
-from . import predictor
+from . import blocks, predictor
 from ._common import Run, whole
 from .checks import check_rank
 from .errors import IdentifyError, InsufficientExcitation
@@ -224,31 +228,34 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
 
     def problem(sk):
         # the kept columns are one contiguous run per channel: copy blocks, not elements
-        runs = [slice(offs[ch] + sk[ch] - lo[ch], offs[ch] + N - lo[ch]) for ch in range(nb)]
-        cols = np.concatenate([np.arange(r.start, r.stop) for r in runs])
-        at = np.concatenate([[0], np.cumsum(N - sk)])
-        Gs = np.empty((cols.size, cols.size))
-        for i, r in enumerate(runs):
-            for j, c in enumerate(runs):
-                Gs[at[i] : at[i + 1], at[j] : at[j + 1]] = Gk[r, c]
-        return Marginal(Gs, bk[cols], zz, float(perp[0]), n_eq, N - sk, kern), cols
+        rr = blocks.runs(offs, lo, N, sk, range(nb))
+        cols = blocks.cols(rr)
+        return Marginal(blocks.take(Gk, rr, rr), bk[cols], zz, float(perp[0]), n_eq, N - sk, kern), cols
 
     obj, cols = problem(skip)
     s2_ls = max(float(perp[0]) / max(n_eq - cols.size, 1), 1e-12)
     x0 = _start(h1, skip, nu, s2_ls, kern)
-    res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=x0, profile=True)
-    best, moved = float(res.fun), False
-    for ch in range(nb):
-        for start in range(skip[ch] - 1, lo[ch] - 1, -1):
-            trial = skip.copy()
-            trial[ch] = start
-            val = problem(trial)[0].value(res.x)
-            if val >= best:
-                break
-            best, skip, moved = val, trial, True
-    if moved:
+    if ny > 1:  # outputs one at a time, the rest integrated out (identify.blocks); then the joint posterior
+        res, skip = blocks.block_search(
+            Gk, bk, zz, float(perp[0]), n_eq, N, offs, nu, kern, skip, lo, x0, max_iter
+        )
         obj, cols = problem(skip)
-        res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=res.x, profile=True)
+        res.fun, _, res.x = obj.profiled(res.x, grad=False)
+        parts = obj.parts(res.x)
+    else:
+        res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=x0, profile=True)
+        best, moved = float(res.fun), False
+        for ch in range(nb):
+            for start in range(skip[ch] - 1, lo[ch] - 1, -1):
+                trial = skip.copy()
+                trial[ch] = start
+                val = problem(trial)[0].value(res.x)
+                if val >= best:
+                    break
+                best, skip, moved = val, trial, True
+        if moved:
+            obj, cols = problem(skip)
+            res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=res.x, profile=True)
     c, s2, _, L, th, _ = parts
     keep = np.concatenate([ch * N + np.arange(skip[ch], N) for ch in range(nb)])
     skip = skip.reshape(ny, nu)

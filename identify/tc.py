@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import LinAlgError
-from scipy.linalg.lapack import dpotrf, dpotrs, dtrtri
+from scipy.linalg.lapack import dpotrf, dpotrs, dtrtri, dtrtrs
 from scipy.optimize import minimize
 
 __all__ = ["tc_kernel", "tc_precision", "dc_kernel", "dc_precision", "Marginal", "fit_hyper", "KERNELS"]
@@ -262,14 +262,26 @@ class Marginal:
         s2 = max((fit + self.zres + quad) / self.N, S2_FLOOR)
         x[: self.nb] += np.log(s2)
         x[-1] = np.log(s2)
-        if not grad:
-            val = self._value(x, gam * s2, s2, U, logdetK + self.n * np.log(s2), theta, pre)[0]
-            return float(val / self.N), None, x
         c, logdetK = gam * s2, logdetK + self.n * np.log(s2)
         # the search ends at an evaluated point: keep its factor for parts()
         self._last = (x.tobytes(), (c, s2, pre, U, logdetK, theta))
+        if not grad:
+            return float(self._value(x, c, s2, U, logdetK, theta, pre)[0] / self.N), None, x
         val, g = self._value_grad(x, c, s2, pre, U, logdetK, theta, keep=True)
         return val, g[:-1], x
+
+    def whiten(self, xr, cross: np.ndarray):
+        """``(C, z) = (U^{-T} cross, U^{-T} Φ'y)``, ``P = U'U`` at ``xr = [log(c/σ²), shape]`` (σ² = 1).
+
+        Integrates this problem's parameters out of a larger one: for regressors
+        ``[Ψ, Φ]`` with ``cross (n, m) = Φ'Ψ``, the parameters of ``Ψ`` see the Gram
+        ``Ψ'Ψ - C'C``, right side ``Ψ'y - C'z`` and ``||y||² - z'z`` (a Schur
+        complement of the joint ``P``).  ``LinAlgError`` where ``P`` is not positive
+        definite.  ``xr`` (blocks * (1 + shapes),); ``C`` (n, m); ``z`` (n,).
+        """
+        U = self._factor(np.append(np.asarray(xr, dtype=float), 0.0))[3]
+        C = dtrtrs(U, np.column_stack([cross, self.Pty]), lower=0, trans=1)[0]
+        return C[:, :-1], C[:, -1]
 
     def _value_grad(self, x, c, s2, pre, U, logdetK, theta, keep=False):
         nb, N, n = self.nb, self.N, self.n

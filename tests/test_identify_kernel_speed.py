@@ -17,7 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from plants import PI, two_by_two, wood_berry
-from scipy.linalg import cholesky, qr, solve_triangular
+from scipy.linalg import block_diag, cholesky, qr, solve_triangular
 from scipy.optimize import approx_fprime
 from scipy.signal import lfilter
 
@@ -114,15 +114,20 @@ def _close(a, b, rtol):
     np.testing.assert_allclose(a, b, rtol=0, atol=rtol * float(np.max(np.abs(b))))
 
 
-def _spy_on_fit_hyper(monkeypatch) -> list:
-    """Record every Marginal problem the kernel estimator hands to ``fit_hyper``."""
+def _spy_on_full_problems(monkeypatch) -> list:
+    """Record every full stage-2 Marginal problem (all channels) the kernel estimator builds.
+
+    The first is the problem at the stage-1 prior starts, the last the one whose
+    posterior is the estimate (the hyperparameter search itself runs on reduced,
+    one-output problems, :mod:`identify.blocks`).
+    """
     seen = []
 
-    def spy(obj, *args, **kw):
-        seen.append(obj)
-        return fit_hyper(obj, *args, **kw)
+    def spy(*args, **kw):
+        seen.append(Marginal(*args, **kw))
+        return seen[-1]
 
-    monkeypatch.setattr(kmod, "fit_hyper", spy)
+    monkeypatch.setattr(kmod, "Marginal", spy)
     return seen
 
 
@@ -136,7 +141,7 @@ def test_fast_fir_reduction_and_posterior_match_the_dense_reference(name, monkey
     """
     (r, u, y), lags = RECORDS[name]()
     ref = reference_fir(r, u, y, lags)
-    seen = _spy_on_fit_hyper(monkeypatch)
+    seen = _spy_on_full_problems(monkeypatch)
     est = identify.kernel(r, u, y, lags=lags)
     assert est.info["prewhitening_order"] == ref["order"]
     assert seen[0].sizes == list(int(np.ceil(kmod.FIR_LAG_FACTOR * lags)) - ref["skip"])
@@ -161,7 +166,7 @@ def test_fast_fir_reduction_and_posterior_match_the_dense_reference(name, monkey
 def test_gram_route_and_qr_fallback_agree(monkeypatch):
     # GRAM_TOL < 0 sends the order search, stage 1 and stage 2 down the QR route
     (r, u, y), lags = RECORDS["two_by_two PI"]()
-    seen = _spy_on_fit_hyper(monkeypatch)
+    seen = _spy_on_full_problems(monkeypatch)
     fast = identify.kernel(r, u, y, lags=lags)
     calls = len(seen)
     monkeypatch.setattr(gram, "GRAM_TOL", -1.0)
@@ -243,3 +248,42 @@ def test_profiled_search_reaches_the_full_search_optimum(monkeypatch):
     assert tight.x.shape == full.x.shape
     assert tight.fun * obj.N < full.fun * obj.N + 1e-3
     np.testing.assert_allclose(tight.x[2:], full.x[2:], atol=1e-3)  # λ, ρ, log σ² (log c is flat)
+
+
+def test_whiten_integrates_blocks_out_exactly():
+    """Reduced problem + log det of the integrated-out covariance = the full -2 log L (dense oracle)."""
+    rng = np.random.default_rng(7)
+    n_rows, sizes = 80, (6, 5, 4, 3)
+    X = rng.standard_normal((n_rows, sum(sizes)))
+    y = X @ (0.8 ** np.arange(sum(sizes))) + 0.3 * rng.standard_normal(n_rows)
+    Q, R = np.linalg.qr(X)
+    z = Q.T @ y
+    G, b, zz, perp = R.T @ R, R.T @ z, float(z @ z), float(y @ y - z @ z)
+    logc, lam, rho, s2 = np.log([2.0, 0.5, 1.5, 0.7]), [0.8, 0.7, 0.9, 0.6], [0.9, 0.3, 0.5, 0.8], 0.2
+    g, o = slice(0, 11), slice(11, 18)
+    other = Marginal(G[o, o], b[o], zz, perp, n_rows, sizes[2:], "dc")
+    C, w = other.whiten(np.r_[logc[2:] - np.log(s2), lam[2:], rho[2:]], G[o, g])
+    red = Marginal(G[g, g] - C.T @ C, b[g] - C.T @ w, zz - w @ w, perp, n_rows, sizes[:2], "dc")
+    val = red.value(np.r_[logc[:2], lam[:2], rho[:2], np.log(s2)]) * n_rows
+    Ks = [tc.dc_kernel(m, np.exp(logc[i]), lam[i], rho[i]) for i, m in enumerate(sizes)]
+    K = block_diag(*Ks)
+    Sigma = s2 * np.eye(n_rows) + X @ K @ X.T
+    full = np.linalg.slogdet(Sigma)[1] + y @ np.linalg.solve(Sigma, y)
+    S_o = np.eye(n_rows) + X[:, o] @ K[o, o] @ X[:, o].T / s2  # the whitening of the integrated-out block
+    assert val == pytest.approx(full - np.linalg.slogdet(S_o)[1], rel=1e-10)
+
+
+def test_block_search_ends_near_the_joint_optimum():
+    """The per-output search leaves little to gain for a joint search of the full problem."""
+    (r, u, y), lags = RECORDS["wood_berry PI"]()
+    est = identify.kernel(r, u, y, lags=lags)
+    hp = est.info["hyperparameters"]
+    x = np.concatenate(
+        [np.log(np.ravel(hp["c"])), np.ravel(hp["lambda"]), np.ravel(hp["rho"]), [np.log(hp["sigma2"])]]
+    )
+    ref = reference_fir(r, u, y, lags)
+    obj = ref["problem"](est.info["skipped_lags"].ravel())[0]
+    assert obj.value(x) == pytest.approx(hp["objective"], rel=1e-10)
+    joint, _ = fit_hyper(obj, None, hp["sigma2"], 500, x0=x, profile=True)
+    # -2 log L: the joint search improves on the block search by less than 1 (statistically nothing)
+    assert obj.N * (hp["objective"] - joint.fun) < 1.0

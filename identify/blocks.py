@@ -1,0 +1,144 @@
+"""Block-coordinate search of the kernel ("fir") marginal likelihood, one output block at a time.
+
+Stage 2 of :func:`identify.kernel` has one prior per channel ``p_ij``; its joint
+hyperparameter search costs one Cholesky of the full ``P`` (all channels,
+~470 parameters on Wood-Berry) per evaluation.  Here the channels of one output
+``i`` (the block ``g``) are tuned on the *exact* marginal likelihood of the
+whole problem with the other channels ``o`` integrated out at their current
+hyperparameters: for regressors ``[Φ_g, Φ_o]`` and ``P_o = Φ_o'Φ_o + K_o(γ)^{-1}
+= U'U``, the block ``g`` sees the Gram ``Φ_g'Φ_g - C'C`` and right side
+``Φ_g'y - C'z`` with ``C = U^{-T} Φ_o'Φ_g``, ``z = U^{-T} Φ_o'y``
+(:meth:`identify.tc.Marginal.whiten`), a problem of half the size.  Each
+output in turn, followed by the delay search of its channels (earlier
+prior starts compared by marginal likelihood, refitted when one moves), and a
+second visit of all but the last output (:func:`_visits`).  The
+caller computes the final estimate from the full coupled posterior.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from .tc import Marginal, fit_hyper
+
+__all__ = ["block_search", "runs", "take", "cols"]
+
+
+def _visits(ny: int) -> list[int]:
+    """Outputs in the order tuned: each once, then all but the last once more.
+
+    The first pass tunes the early outputs against the later ones' start
+    hyperparameters; the revisit makes up for that.  Wood-Berry under PI (the
+    test record, 1500 samples): one pass ends 9.9 above the joint optimum in
+    -2 log L, with the revisit 0.005, two full passes 0.005; MPC benchmark
+    (20 seeds): 50 / 53 / 62 ms per estimate, same η0.
+    """
+    return [*range(ny), *range(ny - 1)]
+
+
+def runs(offs, lo, n_fir, sk, chans) -> list[slice]:
+    """Per channel in ``chans``, the contiguous run of kept columns (lags ``sk..n_fir-1``).
+
+    ``offs[ch]`` is where channel ``ch``'s columns start in a layout that keeps its
+    lags ``lo[ch]..n_fir-1``.
+    """
+    return [slice(offs[ch] + sk[ch] - lo[ch], offs[ch] + n_fir - lo[ch]) for ch in chans]
+
+
+def take(M: np.ndarray, rr, cc) -> np.ndarray:
+    """``M`` restricted to the row runs ``rr`` and column runs ``cc`` (block copies, not fancy indexing)."""
+    ra = np.concatenate([[0], np.cumsum([r.stop - r.start for r in rr])])
+    ca = np.concatenate([[0], np.cumsum([c.stop - c.start for c in cc])])
+    out = np.empty((ra[-1], ca[-1]))
+    for i, r in enumerate(rr):
+        for j, c in enumerate(cc):
+            out[ra[i] : ra[i + 1], ca[j] : ca[j + 1]] = M[r, c]
+    return out
+
+
+def cols(rr) -> np.ndarray:
+    """The column indices of the runs ``rr``, concatenated."""
+    return np.concatenate([np.arange(r.start, r.stop) for r in rr])
+
+
+def _shape_rows(idx, nb, ns):
+    """Positions of the channels ``idx`` in ``[log γ (nb), shape 1 (nb), (shape 2 (nb))]``."""
+    return (np.arange(1 + ns)[:, None] * nb + np.asarray(idx)).ravel()
+
+
+def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, max_iter):
+    """Hyperparameters and prior starts by block-coordinate search over the outputs.
+
+    Parameters
+    ----------
+    Gk : (n, n) ndarray
+        Whitened Gram ``Xw'Xw`` over the lags ``lo..n_fir-1`` of every channel
+        (channel-major, channel ``ch`` at ``offs[ch]``).
+    bk : (n,) ndarray
+        ``Xw'yw``.
+    zz, perp : float
+        ``yw``'s squared norm in and outside ``range(Xw)``.
+    n_eq : int
+        Number of whitened equations.
+    n_fir : int
+        Lags per channel.
+    offs : (channels,) ndarray
+    nu : int
+        Inputs (a block is ``nu`` consecutive channels).
+    kern : {"tc", "dc"}
+    skip, lo : (channels,) ndarray of int
+        Start of each prior, and the earliest start the delay search may try.
+    x0 : (channels * (1 + shapes) + 1,) ndarray
+        Start ``[log c, shape, log σ²]``.
+    max_iter : int
+
+    Returns
+    -------
+    res : SimpleNamespace
+        ``x`` - ``[log γ, shape]`` (``γ = c / σ²``), ``nit``, ``success``.
+    skip : (channels,) ndarray of int
+    """
+    nb = skip.size
+    ny = nb // nu
+    ns = 1 + (kern == "dc")
+    xr = np.concatenate([x0[:nb] - x0[-1], x0[nb : nb * (1 + ns)]])
+    nit, ok, s2 = 0, True, float(np.exp(x0[-1]))
+    skip = skip.copy()
+    for a in _visits(ny):
+        g = np.arange(a * nu, (a + 1) * nu)
+        o = np.setdiff1d(np.arange(nb), g)
+        ro, rg = runs(offs, lo, n_fir, skip, o), runs(offs, lo, n_fir, lo, g)
+        other = Marginal(take(Gk, ro, ro), bk[cols(ro)], zz, perp, n_eq, n_fir - skip[o], kern)
+        C, z = other.whiten(xr[_shape_rows(o, nb, ns)], take(Gk, ro, rg))
+        Mg, bg = take(Gk, rg, rg) - C.T @ C, bk[cols(rg)] - C.T @ z
+        og = np.zeros(nb, dtype=int)
+        og[g] = np.concatenate([[0], np.cumsum(n_fir - lo[g])[:-1]])
+
+        def reduced(sk, Mg=Mg, bg=bg, og=og, g=g, zg=zz - z @ z):
+            rr = runs(og, lo, n_fir, sk, g)
+            return Marginal(take(Mg, rr, rr), bg[cols(rr)], zg, perp, n_eq, n_fir - sk[g], kern)
+
+        def tune(sk, x, reduced=reduced):
+            nonlocal nit, ok
+            r, _ = fit_hyper(reduced(sk), None, float(np.exp(x[-1])), max_iter, x0=x, profile=True)
+            nit, ok = nit + r.nit, ok and r.success
+            return r
+
+        idx = _shape_rows(g, nb, ns)
+        r = tune(skip, np.concatenate([xr[idx[:nu]] + np.log(s2), xr[idx[nu:]], [np.log(s2)]]))
+        best, moved = float(r.fun), False
+        for ch in g:
+            for start in range(skip[ch] - 1, lo[ch] - 1, -1):
+                trial = skip.copy()
+                trial[ch] = start
+                val = reduced(trial).value(r.x)
+                if val >= best:
+                    break
+                best, skip, moved = val, trial, True
+        if moved:
+            r = tune(skip, r.x)
+        s2 = float(np.exp(r.x[-1]))
+        xr[idx] = np.concatenate([r.x[:nu] - r.x[-1], r.x[nu:-1]])
+    return SimpleNamespace(x=xr, nit=nit, success=ok), skip
