@@ -11,8 +11,9 @@ hyperparameters: for regressors ``[Φ_g, Φ_o]`` and ``P_o = Φ_o'Φ_o + K_o(γ)
 (:meth:`identify.tc.Marginal.whiten`), a problem of half the size.  Each
 output in turn, followed by the delay search of its channels (earlier
 prior starts compared by marginal likelihood, refitted when one moves), and a
-second visit of all but the last output (:func:`_visits`).  The
-caller computes the final estimate from the full coupled posterior.
+second visit of all but the last output (:func:`_visits`).  The full coupled
+posterior follows from the last visit's two factors (:func:`_posterior`), without
+factoring the full ``P``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
+from scipy.linalg.lapack import dtrtri, dtrtrs
 
 from .tc import Marginal, fit_hyper
 
@@ -97,8 +99,13 @@ def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, ma
     Returns
     -------
     res : SimpleNamespace
-        ``x`` - ``[log γ, shape]`` (``γ = c / σ²``), ``nit``, ``success``.
+        ``x`` - ``[log c, shape, log σ²]``, ``fun`` - the full problem's ``-2 log L / N``
+        there, ``nit``, ``success``.
     skip : (channels,) ndarray of int
+    post : SimpleNamespace
+        The full posterior at ``res.x`` and ``skip``, in the channel-major layout
+        (channel ``ch``'s lags ``skip[ch]..n_fir-1``): ``theta`` - its mean, ``pinv`` -
+        the diagonal of ``P^{-1}`` (the covariance is ``σ² P^{-1}``), ``s2`` - ``σ²``.
     """
     nb = skip.size
     ny = nb // nu
@@ -106,12 +113,13 @@ def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, ma
     xr = np.concatenate([x0[:nb] - x0[-1], x0[nb : nb * (1 + ns)]])
     nit, ok, s2 = 0, True, float(np.exp(x0[-1]))
     skip = skip.copy()
+    last = None
     for a in _visits(ny):
         g = np.arange(a * nu, (a + 1) * nu)
         o = np.setdiff1d(np.arange(nb), g)
         ro, rg = runs(offs, lo, n_fir, skip, o), runs(offs, lo, n_fir, lo, g)
         other = Marginal(take(Gk, ro, ro), bk[cols(ro)], zz, perp, n_eq, n_fir - skip[o], kern)
-        C, z = other.whiten(xr[_shape_rows(o, nb, ns)], take(Gk, ro, rg))
+        C, z, U_o, logdet_o = other.whiten(xr[_shape_rows(o, nb, ns)], take(Gk, ro, rg))
         Mg, bg = take(Gk, rg, rg) - C.T @ C, bk[cols(rg)] - C.T @ z
         og = np.zeros(nb, dtype=int)
         og[g] = np.concatenate([[0], np.cumsum(n_fir - lo[g])[:-1]])
@@ -121,9 +129,10 @@ def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, ma
             return Marginal(take(Mg, rr, rr), bg[cols(rr)], zg, perp, n_eq, n_fir - sk[g], kern)
 
         def tune(sk, x, reduced=reduced):
-            nonlocal nit, ok
-            r, _ = fit_hyper(reduced(sk), None, float(np.exp(x[-1])), max_iter, x0=x, profile=True)
-            nit, ok = nit + r.nit, ok and r.success
+            nonlocal nit, ok, last
+            obj = reduced(sk)
+            r, _ = fit_hyper(obj, None, float(np.exp(x[-1])), max_iter, x0=x, profile=True)
+            nit, ok, last = nit + r.nit, ok and r.success, (obj, r)
             return r
 
         idx = _shape_rows(g, nb, ns)
@@ -141,4 +150,33 @@ def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, ma
             r = tune(skip, r.x)
         s2 = float(np.exp(r.x[-1]))
         xr[idx] = np.concatenate([r.x[:nu] - r.x[-1], r.x[nu:-1]])
-    return SimpleNamespace(x=xr, nit=nit, success=ok), skip
+    obj, r = last
+    # C holds g's columns from its earliest starts lo; the reduced problem keeps those from skip
+    theta, pinv = _posterior(obj, r.x, U_o, C[:, cols(runs(og, lo, n_fir, skip, g))], z)
+    # back to the channel-major layout: the last visit's block g, then the others o
+    at = np.concatenate([[0], np.cumsum(n_fir - skip)])
+    pos = np.concatenate([np.arange(at[ch], at[ch + 1]) for ch in (*g, *o)])
+    full_t, full_p = np.empty(at[-1]), np.empty(at[-1])
+    full_t[pos], full_p[pos] = theta, pinv
+    x = np.concatenate([xr[:nb] + np.log(s2), xr[nb:], [np.log(s2)]])
+    res = SimpleNamespace(x=x, fun=float(r.fun) + logdet_o / n_eq, nit=nit, success=ok)
+    return res, skip, SimpleNamespace(theta=full_t, pinv=full_p, s2=s2)
+
+
+def _posterior(red: Marginal, x, U_o: np.ndarray, C: np.ndarray, z: np.ndarray):
+    """Mean and ``diag(P^{-1})`` of the joint posterior over ``[g, o]`` from the reduced problem of ``g``.
+
+    ``red`` is ``g``'s problem with ``o`` integrated out (its ``P_r = U_r'U_r`` is the
+    Schur complement ``P_gg - P_go P_oo^{-1} P_og``), ``P_oo = U_o'U_o``, ``C = U_o^{-T}
+    P_og``, ``z = U_o^{-T} b_o``.  Then ``θ_o = U_o^{-1} (z - C θ_g)``,
+    ``diag(P^{-1})_g = diag(P_r^{-1})`` and ``diag(P^{-1})_o = diag(P_oo^{-1}) +
+    rows² of U_o^{-1} C U_r^{-1}`` - two half-size inverses instead of a full factor.
+    """
+    _, _, _, L_r, theta_g, _ = red.parts(x)
+    Ur_inv = dtrtri(L_r.T, lower=0)[0]
+    Uo_inv = dtrtri(U_o, lower=0)[0]
+    theta_o = dtrtrs(U_o, z - C @ theta_g, lower=0)[0]
+    W = Uo_inv @ C @ Ur_inv
+    pinv_g = np.einsum("ij,ij->i", Ur_inv, Ur_inv)
+    pinv_o = np.einsum("ij,ij->i", Uo_inv, Uo_inv) + np.einsum("ij,ij->i", W, W)
+    return np.concatenate([theta_g, theta_o]), np.concatenate([pinv_g, pinv_o])

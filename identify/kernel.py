@@ -236,12 +236,11 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     s2_ls = max(float(perp[0]) / max(n_eq - cols.size, 1), 1e-12)
     x0 = _start(h1, skip, nu, s2_ls, kern)
     if ny > 1:  # outputs one at a time, the rest integrated out (identify.blocks); then the joint posterior
-        res, skip = blocks.block_search(
+        res, skip, post = blocks.block_search(
             Gk, bk, zz, float(perp[0]), n_eq, N, offs, nu, kern, skip, lo, x0, max_iter
         )
-        obj, cols = problem(skip)
-        res.fun, _, res.x = obj.profiled(res.x, grad=False)
-        parts = obj.parts(res.x)
+        th, s2, pinv = post.theta, post.s2, post.pinv
+        c = np.exp(res.x[:nb])
     else:
         res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=x0, profile=True)
         best, moved = float(res.fun), False
@@ -256,7 +255,11 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
         if moved:
             obj, cols = problem(skip)
             res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=res.x, profile=True)
-    c, s2, _, L, th, _ = parts
+        c, s2, _, L, th, _ = parts
+        pinv = None
+        if want_se:
+            Ui = dtrtri(L.T, lower=0)[0]  # P^{-1} = Ui Ui' (L.T is upper, Fortran-ordered)
+            pinv = np.einsum("ij,ij->i", Ui, Ui)
     keep = np.concatenate([ch * N + np.arange(skip[ch], N) for ch in range(nb)])
     skip = skip.reshape(ny, nu)
     full = np.zeros(ny * nu * N)
@@ -264,10 +267,9 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     h = full.reshape(ny, nu, N).transpose(2, 0, 1).copy()
     se = None
     if want_se:
-        Ui = dtrtri(L.T, lower=0)[0]  # P^{-1} = Ui Ui' (L.T is upper, Fortran-ordered)
         # skipped lags carry no parameter; report the stage-1 VARX error there
         full = se1.transpose(1, 2, 0).reshape(-1).copy()
-        full[keep] = np.sqrt(s2 * np.einsum("ij,ij->i", Ui, Ui))
+        full[keep] = np.sqrt(s2 * pinv)
         se = full.reshape(ny, nu, N).transpose(2, 0, 1)
     hyper = {
         "c": c.reshape(ny, nu).tolist(),

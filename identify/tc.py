@@ -24,6 +24,8 @@ in regularized least squares problems in system identification. Automatica 49(7)
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.linalg import LinAlgError
 from scipy.linalg.lapack import dpotrf, dpotrs, dtrtri, dtrtrs
@@ -98,27 +100,38 @@ def dc_kernel(m: int, c: float, lam: float, rho: float) -> np.ndarray:
     return c * lam ** (np.add.outer(k, k) / 2.0) * rho ** np.abs(np.subtract.outer(k, k))
 
 
+@lru_cache(maxsize=128)
+def _lags(m: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """``k = 1..m``, ``k + 1/2`` for ``k = 1..m-1`` (read-only) and ``Σ k``: per-size constants."""
+    k = np.arange(1, m + 1, dtype=float)
+    kh = k[:-1] + 0.5
+    k.flags.writeable = kh.flags.writeable = False
+    return k, kh, float(k.sum())
+
+
 def _dc_precision_parts(m: int, lam: float, rho: float):
     """Tridiagonal inverse of the unit-``c`` DC kernel, log det, and their (λ, ρ)-derivatives.
 
     ``T^{-1} = tridiag(-ρ, [1, 1+ρ², ..., 1+ρ², 1], -ρ) / (1 - ρ²)`` and
-    ``K^{-1} = D^{-1} T^{-1} D^{-1}`` with ``D = diag(λ^(k/2))``.
+    ``K^{-1} = D^{-1} T^{-1} D^{-1}`` with ``D = diag(λ^(k/2))``.  (Evaluated at
+    every marginal-likelihood step, hence scalars times the scaling instead of
+    filled arrays.)
     """
-    k = np.arange(1, m + 1, dtype=float)
+    k, kh, ksum = _lags(m)
     a = 1.0 / (1.0 - rho**2)
     da = 2.0 * rho * a * a
-    t_d = np.full(m, (1.0 + rho**2) * a)
-    dt_d = np.full(m, 2.0 * rho * a + (1.0 + rho**2) * da)
-    t_d[[0, -1]], dt_d[[0, -1]] = a, da
+    s_d, s_o = lam**-k, lam**-kh
     if m == 1:
-        t_d[:], dt_d[:] = 1.0, 0.0
-    t_o = np.full(m - 1, -rho * a)
-    dt_o = np.full(m - 1, -a - rho * da)
-    s_d, s_o = lam**-k, lam ** -(k[:-1] + 0.5)
-    diag, off = t_d * s_d, t_o * s_o
-    lam_part = (-k / lam * diag, -(k[:-1] + 0.5) / lam * off, float(k.sum() / lam))
-    rho_part = (dt_d * s_d, dt_o * s_o, float(-2.0 * rho * (m - 1) * a))
-    logdet = float(k.sum() * np.log(lam) + (m - 1) * np.log1p(-(rho**2)))
+        diag, dd = s_d.copy(), np.zeros(1)
+    else:
+        diag = ((1.0 + rho**2) * a) * s_d
+        dd = (2.0 * rho * a + (1.0 + rho**2) * da) * s_d
+        diag[0], diag[-1] = a * s_d[0], a * s_d[-1]
+        dd[0], dd[-1] = da * s_d[0], da * s_d[-1]
+    off = (-rho * a) * s_o
+    lam_part = (-k / lam * diag, -kh / lam * off, ksum / lam)
+    rho_part = (dd, (-a - rho * da) * s_o, float(-2.0 * rho * (m - 1) * a))
+    logdet = float(ksum * np.log(lam) + (m - 1) * np.log1p(-(rho**2)))
     return diag, off, logdet, [lam_part, rho_part]
 
 
@@ -215,13 +228,18 @@ class Marginal:
             theta = dpotrs(U, self.Pty, lower=0)[0]
         return c, s2, pre, U.T, theta, logdetK
 
-    def _value(self, x, c, s2, U, logdetK, theta, pre):
-        """``(-2 log L, ||y - Φθ||² in range(Φ), θ'K^{-1}θ)``."""
+    def _fit_quad(self, theta, c, pre):
+        """``(||y - Φθ||² in range(Φ), θ'K^{-1}θ)`` for the kernel scales ``c``."""
         fit = max(self.yty - 2.0 * theta @ self.Pty + theta @ (self.RtR @ theta), 0.0)
         quad = 0.0
         for b, (diag, off, *_) in enumerate(pre):
             tb = theta[self.starts[b] : self.starts[b] + self.sizes[b]]
             quad += (diag @ tb**2 + 2.0 * off @ (tb[1:] * tb[:-1])) / c[b]
+        return fit, quad
+
+    def _value(self, x, c, s2, U, logdetK, theta, pre):
+        """``(-2 log L, ||y - Φθ||² in range(Φ), θ'K^{-1}θ)``."""
+        fit, quad = self._fit_quad(theta, c, pre)
         logdetP = 2.0 * np.sum(np.log(np.diag(U)))
         val = (self.N - self.n) * np.log(s2) + logdetK + logdetP + (fit + self.zres) / s2 + quad
         return val, fit, quad
@@ -258,35 +276,41 @@ class Marginal:
         except LinAlgError:
             return np.inf, (np.zeros_like(xr) if grad else None), x
         theta = dpotrs(U, self.Pty, lower=0)[0]
-        _, fit, quad = self._value(x, gam, 1.0, U, logdetK, theta, pre)
+        fit, quad = self._fit_quad(theta, gam, pre)  # θ'K(γ)^{-1}θ = σ² θ'K(c)^{-1}θ
         s2 = max((fit + self.zres + quad) / self.N, S2_FLOOR)
-        x[: self.nb] += np.log(s2)
-        x[-1] = np.log(s2)
-        c, logdetK = gam * s2, logdetK + self.n * np.log(s2)
+        log_s2 = np.log(s2)
+        x[: self.nb] += log_s2
+        x[-1] = log_s2
+        c, logdetK = gam * s2, logdetK + self.n * log_s2
         # the search ends at an evaluated point: keep its factor for parts()
         self._last = (x.tobytes(), (c, s2, pre, U, logdetK, theta))
+        logdetP = 2.0 * np.sum(np.log(np.diag(U)))
+        val = (self.N - self.n) * log_s2 + logdetK + logdetP + (fit + self.zres + quad) / s2
         if not grad:
-            return float(self._value(x, c, s2, U, logdetK, theta, pre)[0] / self.N), None, x
-        val, g = self._value_grad(x, c, s2, pre, U, logdetK, theta, keep=True)
+            return float(val / self.N), None, x
+        val, g = self._value_grad(x, c, s2, pre, U, logdetK, theta, keep=True, vf=(val, fit))
         return val, g[:-1], x
 
     def whiten(self, xr, cross: np.ndarray):
-        """``(C, z) = (U^{-T} cross, U^{-T} Φ'y)``, ``P = U'U`` at ``xr = [log(c/σ²), shape]`` (σ² = 1).
+        """``(C, z, U, logdet) = (U^{-T} cross, U^{-T} Φ'y, U, log det K + log det P)`` at ``xr``.
 
+        ``P = Φ'Φ + K(γ)^{-1} = U'U`` at ``xr = [log(c/σ²), shape]`` (σ² = 1).
         Integrates this problem's parameters out of a larger one: for regressors
         ``[Ψ, Φ]`` with ``cross (n, m) = Φ'Ψ``, the parameters of ``Ψ`` see the Gram
         ``Ψ'Ψ - C'C``, right side ``Ψ'y - C'z`` and ``||y||² - z'z`` (a Schur
-        complement of the joint ``P``).  ``LinAlgError`` where ``P`` is not positive
-        definite.  ``xr`` (blocks * (1 + shapes),); ``C`` (n, m); ``z`` (n,).
+        complement of the joint ``P``), and the joint ``-2 log L`` is that reduced
+        problem's plus ``logdet = log det K(γ) + log det P`` (the same ``σ²``
+        optimum).  ``LinAlgError`` where ``P`` is not positive definite.  ``xr``
+        (blocks * (1 + shapes),); ``C`` (n, m); ``z`` (n,); ``U`` (n, n) upper.
         """
-        U = self._factor(np.append(np.asarray(xr, dtype=float), 0.0))[3]
+        _, _, _, U, logdetK = self._factor(np.append(np.asarray(xr, dtype=float), 0.0))
         C = dtrtrs(U, np.column_stack([cross, self.Pty]), lower=0, trans=1)[0]
-        return C[:, :-1], C[:, -1]
+        return C[:, :-1], C[:, -1], U, logdetK + 2.0 * float(np.sum(np.log(np.diag(U))))
 
-    def _value_grad(self, x, c, s2, pre, U, logdetK, theta, keep=False):
+    def _value_grad(self, x, c, s2, pre, U, logdetK, theta, keep=False, vf=None):
         nb, N, n = self.nb, self.N, self.n
-        # ||Q'y - Rθ||² = y'y - 2θ'Φ'y + θ'R'Rθ (in range(Φ))
-        val, fit, _ = self._value(x, c, s2, U, logdetK, theta, pre)
+        # ||Q'y - Rθ||² = y'y - 2θ'Φ'y + θ'R'Rθ (in range(Φ)); vf: (value, fit) already known
+        val, fit = self._value(x, c, s2, U, logdetK, theta, pre)[:2] if vf is None else vf
         # only the band of P^{-1} = U^{-1} U^{-T} is needed: row products of U^{-1}
         Ui, info = dtrtri(U, lower=0, overwrite_c=int(not keep))
         if info != 0:

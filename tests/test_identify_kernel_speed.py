@@ -117,9 +117,8 @@ def _close(a, b, rtol):
 def _spy_on_full_problems(monkeypatch) -> list:
     """Record every full stage-2 Marginal problem (all channels) the kernel estimator builds.
 
-    The first is the problem at the stage-1 prior starts, the last the one whose
-    posterior is the estimate (the hyperparameter search itself runs on reduced,
-    one-output problems, :mod:`identify.blocks`).
+    With several outputs that is one, at the stage-1 prior starts: the hyperparameter
+    search and the posterior run on reduced, one-output problems (:mod:`identify.blocks`).
     """
     seen = []
 
@@ -146,7 +145,7 @@ def test_fast_fir_reduction_and_posterior_match_the_dense_reference(name, monkey
     assert est.info["prewhitening_order"] == ref["order"]
     assert seen[0].sizes == list(int(np.ceil(kmod.FIR_LAG_FACTOR * lags)) - ref["skip"])
     skip = est.info["skipped_lags"].ravel()
-    fast, (slow, _) = seen[-1], ref["problem"](skip)
+    fast, (slow, _) = seen[0], ref["problem"](ref["skip"])
     assert (fast.sizes, fast.N) == (slow.sizes, slow.N)
     _close(fast.RtR, slow.RtR, 1e-10)
     _close(fast.Pty, slow.Pty, 1e-10)
@@ -156,7 +155,7 @@ def test_fast_fir_reduction_and_posterior_match_the_dense_reference(name, monkey
     x = np.concatenate(
         [np.log(np.ravel(hp["c"])), np.ravel(hp["lambda"]), np.ravel(hp["rho"]), [np.log(hp["sigma2"])]]
     )
-    h, se = ref["posterior"](skip, x)
+    h, se = ref["posterior"](skip, x)  # the dense posterior at the estimate's prior starts
     _close(est.h, h, 1e-8)
     _close(est.stderr, se, 1e-8)
     np.testing.assert_allclose(est.residual_std, np.sqrt(np.diag(ref["sigma"]) * hp["sigma2"]), rtol=1e-10)
@@ -262,7 +261,7 @@ def test_whiten_integrates_blocks_out_exactly():
     logc, lam, rho, s2 = np.log([2.0, 0.5, 1.5, 0.7]), [0.8, 0.7, 0.9, 0.6], [0.9, 0.3, 0.5, 0.8], 0.2
     g, o = slice(0, 11), slice(11, 18)
     other = Marginal(G[o, o], b[o], zz, perp, n_rows, sizes[2:], "dc")
-    C, w = other.whiten(np.r_[logc[2:] - np.log(s2), lam[2:], rho[2:]], G[o, g])
+    C, w, _, logdet = other.whiten(np.r_[logc[2:] - np.log(s2), lam[2:], rho[2:]], G[o, g])
     red = Marginal(G[g, g] - C.T @ C, b[g] - C.T @ w, zz - w @ w, perp, n_rows, sizes[:2], "dc")
     val = red.value(np.r_[logc[:2], lam[:2], rho[:2], np.log(s2)]) * n_rows
     Ks = [tc.dc_kernel(m, np.exp(logc[i]), lam[i], rho[i]) for i, m in enumerate(sizes)]
@@ -271,6 +270,8 @@ def test_whiten_integrates_blocks_out_exactly():
     full = np.linalg.slogdet(Sigma)[1] + y @ np.linalg.solve(Sigma, y)
     S_o = np.eye(n_rows) + X[:, o] @ K[o, o] @ X[:, o].T / s2  # the whitening of the integrated-out block
     assert val == pytest.approx(full - np.linalg.slogdet(S_o)[1], rel=1e-10)
+    # log det(I + Φ_o K_o Φ_o'/σ²) = log det K_o(γ) + log det P_oo: the constant whiten reports
+    assert logdet == pytest.approx(np.linalg.slogdet(S_o)[1], rel=1e-10)
 
 
 def test_block_search_ends_near_the_joint_optimum():
