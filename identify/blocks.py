@@ -21,6 +21,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
+from scipy.linalg.blas import dtrmm
 from scipy.linalg.lapack import dtrtri, dtrtrs
 
 from .tc import Marginal, fit_hyper
@@ -116,7 +117,7 @@ def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, ma
     last = None
     for a in _visits(ny):
         g = np.arange(a * nu, (a + 1) * nu)
-        o = np.setdiff1d(np.arange(nb), g)
+        o = np.array([ch for ch in range(nb) if ch // nu != a])
         ro, rg = runs(offs, lo, n_fir, skip, o), runs(offs, lo, n_fir, lo, g)
         other = Marginal(take(Gk, ro, ro), bk[cols(ro)], zz, perp, n_eq, n_fir - skip[o], kern)
         C, z, U_o, logdet_o = other.whiten(xr[_shape_rows(o, nb, ns)], take(Gk, ro, rg))
@@ -176,7 +177,7 @@ def _posterior(red: Marginal, x, U_o: np.ndarray, C: np.ndarray, z: np.ndarray):
     Ur_inv = dtrtri(L_r.T, lower=0)[0]
     Uo_inv = dtrtri(U_o, lower=0)[0]
     theta_o = dtrtrs(U_o, z - C @ theta_g, lower=0)[0]
-    W = Uo_inv @ C @ Ur_inv
+    W = dtrmm(1.0, Ur_inv, dtrmm(1.0, Uo_inv, C), side=1)  # U_o^{-1} C U_r^{-1}, both triangular
     pinv_g = np.einsum("ij,ij->i", Ur_inv, Ur_inv)
     pinv_o = np.einsum("ij,ij->i", Uo_inv, Uo_inv) + np.einsum("ij,ij->i", W, W)
     return np.concatenate([theta_g, theta_o]), np.concatenate([pinv_g, pinv_o])

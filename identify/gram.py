@@ -50,15 +50,17 @@ def lag_gram(s: np.ndarray, lags: int, start: int, y: np.ndarray):
     ``C[k+1, l+1] = C[k, l] + s[start-1-k] s[start-1-l] - s[n-1-k] s[n-1-l]``: the
     first block row (and ``H'y``) by FFT correlation, the rest by sums along the
     diagonals - O(samples log samples + lags² m²) instead of O(samples lags² m²).
+    A stack of ``q`` signals gives the sums ``Σ_i H_i'H_i`` and ``Σ_i H_i'y_i`` (the
+    Gram of equations stacked one below the other) with one recursion.
 
     Parameters
     ----------
-    s : (samples, m) ndarray
+    s : (samples, m) or (q, samples, m) ndarray
     lags : int
     start : int
         First row ``t`` of ``H`` (``start >= lags``).
-    y : (samples - start, p) ndarray
-        Targets on the rows ``t = start .. samples-1``.
+    y : (samples - start, p) or (q, samples - start, p) ndarray
+        Targets on the rows ``t = start .. samples-1`` (one set per signal of the stack).
 
     Returns
     -------
@@ -66,21 +68,25 @@ def lag_gram(s: np.ndarray, lags: int, start: int, y: np.ndarray):
         Lag-major (the column order of :func:`identify.hankel.past`).
     Hy : (lags * m, p) ndarray
     """
-    n, m = s.shape
+    if s.ndim == 2:
+        s, y = s[None], y[None]
+    q, n, m = s.shape
     size = next_fast_len(n + lags, real=True)
     # correlation partners on the rows t >= start: s[t-1] (the first block row), then y[t]
-    partner = np.zeros((n, m + y.shape[1]))
-    partner[start:, :m] = s[start - 1 : n - 1]
-    partner[start:, m:] = y
-    spec = np.conj(rfft(s, size, axis=0))[:, :, None] * rfft(partner, size, axis=0)[:, None, :]
-    corr = irfft(spec, size, axis=0)[1 : lags + 1]  # corr[k-1, a, j] = Σ_t s[t-k, a] partner[t, j]
+    partner = np.zeros((q, n, m + y.shape[2]))
+    partner[:, start:, :m] = s[:, start - 1 : n - 1]
+    partner[:, start:, m:] = y
+    spec = np.einsum("qfa,qfj->faj", np.conj(rfft(s, size, axis=1)), rfft(partner, size, axis=1))
+    corr = irfft(spec, size, axis=0)[1 : lags + 1]  # corr[k-1, a, j] = Σ_i Σ_t s_i[t-k, a] partner_i[t, j]
     first = corr[:, :, :m]  # C[k, 1][a, b]
     C = np.empty((lags, m, lags, m))
     C[:, :, 0, :] = first
     C[0] = first.transpose(2, 0, 1)
-    alpha, beta = s[start - 2 :: -1][: lags - 1], s[n - 2 :: -1][: lags - 1]
-    ab = np.stack([alpha.reshape(-1), beta.reshape(-1)], axis=1)
-    step = (ab @ (ab * [1.0, -1.0]).T).reshape(lags - 1, m, lags - 1, m)  # α⊗α - β⊗β
+    # α⊗α - β⊗β summed over the stack: columns [α_1 .. α_q, β_1 .. β_q]
+    alpha, beta = s[:, start - 2 :: -1][:, : lags - 1], s[:, n - 2 :: -1][:, : lags - 1]
+    ab = np.concatenate([alpha.reshape(q, -1), beta.reshape(q, -1)]).T
+    sign = np.repeat([1.0, -1.0], q)
+    step = (ab @ (ab * sign).T).reshape(lags - 1, m, lags - 1, m)
     for k in range(lags - 1):
         np.add(C[k, :, :-1, :], step[k], out=C[k + 1, :, 1:, :])
     return C.reshape(lags * m, lags * m), corr[:, :, m:].reshape(lags * m, -1)

@@ -40,8 +40,8 @@ matrices are QR-factored instead.  The hyperparameter search starts from the
 stage-1 Markov estimate (:func:`_start`) with ``σ²`` profiled out and, with
 several outputs, one output's channels at a time, the others integrated out
 exactly (:mod:`identify.blocks`); the estimate is the full coupled posterior.
-Wood-Berry (3000 samples, lags 80, ``benchmarks/identification.py``): 0.059 s per
-estimate (joint search 0.076 s, dense QR route 0.8 s); mean η0 0.021 / 0.031 / 0.037 /
+Wood-Berry (3000 samples, lags 80, ``benchmarks/identification.py``): ~0.05 s per
+estimate (joint search 0.076 s, dense QR route 0.8 s); mean η0 0.021 / 0.030 / 0.036 /
 0.031 (joint 0.020 / 0.029 / 0.036 / 0.030).
 """
 
@@ -206,12 +206,10 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     # lag cross-products of the whitened signals, never the (ny rows, n_par) matrix
     Vw = np.einsum("ij,jtp->itp", W, V.reshape(ny, rec.n, nb))
     Yw = yF @ W.T
-    G = np.zeros((nb * N, nb * N))
-    bw = np.zeros(nb * N)
-    for i in range(ny):
-        Gi, bi = lag_gram(Vw[i], N, t0, Yw[:, i : i + 1])  # lag-major (k, channel) -> channel-major
-        G += Gi.reshape(N, nb, N, nb).transpose(1, 0, 3, 2).reshape(nb * N, nb * N)
-        bw += bi.reshape(N, nb).T.reshape(-1)
+    # the equations stacked: one lag Gram of the ny signal sets, lag-major (k, channel) -> channel-major
+    Gl, bl = lag_gram(Vw, N, t0, Yw.T[:, :, None])
+    G = Gl.reshape(N, nb, N, nb).transpose(1, 0, 3, 2).reshape(nb * N, nb * N)
+    bw = bl.reshape(N, nb).T.reshape(-1)
     Gk, bk = G[np.ix_(keep_lo, keep_lo)], bw[keep_lo]
     gram = gram_parts(Gk, bk[:, None], np.array([[np.sum(Yw * Yw)]]))
     if gram is None:

@@ -204,6 +204,29 @@ def test_lag_gram_recursion_equals_the_explicit_cross_products(n_extra, m, lags,
     np.testing.assert_allclose(Hy, H.T @ y, rtol=0, atol=1e-12 * np.max(np.abs(H)) * np.max(np.abs(y)) * n)
 
 
+@settings(max_examples=25, deadline=None)
+@given(
+    q=st.integers(1, 3),
+    n_extra=st.integers(1, 40),
+    m=st.integers(1, 3),
+    lags=st.integers(1, 8),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_stacked_lag_gram_is_the_gram_of_the_stacked_equations(q, n_extra, m, lags, seed):
+    """A stack of q signal sets: the Gram of the regressors stacked one below the other."""
+    rng = np.random.default_rng(seed)
+    start = lags + 1
+    n = start + n_extra
+    s = rng.standard_normal((q, n, m))
+    y = rng.standard_normal((q, n - start, 2))
+    H = np.vstack([past(s[i], lags, start, n) for i in range(q)])
+    G, Hy = gram.lag_gram(s, lags, start, y)
+    np.testing.assert_allclose(G, H.T @ H, rtol=0, atol=1e-12 * np.max(np.abs(H.T @ H)))
+    np.testing.assert_allclose(
+        Hy, H.T @ y.reshape(-1, 2), rtol=0, atol=1e-11 * np.max(np.abs(H.T @ y.reshape(-1, 2)))
+    )
+
+
 def _marginal(seed=0, n_rows=300, sizes=(6, 5)):
     rng = np.random.default_rng(seed)
     X = rng.standard_normal((n_rows, sum(sizes)))
