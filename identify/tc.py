@@ -51,11 +51,13 @@ S2_FLOOR = float(np.exp(-60.0))  # the lower bound of log σ²
 # DC stopping rule: relative change of the per-row objective below FTOL / rows, i.e.
 # a change below FTOL in -2 log L (statistically nothing).  With σ² profiled out
 # (the "fir" structure) 1e-3 and 1e-2 give the same Wood-Berry η0 (20 seeds) within
-# 0.0003; 1e-2 saves ~15 % of the iterations.  0.1 (a likelihood ratio of 1.05) saves
-# another 10 % with the per-output search (16.7 -> 15.1 evaluations per estimate), η0
-# within 0.001 (benchmarks/identification.py); 0.3 moves η0 p21, p22 by +0.003-0.004.
+# 0.0003; 1e-2 saves ~15 % of the iterations.  0.1 saves another 10 % (16.7 -> 15.1
+# evaluations per estimate with the per-output search) at the same mean η0, but the
+# time-constant statistic gets noisier: its 1 % noise-floor band on Table 1 widened
+# (p12 [-0.018, +0.023] -> [-0.022, +0.024]) and the power at a 10 % change fell from
+# 97 to 93 % on p11 and from 81 to 69 % on p12 (mpm thresholds, 200 runs per size).
 FTOL = 1e-3
-FTOL_PROFILED = 0.1
+FTOL_PROFILED = 1e-2
 
 
 def tc_kernel(m: int, c: float, lam: float) -> np.ndarray:
