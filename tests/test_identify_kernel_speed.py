@@ -183,8 +183,9 @@ def test_gram_route_and_qr_fallback_agree(monkeypatch):
     _close(fast.stderr, slow.stderr, 1e-4)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(
+    q=st.integers(0, 3),
     n_extra=st.integers(1, 60),
     m=st.integers(1, 4),
     lags=st.integers(1, 12),
@@ -192,38 +193,20 @@ def test_gram_route_and_qr_fallback_agree(monkeypatch):
     p=st.integers(1, 3),
     seed=st.integers(0, 2**32 - 1),
 )
-def test_lag_gram_recursion_equals_the_explicit_cross_products(n_extra, m, lags, slack, p, seed):
+def test_lag_gram_recursion_equals_the_explicit_cross_products(q, n_extra, m, lags, slack, p, seed):
+    """One signal set (q = 0: the 2-D call) or a stack of q: the Gram of the regressors stacked
+    one below the other, against the explicit matrices."""
     rng = np.random.default_rng(seed)
     start = lags + slack
     n = start + n_extra
-    s = rng.standard_normal((n, m)) * rng.uniform(0.1, 10.0, m)
-    y = rng.standard_normal((n - start, p))
-    H = past(s, lags, start, n)
-    G, Hy = gram.lag_gram(s, lags, start, y)
-    np.testing.assert_allclose(G, H.T @ H, rtol=0, atol=1e-12 * np.max(np.abs(H.T @ H)))
-    np.testing.assert_allclose(Hy, H.T @ y, rtol=0, atol=1e-12 * np.max(np.abs(H)) * np.max(np.abs(y)) * n)
-
-
-@settings(max_examples=25, deadline=None)
-@given(
-    q=st.integers(1, 3),
-    n_extra=st.integers(1, 40),
-    m=st.integers(1, 3),
-    lags=st.integers(1, 8),
-    seed=st.integers(0, 2**32 - 1),
-)
-def test_stacked_lag_gram_is_the_gram_of_the_stacked_equations(q, n_extra, m, lags, seed):
-    """A stack of q signal sets: the Gram of the regressors stacked one below the other."""
-    rng = np.random.default_rng(seed)
-    start = lags + 1
-    n = start + n_extra
-    s = rng.standard_normal((q, n, m))
-    y = rng.standard_normal((q, n - start, 2))
-    H = np.vstack([past(s[i], lags, start, n) for i in range(q)])
-    G, Hy = gram.lag_gram(s, lags, start, y)
+    s = rng.standard_normal((max(q, 1), n, m)) * rng.uniform(0.1, 10.0, m)
+    y = rng.standard_normal((max(q, 1), n - start, p))
+    H = np.vstack([past(si, lags, start, n) for si in s])
+    Y = y.reshape(-1, p)
+    G, Hy = gram.lag_gram(s[0], lags, start, y[0]) if q == 0 else gram.lag_gram(s, lags, start, y)
     np.testing.assert_allclose(G, H.T @ H, rtol=0, atol=1e-12 * np.max(np.abs(H.T @ H)))
     np.testing.assert_allclose(
-        Hy, H.T @ y.reshape(-1, 2), rtol=0, atol=1e-11 * np.max(np.abs(H.T @ y.reshape(-1, 2)))
+        Hy, H.T @ Y, rtol=0, atol=1e-12 * np.max(np.abs(H)) * np.max(np.abs(Y)) * len(Y)
     )
 
 

@@ -86,42 +86,35 @@ def test_dc_precision_is_the_inverse(m, lam, rho, c):
     assert np.allclose(np.diag(Q, 2), 0.0) if m > 2 else True
 
 
-def test_dc_marginal_likelihood_against_dense_formula_and_gradient():
-    rng = np.random.default_rng(3)
+# per kernel: the seed, the hyperparameters x = [log c, λ, (ρ,) log σ²] and each block's dense kernel
+_ML_CASES = {
+    "tc": (2, [np.log(0.5), np.log(2.0), 0.8, 0.7, np.log(0.05)], [(0.5, 0.8), (2.0, 0.7)]),
+    "dc": (
+        3,
+        [np.log(0.5), np.log(2.0), 0.8, 0.7, 0.95, -0.3, np.log(0.05)],
+        [(0.5, 0.8, 0.95), (2.0, 0.7, -0.3)],
+    ),
+}
+
+
+@pytest.mark.parametrize("kernel", list(_ML_CASES))
+def test_marginal_likelihood_against_dense_formula_and_gradient(kernel):
+    seed, x, blocks = _ML_CASES[kernel]
+    rng = np.random.default_rng(seed)
     N, sizes = 60, [5, 4]
     n = sum(sizes)
     Phi = rng.standard_normal((N, n))
     y = Phi @ rng.standard_normal(n) * 0.3 + 0.2 * rng.standard_normal(N)
     Q, R = np.linalg.qr(Phi)
     z = Q.T @ y
-    obj = Marginal(R.T @ R, R.T @ z, float(z @ z), float(y @ y - z @ z), N, sizes, "dc")
-    x = np.array([np.log(0.5), np.log(2.0), 0.8, 0.7, 0.95, -0.3, np.log(0.05)])
-    val, grad = obj.value_grad(x)
-    K = np.zeros((n, n))
-    K[:5, :5] = dc_kernel(5, 0.5, 0.8, 0.95)
-    K[5:, 5:] = dc_kernel(4, 2.0, 0.7, -0.3)
-    S = Phi @ K @ Phi.T + 0.05 * np.eye(N)
-    dense = np.linalg.slogdet(S)[1] + y @ np.linalg.solve(S, y)
-    assert val * N == pytest.approx(dense, rel=1e-9)
-    fd = approx_fprime(x, lambda v: obj.value_grad(v)[0], 1e-7)
-    np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-6)
-
-
-def test_marginal_likelihood_against_dense_formula_and_gradient():
-    rng = np.random.default_rng(2)
-    N, sizes = 60, [5, 4]
-    n = sum(sizes)
-    Phi = rng.standard_normal((N, n))
-    y = Phi @ rng.standard_normal(n) * 0.3 + 0.2 * rng.standard_normal(N)
-    Q, R = np.linalg.qr(Phi)
-    z = Q.T @ y
-    obj = Marginal(R.T @ R, R.T @ z, float(z @ z), float(y @ y - z @ z), N, sizes)
-    x = np.array([np.log(0.5), np.log(2.0), 0.8, 0.7, np.log(0.05)])
+    obj = Marginal(R.T @ R, R.T @ z, float(z @ z), float(y @ y - z @ z), N, sizes, kernel)
+    x = np.array(x)
     val, grad = obj.value_grad(x)
     # oracle: the dense Gaussian log-density of y ~ N(0, Φ K Φ' + σ² I)
+    dense_kernel = {"tc": tc_kernel, "dc": dc_kernel}[kernel]
     K = np.zeros((n, n))
-    K[:5, :5] = tc_kernel(5, 0.5, 0.8)
-    K[5:, 5:] = tc_kernel(4, 2.0, 0.7)
+    K[:5, :5] = dense_kernel(5, *blocks[0])
+    K[5:, 5:] = dense_kernel(4, *blocks[1])
     S = Phi @ K @ Phi.T + 0.05 * np.eye(N)
     dense = np.linalg.slogdet(S)[1] + y @ np.linalg.solve(S, y)
     assert val * N == pytest.approx(dense, rel=1e-9)
