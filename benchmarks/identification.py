@@ -15,7 +15,10 @@ the default kernel (fir, DC).  The paper's single nominal run (Table 1):
 
 BLAS runs single-threaded unless OPENBLAS_NUM_THREADS / OMP_NUM_THREADS are
 set: on the shared 2-core machine threaded BLAS oversubscribes and the timings
-become meaningless.
+become meaningless.  The script re-executes itself with glibc's malloc thresholds
+of a Monte Carlo worker (``scenarios.mc_exec.WORKER_MALLOC``) unless they are set,
+so its seconds per estimate are what a study's workers see (~10 % less than with
+glibc's defaults).
 
 ``--no-disturbance`` drops F (measurement noise only); ``--only kernel`` runs only the
 estimators whose label starts with "kernel" (repeatable; any label prefix).
@@ -27,9 +30,16 @@ estimators whose label starts with "kernel" (repeatable; any label prefix).
 from __future__ import annotations
 
 import os
+import sys
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+
+from scenarios.mc_exec import WORKER_MALLOC  # noqa: E402
+
+if __name__ == "__main__" and any(k not in os.environ for k in WORKER_MALLOC):
+    # glibc reads these when a process starts: run again as a study's worker would
+    os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, **WORKER_MALLOC})
 
 import argparse  # noqa: E402
 import time  # noqa: E402
@@ -125,7 +135,8 @@ def main(argv=None) -> None:
     print(
         f"Wood-Berry nominal, controller={args.controller}, {args.samples} samples, noise 0.032,"
         f" F {'off' if args.no_disturbance else 'on'},"
-        f" {args.seeds} seeds, lags {LAGS}; BLAS threads {os.environ['OPENBLAS_NUM_THREADS']};"
+        f" {args.seeds} seeds, lags {LAGS}; BLAS threads {os.environ['OPENBLAS_NUM_THREADS']},"
+        f" malloc {', '.join(f'{k}={os.environ.get(k)}' for k in WORKER_MALLOC)};"
         f" simulation {t_sim:.1f} s"
     )
     if sat[0] is not None:
