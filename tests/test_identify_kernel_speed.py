@@ -33,15 +33,28 @@ kmod = sys.modules["identify.kernel"]  # the module (the package re-exports the 
 
 def _record(plant, ctrl, n, seed, dwell):
     rng = np.random.default_rng(seed)
-    r = sim.random_steps(n, [1.0, 1.0], dwell, rng)
-    dist = sim.FOPTDModel([[1.0], [0.8]], [[8.0], [6.0]], [[0.0], [1.0]])
+    ny = plant.n_outputs
+    r = sim.random_steps(n, [1.0] * ny, dwell, rng)
+    dist = sim.FOPTDModel([[1.0], [0.8], [0.6]][:ny], [[8.0], [6.0], [7.0]][:ny], [[0.0], [1.0], [2.0]][:ny])
     w = sim.white(n, 0.3, rng, channels=1)
     res = sim.closed_loop(plant, ctrl, r, disturbance_model=dist, disturbance=w, noise_std=0.05, rng=rng)
     return res.r, res.u, res.y
 
 
+def _three_by_three() -> sim.FOPTDModel:
+    """Three outputs: the block search's last visit integrates out outputs on both sides of it."""
+    gain = [[1.0, 0.3, 0.0], [0.2, 0.8, 0.25], [0.0, 0.3, 1.2]]
+    tau = [[5.0, 7.0, 1.0], [6.0, 4.0, 8.0], [1.0, 5.0, 6.0]]
+    delay = [[1.0, 2.0, 0.0], [3.0, 1.0, 2.0], [0.0, 2.0, 1.0]]
+    return sim.FOPTDModel(gain, tau, delay)
+
+
 RECORDS = {
     "two_by_two PI": lambda: (_record(two_by_two(False), PI((0.4, 0.3), (4.0, 3.0)), 900, 3, (10, 40)), 20),
+    "three_by_three PI": lambda: (
+        _record(_three_by_three(), PI((0.4, 0.4, 0.3), (4.0, 3.0, 5.0)), 1200, 4, (10, 40)),
+        16,
+    ),
     "wood_berry PI": lambda: (
         _record(wood_berry(), PI((0.375, -0.075), (8.29, 23.6)), 1500, 5, (30, 90)),
         30,
