@@ -71,7 +71,7 @@ def _shape_rows(idx, nb, ns):
     return (np.arange(1 + ns)[:, None] * nb + np.asarray(idx)).ravel()
 
 
-def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, max_iter):
+def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, max_iter, want_pinv=True):
     """Hyperparameters and prior starts by block-coordinate search over the outputs.
 
     Parameters
@@ -96,6 +96,8 @@ def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, ma
     x0 : (channels * (1 + shapes) + 1,) ndarray
         Start ``[log c, shape, log σ²]``.
     max_iter : int
+    want_pinv : bool
+        Compute ``post.pinv`` (None otherwise: no standard errors wanted).
 
     Returns
     -------
@@ -106,7 +108,8 @@ def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, ma
     post : SimpleNamespace
         The full posterior at ``res.x`` and ``skip``, in the channel-major layout
         (channel ``ch``'s lags ``skip[ch]..n_fir-1``): ``theta`` - its mean, ``pinv`` -
-        the diagonal of ``P^{-1}`` (the covariance is ``σ² P^{-1}``), ``s2`` - ``σ²``.
+        the diagonal of ``P^{-1}`` (the covariance is ``σ² P^{-1}``; None without
+        ``want_pinv``), ``s2`` - ``σ²``.
     """
     nb = skip.size
     ny = nb // nu
@@ -153,31 +156,39 @@ def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, ma
         xr[idx] = np.concatenate([r.x[:nu] - r.x[-1], r.x[nu:-1]])
     obj, r = last
     # C holds g's columns from its earliest starts lo; the reduced problem keeps those from skip
-    theta, pinv = _posterior(obj, r.x, U_o, C[:, cols(runs(og, lo, n_fir, skip, g))], z)
+    theta, pinv = _posterior(obj, r.x, U_o, C[:, cols(runs(og, lo, n_fir, skip, g))], z, want_pinv)
     # back to the channel-major layout: the last visit's block g, then the others o
     at = np.concatenate([[0], np.cumsum(n_fir - skip)])
     pos = np.concatenate([np.arange(at[ch], at[ch + 1]) for ch in (*g, *o)])
-    full_t, full_p = np.empty(at[-1]), np.empty(at[-1])
-    full_t[pos], full_p[pos] = theta, pinv
+    full_t = np.empty(at[-1])
+    full_t[pos] = theta
+    full_p = None
+    if pinv is not None:
+        full_p = np.empty(at[-1])
+        full_p[pos] = pinv
     x = np.concatenate([xr[:nb] + np.log(s2), xr[nb:], [np.log(s2)]])
     res = SimpleNamespace(x=x, fun=float(r.fun) + logdet_o / n_eq, nit=nit, success=ok)
     return res, skip, SimpleNamespace(theta=full_t, pinv=full_p, s2=s2)
 
 
-def _posterior(red: Marginal, x, U_o: np.ndarray, C: np.ndarray, z: np.ndarray):
+def _posterior(red: Marginal, x, U_o: np.ndarray, C: np.ndarray, z: np.ndarray, want_pinv: bool = True):
     """Mean and ``diag(P^{-1})`` of the joint posterior over ``[g, o]`` from the reduced problem of ``g``.
 
     ``red`` is ``g``'s problem with ``o`` integrated out (its ``P_r = U_r'U_r`` is the
     Schur complement ``P_gg - P_go P_oo^{-1} P_og``), ``P_oo = U_o'U_o``, ``C = U_o^{-T}
     P_og``, ``z = U_o^{-T} b_o``.  Then ``θ_o = U_o^{-1} (z - C θ_g)``,
     ``diag(P^{-1})_g = diag(P_r^{-1})`` and ``diag(P^{-1})_o = diag(P_oo^{-1}) +
-    rows² of U_o^{-1} C U_r^{-1}`` - two half-size inverses instead of a full factor.
+    rows² of U_o^{-1} C U_r^{-1}`` - two half-size inverses instead of a full factor
+    (skipped, and ``None`` returned, without ``want_pinv``).
     """
     _, _, _, L_r, theta_g, _ = red.parts(x)
+    theta_o = dtrtrs(U_o, z - C @ theta_g, lower=0)[0]
+    theta = np.concatenate([theta_g, theta_o])
+    if not want_pinv:
+        return theta, None
     Ur_inv = dtrtri(L_r.T, lower=0)[0]
     Uo_inv = dtrtri(U_o, lower=0)[0]
-    theta_o = dtrtrs(U_o, z - C @ theta_g, lower=0)[0]
     W = dtrmm(1.0, Ur_inv, dtrmm(1.0, Uo_inv, C), side=1)  # U_o^{-1} C U_r^{-1}, both triangular
     pinv_g = np.einsum("ij,ij->i", Ur_inv, Ur_inv)
     pinv_o = np.einsum("ij,ij->i", Uo_inv, Uo_inv) + np.einsum("ij,ij->i", W, W)
-    return np.concatenate([theta_g, theta_o]), np.concatenate([pinv_g, pinv_o])
+    return theta, np.concatenate([pinv_g, pinv_o])

@@ -227,31 +227,30 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     def problem(sk):
         # the kept columns are one contiguous run per channel: copy blocks, not elements
         rr = blocks.runs(offs, lo, N, sk, range(nb))
-        cols = blocks.cols(rr)
-        return Marginal(blocks.take(Gk, rr, rr), bk[cols], zz, float(perp[0]), n_eq, N - sk, kern), cols
+        return Marginal(blocks.take(Gk, rr, rr), bk[blocks.cols(rr)], zz, float(perp[0]), n_eq, N - sk, kern)
 
-    obj, cols = problem(skip)
-    s2_ls = max(float(perp[0]) / max(n_eq - cols.size, 1), 1e-12)
+    s2_ls = max(float(perp[0]) / max(n_eq - int(np.sum(N - skip)), 1), 1e-12)
     x0 = _start(h1, skip, nu, s2_ls, kern)
     if ny > 1:  # outputs one at a time, the rest integrated out (identify.blocks); then the joint posterior
         res, skip, post = blocks.block_search(
-            Gk, bk, zz, float(perp[0]), n_eq, N, offs, nu, kern, skip, lo, x0, max_iter
+            Gk, bk, zz, float(perp[0]), n_eq, N, offs, nu, kern, skip, lo, x0, max_iter, want_se
         )
         th, s2, pinv = post.theta, post.s2, post.pinv
         c = np.exp(res.x[:nb])
     else:
+        obj = problem(skip)
         res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=x0, profile=True)
         best, moved = float(res.fun), False
         for ch in range(nb):
             for start in range(skip[ch] - 1, lo[ch] - 1, -1):
                 trial = skip.copy()
                 trial[ch] = start
-                val = problem(trial)[0].value(res.x)
+                val = problem(trial).value(res.x)
                 if val >= best:
                     break
                 best, skip, moved = val, trial, True
         if moved:
-            obj, cols = problem(skip)
+            obj = problem(skip)
             res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=res.x, profile=True)
         c, s2, _, L, th, _ = parts
         pinv = None

@@ -147,11 +147,14 @@ class Marginal:
             quad += (diag @ tb**2 + 2.0 * off @ (tb[1:] * tb[:-1])) / c[b]
         return fit, quad
 
+    def _logdets(self, log_s2, logdetK, U):
+        """``(N - n) log σ² + log det K + log det P``: the part of ``-2 log L`` without the data fit."""
+        return (self.N - self.n) * log_s2 + logdetK + 2.0 * np.sum(np.log(np.diag(U)))
+
     def _value(self, x, c, s2, U, logdetK, theta, pre):
         """``(-2 log L, ||y - Φθ||² in range(Φ), θ'K^{-1}θ)``."""
         fit, quad = self._fit_quad(theta, c, pre)
-        logdetP = 2.0 * np.sum(np.log(np.diag(U)))
-        val = (self.N - self.n) * np.log(s2) + logdetK + logdetP + (fit + self.zres) / s2 + quad
+        val = self._logdets(np.log(s2), logdetK, U) + (fit + self.zres) / s2 + quad
         return val, fit, quad
 
     def value(self, x) -> float:
@@ -194,8 +197,7 @@ class Marginal:
         c, logdetK = gam * s2, logdetK + self.n * log_s2
         # the search ends at an evaluated point: keep its factor for parts()
         self._last = (x.tobytes(), (c, s2, pre, U, logdetK, theta))
-        logdetP = 2.0 * np.sum(np.log(np.diag(U)))
-        val = (self.N - self.n) * log_s2 + logdetK + logdetP + (fit + self.zres + quad) / s2
+        val = self._logdets(log_s2, logdetK, U) + (fit + self.zres + quad) / s2
         if not grad:
             return float(val / self.N), None, x
         val, g = self._value_grad(x, c, s2, pre, U, logdetK, theta, keep=True, vf=(val, fit))

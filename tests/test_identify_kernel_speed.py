@@ -23,7 +23,7 @@ from scipy.signal import lfilter
 
 import identify
 import sim
-from identify import gram, predictor, tc
+from identify import blocks, gram, predictor, tc
 from identify.hankel import past
 from identify.tc import Marginal, fit_hyper
 from identify.varx import fit_orders
@@ -128,18 +128,22 @@ def _close(a, b, rtol):
 
 
 def _spy_on_full_problems(monkeypatch) -> list:
-    """Record every full stage-2 Marginal problem (all channels) the kernel estimator builds.
+    """Record the full stage-2 Marginal problem (all channels, at the stage-1 prior starts) of each estimate.
 
-    With several outputs that is one, at the stage-1 prior starts: the hyperparameter
-    search and the posterior run on reduced, one-output problems (:mod:`identify.blocks`).
+    With several outputs the estimator never builds it: the search and the posterior run
+    on reduced, one-output problems (:mod:`identify.blocks`).  The spy builds it from the
+    inputs handed to the search, as the single-output path does.
     """
-    seen = []
+    seen, search = [], blocks.block_search
 
-    def spy(*args, **kw):
-        seen.append(Marginal(*args, **kw))
-        return seen[-1]
+    def spy(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, *rest):
+        rr = blocks.runs(offs, lo, n_fir, skip, range(skip.size))
+        seen.append(
+            Marginal(blocks.take(Gk, rr, rr), bk[blocks.cols(rr)], zz, perp, n_eq, n_fir - skip, kern)
+        )
+        return search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, *rest)
 
-    monkeypatch.setattr(kmod, "Marginal", spy)
+    monkeypatch.setattr(blocks, "block_search", spy)
     return seen
 
 
@@ -173,6 +177,14 @@ def test_fast_fir_reduction_and_posterior_match_the_dense_reference(name, monkey
     _close(est.stderr, se, 1e-8)
     np.testing.assert_allclose(est.residual_std, np.sqrt(np.diag(ref["sigma"]) * hp["sigma2"]), rtol=1e-10)
     assert est.info["condition"] == pytest.approx(ref["condition"], rel=1e-8)
+
+
+def test_without_stderr_the_block_search_gives_the_same_h():
+    """stderr=False skips the posterior's inverses only: h is the same to the bit."""
+    (r, u, y), lags = RECORDS["three_by_three PI"]()
+    full, bare = identify.kernel(r, u, y, lags=lags), identify.kernel(r, u, y, lags=lags, stderr=False)
+    assert bare.stderr is None and full.stderr is not None
+    np.testing.assert_array_equal(bare.h, full.h)
 
 
 def test_gram_route_and_qr_fallback_agree(monkeypatch):
