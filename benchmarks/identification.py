@@ -32,10 +32,10 @@ from __future__ import annotations
 import os
 import sys
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+from scenarios.mc_exec import BLAS_VARIABLES, WORKER_MALLOC  # stdlib only: numpy is not loaded yet
 
-from scenarios.mc_exec import WORKER_MALLOC  # noqa: E402
+for _var in BLAS_VARIABLES:
+    os.environ.setdefault(_var, "1")
 
 if __name__ == "__main__" and any(k not in os.environ for k in WORKER_MALLOC):
     # glibc reads these when a process starts: run again as a study's worker would
