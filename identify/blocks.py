@@ -26,7 +26,7 @@ from scipy.linalg.lapack import dtrtri, dtrtrs
 
 from .tc import Marginal, fit_hyper
 
-__all__ = ["block_search", "runs", "take", "cols"]
+__all__ = ["block_search", "earlier_starts", "runs", "take", "cols"]
 
 
 def _visits(ny: int) -> list[int]:
@@ -64,6 +64,25 @@ def take(M: np.ndarray, rr, cc) -> np.ndarray:
 def cols(rr) -> np.ndarray:
     """The column indices of the runs ``rr``, concatenated."""
     return np.concatenate([np.arange(r.start, r.stop) for r in rr])
+
+
+def earlier_starts(value_at, best: float, skip: np.ndarray, lo: np.ndarray, chans):
+    """The delay search: per channel in ``chans``, earlier prior starts while the objective falls.
+
+    ``value_at(starts)`` is ``-2 log L / N`` with the priors starting at ``starts``
+    (at fixed hyperparameters), ``best`` its value at ``skip``; channel ``ch`` may
+    start as early as ``lo[ch]``.  Returns the new starts and whether any moved.
+    """
+    moved = False
+    for ch in chans:
+        for start in range(skip[ch] - 1, lo[ch] - 1, -1):
+            trial = skip.copy()
+            trial[ch] = start
+            val = value_at(trial)
+            if val >= best:
+                break
+            best, skip, moved = val, trial, True
+    return skip, moved
 
 
 def _shape_rows(idx, nb, ns):
@@ -141,15 +160,7 @@ def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, ma
 
         idx = _shape_rows(g, nb, ns)
         r = tune(skip, np.concatenate([xr[idx[:nu]] + np.log(s2), xr[idx[nu:]], [np.log(s2)]]))
-        best, moved = float(r.fun), False
-        for ch in g:
-            for start in range(skip[ch] - 1, lo[ch] - 1, -1):
-                trial = skip.copy()
-                trial[ch] = start
-                val = reduced(trial).value(r.x)
-                if val >= best:
-                    break
-                best, skip, moved = val, trial, True
+        skip, moved = earlier_starts(lambda sk, r=r: reduced(sk).value(r.x), float(r.fun), skip, lo, g)
         if moved:
             r = tune(skip, r.x)
         s2 = float(np.exp(r.x[-1]))

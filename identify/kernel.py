@@ -240,15 +240,9 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     else:
         obj = problem(skip)
         res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=x0, profile=True)
-        best, moved = float(res.fun), False
-        for ch in range(nb):
-            for start in range(skip[ch] - 1, lo[ch] - 1, -1):
-                trial = skip.copy()
-                trial[ch] = start
-                val = problem(trial).value(res.x)
-                if val >= best:
-                    break
-                best, skip, moved = val, trial, True
+        skip, moved = blocks.earlier_starts(
+            lambda sk: problem(sk).value(res.x), float(res.fun), skip, lo, range(nb)
+        )
         if moved:
             obj = problem(skip)
             res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=res.x, profile=True)
