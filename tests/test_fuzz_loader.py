@@ -82,6 +82,15 @@ def _merge(base: dict, doc: dict) -> dict:
     return out
 
 
+def _loads_or_scenario_error(loaders, *args, **kw) -> None:
+    """Each loader either loads ``args`` or raises ScenarioError; anything else escapes and fails."""
+    for loader in loaders:
+        try:
+            loader(*args, **kw)
+        except ScenarioError:
+            pass
+
+
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
@@ -90,11 +99,7 @@ FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthChe
 def test_random_bytes_load_or_raise_scenario_error(raw, tmp_path):
     path = tmp_path / "s.toml"
     path.write_bytes(raw)
-    for loader in (load_scenario, load_model_file):
-        try:
-            loader(path)
-        except ScenarioError:
-            pass
+    _loads_or_scenario_error((load_scenario, load_model_file), path)
 
 
 @FUZZ
@@ -108,22 +113,14 @@ def test_random_toml_documents_load_or_raise_scenario_error(doc, tmp_path):
         parsed = None
     if parsed is not None:
         assert json.dumps(parsed, sort_keys=True) == json.dumps(doc, sort_keys=True)
-    for loader in (load_scenario, load_model_file):
-        try:
-            loader(path)
-        except ScenarioError:
-            pass
+    _loads_or_scenario_error((load_scenario, load_model_file), path)
 
 
 @FUZZ
 @given(doc=documents)
 def test_random_changes_to_a_valid_document_load_or_raise_scenario_error(doc):
     merged = _merge(WOOD_BERRY, doc)
-    for loader in (scenario_from_dict, model_file_from_dict):
-        try:
-            loader(merged, source="fuzz")
-        except ScenarioError:
-            pass
+    _loads_or_scenario_error((scenario_from_dict, model_file_from_dict), merged, source="fuzz")
 
 
 def test_model_file_rejects_integers_beyond_64_bits():
