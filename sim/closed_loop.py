@@ -335,22 +335,24 @@ def _linear_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.
     moves = np.zeros(n, dtype=bool)
     moves[1:] = np.any(r_seen[1:] != r_seen[:-1], axis=1)
     next_move = np.r_[np.flatnonzero(moves), n][np.cumsum(moves)]  # first move after each sample
+    move_at, next_at = moves.tolist(), next_move.tolist()  # Python scalars: read once per block
     handed = {}  # sample -> the y the controller was shown
     caller_err = np.geterr()
-    step, dot, ndarray, u_shape = controller.step, np.dot, np.ndarray, (nu,)
+    # the bound method skips np.dot's __array_function__ dispatch (~0.15 us a sample; same BLAS call)
+    step, fdot, ndarray, u_shape = controller.step, fused.dot, np.ndarray, (nu,)
     k = synced = 0
     block = _MAX_BLOCK
     with np.errstate(all="ignore"):  # a diverging loop is handed to the controller, which reports it
         while k < n:
-            k1 = k + 1 if moves[k] else min(k + block, int(next_move[k]))
+            k1 = k + 1 if move_at[k] else min(k + block, next_at[k])
             for v, w in zip(rows_in[k:k1], rows_out[k:k1], strict=True):
-                dot(fused, v, out=w)
-            worst = (rows_in[k:k1] @ slack).max(axis=1)
-            if worst.max() <= -margin:  # NaN compares false
+                fdot(v, out=w)
+            checks = rows_in[k:k1] @ slack
+            if checks.max() <= -margin:  # NaN compares false
                 block = _MAX_BLOCK if k1 == k + 1 else min(2 * block, _MAX_BLOCK)
                 k = k1
                 continue
-            j = k + int(np.argmin(worst <= -margin))
+            j = k + int(np.argmin(checks.max(axis=1) <= -margin))
             controller.linear_sync(work[j, ne : ne + nc].copy(), j - synced)
             xj = work[j, ne + nc : n_in]
             yj = C @ xj + y_off[j]
