@@ -208,9 +208,14 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     Yw = yF @ W.T
     # the equations stacked: one lag Gram of the ny signal sets, lag-major (k, channel) -> channel-major
     Gl, bl = lag_gram(Vw, N, t0, Yw.T[:, :, None])
-    G = Gl.reshape(N, nb, N, nb).transpose(1, 0, 3, 2).reshape(nb * N, nb * N)
-    bw = bl.reshape(N, nb).T.reshape(-1)
-    Gk, bk = G[np.ix_(keep_lo, keep_lo)], bw[keep_lo]
+    # (lag k, channel) -> the kept lags lo..N-1 of each channel, one block copy per channel pair
+    Gl4, bl2 = Gl.reshape(N, nb, N, nb), bl.reshape(N, nb)
+    Gk = np.empty((keep_lo.size, keep_lo.size))
+    for a in range(nb):
+        ra = slice(offs[a], offs[a] + N - lo[a])
+        for b in range(nb):
+            Gk[ra, offs[b] : offs[b] + N - lo[b]] = Gl4[lo[a] :, a, lo[b] :, b]
+    bk = np.concatenate([bl2[lo[a] :, a] for a in range(nb)])
     gram = gram_parts(Gk, bk[:, None], np.array([[np.sum(Yw * Yw)]]))
     if gram is None:
         Psi = np.zeros((ny, rows, nb, N))  # equation i, row t, parameter (a, b, k)

@@ -40,16 +40,20 @@ def markov(A: np.ndarray, B: np.ndarray, lags: int) -> np.ndarray:
     -------
     h : (lags, outputs, inputs) ndarray
     """
-    n = A.shape[0]
-    h = np.zeros((lags, A.shape[1], B.shape[2]))
+    n, ny, _ = A.shape
+    nu = B.shape[2]
+    # Time runs backwards through ``rev``: h_k at row lags - k, then n rows of zeros (h_0, h_-1, ...),
+    # so h_{k-1}, ..., h_{k-n} are the contiguous rows lags-k+1 .. lags-k+n and the whole
+    # Σ_i A_i h_{k-i} is one product with [A_1 ... A_n].
+    rev = np.zeros((lags + n, ny, nu))
+    a_cat = A.transpose(1, 0, 2).reshape(ny, n * ny)
     for k in range(1, lags + 1):
-        acc = B[k - 1].copy() if k <= n else np.zeros_like(h[0])
-        m = min(k - 1, n)
-        if m:
-            # Σ_i A_i h_{k-i}, i = 1..m  (h_{k-i} stored at index k-i-1)
-            acc += np.einsum("iac,icb->ab", A[:m], h[k - 2 :: -1][:m])
-        h[k - 1] = acc
-    return h
+        row = lags - k
+        acc = a_cat @ rev[row + 1 : row + 1 + n].reshape(n * ny, nu)
+        if k <= n:
+            acc += B[k - 1]
+        rev[row] = acc
+    return rev[lags - 1 :: -1][:lags].copy()
 
 
 def markov_jacobian(A: np.ndarray, B: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -64,20 +68,27 @@ def markov_jacobian(A: np.ndarray, B: np.ndarray, h: np.ndarray) -> np.ndarray:
     nu = B.shape[2]
     w = ny + nu
     lags = h.shape[0]
-    J = np.zeros((lags, ny, nu, ny, n * w))
+    npar = n * w
+    # backwards in time as in markov: J_k at row lags - k, then n zero rows (J_0, J_-1, ...)
+    rev = np.zeros((lags + n, ny, nu, ny, npar))
+    hrev = np.zeros((lags + n, ny, nu))
+    hrev[lags - 1 :: -1][:lags] = h
+    a_cat = A.transpose(1, 0, 2).reshape(ny, n * ny)
     ia = np.arange(ny)
     for k in range(1, lags + 1):
-        Jk = J[k - 1]
+        row = lags - k
+        Jk = rev[row]
+        # Σ_i A_i ∂h_{k-i}: one product with [A_1 ... A_n] over the n previous rows
+        Jk[:] = (a_cat @ rev[row + 1 : row + 1 + n].reshape(n * ny, -1)).reshape(Jk.shape)
         if k <= n:
             for b in range(nu):
-                Jk[ia, b, ia, (k - 1) * w + ny + b] = 1.0
-        m = min(k - 1, n)
-        for i in range(1, m + 1):
-            # ∂(A_i h_{k-i})[a, b] / ∂A_i[a, c] = h_{k-i}[c, b]
-            Jk[ia, :, ia, (i - 1) * w : (i - 1) * w + ny] += h[k - i - 1].T[None]
-        if m:
-            Jk += np.einsum("iac,icbxp->abxp", A[:m], J[k - 2 :: -1][:m])
-    return J
+                Jk[ia, b, ia, (k - 1) * w + ny + b] += 1.0
+        # ∂(A_i h_{k-i})[a, b] / ∂A_i[a, c] = h_{k-i}[c, b], i = 1..n (h_j = 0 for j <= 0)
+        hk = hrev[row + 1 : row + 1 + n].transpose(2, 0, 1)  # (b, i, c)
+        J5 = Jk.reshape(ny, nu, ny, n, w)
+        for a in range(ny):
+            J5[a, :, a, :, :ny] += hk
+    return rev[lags - 1 :: -1][:lags].copy()
 
 
 def stderr_shared(J: np.ndarray, R: np.ndarray, sigma: np.ndarray) -> np.ndarray:
