@@ -22,9 +22,10 @@ from types import SimpleNamespace
 
 import numpy as np
 from scipy.linalg.blas import dtrmm
-from scipy.linalg.lapack import dtrtri, dtrtrs
+from scipy.linalg.lapack import dtrtrs
 
 from .tc import Marginal, fit_hyper
+from .triangular import inv_upper
 
 __all__ = ["block_search", "earlier_starts", "runs", "take", "cols"]
 
@@ -197,8 +198,8 @@ def _posterior(red: Marginal, x, U_o: np.ndarray, C: np.ndarray, z: np.ndarray, 
     theta = np.concatenate([theta_g, theta_o])
     if not want_pinv:
         return theta, None
-    Ur_inv = dtrtri(L_r.T, lower=0)[0]
-    Uo_inv = dtrtri(U_o, lower=0)[0]
+    Ur_inv = inv_upper(L_r.T)[0]
+    Uo_inv = inv_upper(U_o)[0]
     W = dtrmm(1.0, Ur_inv, dtrmm(1.0, Uo_inv, C), side=1)  # U_o^{-1} C U_r^{-1}, both triangular
     pinv_g = np.einsum("ij,ij->i", Ur_inv, Ur_inv)
     pinv_o = np.einsum("ij,ij->i", Uo_inv, Uo_inv) + np.einsum("ij,ij->i", W, W)

@@ -49,7 +49,6 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import cholesky, solve_triangular
-from scipy.linalg.lapack import dtrtri
 from scipy.signal import lfilter
 
 from . import blocks, predictor
@@ -61,6 +60,7 @@ from .hankel import past
 from .kernel_varx import kernel_varx
 from .result import MarkovEstimate
 from .tc import KERNELS, Marginal, fit_hyper
+from .triangular import inv_upper
 from .varx import DEFAULT_MAX_ORDER, fit_orders, select_order
 
 __all__ = ["kernel"]
@@ -254,7 +254,7 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
         c, s2, _, L, th, _ = parts
         pinv = None
         if want_se:
-            Ui = dtrtri(L.T, lower=0)[0]  # P^{-1} = Ui Ui' (L.T is upper, Fortran-ordered)
+            Ui = inv_upper(L.T)[0]  # P^{-1} = Ui Ui' (L.T is upper, Fortran-ordered)
             pinv = np.einsum("ij,ij->i", Ui, Ui)
     keep = np.concatenate([ch * N + np.arange(skip[ch], N) for ch in range(nb)])
     skip = skip.reshape(ny, nu)

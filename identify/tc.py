@@ -25,10 +25,11 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import LinAlgError
-from scipy.linalg.lapack import dpotrf, dpotrs, dtrtri, dtrtrs
+from scipy.linalg.lapack import dpotrf, dpotrs, dtrtrs
 from scipy.optimize import minimize
 
 from .priors import dc_kernel, dc_precision, precision_parts, tc_kernel, tc_precision
+from .triangular import inv_upper
 
 __all__ = ["tc_kernel", "tc_precision", "dc_kernel", "dc_precision", "Marginal", "fit_hyper", "KERNELS"]
 
@@ -200,7 +201,7 @@ class Marginal:
         val = self._logdets(log_s2, logdetK, U) + (fit + self.zres + quad) / s2
         if not grad:
             return float(val / self.N), None, x
-        val, g = self._value_grad(x, c, s2, pre, U, logdetK, theta, keep=True, vf=(val, fit))
+        val, g = self._value_grad(x, c, s2, pre, U, logdetK, theta, vf=(val, fit))
         return val, g[:-1], x
 
     def whiten(self, xr, cross: np.ndarray):
@@ -219,12 +220,12 @@ class Marginal:
         C = dtrtrs(U, np.column_stack([cross, self.Pty]), lower=0, trans=1)[0]
         return C[:, :-1], C[:, -1], U, logdetK + 2.0 * float(np.sum(np.log(np.diag(U))))
 
-    def _value_grad(self, x, c, s2, pre, U, logdetK, theta, keep=False, vf=None):
+    def _value_grad(self, x, c, s2, pre, U, logdetK, theta, vf=None):
         nb, N, n = self.nb, self.N, self.n
         # ||Q'y - Rθ||² = y'y - 2θ'Φ'y + θ'R'Rθ (in range(Φ)); vf: (value, fit) already known
         val, fit = self._value(x, c, s2, U, logdetK, theta, pre)[:2] if vf is None else vf
         # only the band of P^{-1} = U^{-1} U^{-T} is needed: row products of U^{-1}
-        Ui, info = dtrtri(U, lower=0, overwrite_c=int(not keep))
+        Ui, info = inv_upper(U)
         if info != 0:
             return np.inf, np.zeros_like(x)
         Pd = np.einsum("ij,ij->i", Ui, Ui)

@@ -16,6 +16,7 @@ from test_identify import LAGS, fir_record
 from identify import kernel, subspace, varx
 from identify.predictor import markov, markov_jacobian
 from identify.tc import Marginal, dc_kernel, dc_precision, tc_kernel, tc_precision
+from identify.triangular import inv_upper
 
 
 # ------------------------------------------------------------------ oracles of the numerics
@@ -63,6 +64,27 @@ def test_markov_jacobian_matches_finite_differences():
             d[p, a] = 1e-6
             fd = (h_of(theta + d) - h_of(theta - d)) / 2e-6
             np.testing.assert_allclose(J[:, :, :, a, p], fd, atol=1e-7)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(1, 260), st.sampled_from([1, 2, 7, 96]), st.integers(0, 10_000))
+def test_blocked_upper_inverse_is_the_inverse(n, leaf, seed):
+    rng = np.random.default_rng(seed)
+    X = rng.standard_normal((n + 5, n))
+    U = np.linalg.cholesky(X.T @ X + np.eye(n)).T  # upper, zeros below, well conditioned
+    V, info = inv_upper(np.asfortranarray(U), leaf)
+    assert info == 0
+    assert np.allclose(np.tril(V, -1), 0.0)  # a clean factor gives a clean inverse
+    np.testing.assert_allclose(V @ U, np.eye(n), atol=1e-10 * np.linalg.cond(U))
+    np.testing.assert_allclose(V, np.linalg.inv(U), rtol=0, atol=1e-10 * np.abs(V).max() * np.linalg.cond(U))
+
+
+@pytest.mark.parametrize("zero_at", [0, 5, 6, 12])
+def test_blocked_upper_inverse_reports_the_first_zero_pivot(zero_at):
+    U = np.triu(np.ones((13, 13))) + np.eye(13)
+    U[zero_at, zero_at] = 0.0
+    U[12, 12] = 0.0  # a later zero must not be the one reported (first zero is zero_at)
+    assert inv_upper(np.asfortranarray(U), leaf=2)[1] == zero_at + 1
 
 
 @settings(max_examples=25, deadline=None)
