@@ -10,6 +10,7 @@ disturbance and noise and differ only by the mismatch.
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -136,16 +137,45 @@ def noise_level(est) -> np.ndarray | None:
     return None if se is None else np.asarray(se)
 
 
+# Tolerances mapped through a model, by value of (model, lags, [diagnosis] tolerance): a Monte
+# Carlo worker diagnoses every run of a scenario against the same ones (~1.5 ms each on Table 8).
+_TOLERANCES: dict[tuple, diagnose.Tolerance] = {}
+_TOLERANCES_MAX = 64
+
+
+def _tolerance(model: sim.FOPTDModel, lags: int, tolerance: dict) -> diagnose.Tolerance:
+    key = (
+        model.gain.tobytes(),
+        model.time_constant.tobytes(),
+        model.delay.tobytes(),
+        model.gain.shape,
+        model.sample_time,
+        lags,
+        json.dumps(tolerance, sort_keys=True, default=repr),
+    )
+    tol = _TOLERANCES.get(key)
+    if tol is None:
+        spec = ToleranceSpec.from_dict(tolerance)
+        perturbed = spec.perturbed_markov(model, lags)
+        tol = diagnose.Tolerance.from_markov(model.markov(lags), delay=spec.delay, **perturbed)
+        for name in ("eta", "alpha_hi", "alpha_lo", "beta_hi", "beta_lo"):  # shared: nobody may write
+            getattr(tol, name).setflags(write=False)
+        if len(_TOLERANCES) >= _TOLERANCES_MAX:
+            _TOLERANCES.clear()
+        _TOLERANCES[key] = tol
+    return tol
+
+
 def diagnose_signatures(
     model: sim.FOPTDModel, lags: int, sig, baseline_sig, *, tolerance: dict, thresholds: dict
 ) -> diagnose.Diagnosis:
     """Verdicts of ``sig`` (against ``baseline_sig`` or the thresholds), with the tolerances of a
     ``[diagnosis]`` table mapped through ``model``; shared by ``mpm run`` and ``mpm diagnose``."""
-    spec = ToleranceSpec.from_dict(tolerance)
-    perturbed = spec.perturbed_markov(model, lags)
-    tol = diagnose.Tolerance.from_markov(model.markov(lags), delay=spec.delay, **perturbed)
     return diagnose.diagnose(
-        sig, baseline=baseline_sig, tolerance=tol, thresholds=diagnose.Thresholds.from_dict(thresholds)
+        sig,
+        baseline=baseline_sig,
+        tolerance=_tolerance(model, lags, tolerance),
+        thresholds=diagnose.Thresholds.from_dict(thresholds),
     )
 
 

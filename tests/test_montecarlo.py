@@ -163,6 +163,32 @@ def test_rediagnose_reproduces_the_records(serial):
         assert {k: v.as_dict() for k, v in d.channels.items()} == rec["channels"]
 
 
+def test_tolerances_are_reused_only_for_the_same_model_lags_and_table():
+    from scenarios.run import _tolerance
+    from scenarios.tolerance import ToleranceSpec
+
+    scn = load_variant(str(Path(SMALL).resolve()))
+
+    def fresh(model, lags, table):  # what diagnose_signatures computed before the cache
+        spec = ToleranceSpec.from_dict(table)
+        return diagnose.Tolerance.from_markov(
+            model.markov(lags), delay=spec.delay, **spec.perturbed_markov(model, lags)
+        )
+
+    slower = scn.model.perturbed(time_constant=0.5)
+    cases = [(scn.model, scn.lags, {}), (scn.model, scn.lags, {"gain": 0.2}), (slower, scn.lags, {})]
+    cases += [(scn.model, scn.lags + 5, {}), (scn.model, scn.lags, {})]  # the last one again: a hit
+    got = [_tolerance(m, lags, table) for m, lags, table in cases]
+    assert got[4] is got[0]
+    for (m, lags, table), tol in zip(cases, got, strict=True):
+        want = fresh(m, lags, table)
+        for name in ("eta", "alpha_hi", "alpha_lo", "beta_hi", "beta_lo"):
+            np.testing.assert_array_equal(getattr(tol, name), getattr(want, name))
+            assert not getattr(tol, name).flags.writeable  # shared between runs: read-only
+    assert not np.array_equal(got[0].alpha_hi, got[1].alpha_hi)
+    assert not np.array_equal(got[0].beta_hi, got[2].beta_hi)
+
+
 def test_calibrated_thresholds_meet_the_false_alarm_rate_on_nominal_runs():
     with open_executor(0) as ex:
         nominal = run_study(SMALL, 6, executor=ex, mismatch={})
