@@ -40,9 +40,11 @@ matrices are QR-factored instead.  The hyperparameter search starts from the
 stage-1 Markov estimate (:func:`_start`) with ``σ²`` profiled out and, with
 several outputs, one output's channels at a time, the others integrated out
 exactly (:mod:`identify.blocks`); the estimate is the full coupled posterior.
-Wood-Berry (3000 samples, lags 80, ``benchmarks/identification.py``): ~0.05 s per
-estimate (joint search 0.076 s, dense QR route 0.8 s); mean η0 0.021 / 0.030 / 0.036 /
-0.031 (joint 0.020 / 0.029 / 0.036 / 0.030).
+Wood-Berry (3000 samples, lags 80, ``benchmarks/identification.py``): ~0.04 s per
+estimate (0.05 s before the blocked triangular inverse of :mod:`identify.triangular`;
+joint search 0.076 s, dense QR route 0.8 s, both measured on an earlier machine); mean
+η0 0.021 / 0.031 / 0.037 / 0.031 (0.021 / 0.030 / 0.036 / 0.031 on the earlier machine's
+BLAS; joint search there 0.020 / 0.029 / 0.036 / 0.030).
 """
 
 from __future__ import annotations
