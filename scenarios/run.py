@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -158,8 +158,9 @@ def _tolerance(model: sim.FOPTDModel, lags: int, tolerance: dict) -> diagnose.To
         spec = ToleranceSpec.from_dict(tolerance)
         perturbed = spec.perturbed_markov(model, lags)
         tol = diagnose.Tolerance.from_markov(model.markov(lags), delay=spec.delay, **perturbed)
-        for name in ("eta", "alpha_hi", "alpha_lo", "beta_hi", "beta_lo"):  # shared: nobody may write
-            getattr(tol, name).setflags(write=False)
+        for f in fields(tol):  # shared between runs: nobody may write its bounds
+            if isinstance(bound := getattr(tol, f.name), np.ndarray):
+                bound.setflags(write=False)
         if len(_TOLERANCES) >= _TOLERANCES_MAX:
             _TOLERANCES.clear()
         _TOLERANCES[key] = tol
