@@ -203,7 +203,7 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
             skip[ch] = max(0, int(sig[0]) - lead) if sig.size else 0
     lo = np.maximum(skip - search, 0) if shift else skip
     offs = np.concatenate([[0], np.cumsum(N - lo)[:-1]])
-    keep_lo = np.concatenate([ch * N + np.arange(lo[ch], N) for ch in range(nb)])
+    n_kept = int(np.sum(N - lo))
     # whitened equations i' = Σ_i W[i', i] (equation i): Xw'Xw and Xw'yw from the
     # lag cross-products of the whitened signals, never the (ny rows, n_par) matrix
     Vw = np.einsum("ij,jtp->itp", W, V.reshape(ny, rec.n, nb))
@@ -212,7 +212,7 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     Gl, bl = lag_gram(Vw, N, t0, Yw.T[:, :, None])
     # (lag k, channel) -> the kept lags lo..N-1 of each channel, one block copy per channel pair
     Gl4, bl2 = Gl.reshape(N, nb, N, nb), bl.reshape(N, nb)
-    Gk = np.empty((keep_lo.size, keep_lo.size))
+    Gk = np.empty((n_kept, n_kept))
     for a in range(nb):
         ra = slice(offs[a], offs[a] + N - lo[a])
         for b in range(nb):
@@ -220,11 +220,12 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     bk = np.concatenate([bl2[lo[a] :, a] for a in range(nb)])
     gram = gram_parts(Gk, bk[:, None], np.array([[np.sum(Yw * Yw)]]))
     if gram is None:
+        keep_lo = np.concatenate([ch * N + np.arange(lo[ch], N) for ch in range(nb)])
         Psi = np.zeros((ny, rows, nb, N))  # equation i, row t, parameter (a, b, k)
         for k in range(1, N + 1):
             Psi[:, :, :, k - 1] = V[:, t0 - k : rec.n - k].reshape(ny, rows, nb)
         Xw = np.einsum("ij,jtp->itp", W, Psi.reshape(ny, rows, nb * N)[:, :, keep_lo])
-        R, Z, perp = qr_parts(Xw.reshape(ny * rows, keep_lo.size), Yw.T.reshape(ny * rows, 1))
+        R, Z, perp = qr_parts(Xw.reshape(ny * rows, n_kept), Yw.T.reshape(ny * rows, 1))
         Gk, bk = R.T @ R, R.T @ Z[:, 0]
     else:
         R, Z, perp = gram[0], gram[1], np.diag(gram[2])
