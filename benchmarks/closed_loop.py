@@ -32,8 +32,8 @@ import time
 
 import numpy as np
 
-import sim
-from mpc import MPC, MPCSettings
+from mpm_testbed import sim
+from mpm_testbed.mpc import MPC, MPCSettings
 
 TARGET_STEPS_PER_S = 30_000
 TARGET_MS = 8.0  # one 3000-sample loop on the fast path (Monte Carlo: 1000 runs of 2 loops in 60 s)

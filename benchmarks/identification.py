@@ -32,7 +32,10 @@ from __future__ import annotations
 import os
 import sys
 
-from scenarios.mc_exec import BLAS_VARIABLES, WORKER_MALLOC  # stdlib only: numpy is not loaded yet
+from mpm_testbed.scenarios.mc_exec import (  # stdlib only: numpy is not loaded yet
+    BLAS_VARIABLES,
+    WORKER_MALLOC,
+)
 
 for _var in BLAS_VARIABLES:
     os.environ.setdefault(_var, "1")
@@ -46,8 +49,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-import identify  # noqa: E402
-import sim  # noqa: E402
+from mpm_testbed import identify, sim  # noqa: E402
 
 PAPER = (0.0793, 0.0747, 0.2188, 0.1277)
 LAGS = 80
@@ -81,7 +83,7 @@ class PI:
 def make_controller(kind: str):
     if kind == "pi":
         return PI(), None
-    import mpc
+    from mpm_testbed import mpc
 
     ctrl = mpc.MPC(sim.wood_berry())
     s = mpc.MPCSettings()

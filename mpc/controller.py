@@ -30,7 +30,7 @@ import time
 
 import numpy as np
 
-from sim import FOPTDModel, LinearLaw
+from mpm_testbed.sim import FOPTDModel, LinearLaw
 
 from .errors import MPCSettingsError, SignalError
 from .prediction import prediction

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim import FOPTDModel, realise
+from mpm_testbed.sim import FOPTDModel, realise
 
 __all__ = ["Prediction", "prediction"]
 

@@ -36,10 +36,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
-    import diagnose
-    import identify
-    import mpc
-    import sim
+    from mpm_testbed import diagnose, identify, mpc, sim
 
     from .errors import ScenarioError
 
@@ -160,7 +157,10 @@ _COMMANDS = {"run": _cmd_run, "reproduce": _cmd_reproduce, "simulate": _cmd_simu
 
 # Commands that live in their own modules: each has ``add_parser(subparsers)``
 # (registering its sub-parser) and ``run(args) -> int``.
-_COMMAND_MODULES: tuple[str, ...] = ("scenarios.cmd_diagnose", "scenarios.cmd_montecarlo")
+_COMMAND_MODULES: tuple[str, ...] = (
+    "mpm_testbed.scenarios.cmd_diagnose",
+    "mpm_testbed.scenarios.cmd_montecarlo",
+)
 
 
 def _plugins():

@@ -61,7 +61,7 @@ class _Est:
 
 
 def _estimate(mf: ModelFile, rec: Recording) -> _Est:
-    from identify.errors import IdentifyError
+    from mpm_testbed.identify.errors import IdentifyError
 
     from .run import resolve_method
 
@@ -146,8 +146,8 @@ def _channels(shape):
 
 def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None = None) -> DiagnoseResult:
     """Identify, diagnose and refit ``rec`` (against ``baseline`` when given)."""
-    import diagnose
-    from diagnose.refit import refit_foptd
+    from mpm_testbed import diagnose
+    from mpm_testbed.diagnose.refit import refit_foptd
 
     from .run import diagnose_signatures
 

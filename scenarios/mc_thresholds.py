@@ -36,8 +36,7 @@ from typing import Any
 
 import numpy as np
 
-import diagnose
-import sim
+from mpm_testbed import diagnose, sim
 
 from .errors import ScenarioError
 from .mc_truth import VERDICTS

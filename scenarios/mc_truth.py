@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from diagnose.verdict import delay_verdict
+from mpm_testbed.diagnose.verdict import delay_verdict
 
 from .errors import ScenarioError
 from .schema import Scenario

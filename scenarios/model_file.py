@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-import sim
+from mpm_testbed import sim
 
 from .errors import ScenarioError
 from .schema import _MODEL, _Anything, _check_diagnosis, _method, _model, _name_and_description

@@ -17,10 +17,8 @@ from typing import Any
 
 import numpy as np
 
-import diagnose
-import identify
-import sim
-from mpc import MPC, MPCSettings
+from mpm_testbed import diagnose, identify, sim
+from mpm_testbed.mpc import MPC, MPCSettings
 
 from .errors import ScenarioError
 from .schema import Scenario

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-import sim
+from mpm_testbed import sim
 
 from .errors import ScenarioError
 from .toml_io import check_keys, read_toml, show
@@ -170,7 +170,7 @@ def _seed(where: str, v) -> int:
 
 
 def _method(where: str, v) -> str:
-    from identify import METHODS
+    from mpm_testbed.identify import METHODS
 
     if not isinstance(v, str) or not (v in METHODS or re.fullmatch(r"[\w.]+:\w+", v)):
         raise ScenarioError(
@@ -349,13 +349,13 @@ class _Anything(frozenset):
 def _mpc_keys() -> set[str]:
     from dataclasses import fields
 
-    from mpc import MPCSettings
+    from mpm_testbed.mpc import MPCSettings
 
     return {f.name for f in fields(MPCSettings) if f.init}
 
 
 def _check_mpc(where: str, table: dict, model: sim.FOPTDModel) -> None:
-    from mpc import MPC, MPCSettings
+    from mpm_testbed.mpc import MPC, MPCSettings
 
     try:
         MPC(model, MPCSettings.from_dict(table))
@@ -364,7 +364,7 @@ def _check_mpc(where: str, table: dict, model: sim.FOPTDModel) -> None:
 
 
 def _check_diagnosis(where: str, thresholds: dict, tolerance: dict) -> None:
-    from diagnose import Thresholds
+    from mpm_testbed.diagnose import Thresholds
 
     from .tolerance import ToleranceSpec
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any
 
-import sim
+from mpm_testbed import sim
 
 from .errors import ScenarioError
 

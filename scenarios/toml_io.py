@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from sim._validate import show
+from mpm_testbed.sim._validate import show
 
 from .errors import ScenarioError
 

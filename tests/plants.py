@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import strategies as st
 
-from sim import FOPTDModel
-from sim import wood_berry as _wood_berry
-from sim import wood_berry_disturbance as _wood_berry_disturbance
+from mpm_testbed.sim import FOPTDModel
+from mpm_testbed.sim import wood_berry as _wood_berry
+from mpm_testbed.sim import wood_berry_disturbance as _wood_berry_disturbance
 
 __all__ = [
     "wood_berry",

@@ -2,7 +2,7 @@
 no traceback and no output file left behind (issue 7, hardening).
 
 Most files run in-process through ``scenarios.cli.main`` (fast); a handful through a real
-``python -m scenarios.cli`` subprocess, to prove no traceback reaches the user.
+``python -m mpm_testbed`` subprocess, to prove no traceback reaches the user.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenarios.cli import main
+from mpm_testbed.scenarios.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 BAD = Path(__file__).parent / "data" / "bad"
@@ -80,7 +80,7 @@ def test_bad_input_in_process(group, name, rx, tmp_path, good_csv, capsys):
 def test_bad_input_subprocess_has_no_traceback(group, name, tmp_path, good_csv):
     out = tmp_path / "out"
     p = subprocess.run(
-        [sys.executable, "-m", "scenarios.cli", *_argv(group, name, out, good_csv)],
+        [sys.executable, "-m", "mpm_testbed", *_argv(group, name, out, good_csv)],
         capture_output=True,
         text=True,
         cwd=ROOT,

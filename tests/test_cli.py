@@ -38,7 +38,7 @@ _NAMES = {"p11": ("R", "yT"), "p12": ("S", "yT"), "p21": ("R", "yB"), "p22": ("S
 def mpm(*args, cwd=None):
     env = dict(os.environ, PYTHONWARNINGS="error::DeprecationWarning:scenarios")
     return subprocess.run(
-        [sys.executable, "-m", "scenarios.cli", *map(str, args)],
+        [sys.executable, "-m", "mpm_testbed", *map(str, args)],
         capture_output=True,
         text=True,
         cwd=cwd or ROOT,

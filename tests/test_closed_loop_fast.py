@@ -15,10 +15,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from plants import siso, wood_berry, wood_berry_disturbance
 
-import sim
-from mpc import MPC, MPCSettings
-from sim import FOPTDModel, SignalError, closed_loop
-from sim.closed_loop import LinearLaw
+from mpm_testbed import sim
+from mpm_testbed.mpc import MPC, MPCSettings
+from mpm_testbed.sim import FOPTDModel, SignalError, closed_loop
+from mpm_testbed.sim.closed_loop import LinearLaw
 
 COUNTERS = ("steps", "solver_calls", "fallbacks", "shortcut_steps", "statuses", "solver")
 

@@ -13,9 +13,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import sim
-from diagnose.errors import DiagnoseError
-from diagnose.refit import FOPTDFit, foptd_markov, refit_foptd
+from mpm_testbed import sim
+from mpm_testbed.diagnose.errors import DiagnoseError
+from mpm_testbed.diagnose.refit import FOPTDFit, foptd_markov, refit_foptd
 
 
 def _wood_berry():
@@ -176,7 +176,10 @@ def test_refit_imports_no_simulator():
     import subprocess
     import sys
 
-    code = "import sys, diagnose.refit; print(any(m == 'sim' or m.startswith('sim.') for m in sys.modules))"
+    code = (
+        "import sys, mpm_testbed.diagnose.refit; "
+        "print(any(m == 'mpm_testbed.sim' or m.startswith('mpm_testbed.sim.') for m in sys.modules))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 
@@ -195,9 +198,9 @@ def test_closed_loop_refit_recovers_the_injected_changes_in_most_seeds(table):
     tolerance in a majority of seeds, per channel and parameter."""
     from pathlib import Path
 
-    from identify.varx import varx
-    from scenarios.run import simulate_record
-    from scenarios.schema import load_scenario
+    from mpm_testbed.identify.varx import varx
+    from mpm_testbed.scenarios.run import simulate_record
+    from mpm_testbed.scenarios.schema import load_scenario
 
     scn = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "paper" / f"table{table}.toml")
     seeds = (0, 1, 2)
@@ -234,9 +237,9 @@ def test_closed_loop_refit_vs_model_matches_injected_changes(table):
     """
     from pathlib import Path
 
-    import identify
-    from scenarios.run import simulate_record
-    from scenarios.schema import load_scenario
+    from mpm_testbed import identify
+    from mpm_testbed.scenarios.run import simulate_record
+    from mpm_testbed.scenarios.schema import load_scenario
 
     scn = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "paper" / f"table{table}.toml")
     m = scn.model

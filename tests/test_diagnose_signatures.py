@@ -19,7 +19,7 @@ from hypothesis.extra.numpy import arrays
 from plants import foptd_channels, two_by_two, wood_berry
 from scipy.ndimage import gaussian_filter1d
 
-from diagnose import DiagnoseError, LagRule, Signatures, first_nonzero_lag, signatures
+from mpm_testbed.diagnose import DiagnoseError, LagRule, Signatures, first_nonzero_lag, signatures
 
 DATA = Path(__file__).parent / "data"
 PAPER = json.loads((DATA / "paper_tables.json").read_text())
@@ -288,6 +288,10 @@ def test_diagnose_depends_on_arrays_only():
     import subprocess
     import sys
 
-    code = "import sys, diagnose; print(sorted({'sim', 'mpc', 'identify', 'scenarios'} & set(sys.modules)))"
+    code = (
+        "import sys, mpm_testbed.diagnose; "
+        "others = {f'mpm_testbed.{m}' for m in ('sim', 'mpc', 'identify', 'scenarios')}; "
+        "print(sorted(others & set(sys.modules)))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from diagnose import DiagnoseError, significance
+from mpm_testbed.diagnose import DiagnoseError, significance
 
 PAPER = json.loads((Path(__file__).parent / "data" / "paper_tables.json").read_text())
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from plants import two_by_two, wood_berry
 
-from diagnose import (
+from mpm_testbed.diagnose import (
     ChannelVerdict,
     DiagnoseError,
     Diagnosis,

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import pytest
 
-from scenarios.cli import main
-from scenarios.errors import ScenarioError
-from scenarios.golden import check_golden, golden_doc, read_golden
-from scenarios.mc_rates import wilson_interval
+from mpm_testbed.scenarios.cli import main
+from mpm_testbed.scenarios.errors import ScenarioError
+from mpm_testbed.scenarios.golden import check_golden, golden_doc, read_golden
+from mpm_testbed.scenarios.mc_rates import wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = Path(__file__).parent / "data" / "golden_tables_kernel.json"

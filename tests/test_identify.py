@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import identify
-from identify import (
+from mpm_testbed import identify
+from mpm_testbed.identify import (
     METHODS,
     IdentifyError,
     InsufficientExcitation,
@@ -103,7 +103,7 @@ def test_caller_arrays_untouched():
 
 def test_estimate_resolves_names_and_module_paths():
     u, _, y, h = fir_record()
-    est = estimate("identify.varx:varx", u, u, y, lags=LAGS)
+    est = estimate("mpm_testbed.identify.varx:varx", u, u, y, lags=LAGS)
     np.testing.assert_allclose(est.h, h, atol=1e-6)
     assert identify.resolve("kernel") is kernel
     with pytest.raises(IdentifyError, match=r"method = 'pem'; use one of subspace, varx, kernel"):
@@ -259,7 +259,7 @@ def test_check_excitation_report_and_rank_failure(rec):
 def test_fir_prior_starts_lead_lags_before_the_dead_time(lead):
     # open-loop Wood-Berry (integer delays 1, 3, 7, 3 samples), small noise: the first
     # significant stage-1 coefficient is the first nonzero one, lag delay_samples + 1
-    import sim
+    from mpm_testbed import sim
 
     model = sim.wood_berry()
     rng = np.random.default_rng(5)

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from plants import PI, two_by_two
 
-import sim
-from identify import METHODS
-from identify.hankel import past
+from mpm_testbed import sim
+from mpm_testbed.identify import METHODS
+from mpm_testbed.identify.hankel import past
 
 LAGS = 35  # > 4 of the slowest time constant (7) plus its delay (2)
 PLANT = two_by_two(with_zero=False)

@@ -21,14 +21,13 @@ from scipy.linalg import block_diag, cholesky, qr, solve_triangular
 from scipy.optimize import approx_fprime
 from scipy.signal import lfilter
 
-import identify
-import sim
-from identify import blocks, gram, predictor, tc
-from identify.hankel import past
-from identify.tc import Marginal, fit_hyper
-from identify.varx import fit_orders
+from mpm_testbed import identify, sim
+from mpm_testbed.identify import blocks, gram, predictor, tc
+from mpm_testbed.identify.hankel import past
+from mpm_testbed.identify.tc import Marginal, fit_hyper
+from mpm_testbed.identify.varx import fit_orders
 
-kmod = sys.modules["identify.kernel"]  # the module (the package re-exports the function)
+kmod = sys.modules["mpm_testbed.identify.kernel"]  # the module (the package re-exports the function)
 
 
 def _record(plant, ctrl, n, seed, dwell):

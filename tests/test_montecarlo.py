@@ -16,14 +16,26 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import diagnose
-import identify
-from scenarios.cli import main
-from scenarios.errors import ScenarioError
-from scenarios.mc_exec import BLAS_VARIABLES, WORKER_MALLOC, open_executor
-from scenarios.mc_thresholds import calibrate, calibrate_bands, flag_rates, rediagnose, scenario_tolerance
-from scenarios.montecarlo import BASELINE_KEY, load_variant, run_one, run_seeds, run_study, strip_timings
-from scenarios.run import run_scenario
+from mpm_testbed import diagnose, identify
+from mpm_testbed.scenarios.cli import main
+from mpm_testbed.scenarios.errors import ScenarioError
+from mpm_testbed.scenarios.mc_exec import BLAS_VARIABLES, WORKER_MALLOC, open_executor
+from mpm_testbed.scenarios.mc_thresholds import (
+    calibrate,
+    calibrate_bands,
+    flag_rates,
+    rediagnose,
+    scenario_tolerance,
+)
+from mpm_testbed.scenarios.montecarlo import (
+    BASELINE_KEY,
+    load_variant,
+    run_one,
+    run_seeds,
+    run_study,
+    strip_timings,
+)
+from mpm_testbed.scenarios.run import run_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = str(Path(__file__).parent / "data" / "mc_small.toml")
@@ -104,7 +116,17 @@ def test_identical_records_on_process_pool_and_dask(serial, tmp_path):
 
 def test_resume_after_kill_completes_with_identical_records(serial, tmp_path):
     out = tmp_path / "mc"
-    cmd = [sys.executable, "-m", "scenarios.cli", "montecarlo", SMALL, "--runs", "5", "--workers", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "mpm_testbed.scenarios.cli",
+        "montecarlo",
+        SMALL,
+        "--runs",
+        "5",
+        "--workers",
+        "1",
+    ]
     cmd += ["--out", str(out), "--no-progress"]
     proc = subprocess.Popen(
         cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
@@ -164,8 +186,8 @@ def test_rediagnose_reproduces_the_records(serial):
 
 
 def test_tolerances_are_reused_only_for_the_same_model_lags_and_table():
-    from scenarios.run import _tolerance
-    from scenarios.tolerance import ToleranceSpec
+    from mpm_testbed.scenarios.run import _tolerance
+    from mpm_testbed.scenarios.tolerance import ToleranceSpec
 
     scn = load_variant(str(Path(SMALL).resolve()))
 

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from scenarios.errors import ScenarioError
-from scenarios.mc_rates import format_rates, study_rates, wilson_interval
-from scenarios.mc_truth import Significance, expected_conclusions, expected_verdicts
-from scenarios.schema import load_scenario
+from mpm_testbed.scenarios.errors import ScenarioError
+from mpm_testbed.scenarios.mc_rates import format_rates, study_rates, wilson_interval
+from mpm_testbed.scenarios.mc_truth import Significance, expected_conclusions, expected_verdicts
+from mpm_testbed.scenarios.schema import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = json.loads((Path(__file__).parent / "data" / "paper_tables.json").read_text())

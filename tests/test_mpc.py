@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from plants import foptd_models, siso, two_by_two, wood_berry, wood_berry_disturbance
 from test_mpc_oracle import dmc_moves
 
-import sim
-from mpc import MPC, MPCError, MPCSettings, MPCSettingsError, SignalError
+from mpm_testbed import sim
+from mpm_testbed.mpc import MPC, MPCError, MPCSettings, MPCSettingsError, SignalError
 
 FAST = settings(max_examples=25, deadline=None)
 FREE = dict(u_min=-math.inf, u_max=math.inf, du_max=math.inf)

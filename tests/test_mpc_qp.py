@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from plants import foptd_models, two_by_two, wood_berry, wood_berry_disturbance
 from test_mpc_oracle import dmc_moves, qp_moves
 
-import sim
-from mpc import MPC, MPCSettings, MPCSettingsError
+from mpm_testbed import sim
+from mpm_testbed.mpc import MPC, MPCSettings, MPCSettingsError
 
 FAST = settings(max_examples=15, deadline=None)
 TIGHT = dict(u_min=[-0.3, -0.2], u_max=[0.25, 0.3], du_max=[0.08, 0.05])

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenarios.cli import main
-from scenarios.errors import ScenarioError
-from scenarios.model_file import ColumnMap, load_model_file, model_file_from_dict
-from scenarios.recorded import informative_segments, load_recording, read_table
+from mpm_testbed.scenarios.cli import main
+from mpm_testbed.scenarios.errors import ScenarioError
+from mpm_testbed.scenarios.model_file import ColumnMap, load_model_file, model_file_from_dict
+from mpm_testbed.scenarios.recorded import informative_segments, load_recording, read_table
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL_TOML = ROOT / "scenarios" / "wood_berry_model.toml"

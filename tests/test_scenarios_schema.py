@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenarios.errors import ScenarioError
-from scenarios.schema import load_scenario
+from mpm_testbed.scenarios.errors import ScenarioError
+from mpm_testbed.scenarios.schema import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = json.loads((Path(__file__).parent / "data" / "paper_tables.json").read_text())

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from plants import siso, two_by_two, wood_berry, wood_berry_disturbance
 
-from sim import ClosedLoopResult, SignalError, closed_loop, random_steps
+from mpm_testbed.sim import ClosedLoopResult, SignalError, closed_loop, random_steps
 
 
 class Playback:

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from plants import foptd_channels, foptd_models, siso, two_by_two, wood_berry
 
-from sim import FOPTDModel, ModelError, SimError, channel_name
+from mpm_testbed.sim import FOPTDModel, ModelError, SimError, channel_name
 
 FAST = settings(max_examples=40, deadline=None)
 

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from plants import foptd_models, siso, two_by_two, wood_berry, wood_berry_disturbance
 
-from sim import FOPTDModel, ModelError, Plant, SignalError, realise
+from mpm_testbed.sim import FOPTDModel, ModelError, Plant, SignalError, realise
 
 FAST = settings(max_examples=30, deadline=None)
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from sim import SignalError, piecewise_constant, prbs, random_steps, white
-from sim.signals import as_generator
-from sim.signals import given as given_signal
+from mpm_testbed.sim import SignalError, piecewise_constant, prbs, random_steps, white
+from mpm_testbed.sim.signals import as_generator
+from mpm_testbed.sim.signals import given as given_signal
 
 
 def change_points(x: np.ndarray) -> np.ndarray:
