@@ -1,6 +1,20 @@
-"""Discrete-time MIMO FOPTD plants, excitation signals and the closed loop."""
+"""Discrete-time MIMO plants of FOPTD or mixed channel types, excitation signals and the closed loop."""
 
+from .channel_model import ChannelModel, Model, from_markov
+from .channels import (
+    CHANNEL_KINDS,
+    FOPTD,
+    LTI,
+    SOPTD,
+    Channel,
+    Integrating,
+    IntegratingLag,
+    LeadLag,
+    StepResponse,
+    Underdamped,
+)
 from .closed_loop import ClosedLoopResult, Controller, LinearLaw, closed_loop
+from .convert import from_control, to_control, to_dlti
 from .errors import ModelError, SignalError, SimError
 from .foptd import FOPTDModel, channel_name
 from .models import wood_berry, wood_berry_disturbance
@@ -9,6 +23,22 @@ from .signals import piecewise_constant, prbs, random_steps, white
 
 __all__ = [
     "FOPTDModel",
+    "ChannelModel",
+    "Model",
+    "Channel",
+    "FOPTD",
+    "SOPTD",
+    "Underdamped",
+    "LeadLag",
+    "Integrating",
+    "IntegratingLag",
+    "LTI",
+    "StepResponse",
+    "CHANNEL_KINDS",
+    "from_control",
+    "from_markov",
+    "to_control",
+    "to_dlti",
     "Plant",
     "realise",
     "channel_name",

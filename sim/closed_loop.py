@@ -36,6 +36,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ._validate import as_signal, per_channel
+from .channel_model import as_model
 from .errors import SignalError
 from .foptd import FOPTDModel
 from .plant import realise
@@ -182,18 +183,14 @@ def closed_loop(
     -------
     ClosedLoopResult
     """
-    if not isinstance(plant, FOPTDModel):
-        raise SignalError(f"plant: expected an FOPTDModel, got {type(plant).__name__}")
+    as_model("plant", plant, SignalError)
     if not callable(getattr(controller, "step", None)):
         raise SignalError("controller: needs a step(y_measured, r) -> u method")
     ny = plant.n_outputs
     r = as_signal("setpoints", setpoints, ny)
     n = r.shape[0]
     if disturbance_model is not None:
-        if not isinstance(disturbance_model, FOPTDModel):
-            raise SignalError(
-                f"disturbance_model: expected an FOPTDModel, got {type(disturbance_model).__name__}"
-            )
+        as_model("disturbance_model", disturbance_model, SignalError)
         if disturbance_model.n_outputs != ny or disturbance_model.sample_time != plant.sample_time:
             raise SignalError(
                 "disturbance_model: must have the plant's outputs and sample time"

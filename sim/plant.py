@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._validate import as_signal, as_vector
+from .channel_model import as_model
 from .errors import ModelError, SignalError
 from .foptd import FOPTDModel
 
@@ -21,6 +22,9 @@ _NO_D = "d: this plant has no disturbance block; omit d or give Plant a disturba
 
 def realise(model: FOPTDModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Discrete state-space realisation ``(A, B, C)`` of ``model`` (D = 0).
+
+    Any other :class:`sim.Model` (e.g. a :class:`sim.ChannelModel`) gives its
+    own ``state_space()``, which for FOPTD channels is this same realisation.
 
     One shift register per input, as long as that input's longest delay, feeds
     one first-order state per nonzero channel:
@@ -34,6 +38,8 @@ def realise(model: FOPTDModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     B : (states, inputs) ndarray
     C : (outputs, states) ndarray
     """
+    if not isinstance(model, FOPTDModel):
+        return as_model("model", model).state_space()
     ny, nu = model.shape
     active = model.gain != 0
     ds = model.delay_samples
@@ -92,11 +98,9 @@ class Plant:
     """
 
     def __init__(self, process: FOPTDModel, disturbance: FOPTDModel | None = None) -> None:
-        if not isinstance(process, FOPTDModel):
-            raise ModelError(f"process: expected an FOPTDModel, got {type(process).__name__}")
+        as_model("process", process)
         if disturbance is not None:
-            if not isinstance(disturbance, FOPTDModel):
-                raise ModelError(f"disturbance: expected an FOPTDModel, got {type(disturbance).__name__}")
+            as_model("disturbance", disturbance)
             if disturbance.n_outputs != process.n_outputs:
                 raise ModelError(
                     f"disturbance: has {disturbance.n_outputs} outputs, the process has {process.n_outputs};"

@@ -1,0 +1,141 @@
+"""Exact zero-order-hold discretisation of one channel, and the MIMO realisation of a channel matrix.
+
+Every channel, whatever its type, becomes a :class:`Discrete` channel
+
+    G(z) = z^-d c (zI - a)^-1 b  +  Σ_{m=1..L} taps[m-1] z^-m
+
+a strictly proper state-space part behind ``d`` whole samples of delay, plus
+direct taps on the delayed input (a finite impulse response).  Step-response
+channels are all taps; a continuous channel with direct feed-through (a
+lead-lag with one lag) puts its feed-through on the tap at lag ``d + 1``:
+the output is sampled just before the input moves (the project's timing:
+``y_k`` is measured before ``u_k`` is chosen), so the jump is seen one sample
+later.  Sampled step responses then equal the continuous ones at ``t = k Ts``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+__all__ = ["Discrete", "zoh", "realise_channels"]
+
+
+@dataclass(frozen=True, eq=False)
+class Discrete:
+    """One discrete channel ``z^-d c (zI - a)^-1 b + Σ taps[m-1] z^-m``.
+
+    Attributes
+    ----------
+    delay : int
+        ``d``, whole samples in front of the state-space part.
+    a : (n, n) ndarray
+    b, c : (n,) ndarray
+    taps : (L,) ndarray
+        Coefficient of ``z^-m`` at index ``m - 1`` (lags counted from 1, delay included).
+    """
+
+    delay: int
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    taps: np.ndarray
+
+    @property
+    def n_states(self) -> int:
+        return self.a.shape[0]
+
+    def markov(self, lags: int) -> np.ndarray:
+        """``h[m-1]``, m = 1..lags, shape ``(lags,)``."""
+        h = np.zeros(lags)
+        nt = min(lags, self.taps.size)
+        h[:nt] = self.taps[:nt]
+        if self.n_states:
+            v = self.b.copy()
+            for m in range(self.delay, lags):
+                h[m] += self.c @ v
+                v = self.a @ v
+        return h
+
+    def register_length(self) -> int:
+        """Samples of past input this channel reads (its share of the input's shift register)."""
+        return max(self.delay if self.n_states else 0, self.taps.size)
+
+
+def zoh(a, b, c, d: float, ts: float, delay: int) -> Discrete:
+    """Exact ZOH of the continuous SISO ``(a, b, c, d)`` behind ``delay`` whole samples.
+
+    ``[[ad, bd], [0, 1]] = expm([[a, b], [0, 0]] Ts)`` (as ``control.c2d(..., 'zoh')``
+    and ``scipy.signal.cont2discrete``); the feed-through ``d`` goes to the tap
+    at lag ``delay + 1`` (see the module docstring).
+    """
+    a = np.atleast_2d(np.asarray(a, float))
+    n = a.shape[0]
+    b = np.asarray(b, float).reshape(n)
+    c = np.asarray(c, float).reshape(n)
+    if n:
+        m = np.zeros((n + 1, n + 1))
+        m[:n, :n] = a
+        m[:n, n] = b
+        e = expm(m * ts)
+        ad, bd = e[:n, :n], e[:n, n]
+    else:
+        ad, bd = np.zeros((0, 0)), np.zeros(0)
+    taps = np.zeros(delay + 1 if d != 0 else 0)
+    if d != 0:
+        taps[delay] = d
+    return Discrete(delay=delay, a=ad, b=bd, c=c, taps=taps)
+
+
+def realise_channels(grid, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(A, B, C)`` of a matrix of :class:`Discrete` channels (``None`` = absent), D = 0.
+
+    One shift register per input, as long as the longest stretch of past input
+    any of its channels reads, is shared by the input's channels; register
+    position ``p`` holds ``u_{k-1-p}``.  Each channel's states follow, in
+    row-major channel order, fed from the register at its delay; taps are
+    output weights on the register.  For first-order channels without taps this
+    is exactly :func:`sim.realise` of the corresponding FOPTD matrix.
+
+    Returns
+    -------
+    A : (states, states) ndarray
+    B : (states, inputs) ndarray
+    C : (outputs, states) ndarray
+    """
+    ny, nu = shape
+    reg_len = [
+        max((grid[i][j].register_length() for i in range(ny) if grid[i][j]), default=0) for j in range(nu)
+    ]
+    reg_start = np.concatenate([[0], np.cumsum(reg_len)]).astype(int)
+    n_reg = int(reg_start[-1])
+    chans = [(i, j) for i in range(ny) for j in range(nu) if grid[i][j] is not None]
+    n = n_reg + sum(grid[i][j].n_states for i, j in chans)
+    A = np.zeros((n, n))
+    B = np.zeros((n, nu))
+    C = np.zeros((ny, n))
+    for j in range(nu):
+        s = reg_start[j]
+        if reg_len[j]:
+            B[s, j] = 1.0
+            for m in range(1, reg_len[j]):
+                A[s + m, s + m - 1] = 1.0
+    row = n_reg
+    for i, j in chans:
+        ch = grid[i][j]
+        k = ch.n_states
+        if k:
+            sl = slice(row, row + k)
+            A[sl, sl] = ch.a
+            if ch.delay == 0:
+                B[sl, j] = ch.b
+            else:
+                A[sl, reg_start[j] + ch.delay - 1] = ch.b
+            C[i, sl] = ch.c
+            row += k
+        nt = ch.taps.size
+        if nt:
+            C[i, reg_start[j] : reg_start[j] + nt] += ch.taps
+    return A, B, C

@@ -1,0 +1,404 @@
+"""A MIMO model whose channels may each be of a different type, and the one protocol every model meets.
+
+:class:`ChannelModel` holds an ``(outputs, inputs)`` matrix of channel objects
+(:mod:`sim.channels`) and offers everything the rest of the project uses from
+:class:`sim.FOPTDModel`; :class:`Model` is that shared interface, so the
+plant, the closed loop and the MPC take either.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from ._discrete import Discrete, realise_channels
+from ._validate import as_signal, show
+from .channels import CHANNEL_KINDS, Channel, StepResponse
+from .errors import ModelError
+from .foptd import DELAY_SNAP_SAMPLES, FOPTDModel, _broadcast, _lags, _names, channel_name
+
+__all__ = ["Model", "ChannelModel", "from_markov", "as_model", "active_channels", "integrating_channels"]
+
+
+@runtime_checkable
+class Model(Protocol):
+    """What the plant, the closed loop and the MPC need from a model matrix.
+
+    Met by :class:`sim.FOPTDModel` and :class:`ChannelModel`.  ``y[k]``
+    depends on ``u[0..k-1]`` only; arrays are shaped as in the README.
+    """
+
+    sample_time: float
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+
+    @property
+    def shape(self) -> tuple[int, int]: ...
+    @property
+    def n_inputs(self) -> int: ...
+    @property
+    def n_outputs(self) -> int: ...
+    @property
+    def channels(self) -> list[str]: ...
+    @property
+    def delay_samples(self) -> np.ndarray: ...
+    @property
+    def steady_state_gain(self) -> np.ndarray: ...
+    def markov(self, lags: int) -> np.ndarray: ...
+    def step_response(self, lags: int) -> np.ndarray: ...
+    def simulate(self, u) -> np.ndarray: ...
+    def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+    def perturbed(self, **changes: Any) -> Model: ...
+
+
+def as_model(name: str, model: Any, error: type[Exception] = ModelError) -> Model:
+    """``model`` if it meets :class:`Model`, else ``error`` naming the argument and the fix."""
+    if isinstance(model, FOPTDModel | ChannelModel) or isinstance(model, Model):
+        return model
+    hint = "; convert it with sim.from_control" if type(model).__module__.startswith("control") else ""
+    raise error(f"{name}: expected an FOPTDModel, got {type(model).__name__} (or a sim.ChannelModel){hint}")
+
+
+def active_channels(model: Model) -> np.ndarray:
+    """``(outputs, inputs)`` bool: which channels are present (nonzero)."""
+    if isinstance(model, FOPTDModel):
+        return model.gain != 0
+    if isinstance(model, ChannelModel):
+        return model.active
+    h = model.markov(int(np.max(model.delay_samples, initial=0)) + 2)
+    return np.any(h != 0, axis=0)
+
+
+def integrating_channels(model: Model) -> np.ndarray:
+    """``(outputs, inputs)`` bool: channels whose step response grows without bound."""
+    if isinstance(model, ChannelModel):
+        return model.integrating
+    return ~np.isfinite(np.asarray(model.steady_state_gain, dtype=float))
+
+
+@dataclass(frozen=True, eq=False)
+class ChannelModel:
+    """A MIMO model matrix of channels of any type from :mod:`sim.channels`.
+
+    Parameters
+    ----------
+    entries : (outputs, inputs) nested sequence
+        One entry per channel: a :class:`sim.channels.Channel`, a mapping
+        ``{"kind": "soptd", "gain": ..., ...}`` (kinds: ``sim.CHANNEL_KINDS``),
+        or ``0``/``None`` for no channel.
+    sample_time : float
+        Ts > 0; every delay must be a whole number of samples of it.
+    input_names, output_names : sequence of str, optional
+        Default ``u1, u2, ...`` and ``y1, y2, ...``.
+
+    Raises
+    ------
+    ModelError
+        One line naming the channel ``p{i}{j}``, the field and the fix.
+
+    Examples
+    --------
+    >>> from mpm_testbed.sim import ChannelModel, Integrating, LeadLag
+    >>> m = ChannelModel([[Integrating(0.5, delay=1.0), LeadLag(2.0, -3.0, 5.0, 2.0)]])
+    >>> m.markov(3)[:, 0, 0].tolist()
+    [0.0, 0.5, 0.5]
+    """
+
+    entries: Any
+    sample_time: float = 1.0
+    input_names: tuple[str, ...] | None = None
+    output_names: tuple[str, ...] | None = None
+    _discrete: tuple[tuple[Discrete | None, ...], ...] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        ts = self.sample_time
+        if isinstance(ts, bool) or not isinstance(ts, int | float | np.integer | np.floating):
+            raise ModelError(f"sample_time: expected a number > 0, got {show(ts)}")
+        ts = float(ts)
+        if not np.isfinite(ts) or ts <= 0:
+            raise ModelError(f"sample_time = {show(self.sample_time)}; it must be a finite number > 0")
+        set_(self, "sample_time", ts)
+        rows = self.entries
+        if (
+            isinstance(rows, Channel | Mapping)
+            or not _is_seq(rows)
+            or not rows
+            or not all(map(_is_seq, rows))
+        ):
+            raise ModelError("entries: expected an (outputs, inputs) nested list of channels")
+        nu = len(rows[0])
+        if nu == 0 or any(len(r) != nu for r in rows):
+            raise ModelError(
+                f"entries: rows have lengths {[len(r) for r in rows]}; every row needs the same >= 1"
+            )
+        grid = []
+        disc = []
+        for i, row in enumerate(rows):
+            g_row, d_row = [], []
+            for j, e in enumerate(row):
+                ch = _channel(channel_name(i, j), e)
+                g_row.append(ch)
+                if ch is None or ch.is_zero:
+                    d_row.append(None)
+                    continue
+                try:
+                    d_row.append(ch.discrete(ts))
+                except ModelError as exc:
+                    raise ModelError(f"{channel_name(i, j)} ({ch.kind}): {exc}") from None
+            grid.append(tuple(g_row))
+            disc.append(tuple(d_row))
+        set_(self, "entries", tuple(grid))
+        set_(self, "_discrete", tuple(disc))
+        set_(self, "input_names", _names("input_names", self.input_names, nu, "u"))
+        set_(self, "output_names", _names("output_names", self.output_names, len(grid), "y"))
+
+    # ------------------------------------------------------------------ shape
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(outputs, inputs)``."""
+        return len(self.entries), len(self.entries[0])
+
+    @property
+    def n_outputs(self) -> int:
+        return self.shape[0]
+
+    @property
+    def n_inputs(self) -> int:
+        return self.shape[1]
+
+    @property
+    def channels(self) -> list[str]:
+        """Channel names ``p{i}{j}`` in row-major order."""
+        return [channel_name(i, j) for i in range(self.n_outputs) for j in range(self.n_inputs)]
+
+    def channel(self, i: int, j: int) -> Channel | None:
+        """The channel object from 0-based input ``j`` to output ``i`` (None when absent)."""
+        return self.entries[i][j]
+
+    def channel_label(self, i: int, j: int) -> str:
+        """Human label such as ``"p12 (S -> yT)"``."""
+        return f"{channel_name(i, j)} ({self.input_names[j]} -> {self.output_names[i]})"
+
+    def _map(self, fn, dtype=float) -> np.ndarray:
+        ny, nu = self.shape
+        return np.array([[fn(i, j) for j in range(nu)] for i in range(ny)], dtype=dtype)
+
+    @property
+    def kinds(self) -> np.ndarray:
+        """``(outputs, inputs)`` channel kinds (``""`` where absent)."""
+        return self._map(lambda i, j: self.entries[i][j].kind if self._discrete[i][j] else "", object)
+
+    @property
+    def active(self) -> np.ndarray:
+        """``(outputs, inputs)`` bool: channels present and not identically zero."""
+        return self._map(lambda i, j: self._discrete[i][j] is not None, bool)
+
+    @property
+    def integrating(self) -> np.ndarray:
+        """``(outputs, inputs)`` bool: channels with a pole at s = 0 (z = 1)."""
+        return self._map(lambda i, j: bool(self._discrete[i][j] and self.entries[i][j].integrating), bool)
+
+    @property
+    def delay_samples(self) -> np.ndarray:
+        """``(outputs, inputs)`` whole-sample dead times (0 for absent channels)."""
+        ts = self.sample_time
+        return self._map(
+            lambda i, j: self.entries[i][j].delay_samples(ts) if self._discrete[i][j] else 0, int
+        )
+
+    @property
+    def steady_state_gain(self) -> np.ndarray:
+        """``(outputs, inputs)`` final values of the unit step responses.
+
+        ``±inf`` (the sign of the ramp) for an integrating channel, whose step
+        response has no final value; 0 for absent channels.
+        """
+        return self._map(lambda i, j: self.entries[i][j].steady_state_gain if self._discrete[i][j] else 0.0)
+
+    # ------------------------------------------------------------ responses
+    def markov(self, lags: int) -> np.ndarray:
+        """Exact ZOH Markov parameters ``h`` of shape ``(lags, outputs, inputs)``."""
+        n = _lags(lags)
+        h = np.zeros((n, *self.shape))
+        for i, row in enumerate(self._discrete):
+            for j, ch in enumerate(row):
+                if ch is not None:
+                    h[:, i, j] = ch.markov(n)
+        return h
+
+    def step_response(self, lags: int) -> np.ndarray:
+        """Step response ``s[k-1] = Σ_{m<=k} h[m-1]``, shape ``(lags, outputs, inputs)``."""
+        return np.cumsum(self.markov(lags), axis=0)
+
+    def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Discrete realisation ``(A, B, C)`` (D = 0) with one shared delay register per input.
+
+        See :func:`sim._discrete.realise_channels`; step-response channels are taps on the register.
+        """
+        return realise_channels(self._discrete, self.shape)
+
+    def simulate(self, u) -> np.ndarray:
+        """Response to ``u`` ``(samples, inputs)`` from rest, ``(samples, outputs)``; ``y[k]`` uses ``u[:k]``.
+
+        Same numbers as stepping :meth:`state_space` (to rounding).
+        """
+        from scipy.signal import lfilter, ss2tf
+
+        u = as_signal("u", u, self.n_inputs)
+        y = np.zeros((u.shape[0], self.n_outputs))
+        for i, row in enumerate(self._discrete):
+            for j, ch in enumerate(row):
+                if ch is None:
+                    continue
+                if ch.taps.size:
+                    y[:, i] += lfilter(np.r_[0.0, ch.taps], [1.0], u[:, j])
+                if ch.n_states:
+                    num, den = ss2tf(ch.a, ch.b[:, None], ch.c[None, :], np.zeros((1, 1)))
+                    y[:, i] += lfilter(np.r_[np.zeros(ch.delay), num[0]], den, u[:, j])
+        return y
+
+    def to_control(self):
+        """The model as a discrete ``control.StateSpace`` (dt = Ts), built without slycot."""
+        from .convert import to_control
+
+        return to_control(self)
+
+    def to_dlti(self):
+        """The model as a discrete ``scipy.signal.dlti`` state space (dt = Ts)."""
+        from .convert import to_dlti
+
+        return to_dlti(self)
+
+    # ------------------------------------------------------------ perturbing
+    def perturbed(self, *, delay=0.0, delay_samples=0, **changes) -> ChannelModel:
+        """A new model with relative parameter changes and whole-sample delay changes per channel.
+
+        Parameters
+        ----------
+        delay : float or (outputs, inputs) array_like
+            Relative delay change, snapped to whole samples within 0.01 sample as
+            :meth:`sim.FOPTDModel.perturbed` does.
+        delay_samples : int or (outputs, inputs) array_like
+            Delay changes in whole samples.
+        **changes : float or (outputs, inputs) array_like
+            Relative change of any parameter by name (``gain``, ``time_constant``,
+            ``time_constant2``, ``lead``, ``natural_frequency``, ``damping``).  A
+            number applies to every channel that has the parameter; a matrix
+            entry that is nonzero on a channel without it is an error.
+
+        Raises
+        ------
+        ModelError
+            Naming the channel, for an unknown parameter or an impossible result.
+        """
+        shp = self.shape
+        mats = {k: _broadcast(f"{k} change", v, shp) for k, v in changes.items()}
+        scalar = {k: np.ndim(v) == 0 for k, v in changes.items()}
+        dr = _broadcast("delay change", delay, shp)
+        dsh = _broadcast("delay_samples change", delay_samples, shp)
+        known = {p for c in CHANNEL_KINDS.values() for p in c.parameters}
+        for k in mats:
+            if k not in known:
+                raise ModelError(
+                    f"{k}: no channel type has this parameter; use one of {', '.join(sorted(known))}"
+                )
+        ds0 = self.delay_samples
+        ts = self.sample_time
+        out = []
+        for i, row in enumerate(self.entries):
+            new_row = []
+            for j, ch in enumerate(row):
+                name = channel_name(i, j)
+                if self._discrete[i][j] is None:
+                    new_row.append(ch)
+                    continue
+                ch_changes = {}
+                for k, m in mats.items():
+                    if k in ch.parameters:
+                        ch_changes[k] = float(m[i, j])
+                    elif m[i, j] != 0 and not scalar[k]:
+                        raise ModelError(
+                            f"{k} change of {name} = {m[i, j]:+.4g}, but a {ch.kind} channel has no {k};"
+                            f" its parameters are {', '.join(ch.parameters)}"
+                        )
+                shift = _delay_shift(name, dr[i, j], dsh[i, j], int(ds0[i, j]))
+                try:
+                    new = ch.perturbed(**ch_changes)
+                    new_row.append(new.shifted(shift, ts) if shift else new)
+                except ModelError as exc:
+                    raise ModelError(f"{name} ({ch.kind}): {exc}") from None
+            out.append(new_row)
+        return ChannelModel(out, self.sample_time, self.input_names, self.output_names)
+
+    def __repr__(self) -> str:
+        kinds = sorted({k for k in self.kinds.ravel() if k})
+        return (
+            f"ChannelModel({self.n_outputs}x{self.n_inputs}, Ts={self.sample_time:g}, kinds={kinds}, "
+            f"inputs={list(self.input_names)}, outputs={list(self.output_names)})"
+        )
+
+
+def from_markov(h, *, sample_time: float = 1.0, input_names=None, output_names=None) -> ChannelModel:
+    """A step-response :class:`ChannelModel` from Markov parameters ``h`` ``(lags, outputs, inputs)``.
+
+    Each channel is :class:`sim.channels.StepResponse` of ``cumsum(h)``, e.g. an
+    identified ``MarkovEstimate.h`` turned into a DMC-style model.
+    """
+    try:
+        a = np.array(h, dtype=float)
+    except (TypeError, ValueError):
+        raise ModelError(f"h: expected a numeric (lags, outputs, inputs) array, got {show(h)}") from None
+    if a.ndim != 3 or 0 in a.shape:
+        raise ModelError(f"h: expected a (lags, outputs, inputs) array, got shape {a.shape}")
+    s = np.cumsum(a, axis=0)
+    entries = [[StepResponse(s[:, i, j]) for j in range(a.shape[2])] for i in range(a.shape[1])]
+    return ChannelModel(entries, sample_time, input_names, output_names)
+
+
+def _is_seq(x) -> bool:
+    return isinstance(x, list | tuple) or (isinstance(x, np.ndarray) and x.ndim >= 1)
+
+
+def _channel(name: str, e) -> Channel | None:
+    if e is None or (isinstance(e, int | float) and not isinstance(e, bool) and e == 0):
+        return None
+    if isinstance(e, Channel):
+        return e
+    if isinstance(e, Mapping):
+        spec = dict(e)
+        kind = spec.pop("kind", None)
+        cls = CHANNEL_KINDS.get(kind)  # type: ignore[arg-type]
+        if cls is None:
+            raise ModelError(f"{name}: kind = {show(kind)}; use one of {', '.join(CHANNEL_KINDS)}")
+        try:
+            return cls(**spec)
+        except TypeError as exc:
+            raise ModelError(f"{name} ({kind}): {exc}; see sim.{cls.__name__} for its parameters") from None
+        except ModelError as exc:
+            raise ModelError(f"{name}: {exc}") from None
+    raise ModelError(
+        f"{name}: expected a channel (e.g. sim.FOPTD(...)), a mapping with 'kind', or 0; got {show(e)}"
+    )
+
+
+def _delay_shift(name: str, rel: float, samples: float, d0: int) -> int:
+    if samples != np.rint(samples):
+        raise ModelError(f"delay_samples change of {name} = {samples:g}; it must be a whole number")
+    if rel == 0:
+        return int(samples)
+    if d0 == 0:
+        raise ModelError(
+            f"delay change of {name} = {rel:+.4g} is relative, but its delay is 0;"
+            " give the change in samples (delay_samples) instead"
+        )
+    ds = d0 * (1.0 + rel)
+    if abs(ds - round(ds)) > DELAY_SNAP_SAMPLES:
+        raise ModelError(
+            f"delay change of {name} = {rel:+.4g} gives {ds:.4g} samples, not a whole number;"
+            " give delay changes in samples (delay_samples) instead"
+        )
+    return round(ds) - d0 + int(samples)
