@@ -9,6 +9,14 @@ with the prediction ``Y = phi x + gamma u_prev + su ΔU + 1 b`` of
 minus model output, held over the horizon), which makes the loop offset-free
 for constant setpoints and disturbances.
 
+An output driven by an integrating channel gets a ramp (velocity-form)
+disturbance model instead: its bias is extrapolated along its last change,
+``b_{k+j} = b_k + j (b_k - b_{k-1})``.  A constant load on an integrating
+channel makes the model-plant difference a ramp, which a held bias would keep
+chasing (a steady offset); the ramp model predicts it exactly, so at rest on
+the setpoint the predicted error is zero with the input wherever the load
+needs it.  ``b_{k-1}`` is part of the controller's state.
+
 Everything the unconstrained optimum needs is linear in the vector
 ``z = [r, y, x, u_prev, 1]``, so one precomputed matrix gives, per sample and
 in a single product, the next model state and input under the unconstrained
@@ -30,8 +38,9 @@ import time
 
 import numpy as np
 
-from mpm_testbed.sim import FOPTDModel, LinearLaw
+from mpm_testbed.sim import LinearLaw, Model
 
+from ._model import active_channels, control_model, integrating_outputs
 from .errors import MPCSettingsError, SignalError
 from .prediction import prediction
 from .settings import MPCSettings
@@ -48,8 +57,9 @@ class MPC:
 
     Parameters
     ----------
-    model : sim.FOPTDModel
-        The control model P0 (never the perturbed plant).
+    model : sim.FOPTDModel, sim.ChannelModel (any sim.Model) or discrete control system
+        The control model P0 (never the perturbed plant).  A discrete
+        ``control.TransferFunction``/``StateSpace`` goes through :func:`sim.from_control`.
     settings : MPCSettings, optional
         Defaults to ``MPCSettings()`` (tuned for Wood–Berry, Eq. (20)).
 
@@ -72,9 +82,8 @@ class MPC:
     (True, 1)
     """
 
-    def __init__(self, model: FOPTDModel, settings: MPCSettings | None = None) -> None:
-        if not isinstance(model, FOPTDModel):
-            raise MPCSettingsError(f"model: expected a sim.FOPTDModel, got {type(model).__name__}")
+    def __init__(self, model: Model, settings: MPCSettings | None = None) -> None:
+        model = control_model(model)
         if settings is None:
             settings = MPCSettings()
         if not isinstance(settings, MPCSettings):
@@ -93,14 +102,17 @@ class MPC:
         pr = prediction(model, P, M)
         self.prediction = pr
         n = pr.A.shape[0]
+        ramp = integrating_outputs(model)  # outputs with a ramp disturbance model
+        nb = ramp.size
         self._ny, self._nu, self._n = ny, nu, n
-        # z = [r, y, x, u_prev, 1]; x and u_prev are contiguous so one slice updates both.
+        # z = [r, y, x, u_prev, b_prev, 1]; x, u_prev and b_prev are contiguous so one slice updates all.
         self._ir = slice(0, ny)
         self._iy = slice(ny, 2 * ny)
         self._ix = slice(2 * ny, 2 * ny + n)
         self._iu = slice(2 * ny + n, 2 * ny + n + nu)
-        self._ixu = slice(2 * ny, 2 * ny + n + nu)
-        nz = 2 * ny + n + nu + 1
+        self._ib = slice(2 * ny + n + nu, 2 * ny + n + nu + nb)
+        self._ixu = slice(2 * ny, 2 * ny + n + nu + nb)
+        nz = 2 * ny + n + nu + nb + 1
 
         # Tracking error e = r - free response - bias, as a map of z.
         E = np.zeros((P * ny, nz))
@@ -108,6 +120,18 @@ class MPC:
         E[:, self._iy] = -np.tile(np.eye(ny), (P, 1))
         E[:, self._ix] = -(pr.phi - np.tile(pr.C, (P, 1)))
         E[:, self._iu] = -pr.gamma
+        # Bias b = y - C x of a ramp output i is extrapolated by j (b - b_prev) at step j.
+        # Fb gives the next b_prev.
+        Fb = np.zeros((nb, nz))
+        for m, i in enumerate(ramp):
+            rows = np.arange(P) * ny + i
+            j = np.arange(1, P + 1)[:, None]
+            E[rows, ny + i] -= j[:, 0]
+            E[rows, self._ix] += j * pr.C[i]
+            E[rows, self._ib.start + m] += j[:, 0]
+            Fb[m, ny + i] = 1.0
+            Fb[m, self._ix] = -pr.C[i]
+        self._ramp, self._ramp_map = ramp, Fb
         sq = np.sqrt(np.tile(qw, P))
         sr = np.sqrt(np.tile(rw, M))
         # DMC law (Su'Q Su + R)^-1 Su'Q by least squares on [Q^½ Su; R^½], not the normal equations.
@@ -139,8 +163,8 @@ class MPC:
             r[:, -1] -= sign * bound[ok]
             rows.append(r)
         slack = np.vstack(rows)  # every entry <= 0  <=>  every bound met
-        self._H = np.vstack([Fx, Fu, slack])
-        self._n_state = n + nu
+        self._H = np.vstack([Fx, Fu, Fb, slack])
+        self._n_state = n + nu + nb
         self._has_bounds = slack.shape[0] > 0
         self._shortcut = settings.shortcut
 
@@ -208,7 +232,7 @@ class MPC:
         if self._shortcut and (not self._has_bounds or w[ns:].max() <= 0.0):
             self._shortcut_steps += 1
             z[self._ixu] = w[:ns]
-            return w[self._n : ns]
+            return w[self._n : self._n + self._nu]
         return self._solve(z)
 
     def stats(self) -> dict:
@@ -237,7 +261,8 @@ class MPC:
     def linear_law(self) -> LinearLaw | None:
         """The shortcut law as a :class:`sim.LinearLaw`, or ``None`` when ``shortcut`` is off.
 
-        The state is ``c = [x, u_prev]`` (model state, previous input); on a step
+        The state is ``c = [x, u_prev, b_prev]`` (model state, previous input, previous bias of
+        the ramp outputs); on a step
         where every slack is <= 0, :meth:`step` takes exactly this affine law.
         """
         if not self._shortcut:
@@ -245,16 +270,22 @@ class MPC:
         H, n, ns = self._H, self._n, self._n_state
         cols = np.r_[np.arange(H.shape[1])[self._ixu], np.arange(H.shape[1])[self._iy]]
         cols = np.r_[cols, np.arange(H.shape[1])[self._ir], H.shape[1] - 1]
-        rows = np.r_[np.arange(ns), np.arange(n, ns), np.arange(ns, H.shape[0])]
+        rows = np.r_[np.arange(ns), np.arange(n, n + self._nu), np.arange(ns, H.shape[0])]
         return LinearLaw(matrix=H[np.ix_(rows, cols)], n_state=ns)
 
     def linear_state(self) -> np.ndarray:
-        """``c = [x, u_prev]``, ``(states + inputs,)``: a copy of the controller's state."""
+        """A copy of the controller state ``c = [x, u_prev, b_prev]``, ``(states + inputs + ramp outputs,)``.
+
+        ``b_prev`` (the last bias of the outputs with a ramp disturbance model) is empty for a model
+        without integrating channels.
+        """
         return self._z[self._ixu].copy()
 
     def linear_sync(self, state, steps: int) -> None:
-        """Set ``c = [x, u_prev]`` after ``steps`` samples that followed :meth:`linear_law` (counted as
-        shortcut steps)."""
+        """Set ``c = [x, u_prev, b_prev]`` after ``steps`` samples that followed :meth:`linear_law`.
+
+        The steps are counted as shortcut steps.
+        """
         self._z[self._ixu] = state
         self._steps += steps
         self._shortcut_steps += steps
@@ -278,6 +309,8 @@ class MPC:
         # tolerance-sized violations, and makes the fallback safe.
         du = np.clip(du, -self._du_max, self._du_max)
         u = np.clip(u_prev + du, self._u_min, self._u_max)
+        if self._ramp.size:
+            z[self._ib] = self._ramp_map @ z
         z[self._ix] = self._A @ z[self._ix] + self._B @ u
         z[self._iu] = u
         return u
@@ -294,9 +327,9 @@ class MPC:
         return a
 
 
-def _check_reach(model: FOPTDModel, P: int, qw: np.ndarray) -> None:
+def _check_reach(model: Model, P: int, qw: np.ndarray) -> None:
     """Every input that drives a weighted output must act on it within the prediction horizon."""
-    active = (model.gain != 0) & (qw[:, None] > 0)
+    active = active_channels(model) & (qw[:, None] > 0)
     for j in range(model.n_inputs):
         if active[:, j].any():
             dmin = int(model.delay_samples[active[:, j], j].min())
