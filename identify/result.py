@@ -87,3 +87,71 @@ class MarkovEstimate:
     def shape(self) -> tuple[int, int]:
         """``(outputs, inputs)`` of the identified model."""
         return self.h.shape[1], self.h.shape[2]
+
+    def step_response(self) -> np.ndarray:
+        """Step response of the estimate, ``s[k-1] = Σ_{m<=k} h[m-1]``.
+
+        Returns
+        -------
+        s : (lags, outputs, inputs) ndarray
+        """
+        return np.cumsum(self.h, axis=0)
+
+    def fir(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The estimate as a finite-impulse-response state space ``(A, B, C)`` (D = 0).
+
+        One shift register of ``lags`` past values per input, state
+        ``x_k = [u_{k-1}, ..., u_{k-lags}]`` input by input, and
+        ``y_k = Σ_m h_m u_{k-m}``: exactly the estimate's Markov parameters and
+        zero after them.
+
+        Returns
+        -------
+        A : (lags * inputs, lags * inputs) ndarray
+        B : (lags * inputs, inputs) ndarray
+        C : (outputs, lags * inputs) ndarray
+        """
+        n, ny, nu = self.h.shape
+        shift = np.eye(n, k=-1)
+        A = np.kron(np.eye(nu), shift)
+        B = np.kron(np.eye(nu), np.eye(n, 1))
+        C = np.transpose(self.h, (1, 2, 0)).reshape(ny, nu * n)
+        return A, B, C
+
+    def to_control(self, sample_time: float | None = None):
+        """The estimate as a discrete ``control.StateSpace`` (the FIR of :meth:`fir`).
+
+        Parameters
+        ----------
+        sample_time : float, optional
+            The record's sample time; without it ``dt = True`` (discrete, unspecified).
+        """
+        import control
+
+        A, B, C = self.fir()
+        dt = _dt(sample_time)
+        d = np.zeros(self.h.shape[1:])
+        return control.ss(A, B, C, d, dt, inputs=list(self.input_names), outputs=list(self.output_names))
+
+    def to_dlti(self, sample_time: float | None = None):
+        """The estimate as a discrete ``scipy.signal.dlti`` state space (the FIR of :meth:`fir`).
+
+        Parameters
+        ----------
+        sample_time : float, optional
+            The record's sample time; without it ``dt = True`` (discrete, unspecified).
+        """
+        from scipy.signal import dlti
+
+        A, B, C = self.fir()
+        return dlti(A, B, C, np.zeros(self.h.shape[1:]), dt=_dt(sample_time))
+
+
+def _dt(sample_time) -> float | bool:
+    if sample_time is None:
+        return True
+    if isinstance(sample_time, bool) or not isinstance(sample_time, int | float | np.integer | np.floating):
+        raise IdentifyError(f"sample_time: expected a number > 0, got {sample_time!r}")
+    if not np.isfinite(sample_time) or sample_time <= 0:
+        raise IdentifyError(f"sample_time = {sample_time!r}; it must be a finite number > 0")
+    return float(sample_time)
