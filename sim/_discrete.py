@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-__all__ = ["Discrete", "zoh", "realise_channels"]
+__all__ = ["Discrete", "zoh", "tf_to_ss", "realise_channels"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,6 +62,29 @@ class Discrete:
     def register_length(self) -> int:
         """Samples of past input this channel reads (its share of the input's shift register)."""
         return max(self.delay if self.n_states else 0, self.taps.size)
+
+
+def tf_to_ss(num, den) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Controllable canonical ``(a, b, c, d)`` of the proper SISO ``num(s)/den(s)`` (highest power first).
+
+    Unlike ``scipy.signal.tf2ss`` it does not warn about (and trim) tiny
+    leading numerator coefficients: a lead of 1e-170 is a valid parameter.
+    """
+    den = np.asarray(den, float)
+    num = np.asarray(num, float)
+    n = den.size - 1
+    num = np.concatenate([np.zeros(n + 1 - num.size), num]) / den[0]
+    den = den / den[0]
+    d = float(num[0])
+    a = np.zeros((n, n))
+    if n:
+        a[0] = -den[1:]
+        a[1:, :-1] = np.eye(n - 1)
+    b = np.zeros(n)
+    if n:
+        b[0] = 1.0
+    c = num[1:] - d * den[1:]
+    return a, b, c, d
 
 
 def zoh(a, b, c, d: float, ts: float, delay: int) -> Discrete:

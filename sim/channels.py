@@ -28,9 +28,8 @@ from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar
 
 import numpy as np
-from scipy.signal import tf2ss
 
-from ._discrete import Discrete, zoh
+from ._discrete import Discrete, tf_to_ss, zoh
 from ._validate import show
 from .errors import ModelError
 
@@ -152,8 +151,8 @@ class _Rational(Channel):
 
     def discrete(self, ts: float) -> Discrete:
         num, den = self.tf()
-        a, b, c, d = tf2ss(num, den)
-        return zoh(a, b[:, 0], c[0], float(d[0, 0]), ts, self.delay_samples(ts))
+        a, b, c, d = tf_to_ss(num, den)
+        return zoh(a, b, c, d, ts, self.delay_samples(ts))
 
     @property
     def steady_state_gain(self) -> float:
@@ -400,7 +399,16 @@ class LTI(Channel):
 
     @property
     def is_zero(self) -> bool:
-        return self.d == 0 and (not np.any(self.b) or not np.any(self.c))
+        """True when ``d = 0`` and ``c a^k b = 0`` for k < n (then for every k: Cayley–Hamilton)."""
+        if self.d != 0:
+            return False
+        v, scale = self.b, max(1.0, np.abs(self.a).max(initial=0.0))
+        tol = 1e-14 * max(np.abs(self.b).max(initial=0.0), 1e-300) * np.abs(self.c).max(initial=0.0)
+        for _ in range(self.a.shape[0]):
+            if abs(self.c @ v) > tol:
+                return False
+            v = (self.a @ v) / scale
+        return True
 
     def shifted(self, samples: int, ts: float) -> Channel:
         new = self.delay_samples(ts) + int(samples)

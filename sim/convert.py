@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from ._discrete import tf_to_ss
 from ._validate import show
 from .channel_model import ChannelModel, Model, as_model
 from .channels import LTI
@@ -165,8 +166,6 @@ def _siso(sys, i: int, j: int, name: str):
             if not np.all(np.isfinite(v)):
                 raise ModelError(f"{name}: the state space's {nm} has non-finite entries; all must be finite")
         return a, b, c, float(d)
-    from scipy.signal import tf2ss
-
     num = np.trim_zeros(np.atleast_1d(np.asarray(sys.num[i][j], float)), "f")
     den = np.trim_zeros(np.atleast_1d(np.asarray(sys.den[i][j], float)), "f")
     if not np.all(np.isfinite(num)) or not np.all(np.isfinite(den)) or den.size == 0:
@@ -178,8 +177,7 @@ def _siso(sys, i: int, j: int, name: str):
             f"{name}: improper transfer function (numerator degree {num.size - 1} > denominator degree"
             f" {den.size - 1}); a physical channel needs a proper one: add poles or drop the extra zeros"
         )
-    a, b, c, d = tf2ss(num, den)
-    return a, b[:, 0], c[0], float(d[0, 0])
+    return tf_to_ss(num, den)
 
 
 def _labels(labels) -> tuple[str, ...] | None:
