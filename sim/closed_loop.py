@@ -35,6 +35,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ._fused import copy_split
 from ._validate import as_signal, per_channel
 from .channel_model import as_model
 from .errors import SignalError
@@ -320,13 +321,15 @@ def _linear_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.
     guard[2 * ny] = -1e300
     slack = np.hstack([law_rows[nc + nu :].T, guard])
     margin = _MARGIN * max(1.0, float(np.abs(l1[nc + nu :]).max(initial=0.0)))
+    split = copy_split(fused, n_in + nu, slack)  # long delay lines: dense rows plus copies (sim._fused)
+    n_scratch = 0 if split is None else split.rows.shape[0]
 
-    work = np.zeros((n + 1, n_in + nu))
+    work = np.zeros((n + 1, n_in + nu + n_scratch))
     work[:n, :ny] = y_off
     work[:n, ny : 2 * ny] = r_seen
     work[:n, 2 * ny] = 1.0
     work[0, ne : ne + nc] = c0
-    rows_in, rows_out = work[:n, :n_in], work[1:, ne:]
+    rows_in, rows_out = work[:n, :n_in], work[1:, ne : n_in + nu]
     # Constrained samples cluster where the setpoint moves: such a sample is checked on its own,
     # so a handover there wastes no fused steps; elsewhere blocks grow after a handover.
     moves = np.zeros(n, dtype=bool)
@@ -337,14 +340,23 @@ def _linear_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.
     caller_err = np.geterr()
     # the bound method skips np.dot's __array_function__ dispatch (~0.15 us a sample; same BLAS call)
     step, fdot, ndarray, u_shape = controller.step, fused.dot, np.ndarray, (nu,)
+    if split is not None:
+        ddot, gather, scratch = split.rows.dot, split.gather, work[:n, n_in + nu :]
+        factors, slack_mix = work[:n, n_in + nu + split.n_dense :], split.slack
     k = synced = 0
     block = _MAX_BLOCK
     with np.errstate(all="ignore"):  # a diverging loop is handed to the controller, which reports it
         while k < n:
             k1 = k + 1 if move_at[k] else min(k + block, next_at[k])
-            for v, w in zip(rows_in[k:k1], rows_out[k:k1], strict=True):
-                fdot(v, out=w)
-            checks = rows_in[k:k1] @ slack
+            if split is None:
+                for v, w in zip(rows_in[k:k1], rows_out[k:k1], strict=True):
+                    fdot(v, out=w)
+            else:
+                blk = (rows_in[k:k1], work[k:k1], scratch[k:k1], rows_out[k:k1])
+                for v, row, dst, w in zip(*blk, strict=True):
+                    ddot(v, out=dst)
+                    row.take(gather, out=w, mode="clip")  # mode="clip": no buffered bounds check
+            checks = rows_in[k:k1] @ slack if split is None else factors[k:k1] @ slack_mix
             if checks.max() <= -margin:  # NaN compares false
                 block = _MAX_BLOCK if k1 == k + 1 else min(2 * block, _MAX_BLOCK)
                 k = k1
@@ -360,11 +372,11 @@ def _linear_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.
                 uj = _input(uj, nu, j)
             work[j + 1, ne : ne + nc] = _linear_state(controller, nc)
             work[j + 1, ne + nc : n_in] = A @ xj + B @ uj
-            work[j + 1, n_in:] = uj
+            work[j + 1, n_in : n_in + nu] = uj
             k = synced = j + 1
             block = _AFTER_HANDOVER
     controller.linear_sync(work[n, ne : ne + nc].copy(), n - synced)
-    u_rec = work[1:, n_in:].copy()
+    u_rec = work[1:, n_in : n_in + nu].copy()
     y_rec = work[:n, ne + nc : n_in] @ C.T + y_off
     for j, yj in handed.items():
         y_rec[j] = yj

@@ -117,3 +117,18 @@ def test_bounds_are_never_violated(m, seed, u_max, du_max):
     assert np.all(res.u <= u_max + tol) and np.all(res.u >= -u_max - tol)
     du = np.diff(np.vstack([np.zeros((1, m.n_inputs)), res.u]), axis=0)
     assert np.all(np.abs(du) <= du_max + tol)
+
+
+def test_fast_loop_on_long_delay_lines_equals_the_plain_loop():
+    # 120 step-response coefficients per channel: the fused map is mostly register copies
+    # (sim._fused splits it), and the default bounds bind on the largest setpoint moves.
+    wb = wood_berry()
+    sr = sim.from_markov(wb.markov(120), input_names=wb.input_names, output_names=wb.output_names)
+    r = sim.random_steps(1500, [1.0, 1.0], (30, 90), np.random.default_rng(5))
+    fast_c, plain_c = MPC(sr), MPC(sr)
+    fast = sim.closed_loop(sr, fast_c, r, noise_std=0.032, rng=6)
+    plain = sim.closed_loop(sr, Plain(plain_c), r, noise_std=0.032, rng=6)
+    assert fast_c.stats()["solver_calls"] > 0  # the handover path ran
+    np.testing.assert_allclose(fast.u, plain.u, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.y, plain.y, rtol=0, atol=1e-9)
+    assert fast_c.stats()["steps"] == plain_c.stats()["steps"] == 1500
