@@ -21,23 +21,38 @@ Compared, in the same run, with
     is left out, and it optimises all P inputs rather than M moves); its cost
     is the same output weight on ``C (x - x_r)`` plus the move weight on
     ``u - u_r``, around the steady state ``(x_r, u_r)`` of a fixed setpoint.
+
+Then one case per channel type (``--skip-types`` to leave them out): the
+Wood–Berry gains and delays with each channel replaced by that type, the MPC's
+model equal to the plant, same excitation and disturbance, fast path; the
+target is within ``TARGET_TYPE_RATIO`` of the FOPTD loop.  The step-response
+case is the DMC set-up: the MPC holds 120 step-response coefficients per
+channel, the plant is the FOPTD column.  BLAS runs single-threaded (as the
+``mpm`` command sets it) unless the variables are set: threaded BLAS on the
+shared 2-core machine makes the larger products of the step-response case
+several times slower.
 """
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import os
-import time
 
-import numpy as np
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from mpm_testbed import sim
-from mpm_testbed.mpc import MPC, MPCSettings
+import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from mpm_testbed import sim  # noqa: E402
+from mpm_testbed.mpc import MPC, MPCSettings  # noqa: E402
 
 TARGET_STEPS_PER_S = 30_000
 TARGET_MS = 8.0  # one 3000-sample loop on the fast path (Monte Carlo: 1000 runs of 2 loops in 60 s)
 TARGET_A, TARGET_B = 10.0, 1000.0
+TARGET_TYPE_RATIO = 3.0  # other channel types: at most this many times the FOPTD loop
 
 
 def excitation(n: int, seed: int):
@@ -66,6 +81,51 @@ def loop(settings: MPCSettings, n: int, seed: int, plain: bool = False) -> sim.C
         disturbance=f,
         noise_std=0.032,
         rng=rng,
+    )
+
+
+def type_models() -> dict[str, tuple[sim.Model, sim.Model]]:
+    """``name -> (MPC model, plant)``: Wood–Berry's gains and delays in each channel type."""
+    import control
+
+    wb = sim.wood_berry()
+    K, T, D = wb.gain, wb.time_constant, wb.delay
+    names = {"input_names": wb.input_names, "output_names": wb.output_names}
+
+    def grid(make):
+        return sim.ChannelModel(
+            [[make(K[i, j], T[i, j], D[i, j], i, j) for j in range(2)] for i in range(2)], **names
+        )
+
+    def level(k, t, d, i, j):  # p11 integrating (slope K/T), the rest FOPTD
+        return sim.Integrating(k / t, d) if i == j == 0 else sim.FOPTD(k, t, d)
+
+    def level_lag(k, t, d, i, j):
+        return sim.IntegratingLag(k / t, t / 5, d) if i == j == 0 else sim.FOPTD(k, t, d)
+
+    tf = control.tf(
+        [[[k] for k in row] for row in K.tolist()], [[[t, 1.0] for t in row] for row in T.tolist()]
+    )
+    models = {
+        "soptd": grid(lambda k, t, d, i, j: sim.SOPTD(k, t, t / 3, d)),
+        "underdamped": grid(lambda k, t, d, i, j: sim.Underdamped(k, 1.5 / t, 0.6, d)),
+        "inverse_response": grid(lambda k, t, d, i, j: sim.LeadLag(k, -t / 4, t, t / 3, d)),
+        "integrating (p11)": grid(level),
+        "integrating_lag (p11)": grid(level_lag),
+        "control.tf (from_control)": sim.from_control(
+            tf, sample_time=1.0, delay_samples=D.astype(int), **names
+        ),
+    }
+    out = {k: (m, m) for k, m in models.items()}
+    out["step_response (DMC, 120 coeffs)"] = (sim.from_markov(wb.markov(120), **names), wb)
+    return out
+
+
+def type_loop(model, plant, settings: MPCSettings, n: int, seed: int) -> sim.ClosedLoopResult:
+    r, f, rng = excitation(n, seed)
+    d = sim.wood_berry_disturbance()
+    return sim.closed_loop(
+        plant, MPC(model, settings), r, disturbance_model=d, disturbance=f, noise_std=0.032, rng=rng
     )
 
 
@@ -103,6 +163,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--pc-steps", type=int, default=20, help="python-control steps to time (>= 20)")
     ap.add_argument("--skip-python-control", action="store_true")
+    ap.add_argument("--skip-types", action="store_true", help="leave out the per-channel-type cases")
     args = ap.parse_args()
     n = args.samples
     s = MPCSettings()
@@ -158,6 +219,21 @@ def main() -> None:
     if not args.skip_python_control:
         line += f", (b) >= {TARGET_B:.0f}x {ok(per_b / per >= TARGET_B)}"
     print(line)
+    if not args.skip_types:
+        print(f"channel types (fast path, best of {args.repeats}; FOPTD above {best.elapsed * 1e3:.1f} ms):")
+        worst = 0.0
+        for name, (model, plant) in type_models().items():
+            rs = [type_loop(model, plant, s, n, args.seed) for _ in range(args.repeats)]
+            b = min(rs, key=lambda res: res.elapsed)
+            ratio = b.elapsed / best.elapsed
+            worst = max(worst, ratio)
+            states = model.state_space()[0].shape[0]
+            rms = float(np.sqrt(np.mean((b.y - b.r) ** 2)))
+            print(
+                f"  {name:32s} {b.elapsed * 1e3:6.1f} ms  {ratio:4.2f}x  model states {states:3d}"
+                f"  solver {b.controller_info['solver_calls']:3d}/{n}  rms(y - r) {rms:.3f}"
+            )
+        print(f"target: every type within {TARGET_TYPE_RATIO:.0f}x of FOPTD {ok(worst <= TARGET_TYPE_RATIO)}")
 
 
 if __name__ == "__main__":

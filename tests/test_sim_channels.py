@@ -263,3 +263,13 @@ def test_bad_models_are_one_line_errors(make, message):
         make()
     assert "\n" not in str(err.value)
     assert isinstance(err.value, ValueError)
+
+
+def test_both_model_classes_meet_the_protocol():
+    assert isinstance(wood_berry(), sim.Model)
+    assert isinstance(mixed_2x2(), sim.Model)
+    assert not isinstance([[1.0]], sim.Model)
+    with pytest.raises(
+        sim.SignalError, match=r"^plant: expected an FOPTDModel, got TransferFunction .*sim.from_control"
+    ):
+        sim.closed_loop(control.tf([1.0], [1.0, 1.0]), None, np.zeros((5, 1)))
