@@ -10,12 +10,14 @@ minus model output, held over the horizon), which makes the loop offset-free
 for constant setpoints and disturbances.
 
 An output driven by an integrating channel gets a ramp (velocity-form)
-disturbance model instead: its bias is extrapolated along its last change,
-``b_{k+j} = b_k + j (b_k - b_{k-1})``.  A constant load on an integrating
-channel makes the model-plant difference a ramp, which a held bias would keep
-chasing (a steady offset); the ramp model predicts it exactly, so at rest on
-the setpoint the predicted error is zero with the input wherever the load
-needs it.  ``b_{k-1}`` is part of the controller's state.
+disturbance model instead: its bias is extrapolated along its slope,
+``b_{k+j} = b_k + j g_k`` with ``g_k = (1 - κ) g_{k-1} + κ (b_k - b_{k-1})``
+(κ = ``MPCSettings.ramp_filter``; 1: the last change).  A constant load on an
+integrating channel makes the model-plant difference a ramp, which a held bias
+would keep chasing (a steady offset); the ramp model predicts it, so at rest on
+the setpoint the predicted error is zero with the input wherever the load needs
+it, for any κ in (0, 1].  ``b_{k-1}`` and ``g_{k-1}`` are part of the
+controller's state.
 
 Everything the unconstrained optimum needs is linear in the vector
 ``z = [r, y, x, u_prev, 1]``, so one precomputed matrix gives, per sample and
@@ -103,9 +105,9 @@ class MPC:
         self.prediction = pr
         n = pr.A.shape[0]
         ramp = integrating_outputs(model)  # outputs with a ramp disturbance model
-        nb = ramp.size
+        nb = 2 * ramp.size  # b_prev and the slope g per ramp output
         self._ny, self._nu, self._n = ny, nu, n
-        # z = [r, y, x, u_prev, b_prev, 1]; x, u_prev and b_prev are contiguous so one slice updates all.
+        # z = [r, y, x, u_prev, b_prev, g, 1]; x, u_prev, b_prev, g are contiguous: one slice updates all.
         self._ir = slice(0, ny)
         self._iy = slice(ny, 2 * ny)
         self._ix = slice(2 * ny, 2 * ny + n)
@@ -120,17 +122,18 @@ class MPC:
         E[:, self._iy] = -np.tile(np.eye(ny), (P, 1))
         E[:, self._ix] = -(pr.phi - np.tile(pr.C, (P, 1)))
         E[:, self._iu] = -pr.gamma
-        # Bias b = y - C x of a ramp output i is extrapolated by j (b - b_prev) at step j.
-        # Fb gives the next b_prev.
+        # Bias b = y - C x of a ramp output i is extrapolated by j g at step j, with the slope
+        # g = (1 - κ) g_prev + κ (b - b_prev).  Fb gives the next [b_prev; g_prev].
+        kappa, nr = settings.ramp_filter, ramp.size
         Fb = np.zeros((nb, nz))
         for m, i in enumerate(ramp):
-            rows = np.arange(P) * ny + i
-            j = np.arange(1, P + 1)[:, None]
-            E[rows, ny + i] -= j[:, 0]
-            E[rows, self._ix] += j * pr.C[i]
-            E[rows, self._ib.start + m] += j[:, 0]
+            ib, ig = self._ib.start + m, self._ib.start + nr + m
             Fb[m, ny + i] = 1.0
             Fb[m, self._ix] = -pr.C[i]
+            Fb[nr + m] = kappa * Fb[m]
+            Fb[nr + m, ib] -= kappa
+            Fb[nr + m, ig] += 1.0 - kappa
+            E[np.arange(P) * ny + i] -= np.arange(1, P + 1)[:, None] * Fb[nr + m]
         self._ramp, self._ramp_map = ramp, Fb
         sq = np.sqrt(np.tile(qw, P))
         sr = np.sqrt(np.tile(rw, M))
@@ -261,9 +264,9 @@ class MPC:
     def linear_law(self) -> LinearLaw | None:
         """The shortcut law as a :class:`sim.LinearLaw`, or ``None`` when ``shortcut`` is off.
 
-        The state is ``c = [x, u_prev, b_prev]`` (model state, previous input, previous bias of
-        the ramp outputs); on a step
-        where every slack is <= 0, :meth:`step` takes exactly this affine law.
+        The state is ``c = [x, u_prev, b_prev, g]`` (model state, previous input, previous bias
+        and slope of the ramp outputs); on a step where every slack is <= 0, :meth:`step` takes
+        exactly this affine law.
         """
         if not self._shortcut:
             return None
@@ -274,15 +277,15 @@ class MPC:
         return LinearLaw(matrix=H[np.ix_(rows, cols)], n_state=ns)
 
     def linear_state(self) -> np.ndarray:
-        """A copy of the controller state ``c = [x, u_prev, b_prev]``, ``(states + inputs + ramp outputs,)``.
+        """A copy of the controller state ``c = [x, u_prev, b_prev, g]``, ``(states + inputs + 2 ramps,)``.
 
-        ``b_prev`` (the last bias of the outputs with a ramp disturbance model) is empty for a model
-        without integrating channels.
+        ``b_prev`` and ``g`` (last bias and slope of the outputs with a ramp disturbance model) are
+        empty for a model without integrating channels.
         """
         return self._z[self._ixu].copy()
 
     def linear_sync(self, state, steps: int) -> None:
-        """Set ``c = [x, u_prev, b_prev]`` after ``steps`` samples that followed :meth:`linear_law`.
+        """Set ``c = [x, u_prev, b_prev, g]`` after ``steps`` samples that followed :meth:`linear_law`.
 
         The steps are counted as shortcut steps.
         """

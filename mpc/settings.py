@@ -78,6 +78,13 @@ class MPCSettings:
     shortcut : bool
         Skip the solver when the unconstrained optimum meets every bound (it is
         then exactly the QP's optimum).
+    ramp_filter : float
+        κ in (0, 1]: weight of the newest bias change in the slope estimate of
+        an output with an integrating channel (its ramp disturbance model, see
+        :mod:`mpc.controller`).  1 uses the last change, exact for a constant
+        load and the noisiest; a smaller κ averages the slope over about 1/κ
+        samples.  Offset-free for every κ; no effect on models without
+        integrating channels.
 
     Raises
     ------
@@ -102,6 +109,7 @@ class MPCSettings:
     max_iter: int = 10_000
     solver: str = "osqp"
     shortcut: bool = True
+    ramp_filter: float = 1.0
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -148,6 +156,10 @@ class MPCSettings:
             raise MPCSettingsError(f"solver = {self.solver!r}; give a qpsolvers backend name such as 'osqp'")
         if not isinstance(self.shortcut, bool):
             raise MPCSettingsError(f"shortcut = {self.shortcut!r}; it must be true or false")
+        k = self.ramp_filter
+        if isinstance(k, bool) or not isinstance(k, numbers.Real) or not 0 < k <= 1:
+            raise MPCSettingsError(f"ramp_filter = {k!r}; it must be a number in (0, 1]")
+        set_(self, "ramp_filter", float(k))
 
     @classmethod
     def from_dict(cls, mapping: Mapping) -> MPCSettings:

@@ -6,6 +6,8 @@ controller for models that describe the same plant in another form.
 
 from __future__ import annotations
 
+import dataclasses
+
 import control
 import numpy as np
 import pytest
@@ -33,13 +35,15 @@ def setpoints(n=500, at=20, value=(1.0, -0.5)):
     return r
 
 
-@pytest.mark.parametrize("plain", [False, True], ids=["fast", "plain"])
-def test_integrating_plant_with_constant_input_disturbance_is_offset_free(plain):
+@pytest.mark.parametrize(
+    ("plain", "kappa"), [(False, 1.0), (True, 1.0), (False, 0.2)], ids=["fast", "plain", "filtered"]
+)
+def test_integrating_plant_with_constant_input_disturbance_is_offset_free(plain, kappa):
     m = mixed_2x2()  # L integrates F (0.2 / s, 2 samples dead time)
     load = sim.ChannelModel([[sim.Integrating(0.2, delay=2.0)], [0]], output_names=m.output_names)
     d = np.zeros((500, 1))
     d[150:] = 0.3  # a constant load on F: the plant's L ramps unless u_F settles at -0.3
-    c = MPC(m, WIDE)
+    c = MPC(m, dataclasses.replace(WIDE, ramp_filter=kappa))
     res = sim.closed_loop(m, Plain(c) if plain else c, setpoints(), disturbance_model=load, disturbance=d)
     np.testing.assert_allclose(res.y[-60:], setpoints()[-60:], rtol=0, atol=1e-8)
     np.testing.assert_allclose(res.u[-1, 0], -0.3, rtol=0, atol=1e-8)
@@ -132,3 +136,9 @@ def test_fast_loop_on_long_delay_lines_equals_the_plain_loop():
     np.testing.assert_allclose(fast.u, plain.u, rtol=0, atol=1e-9)
     np.testing.assert_allclose(fast.y, plain.y, rtol=0, atol=1e-9)
     assert fast_c.stats()["steps"] == plain_c.stats()["steps"] == 1500
+
+
+@pytest.mark.parametrize("bad", [0.0, 1.5, -0.1, True, "0.5"], ids=str)
+def test_ramp_filter_must_be_in_the_unit_interval(bad):
+    with pytest.raises(MPCSettingsError, match=r"^ramp_filter = .*; it must be a number in \(0, 1\]"):
+        MPCSettings(ramp_filter=bad)
