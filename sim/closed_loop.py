@@ -163,14 +163,14 @@ def closed_loop(
 
     Parameters
     ----------
-    plant : FOPTDModel
+    plant : FOPTDModel or any sim.Model (e.g. sim.ChannelModel)
         The true process P (possibly a perturbed control model).
     controller : object with ``step(y_measured, r) -> u``
         Fresh controller; it is stepped once per sample (or, on the fast
         path, follows its :class:`LinearLaw` between ``step`` calls).
     setpoints : (samples, outputs) array_like
         ``r_k``; the record has as many samples.
-    disturbance_model : FOPTDModel, optional
+    disturbance_model : FOPTDModel or any sim.Model, optional
         Unmeasured-disturbance block D (outputs x disturbances).
     disturbance : (samples, disturbances) array_like, optional
         The disturbance signal (e.g. feed flow F); required with

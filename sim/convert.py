@@ -83,6 +83,14 @@ def from_control(
         Not a control system, missing or mismatched sample time, improper or
         non-finite channels, fractional or negative delays, or a discrete
         channel with direct feed-through; the message names the channel.
+
+    Examples
+    --------
+    >>> import control
+    >>> g = control.tf([[[2.0], [1.0]]], [[[5.0, 1.0], [1.0, 0.0]]])  # 2/(5s+1) and 1/s
+    >>> m = from_control(g, sample_time=1.0, delay_samples=[[1, 0]])
+    >>> m.markov(3)[:, 0, 0].round(4).tolist(), m.integrating.tolist()
+    ([0.0, 0.3625, 0.2968], [[False, True]])
     """
     import control
 

@@ -76,9 +76,9 @@ class Plant:
 
     Parameters
     ----------
-    process : FOPTDModel
+    process : FOPTDModel or any sim.Model (e.g. sim.ChannelModel)
         The plant P (outputs x manipulated inputs).
-    disturbance : FOPTDModel, optional
+    disturbance : FOPTDModel or any sim.Model, optional
         The unmeasured-disturbance block D (same outputs x disturbance inputs),
         e.g. the feed flow F of the paper's Eq. (20); its response adds to the
         outputs.
