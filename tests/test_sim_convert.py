@@ -200,3 +200,13 @@ def test_markov_estimate_exports_are_the_fir():
     np.testing.assert_allclose(np.stack([hj[1:13] for hj in h], axis=2), e.h, rtol=0, atol=1e-12)
     m = sim.from_control(e.to_control(1.0))  # and back into the simulator
     np.testing.assert_allclose(m.markov(15)[:12], e.h, rtol=0, atol=1e-12)
+
+
+def test_continuous_feedthrough_is_seen_one_sample_after_the_delayed_step():
+    g = control.tf([-3.0, 1.0], [5.0, 1.0])  # inverse response with a jump of -0.6 at the step
+    m = sim.from_control(g, sample_time=1.0, delay_samples=2)
+    _, s = control.step_response(control.c2d(g, 1.0, "zoh"), T=np.arange(N + 1))
+    want = np.zeros(N)
+    want[2:] = s[1 : N - 1]  # s_k = the continuous step response at (k - 2) Ts, sampled before u moves
+    np.testing.assert_allclose(m.step_response(N)[:, 0, 0], want, rtol=0, atol=1e-12)
+    assert m.step_response(3)[2, 0, 0] == pytest.approx(1.0 - 1.6 * np.exp(-0.2), abs=1e-12)
