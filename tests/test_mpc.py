@@ -17,7 +17,7 @@ from plants import foptd_models, siso, two_by_two, wood_berry, wood_berry_distur
 from test_mpc_oracle import dmc_moves
 
 from mpm_testbed import sim
-from mpm_testbed.mpc import MPC, MPCError, MPCSettings, MPCSettingsError, SignalError
+from mpm_testbed.mpc import MPC, MPCError, MPCSettings, MPCSettingsError, SignalError, SolverError
 
 FAST = settings(max_examples=25, deadline=None)
 FREE = dict(u_min=-math.inf, u_max=math.inf, du_max=math.inf)
@@ -62,6 +62,29 @@ def test_settings_error_hierarchy_and_frozen():
     with pytest.raises(AttributeError):
         s.u_max = 3.0  # type: ignore[misc]
     assert hash(s) == hash(MPCSettings(u_max=(1.0, 2.0), move_weight=(1.0, 2.0)))
+
+
+def test_every_user_error_is_a_value_error_and_a_solver_failure_is_not():
+    # The README promises: every user mistake is a ValueError.  Catch each real raise as MPCError and
+    # as ValueError, and check a solver failure stays outside that family.
+    assert issubclass(MPCError, ValueError)
+    with pytest.raises(ValueError, match="control_horizon = 9 exceeds"):
+        MPCSettings(prediction_horizon=5, control_horizon=9)
+    with pytest.raises(MPCError, match=r"y_measured: has shape \(3,\)"):
+        MPC(siso(), MPCSettings(prediction_horizon=10, control_horizon=2)).step([0.0, 0.0, 0.0], [1.0])
+    assert issubclass(SolverError, RuntimeError)
+    assert not issubclass(SolverError, ValueError) and not issubclass(SolverError, MPCError)
+
+
+def test_osqp_setup_failure_is_a_solver_error(monkeypatch):
+    import osqp
+
+    def broken_setup(self, *args, **kwargs):
+        raise ValueError("workspace allocation error")
+
+    monkeypatch.setattr(osqp.OSQP, "setup", broken_setup)
+    with pytest.raises(SolverError, match=r"solver = 'osqp': set-up failed \(workspace allocation error\)"):
+        MPC(wood_berry())
 
 
 def test_settings_accept_numpy_scalars():
