@@ -9,12 +9,12 @@ Plain arrays in, one result object out::
     diag.conclusions()                               # {"p12": ["time_constant", "delay"], ...}
 """
 
+from ._signatures import Signatures, signatures
+from ._significance import significance
 from .errors import DiagnoseError
 from .lag import first_nonzero_lag
 from .refit import FOPTDFit, foptd_markov, refit_foptd
 from .settings import LagRule, Thresholds
-from .signatures import Signatures, signatures
-from .significance import significance
 from .tolerance import Tolerance
 from .verdict import ChannelVerdict, Diagnosis, diagnose
 

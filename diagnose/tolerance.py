@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._signatures import signatures
 from ._validate import channel_name, markov_array
 from .errors import DiagnoseError
-from .signatures import signatures
 
 __all__ = ["Tolerance"]
 

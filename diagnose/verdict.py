@@ -8,11 +8,11 @@ from types import MappingProxyType
 
 import numpy as np
 
+from ._signatures import Signatures
+from ._significance import significance
 from ._validate import channel_name
 from .errors import DiagnoseError
 from .settings import Thresholds
-from .signatures import Signatures
-from .significance import significance
 from .tolerance import Tolerance
 
 __all__ = ["ChannelVerdict", "Diagnosis", "diagnose"]

@@ -5,7 +5,7 @@ Cost at sample ``k`` (setpoint ``r_k`` held over the horizon)::
     J = Σ_{j=1..P} ||y_{k+j} - r_k||²_Q + Σ_{l=0..M-1} ||Δu_{k+l}||²_R
 
 with the prediction ``Y = phi x + gamma u_prev + su ΔU + 1 b`` of
-:mod:`mpc.prediction` and the DMC output bias ``b = y_k - C x`` (measured
+:mod:`mpc._prediction` and the DMC output bias ``b = y_k - C x`` (measured
 minus model output, held over the horizon), which makes the loop offset-free
 for constant setpoints and disturbances.
 
@@ -32,10 +32,10 @@ import numpy as np
 
 from mpm_testbed.sim import FOPTDModel, LinearLaw
 
+from ._prediction import prediction
+from ._solvers import SOLVED, make_backend
 from .errors import MPCSettingsError, SignalError
-from .prediction import prediction
 from .settings import MPCSettings
-from .solvers import SOLVED, make_backend
 
 __all__ = ["MPC"]
 

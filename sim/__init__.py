@@ -1,6 +1,6 @@
 """Discrete-time MIMO FOPTD plants, excitation signals and the closed loop."""
 
-from .closed_loop import ClosedLoopResult, Controller, LinearLaw, closed_loop
+from ._closed_loop import ClosedLoopResult, Controller, LinearLaw, closed_loop
 from .errors import ModelError, SignalError, SimError
 from .foptd import FOPTDModel, channel_name
 from .models import wood_berry, wood_berry_disturbance

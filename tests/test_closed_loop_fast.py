@@ -17,8 +17,7 @@ from plants import siso, wood_berry, wood_berry_disturbance
 
 from mpm_testbed import sim
 from mpm_testbed.mpc import MPC, MPCSettings
-from mpm_testbed.sim import FOPTDModel, SignalError, closed_loop
-from mpm_testbed.sim.closed_loop import LinearLaw
+from mpm_testbed.sim import FOPTDModel, LinearLaw, SignalError, closed_loop
 
 COUNTERS = ("steps", "solver_calls", "fallbacks", "shortcut_steps", "statuses", "solver")
 
