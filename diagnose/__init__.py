@@ -4,7 +4,7 @@ Plain arrays in, one result object out::
 
     sig = signatures(h, h0, noise_level=se)          # η, σ, α, β per channel
     base = signatures(h_nominal, h0)                 # optional noise floor
-    tol = Tolerance.from_markov(h0, gain_up=..., gain_down=..., tc_up=..., tc_down=..., delay=1)
+    tol = Tolerance.from_model(model, lags)          # model: anything with perturbed() and markov()
     diag = diagnose(sig, baseline=base, tolerance=tol)
     diag.conclusions()                               # {"p12": ["time_constant", "delay"], ...}
 """
@@ -15,8 +15,8 @@ from .errors import DiagnoseError
 from .lag import first_nonzero_lag
 from .refit import FOPTDFit, foptd_markov, refit_foptd
 from .settings import LagRule, Thresholds
-from .tolerance import Tolerance
-from .verdict import ChannelVerdict, Diagnosis, diagnose
+from .tolerance import PerturbableModel, Tolerance
+from .verdict import ChannelVerdict, DelayVerdict, Diagnosis, GainVerdict, TimeConstantVerdict, diagnose
 
 __all__ = [
     "signatures",
@@ -26,9 +26,13 @@ __all__ = [
     "LagRule",
     "Thresholds",
     "Tolerance",
+    "PerturbableModel",
     "diagnose",
     "Diagnosis",
     "ChannelVerdict",
+    "DelayVerdict",
+    "TimeConstantVerdict",
+    "GainVerdict",
     "DiagnoseError",
     "refit_foptd",
     "FOPTDFit",

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._validate import channel_matrix, channel_name, markov_array
 from .errors import DiagnoseError
@@ -14,7 +15,7 @@ from .settings import LagRule
 __all__ = ["Signatures", "signatures"]
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class Signatures:
     """Mismatch signatures of every channel, as the paper's Tables 1-8 print them.
 
@@ -42,15 +43,6 @@ class Signatures:
 
     Attributes
     ----------
-    beta_scaled : (outputs, inputs) ndarray
-        Scale-free ``β / max|h0|`` (NaN for absent channels).
-    beta_shape : (outputs, inputs) ndarray
-        ``β / ((1 + α) max|h0|)``: β relative to the fitted size of the channel,
-        the time-constant statistic the verdicts compare with tolerances.  A gain
-        change scales β with the channel (Table 8's p21, +50 % gain, carries
-        1.5 times the β of its 5 % time-constant change); dividing by the fitted
-        gain ratio leaves the shape alone.  NaN where ``1 + α <= 0`` (the fit
-        reversed the channel's sign) and for absent channels.
     present : (outputs, inputs) ndarray of bool
         Channels present in the model (``h0_peak > 0``).
     """
@@ -64,12 +56,26 @@ class Signatures:
     lam0: np.ndarray | None = None
     lags: int | None = None
     lag_rule: LagRule | None = None
-    beta_scaled: np.ndarray = field(init=False, repr=False)
-    beta_shape: np.ndarray = field(init=False, repr=False)
     present: np.ndarray = field(init=False, repr=False)
 
-    def __post_init__(self) -> None:
+    def __init__(
+        self,
+        eta: ArrayLike,
+        sigma: ArrayLike,
+        alpha: ArrayLike,
+        beta: ArrayLike,
+        h0_peak: ArrayLike,
+        lam: ArrayLike | None = None,
+        lam0: ArrayLike | None = None,
+        lags: int | None = None,
+        lag_rule: LagRule | None = None,
+    ) -> None:
         set_ = object.__setattr__
+        given = dict(eta=eta, sigma=sigma, alpha=alpha, beta=beta, h0_peak=h0_peak, lam=lam, lam0=lam0)
+        for name, value in given.items():
+            set_(self, name, value)
+        set_(self, "lags", lags)
+        set_(self, "lag_rule", lag_rule)
         peak = channel_matrix("h0_peak", self.h0_peak)
         shape = peak.shape
         if np.any(peak < 0):
@@ -108,15 +114,7 @@ class Signatures:
             raise DiagnoseError(f"lags = {self.lags!r}; it must be a whole number >= 2")
         if self.lag_rule is not None and not isinstance(self.lag_rule, LagRule):
             raise DiagnoseError(f"lag_rule: expected a LagRule, got {self.lag_rule!r}")
-        with np.errstate(divide="ignore", invalid="ignore"):
-            scaled = np.where(present, self.beta / np.where(present, peak, 1.0), np.nan)
-            ratio = 1.0 + self.alpha
-            shape_ = np.where(present & (ratio > 0), scaled / np.where(ratio > 0, ratio, 1.0), np.nan)
-        scaled.setflags(write=False)
-        shape_.setflags(write=False)
         present.setflags(write=False)
-        set_(self, "beta_scaled", scaled)
-        set_(self, "beta_shape", shape_)
         set_(self, "present", present)
 
     @property

@@ -1,31 +1,53 @@
 """Maintenance tolerances expressed in signature space (Section 4.3).
 
 Section 4.3 says the thresholds are "selected based on maintenance
-requirements".  A requirement is stated in parameter terms (10 % gain, 20 %
+requirements".  A requirement is stated in parameter terms (10 % gain, 25 %
 time constant, one sample of delay); the diagnosis needs it in η-, α- and
 β-space per channel.  :meth:`Tolerance.from_markov` maps it through the
 noise-free signatures of the control model perturbed by exactly the tolerance,
-with the same lags.  Building those perturbed Markov parameters needs the FOPTD
-model, so the caller does it (:mod:`diagnose` takes arrays only).
+with the same lags; :meth:`Tolerance.from_model` builds those perturbed Markov
+parameters from any model object that offers ``perturbed()`` and ``markov()``
+(:class:`PerturbableModel`, e.g. :class:`sim.FOPTDModel`), so :mod:`diagnose`
+still imports nothing from the simulator.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from ._signatures import signatures
-from ._validate import channel_name, markov_array
+from ._statistics import beta_shape
+from ._validate import channel_name, markov_array, real_number
 from .errors import DiagnoseError
 
-__all__ = ["Tolerance"]
+__all__ = ["PerturbableModel", "Tolerance"]
 
 # A signature this close to 0 (rounding of the least-squares fit) is 0: no usable bound.
 _ZERO = 1e-12
 
 
-def _bound(name: str, value, sign: int) -> np.ndarray:
+@runtime_checkable
+class PerturbableModel(Protocol):
+    """What :meth:`Tolerance.from_model` needs of a model: any object with these two methods.
+
+    :class:`sim.FOPTDModel` is one; a model of another structure qualifies when
+    it offers relative gain and time-constant changes and its Markov parameters.
+    """
+
+    def perturbed(self, *, gain: float = ..., time_constant: float = ...) -> PerturbableModel:
+        """A copy with every gain (or time constant) changed by the relative amount (0.1 = +10 %)."""
+        ...
+
+    def markov(self, lags: int) -> NDArray[np.float64]:
+        """Markov parameters ``(lags, outputs, inputs)``, ``h[k-1]`` the coefficient of ``q^-k``."""
+        ...
+
+
+def _bound(name: str, value: ArrayLike, sign: int) -> NDArray[np.float64]:
     try:
         a = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -43,7 +65,7 @@ def _bound(name: str, value, sign: int) -> np.ndarray:
     return a
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class Tolerance:
     """Per-channel bounds a signature must pass to matter for maintenance.
 
@@ -59,8 +81,10 @@ class Tolerance:
         > 0 and < 0; the gain increased when α > ``alpha_hi``, decreased when
         α < ``alpha_lo``.
     beta_hi, beta_lo : float or (outputs, inputs) array_like
-        > 0 and < 0, on ``Signatures.beta_shape`` = β / ((1 + α) max|h0|); the
-        time constant changed when that lies outside [``beta_lo``, ``beta_hi``].
+        > 0 and < 0, on the time-constant statistic β / ((1 + α) max|h0|) (β
+        relative to the fitted size of the channel, so that a gain change does
+        not read as a time-constant change); the time constant changed when
+        that lies outside [``beta_lo``, ``beta_hi``].
     delay : int
         >= 1 samples; the delay changed when |σ - σ0| >= ``delay``.
 
@@ -76,10 +100,20 @@ class Tolerance:
     beta_lo: np.ndarray
     delay: int = 1
 
-    def __post_init__(self) -> None:
-        for name, sign in (("eta", 1), ("alpha_hi", 1), ("alpha_lo", -1), ("beta_hi", 1), ("beta_lo", -1)):
-            object.__setattr__(self, name, _bound(name, getattr(self, name), sign))
-        d = self.delay
+    def __init__(
+        self,
+        eta: ArrayLike,
+        alpha_hi: ArrayLike,
+        alpha_lo: ArrayLike,
+        beta_hi: ArrayLike,
+        beta_lo: ArrayLike,
+        delay: int = 1,
+    ) -> None:
+        given = dict(eta=(eta, 1), alpha_hi=(alpha_hi, 1), alpha_lo=(alpha_lo, -1))
+        given.update(beta_hi=(beta_hi, 1), beta_lo=(beta_lo, -1))
+        for name, (value, sign) in given.items():
+            object.__setattr__(self, name, _bound(name, value, sign))
+        d = delay
         if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 1:
             raise DiagnoseError(f"tolerance.delay = {d!r}; give a whole number of samples >= 1")
         object.__setattr__(self, "delay", int(d))
@@ -97,8 +131,88 @@ class Tolerance:
         return out
 
     @classmethod
+    def from_model(
+        cls,
+        model: PerturbableModel,
+        lags: int,
+        *,
+        gain: float = 0.10,
+        time_constant: float = 0.25,
+        delay: int = 1,
+    ) -> Tolerance:
+        """Tolerances of a control model, from the smallest parameter changes worth maintenance.
+
+        The same as :meth:`from_markov` with ``h0 = model.markov(lags)`` and the
+        Markov parameters of ``model.perturbed(gain=±gain)`` and
+        ``model.perturbed(time_constant=±time_constant)``.
+
+        Parameters
+        ----------
+        model : PerturbableModel
+            The control model, e.g. a :class:`sim.FOPTDModel`: any object with
+            ``perturbed(gain=, time_constant=)`` and ``markov(lags)``.
+        lags : int
+            Number N of Markov parameters, the same as the diagnosis uses (>= 2).
+        gain, time_constant : float
+            Relative changes in (0, 1) that matter (0.10 = 10 %), applied up and down.
+        delay : int
+            Whole samples of delay change that matter (>= 1).
+
+        Returns
+        -------
+        Tolerance
+
+        Raises
+        ------
+        DiagnoseError
+            ``model`` lacks the two methods, a change is outside (0, 1), or the
+            perturbed model leaves a present channel unchanged.  Errors the
+            model raises itself (e.g. ``sim.ModelError``) pass through.
+
+        Notes
+        -----
+        The defaults follow the paper's own reading of its tables, which counts
+        20 % and 50 % gain changes, a 50 % time-constant change and one sample
+        of delay as significant and 2 % and 5 % changes as not.  The gain
+        tolerance sits at the geometric middle of 5 % and 20 %.  The
+        time-constant statistic is noisier than α, weakest on the channels the
+        tables need it for, so its tolerance is set where a 5 % and a 50 % change
+        stay about equally many standard deviations from the bound.
+
+        Examples
+        --------
+        >>> from mpm_testbed import sim
+        >>> tol = Tolerance.from_model(sim.wood_berry(), 80)
+        >>> [round(float(a), 6) for a in tol.alpha_hi.ravel()]
+        [0.1, 0.1, 0.1, 0.1]
+        """
+        if not isinstance(model, PerturbableModel):
+            raise DiagnoseError(
+                f"model: expected an object with perturbed() and markov(lags), got {type(model).__name__}"
+            )
+        g = real_number("tolerance gain", gain, low=0.0, high=1.0, low_open=True, high_open=True)
+        t = real_number(
+            "tolerance time_constant", time_constant, low=0.0, high=1.0, low_open=True, high_open=True
+        )
+        return cls.from_markov(
+            model.markov(lags),
+            gain_up=model.perturbed(gain=g).markov(lags),
+            gain_down=model.perturbed(gain=-g).markov(lags),
+            tc_up=model.perturbed(time_constant=t).markov(lags),
+            tc_down=model.perturbed(time_constant=-t).markov(lags),
+            delay=delay,
+        )
+
+    @classmethod
     def from_markov(
-        cls, h0, *, gain_up=None, gain_down=None, tc_up=None, tc_down=None, delay: int = 1
+        cls,
+        h0: ArrayLike,
+        *,
+        gain_up: ArrayLike | None = None,
+        gain_down: ArrayLike | None = None,
+        tc_up: ArrayLike | None = None,
+        tc_down: ArrayLike | None = None,
+        delay: int = 1,
     ) -> Tolerance:
         """Tolerances from the control model perturbed by exactly the maintenance tolerance.
 
@@ -119,7 +233,7 @@ class Tolerance:
         Tolerance
             ``eta``: the smallest η among the perturbations (the least change that
             matters); ``alpha_hi/lo``: α of the gain perturbations; ``beta_hi/lo``:
-            ``Signatures.beta_shape`` (β / ((1 + α) max|h0|)) of the time-constant
+            the time-constant statistic β / ((1 + α) max|h0|) of the time-constant
             perturbations (its sign follows the gain's sign and the direction).  A
             bound with one side missing (only ``gain_up`` given, say) is mirrored.
             Channels absent from the model (h0 ≡ 0) get infinite bounds.
@@ -156,9 +270,7 @@ class Tolerance:
         a_lo, a_hi = _interval(
             "gain", [given[k].alpha for k in ("gain_up", "gain_down") if k in given], present
         )
-        b_lo, b_hi = _interval(
-            "tc", [given[k].beta_shape for k in ("tc_up", "tc_down") if k in given], present
-        )
+        b_lo, b_hi = _interval("tc", [_shape(given[k]) for k in ("tc_up", "tc_down") if k in given], present)
         return cls(
             eta=np.where(present, eta, np.inf),
             alpha_hi=a_hi,
@@ -167,6 +279,10 @@ class Tolerance:
             beta_lo=b_lo,
             delay=delay,
         )
+
+
+def _shape(sig) -> NDArray[np.float64]:
+    return beta_shape(sig.beta, sig.alpha, sig.h0_peak)
 
 
 def _interval(kind: str, values: list[np.ndarray], present: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -4,30 +4,80 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from enum import StrEnum
 from types import MappingProxyType
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ._signatures import Signatures
 from ._significance import significance
+from ._statistics import beta_shape
 from ._validate import channel_name
 from .errors import DiagnoseError
 from .settings import Thresholds
 from .tolerance import Tolerance
 
-__all__ = ["ChannelVerdict", "Diagnosis", "diagnose"]
+__all__ = [
+    "ChannelVerdict",
+    "DelayVerdict",
+    "Diagnosis",
+    "GainVerdict",
+    "TimeConstantVerdict",
+    "delay_verdict",
+    "diagnose",
+]
 
 _PARAMETERS = ("gain", "time_constant", "delay")
+
+
+class DelayVerdict(StrEnum):
+    """The delay's verdict (Proposition 2); a ``str``, so it serialises as its value."""
+
+    UNCHANGED = "unchanged"
+    INCREASED = "increased"
+    DECREASED = "decreased"
+
+
+class TimeConstantVerdict(StrEnum):
+    """The time constant's verdict (Proposition 3): its direction is not identified."""
+
+    UNCHANGED = "unchanged"
+    CHANGED = "changed"
+
+
+class GainVerdict(StrEnum):
+    """The gain's verdict (Proposition 4): undetermined when the time constant changed."""
+
+    UNCHANGED = "unchanged"
+    INCREASED = "increased"
+    DECREASED = "decreased"
+    UNDETERMINED = "undetermined"
 
 
 @dataclass(frozen=True)
 class ChannelVerdict:
     """Signatures, significance levels and verdicts of one channel.
 
-    ``delay`` is "unchanged" | "increased" | "decreased"; ``time_constant`` is
-    "unchanged" | "changed"; ``gain`` is "unchanged" | "increased" | "decreased"
-    | "undetermined" (time constant changed, Proposition 4).  A channel that is
-    not mismatched reports all three "unchanged".
+    A channel that is not mismatched reports all three parameters "unchanged".
+
+    Attributes
+    ----------
+    channel : str
+        ``"p11"``, ``"p12"``, ...
+    eta, sigma, alpha, beta : float, int, float, float
+        The paper's signatures η, σ, α, β of this channel.
+    alpha_change, beta_change : float
+        The statistics the tolerances ``alpha_hi/lo`` and ``beta_hi/lo`` bound,
+        derived from α and β: the gain change (α, or the ratio against the
+        baseline with ``thresholds.relative_to_baseline``) and the change of the
+        time-constant statistic β / ((1 + α) max|h0|) (NaN when the fit reversed
+        the channel's sign).
+    I_eta, I_alpha, I_beta : float
+        Significance levels against the baseline (Eq. 19).
+    mismatch : bool
+    delay, time_constant, gain : DelayVerdict, TimeConstantVerdict, GainVerdict
     """
 
     channel: str
@@ -35,31 +85,30 @@ class ChannelVerdict:
     sigma: int
     alpha: float
     beta: float
-    beta_scaled: float
     alpha_change: float
     beta_change: float
     I_eta: float
     I_alpha: float
     I_beta: float
     mismatch: bool
-    delay: str
-    time_constant: str
-    gain: str
+    delay: DelayVerdict
+    time_constant: TimeConstantVerdict
+    gain: GainVerdict
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         """The JSON record (keys eta, sigma, alpha, beta, I_eta, I_alpha, I_beta, mismatch, delay,
         time_constant, gain); the caller adds the input and output names."""
         keys = ("eta", "sigma", "alpha", "beta", "I_eta", "I_alpha", "I_beta")
-        out: dict = {k: getattr(self, k) for k in keys}
+        out: dict[str, Any] = {k: getattr(self, k) for k in keys}
         out.update(mismatch=self.mismatch, delay=self.delay, time_constant=self.time_constant, gain=self.gain)
         return out
 
     def changed(self) -> list[str]:
         """Parameters flagged as changed, in the order gain, time_constant, delay ("undetermined" is not)."""
         flags = {
-            "gain": self.gain in ("increased", "decreased"),
-            "time_constant": self.time_constant == "changed",
-            "delay": self.delay != "unchanged",
+            "gain": self.gain in (GainVerdict.INCREASED, GainVerdict.DECREASED),
+            "time_constant": self.time_constant == TimeConstantVerdict.CHANGED,
+            "delay": self.delay != DelayVerdict.UNCHANGED,
         }
         return [p for p in _PARAMETERS if flags[p]]
 
@@ -99,18 +148,141 @@ class Diagnosis:
         """
         return {k: v.changed() for k, v in self.channels.items() if v.changed()}
 
-    def as_dict(self) -> dict[str, dict]:
+    def as_dict(self) -> dict[str, dict[str, Any]]:
         """``{channel: ChannelVerdict.as_dict()}``."""
         return {k: v.as_dict() for k, v in self.channels.items()}
 
 
-def delay_verdict(shift, min_shift: int) -> str:
+def delay_verdict(shift: int, min_shift: int) -> DelayVerdict:
     """Proposition 2 with a tolerance: "increased" / "decreased" once |shift| >= ``min_shift`` samples."""
     if shift >= min_shift:
-        return "increased"
+        return DelayVerdict.INCREASED
     if shift <= -min_shift:
-        return "decreased"
-    return "unchanged"
+        return DelayVerdict.DECREASED
+    return DelayVerdict.UNCHANGED
+
+
+@dataclass(frozen=True, eq=False)
+class _Nominal:
+    """The baseline's signatures (x0 of Eq. 19, zeros without a baseline) and the references of the
+    changes compared with the tolerances (zeros unless ``relative_to_baseline``)."""
+
+    eta: NDArray[np.float64]
+    alpha: NDArray[np.float64]
+    beta: NDArray[np.float64]
+    sigma: NDArray[np.int_]
+    alpha_ref: NDArray[np.float64]
+    shape_ref: NDArray[np.float64]
+
+
+def _check_arguments(
+    sig: Signatures, baseline: Signatures | None, tolerance: Tolerance, thresholds: Thresholds
+) -> None:
+    for name, v, cls in (
+        ("sig", sig, Signatures),
+        ("tolerance", tolerance, Tolerance),
+        ("thresholds", thresholds, Thresholds),
+    ):
+        if not isinstance(v, cls):
+            raise DiagnoseError(f"{name}: expected a {cls.__name__}, got {type(v).__name__}")
+    if baseline is None:
+        return
+    if not isinstance(baseline, Signatures):
+        raise DiagnoseError(f"baseline: expected Signatures or None, got {type(baseline).__name__}")
+    if baseline.shape != sig.shape:
+        raise DiagnoseError(f"baseline: has {baseline.shape} channels, expected {sig.shape} to match sig")
+    differ = baseline.present != sig.present
+    if np.any(differ):
+        i, j = np.argwhere(differ)[0]
+        raise DiagnoseError(
+            f"baseline: channel {channel_name(i, j)} is absent in one model and present in the other;"
+            " compute both against the same h0"
+        )
+
+
+def _nominal(sig: Signatures, baseline: Signatures | None, thresholds: Thresholds) -> _Nominal:
+    shape = sig.shape
+    if baseline is None:
+        eta0 = alpha0 = beta0 = shape0 = np.zeros(shape)
+        sigma0 = np.zeros(shape, dtype=int)
+    else:
+        eta0, alpha0, beta0, sigma0 = baseline.eta, baseline.alpha, baseline.beta, baseline.sigma
+        shape0 = beta_shape(baseline.beta, baseline.alpha, baseline.h0_peak)
+    if not thresholds.relative_to_baseline:
+        return _Nominal(eta0, alpha0, beta0, sigma0, np.zeros(shape), np.zeros(shape))
+    low = sig.present & (alpha0 <= -1)
+    if np.any(low):
+        i, j = np.argwhere(low)[0]
+        raise DiagnoseError(
+            f"baseline: alpha of {channel_name(i, j)} is {alpha0[i, j]}; a nominal gain ratio"
+            " 1 + α <= 0 cannot correct anything (use relative_to_baseline = false)"
+        )
+    return _Nominal(eta0, alpha0, beta0, sigma0, alpha0, shape0)
+
+
+def _parameter_verdicts(
+    delay: DelayVerdict, eta_sig: bool, tc_beyond: bool, gain_up: bool, gain_down: bool, attribution: bool
+) -> tuple[bool, TimeConstantVerdict, GainVerdict]:
+    """Propositions 1, 3 and 4 for one channel, given which tests passed: (mismatch, tc, gain)."""
+    explained = tc_beyond or gain_up or gain_down or not attribution
+    mismatch = bool((eta_sig and explained) or delay != DelayVerdict.UNCHANGED)
+    if not mismatch:
+        return False, TimeConstantVerdict.UNCHANGED, GainVerdict.UNCHANGED
+    if tc_beyond:
+        return True, TimeConstantVerdict.CHANGED, GainVerdict.UNDETERMINED
+    if gain_up:
+        return True, TimeConstantVerdict.UNCHANGED, GainVerdict.INCREASED
+    if gain_down:
+        return True, TimeConstantVerdict.UNCHANGED, GainVerdict.DECREASED
+    return True, TimeConstantVerdict.UNCHANGED, GainVerdict.UNCHANGED
+
+
+def _channel_verdicts(
+    sig: Signatures, nominal: _Nominal, tolerance: Tolerance, thresholds: Thresholds
+) -> dict[str, ChannelVerdict]:
+    """Every present channel's :class:`ChannelVerdict`, in row-major order."""
+    present = sig.present
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # the change relative to nominal: the estimator's own gain bias is a ratio, its β offset a shift
+        ref = nominal.alpha_ref
+        alpha_change = np.where(present, (sig.alpha - ref) / (1.0 + ref), np.nan)
+        beta_change = beta_shape(sig.beta, sig.alpha, sig.h0_peak) - nominal.shape_ref
+    tol = tolerance.broadcast(sig.shape)
+    i_eta = significance(np.where(present, sig.eta, 0), np.where(present, nominal.eta, 0))
+    i_alpha = significance(np.where(present, sig.alpha, 0), np.where(present, nominal.alpha, 0))
+    i_beta = significance(np.where(present, sig.beta, 0), np.where(present, nominal.beta, 0))
+    shift = sig.sigma - nominal.sigma
+    channels: dict[str, ChannelVerdict] = {}
+    for i, j in np.argwhere(present):
+        delay = delay_verdict(shift[i, j], tolerance.delay)
+        eta_sig = i_eta[i, j] > thresholds.eta and sig.eta[i, j] > tol["eta"][i, j]
+        b, a = beta_change[i, j], alpha_change[i, j]
+        # NaN: the fit reversed the channel's sign, its shape cannot be read (the gain can)
+        outside = not np.isnan(b) and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
+        tc_beyond = bool(i_beta[i, j] > thresholds.beta and outside)
+        gain_up = bool(i_alpha[i, j] > thresholds.alpha and a > tol["alpha_hi"][i, j])
+        gain_down = bool(i_alpha[i, j] > thresholds.alpha and a < tol["alpha_lo"][i, j])
+        mismatch, tc, gain = _parameter_verdicts(
+            delay, bool(eta_sig), tc_beyond, gain_up, gain_down, thresholds.attribution
+        )
+        name = channel_name(i, j)
+        channels[name] = ChannelVerdict(
+            channel=name,
+            eta=float(sig.eta[i, j]),
+            sigma=int(sig.sigma[i, j]),
+            alpha=float(sig.alpha[i, j]),
+            beta=float(sig.beta[i, j]),
+            alpha_change=float(a),
+            beta_change=float(b),
+            I_eta=float(i_eta[i, j]),
+            I_alpha=float(i_alpha[i, j]),
+            I_beta=float(i_beta[i, j]),
+            mismatch=mismatch,
+            delay=delay,
+            time_constant=tc,
+            gain=gain,
+        )
+    return channels
 
 
 def diagnose(
@@ -178,99 +350,13 @@ def diagnose(
         not match ``sig``.
     """
     thresholds = Thresholds() if thresholds is None else thresholds
-    for name, v, cls in (
-        ("sig", sig, Signatures),
-        ("tolerance", tolerance, Tolerance),
-        ("thresholds", thresholds, Thresholds),
-    ):
-        if not isinstance(v, cls):
-            raise DiagnoseError(f"{name}: expected a {cls.__name__}, got {type(v).__name__}")
-    shape = sig.shape
-    if baseline is not None:
-        if not isinstance(baseline, Signatures):
-            raise DiagnoseError(f"baseline: expected Signatures or None, got {type(baseline).__name__}")
-        if baseline.shape != shape:
-            raise DiagnoseError(f"baseline: has {baseline.shape} channels, expected {shape} to match sig")
-        differ = baseline.present != sig.present
-        if np.any(differ):
-            i, j = np.argwhere(differ)[0]
-            raise DiagnoseError(
-                f"baseline: channel {channel_name(i, j)} is absent in one model and present in the other;"
-                " compute both against the same h0"
-            )
-        eta0, alpha0, beta0, sigma0 = baseline.eta, baseline.alpha, baseline.beta, baseline.sigma
-        bs0 = baseline.beta_shape
-    else:
-        eta0 = alpha0 = beta0 = bs0 = np.zeros(shape)
-        sigma0 = np.zeros(shape, dtype=int)
-    if not thresholds.relative_to_baseline:
-        alpha_ref, bs_ref = np.zeros(shape), np.zeros(shape)
-    else:
-        alpha_ref, bs_ref = alpha0, bs0
-        low = sig.present & (alpha_ref <= -1)
-        if np.any(low):
-            i, j = np.argwhere(low)[0]
-            raise DiagnoseError(
-                f"baseline: alpha of {channel_name(i, j)} is {alpha_ref[i, j]}; a nominal gain ratio"
-                " 1 + α <= 0 cannot correct anything (use relative_to_baseline = false)"
-            )
-    with np.errstate(invalid="ignore", divide="ignore"):
-        # the change relative to nominal: the estimator's own gain bias is a ratio, its β offset a shift
-        alpha_change = np.where(sig.present, (sig.alpha - alpha_ref) / (1.0 + alpha_ref), np.nan)
-        beta_change = sig.beta_shape - bs_ref
-    tol = tolerance.broadcast(shape)
-    present = sig.present
-    i_eta = significance(np.where(present, sig.eta, 0), np.where(present, eta0, 0))
-    i_alpha = significance(np.where(present, sig.alpha, 0), np.where(present, alpha0, 0))
-    i_beta = significance(np.where(present, sig.beta, 0), np.where(present, beta0, 0))
-    shift = sig.sigma - sigma0
-    channels: dict[str, ChannelVerdict] = {}
-    absent = []
-    for i in range(shape[0]):
-        for j in range(shape[1]):
-            name = channel_name(i, j)
-            if not present[i, j]:
-                absent.append(name)
-                continue
-            delay = delay_verdict(shift[i, j], tolerance.delay)
-            eta_sig = i_eta[i, j] > thresholds.eta and sig.eta[i, j] > tol["eta"][i, j]
-            b, a = beta_change[i, j], alpha_change[i, j]
-            # NaN: the fit reversed the channel's sign, its shape cannot be read (the gain can)
-            outside = not np.isnan(b) and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
-            tc_beyond = i_beta[i, j] > thresholds.beta and outside
-            gain_up = i_alpha[i, j] > thresholds.alpha and a > tol["alpha_hi"][i, j]
-            gain_down = i_alpha[i, j] > thresholds.alpha and a < tol["alpha_lo"][i, j]
-            explained = tc_beyond or gain_up or gain_down or not thresholds.attribution
-            mismatch = bool((eta_sig and explained) or delay != "unchanged")
-            tc, gain = "unchanged", "unchanged"
-            if mismatch:
-                tc = "changed" if tc_beyond else "unchanged"
-                if tc_beyond:
-                    gain = "undetermined"
-                elif gain_up:
-                    gain = "increased"
-                elif gain_down:
-                    gain = "decreased"
-            channels[name] = ChannelVerdict(
-                channel=name,
-                eta=float(sig.eta[i, j]),
-                sigma=int(sig.sigma[i, j]),
-                alpha=float(sig.alpha[i, j]),
-                beta=float(sig.beta[i, j]),
-                beta_scaled=float(sig.beta_scaled[i, j]),
-                alpha_change=float(alpha_change[i, j]),
-                beta_change=float(beta_change[i, j]),
-                I_eta=float(i_eta[i, j]),
-                I_alpha=float(i_alpha[i, j]),
-                I_beta=float(i_beta[i, j]),
-                mismatch=mismatch,
-                delay=delay,
-                time_constant=tc,
-                gain=gain,
-            )
+    _check_arguments(sig, baseline, tolerance, thresholds)
+    nominal = _nominal(sig, baseline, thresholds)
+    channels = _channel_verdicts(sig, nominal, tolerance, thresholds)
+    absent = tuple(name for name, p in zip(sig.channels, sig.present.ravel(), strict=True) if not p)
     return Diagnosis(
         channels=MappingProxyType(channels),
-        absent=tuple(absent),
+        absent=absent,
         thresholds=thresholds,
         tolerance=tolerance,
         baseline_used=baseline is not None,

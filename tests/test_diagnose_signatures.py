@@ -65,7 +65,6 @@ def test_lags_and_metadata_recorded():
     np.testing.assert_array_equal(s.lam, s.lam0)
     assert s.lags == 40 and s.lag_rule == LagRule()
     np.testing.assert_allclose(s.h0_peak, np.abs(m.markov(40)).max(axis=0))
-    np.testing.assert_allclose(s.beta_scaled, s.beta / s.h0_peak)
     assert s.channels == ["p11", "p12", "p21", "p22"]
 
 
@@ -126,7 +125,7 @@ def test_pure_gain_change_gives_exact_alpha_and_zero_beta(model, g):
     s = signatures(model.perturbed(gain=g).markov(n), model.markov(n))
     assert s.sigma[0, 0] == 0
     assert s.alpha[0, 0] == pytest.approx(g, abs=1e-9)
-    assert s.beta_scaled[0, 0] == pytest.approx(0.0, abs=1e-9)
+    assert s.beta[0, 0] / s.h0_peak[0, 0] == pytest.approx(0.0, abs=1e-9)
     assert s.eta[0, 0] == pytest.approx(abs(g), rel=1e-9)
 
 
@@ -211,7 +210,7 @@ def test_absent_model_channel_gets_nan_signatures():
     m = two_by_two(with_zero=True)  # p21 has gain 0
     s = signatures(m.perturbed(gain=0.1).markov(30), m.markov(30))
     assert not s.present[1, 0] and s.present.sum() == 3
-    assert np.isnan(s.eta[1, 0]) and np.isnan(s.alpha[1, 0]) and np.isnan(s.beta_scaled[1, 0])
+    assert np.isnan(s.eta[1, 0]) and np.isnan(s.alpha[1, 0]) and np.isnan(s.beta[1, 0])
     assert s.sigma[1, 0] == 0 and s.h0_peak[1, 0] == 0
     assert s.alpha[0, 0] == pytest.approx(0.1)
 
@@ -227,7 +226,7 @@ def test_signatures_from_raw_values():
         h0_peak=[[1.0, 2.0], [0.5, 0.25]],
     )
     assert s.shape == (2, 2) and s.sigma.dtype.kind == "i" and s.lam is None
-    np.testing.assert_allclose(s.beta_scaled, np.reshape(t["beta"], (2, 2)) / [[1.0, 2.0], [0.5, 0.25]])
+    np.testing.assert_array_equal(s.beta, np.reshape(t["beta"], (2, 2)))
     with pytest.raises(ValueError, match="read-only"):
         s.eta[0, 0] = 1.0
 

@@ -8,6 +8,7 @@ tolerances (a pure gain change by g has η = |g|, α = g).
 from __future__ import annotations
 
 import json
+from enum import StrEnum
 from pathlib import Path
 
 import numpy as np
@@ -16,11 +17,15 @@ from plants import two_by_two, wood_berry
 
 from mpm_testbed.diagnose import (
     ChannelVerdict,
+    DelayVerdict,
     DiagnoseError,
     Diagnosis,
+    GainVerdict,
     LagRule,
+    PerturbableModel,
     Signatures,
     Thresholds,
+    TimeConstantVerdict,
     Tolerance,
     diagnose,
     signatures,
@@ -171,7 +176,7 @@ def test_attribution_needs_a_parameter_beyond_tolerance():
     sig = signatures(noisy_tail, h0)
     assert sig.eta[1, 0] > 0.1 and abs(sig.alpha[1, 0]) < 0.1  # η beyond tolerance, α within
     tol = Tolerance(eta=0.1, alpha_hi=0.1, alpha_lo=-0.1, beta_hi=0.05, beta_lo=-0.05)
-    assert abs(sig.beta_scaled[1, 0]) < 0.05
+    assert abs(sig.beta[1, 0] / sig.h0_peak[1, 0]) < 0.05
     assert diagnose(sig, tolerance=tol).mismatched == ()
     assert diagnose(sig, tolerance=tol, thresholds=Thresholds(attribution=False)).mismatched == ("p21",)
     gain = signatures(m.perturbed(gain=[[0, 0], [0.3, 0]]).markov(N), h0)
@@ -236,17 +241,23 @@ def test_changes_relative_to_baseline(wb_tolerance):
 
 
 def test_beta_shape_ignores_a_gain_change():
-    """β of a time-constant change grows with the gain; β / ((1 + α) max|h0|) does not."""
+    """β of a time-constant change grows with the gain; β / ((1 + α) max|h0|), the beta_change
+    compared with the tolerance (no baseline: nothing subtracted), does not."""
     m = wood_berry()
     h0 = m.markov(N)
+    tol = Tolerance(eta=0.1, alpha_hi=0.1, alpha_lo=-0.1, beta_hi=0.02, beta_lo=-0.02)
     tc = signatures(m.perturbed(time_constant=0.2).markov(N), h0)
     both = signatures(m.perturbed(time_constant=0.2, gain=0.5).markov(N), h0)
-    np.testing.assert_allclose(both.beta_scaled, 1.5 * tc.beta_scaled, rtol=1e-9)
-    np.testing.assert_allclose(both.beta_shape, tc.beta_shape, rtol=1e-9)
+    np.testing.assert_allclose(both.beta, 1.5 * tc.beta, rtol=1e-9)
+    changes = [
+        [d.channels[c].beta_change for c in PAPER["channels"]]
+        for d in (diagnose(tc, tolerance=tol), diagnose(both, tolerance=tol))
+    ]
+    np.testing.assert_allclose(changes[1], changes[0], rtol=1e-9)
+    np.testing.assert_allclose(changes[0], (tc.beta / ((1 + tc.alpha) * tc.h0_peak)).ravel(), rtol=1e-12)
     flipped = Signatures(eta=[[2.0]], sigma=[[0]], alpha=[[-1.5]], beta=[[0.1]], h0_peak=[[1.0]])
-    assert np.isnan(flipped.beta_shape[0, 0]) and flipped.beta_scaled[0, 0] == 0.1
-    tol = Tolerance(eta=0.1, alpha_hi=0.1, alpha_lo=-0.1, beta_hi=0.02, beta_lo=-0.02)
     v = diagnose(flipped, tolerance=tol).channels["p11"]
+    assert np.isnan(v.beta_change) and v.beta == 0.1
     assert v.mismatch and v.time_constant == "unchanged" and v.gain == "decreased"
 
 
@@ -382,3 +393,105 @@ def test_diagnose_errors(wb_tolerance):
     )  # fmt: skip
     with pytest.raises(DiagnoseError, match=r"baseline: channel p11 is absent in one model and present"):
         diagnose(sig, baseline=gone, tolerance=wb_tolerance)
+
+
+# ----------------------------------------------------------------- tolerances from a model object
+class DoublePole:
+    """Not an FOPTD model: ``h_k = K (1 - a)² k a^(k-1)`` (two equal poles), offering only the two
+    methods of ``diagnose.PerturbableModel``."""
+
+    def __init__(self, gain, time_constant):
+        self.gain, self.time_constant = np.asarray(gain, float), np.asarray(time_constant, float)
+
+    def perturbed(self, *, gain=0.0, time_constant=0.0):
+        return DoublePole(self.gain * (1 + gain), self.time_constant * (1 + time_constant))
+
+    def markov(self, lags):
+        a = np.exp(-1.0 / self.time_constant)
+        k = np.arange(1, lags + 1)[:, None, None]
+        return self.gain * (1 - a) ** 2 * k * a ** (k - 1)
+
+
+@pytest.mark.parametrize(
+    "model",
+    [wood_berry(), two_by_two(with_zero=True), DoublePole([[2.0, -1.0]], [[4.0, 9.0]])],
+    ids=["wood-berry", "2x2-absent-channel", "double-pole"],
+)
+@pytest.mark.parametrize("gain, tc, delay", [(0.10, 0.25, 1), (0.05, 0.4, 2)], ids=["default", "other"])
+def test_tolerance_from_model_is_from_markov_of_the_perturbed_model(model, gain, tc, delay):
+    """The computation the scenarios do by hand: h0 and the model perturbed by ± each tolerance."""
+    want = Tolerance.from_markov(
+        model.markov(N),
+        gain_up=model.perturbed(gain=gain).markov(N),
+        gain_down=model.perturbed(gain=-gain).markov(N),
+        tc_up=model.perturbed(time_constant=tc).markov(N),
+        tc_down=model.perturbed(time_constant=-tc).markov(N),
+        delay=delay,
+    )
+    got = Tolerance.from_model(model, N, gain=gain, time_constant=tc, delay=delay)
+    for name in ("eta", "alpha_hi", "alpha_lo", "beta_hi", "beta_lo"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+    assert got.delay == delay
+    present = np.abs(model.markov(N)).max(axis=0) > 0
+    # closed form: a pure gain change by g has α = g exactly
+    np.testing.assert_allclose(got.alpha_hi[present], gain, atol=1e-12)
+    np.testing.assert_allclose(got.alpha_lo[present], -gain, atol=1e-12)
+    assert np.all(np.isinf(got.alpha_hi[~present]))
+
+
+def test_tolerance_from_model_defaults_and_protocol():
+    m = wood_berry()
+    assert isinstance(m, PerturbableModel) and isinstance(DoublePole(1.0, 2.0), PerturbableModel)
+    default = Tolerance.from_model(m, N)
+    explicit = Tolerance.from_model(m, N, gain=0.10, time_constant=0.25, delay=1)
+    np.testing.assert_array_equal(default.beta_hi, explicit.beta_hi)
+    assert diagnose(
+        signatures(m.perturbed(gain=0.2).markov(N), m.markov(N)), tolerance=default
+    ).conclusions() == {c: ["gain"] for c in ("p11", "p12", "p21", "p22")}
+
+
+@pytest.mark.parametrize(
+    "model, kwargs, match",
+    [
+        (
+            np.zeros((3, 2, 2)),
+            {},
+            r"model: expected an object with perturbed\(\) and markov\(lags\), got ndarray",
+        ),
+        (wood_berry(), {"gain": 0.0}, r"tolerance gain = 0.0; it must be a number in \(0, 1\)"),
+        (wood_berry(), {"gain": 1.0}, r"tolerance gain = 1.0; it must be a number in \(0, 1\)"),
+        (wood_berry(), {"time_constant": True}, r"tolerance time_constant = True"),
+        (wood_berry(), {"delay": 0}, r"tolerance.delay = 0; give a whole number of samples >= 1"),
+    ],
+    ids=["not-a-model", "zero-gain", "gain-1", "bool-tc", "delay-0"],
+)
+def test_tolerance_from_model_rejects_bad_input(model, kwargs, match):
+    with pytest.raises(DiagnoseError, match=match):
+        Tolerance.from_model(model, N, **kwargs)
+
+
+# ----------------------------------------------------------------- verdict values
+def test_verdicts_are_str_enums_and_serialise_as_their_strings(wb_tolerance):
+    d = diagnose(table_signatures("4"), baseline=table_signatures("1"), tolerance=wb_tolerance)
+    v = d.channels["p12"]
+    assert isinstance(v.delay, DelayVerdict) and isinstance(v.gain, GainVerdict)
+    assert isinstance(v.time_constant, TimeConstantVerdict) and isinstance(v.gain, str)
+    doc = d.as_dict()
+    text = json.dumps(doc)
+    plain = {
+        c: {k: (str.__str__(x) if isinstance(x, StrEnum) else x) for k, x in r.items()}
+        for c, r in doc.items()
+    }
+    assert text == json.dumps(plain)  # byte-identical to plain strings
+    back = json.loads(text)
+    for c, r in back.items():
+        assert type(r["gain"]) is str
+        for key, enum in (
+            ("delay", DelayVerdict),
+            ("time_constant", TimeConstantVerdict),
+            ("gain", GainVerdict),
+        ):
+            assert enum(r[key]) is getattr(d.channels[c], key)
+    assert {m.value for m in GainVerdict} == {"unchanged", "increased", "decreased", "undetermined"}
+    assert {m.value for m in DelayVerdict} == {"unchanged", "increased", "decreased"}
+    assert {m.value for m in TimeConstantVerdict} == {"unchanged", "changed"}
