@@ -128,7 +128,9 @@ class Signatures:
         return [channel_name(i, j) for i in range(self.shape[0]) for j in range(self.shape[1])]
 
 
-def signatures(h, h0, *, noise_level=None, lag_rule: LagRule | None = None) -> Signatures:
+def signatures(
+    h: ArrayLike, h0: ArrayLike, *, noise_level: ArrayLike | None = None, lag_rule: LagRule | None = None
+) -> Signatures:
     """Signatures η, σ, α, β of an estimate ``h`` against the control model ``h0``.
 
     * η (Eqs. 15-18): ``Σ_k |h_k - h0_k| / Σ_k |h0_k|`` over all N lags.

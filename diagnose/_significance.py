@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import DiagnoseError
 
 __all__ = ["significance"]
 
 
-def significance(x, x0) -> np.ndarray:
+def significance(x: ArrayLike, x0: ArrayLike) -> NDArray[np.float64]:
     """Normalised significance level ``I = (|x| - |x0|) / (|x| + |x0|)``, with 0/0 = 0.
 
     Eq. (19) as printed omits the absolute values, but only this form keeps

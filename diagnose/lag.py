@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from ._validate import markov_array
 from .errors import DiagnoseError
@@ -11,7 +12,9 @@ from .settings import LagRule
 __all__ = ["first_nonzero_lag"]
 
 
-def first_nonzero_lag(h, *, noise_level=None, rule: LagRule | None = None) -> np.ndarray:
+def first_nonzero_lag(
+    h: ArrayLike, *, noise_level: ArrayLike | None = None, rule: LagRule | None = None
+) -> NDArray[np.int_]:
     """First lag λ at which each channel's response starts, by :class:`LagRule`.
 
     λ is the first lag k (1-based, the paper's "time index of the first nonzero

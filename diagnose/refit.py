@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares, minimize_scalar
 
 from ._validate import channel_name, markov_array
@@ -36,7 +37,9 @@ _TAU_MIN, _TAU_MAX, _TAU_GRID = 0.02, 1e4, 240
 _REFINE = 3
 
 
-def foptd_markov(gain, time_constant, delay, *, sample_time: float, lags: int) -> np.ndarray:
+def foptd_markov(
+    gain: ArrayLike, time_constant: ArrayLike, delay: ArrayLike, *, sample_time: float, lags: int
+) -> NDArray[np.float64]:
     """Markov parameters of FOPTD channels, ``(lags, outputs, inputs)`` (or ``(lags,)`` for scalars).
 
     Parameters
@@ -120,14 +123,16 @@ class FOPTDFit:
             a.setflags(write=False)
             object.__setattr__(self, name, a)
 
-    def markov(self, lags: int | None = None) -> np.ndarray:
+    def markov(self, lags: int | None = None) -> NDArray[np.float64]:
         """Markov parameters of the fitted channels, ``(lags, outputs, inputs)`` (0 where unfitted)."""
         n = self.lags if lags is None else lags
         K = np.where(np.isfinite(self.gain), self.gain, 0.0)
         T = np.where(np.isfinite(self.time_constant), self.time_constant, 1.0)
         return foptd_markov(K, T, self.delay, sample_time=self.sample_time, lags=n)
 
-    def relative_to(self, gain, time_constant, delay_samples) -> dict[str, np.ndarray]:
+    def relative_to(
+        self, gain: ArrayLike, time_constant: ArrayLike, delay_samples: ArrayLike
+    ) -> dict[str, NDArray[np.float64]]:
         """Changes versus reference parameters (e.g. the control model), per channel.
 
         Parameters
@@ -242,10 +247,10 @@ def _fit_channel(h: np.ndarray, w: np.ndarray, ts: float, max_delay: int, grid: 
 
 
 def refit_foptd(
-    h,
+    h: ArrayLike,
     *,
     sample_time: float,
-    stderr=None,
+    stderr: ArrayLike | None = None,
     max_delay: int | None = None,
 ) -> FOPTDFit:
     """Least-squares FOPTD parameters of every channel of identified Markov parameters.

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
@@ -17,7 +17,10 @@ from .errors import DiagnoseError
 
 __all__ = ["Thresholds", "LagRule"]
 
-_S = TypeVar("_S")
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+_S = TypeVar("_S", bound="DataclassInstance")
 
 
 def _from_dict(cls: type[_S], mapping: Mapping[str, Any]) -> _S:

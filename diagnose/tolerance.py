@@ -118,7 +118,7 @@ class Tolerance:
             raise DiagnoseError(f"tolerance.delay = {d!r}; give a whole number of samples >= 1")
         object.__setattr__(self, "delay", int(d))
 
-    def broadcast(self, shape: tuple[int, int]) -> dict[str, np.ndarray]:
+    def broadcast(self, shape: tuple[int, int]) -> dict[str, NDArray[np.float64]]:
         """The five bounds as ``(outputs, inputs)`` arrays; raises if a matrix has another shape."""
         out = {}
         for name in ("eta", "alpha_hi", "alpha_lo", "beta_hi", "beta_lo"):

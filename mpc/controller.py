@@ -27,8 +27,10 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from mpm_testbed.sim import FOPTDModel, LinearLaw
 
@@ -172,7 +174,7 @@ class MPC:
         self._statuses: dict[str, int] = {}
         self._backend.reset()
 
-    def step(self, y_measured, r) -> np.ndarray:
+    def step(self, y_measured: ArrayLike, r: ArrayLike) -> NDArray[np.float64]:
         """The input ``u_k`` for measurement ``y_k`` and setpoint ``r_k``.
 
         Parameters
@@ -211,7 +213,7 @@ class MPC:
             return w[self._n : ns]
         return self._solve(z)
 
-    def stats(self) -> dict:
+    def stats(self) -> dict[str, Any]:
         """Counters since the last :meth:`reset`.
 
         Returns
@@ -248,11 +250,11 @@ class MPC:
         rows = np.r_[np.arange(ns), np.arange(n, ns), np.arange(ns, H.shape[0])]
         return LinearLaw(matrix=H[np.ix_(rows, cols)], n_state=ns)
 
-    def linear_state(self) -> np.ndarray:
+    def linear_state(self) -> NDArray[np.float64]:
         """``c = [x, u_prev]``, ``(states + inputs,)``: a copy of the controller's state."""
         return self._z[self._ixu].copy()
 
-    def linear_sync(self, state, steps: int) -> None:
+    def linear_sync(self, state: ArrayLike, steps: int) -> None:
         """Set ``c = [x, u_prev]`` after ``steps`` samples that followed :meth:`linear_law` (counted as
         shortcut steps)."""
         self._z[self._ixu] = state

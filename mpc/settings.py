@@ -140,7 +140,7 @@ class MPCSettings:
         set_(self, "du_max", du)
         for name in ("eps_abs", "eps_rel"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (0 < v < math.inf):
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (0 < float(v) < math.inf):
                 raise MPCSettingsError(f"{name} = {v!r}; it must be a finite number > 0")
             set_(self, name, float(v))
         set_(self, "max_iter", _whole("max_iter", self.max_iter))

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from ._validate import as_signal, per_channel
 from .errors import SignalError
@@ -51,11 +52,11 @@ _MAX_BLOCK, _AFTER_HANDOVER = 256, 4
 
 
 class Controller(Protocol):
-    def step(self, y_measured: np.ndarray, r: np.ndarray) -> np.ndarray:  # pragma: no cover
+    def step(self, y_measured: NDArray[np.float64], r: NDArray[np.float64]) -> ArrayLike:  # pragma: no cover
         """Return the input ``u_k`` ``(inputs,)`` for measurement ``y_k`` and setpoint ``r_k``."""
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class LinearLaw:
     """A controller's exact affine law, offered by ``controller.linear_law()`` for the fast loop.
 
@@ -75,24 +76,24 @@ class LinearLaw:
         Length of ``c_k``.
     """
 
-    matrix: np.ndarray
+    matrix: NDArray[np.float64]
     n_state: int
 
-    def __post_init__(self) -> None:
-        m = np.array(self.matrix, dtype=float)
+    def __init__(self, matrix: ArrayLike, n_state: int) -> None:
+        m = np.array(matrix, dtype=float)
         if m.ndim != 2:
             raise SignalError(f"LinearLaw.matrix: expected a 2-D array, got shape {m.shape}")
         if not np.all(np.isfinite(m)):
             raise SignalError(
                 "LinearLaw.matrix: has NaN or inf entries; leave out the slack rows of absent bounds"
             )
-        if isinstance(self.n_state, bool) or not isinstance(self.n_state, int | np.integer):
-            raise SignalError(f"LinearLaw.n_state = {self.n_state!r}; expected an int >= 0")
-        if not 0 <= self.n_state <= m.shape[0]:
-            raise SignalError(f"LinearLaw.n_state = {self.n_state}; expected 0 <= n_state <= {m.shape[0]}")
+        if isinstance(n_state, bool) or not isinstance(n_state, int | np.integer):
+            raise SignalError(f"LinearLaw.n_state = {n_state!r}; expected an int >= 0")
+        if not 0 <= n_state <= m.shape[0]:
+            raise SignalError(f"LinearLaw.n_state = {n_state}; expected 0 <= n_state <= {m.shape[0]}")
         m.flags.writeable = False
         object.__setattr__(self, "matrix", m)
-        object.__setattr__(self, "n_state", int(self.n_state))
+        object.__setattr__(self, "n_state", int(n_state))
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,20 +143,20 @@ class ClosedLoopResult:
         return self.y.shape[0]
 
     @property
-    def t(self) -> np.ndarray:
+    def t(self) -> NDArray[np.float64]:
         """Sample times ``k * Ts``, shape ``(samples,)``."""
-        return np.arange(self.n_samples) * self.sample_time
+        return np.arange(self.n_samples, dtype=float) * self.sample_time
 
 
 def closed_loop(
     plant: FOPTDModel,
     controller: Controller,
-    setpoints,
+    setpoints: ArrayLike,
     *,
     disturbance_model: FOPTDModel | None = None,
-    disturbance=None,
-    noise_std=0.0,
-    rng=None,
+    disturbance: ArrayLike | None = None,
+    noise_std: ArrayLike = 0.0,
+    rng: np.random.Generator | int | None = None,
 ) -> ClosedLoopResult:
     """Simulate ``controller`` against ``plant`` over the setpoint schedule.
 

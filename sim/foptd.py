@@ -6,9 +6,12 @@ Section 2, Eq. (1), exactly discretised with a zero-order hold.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from ._validate import show
 from .errors import ModelError
@@ -27,7 +30,19 @@ def channel_name(i: int, j: int) -> str:
     return f"p{i + 1}{j + 1}"
 
 
-def _matrix(name: str, value, shape: tuple[int, int] | None) -> np.ndarray:
+def _sample_time(value: float) -> float:
+    try:
+        if isinstance(value, bool):  # float(True) == 1.0 would pass silently
+            raise TypeError
+        ts = float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ModelError(f"sample_time: expected a number > 0, got {show(value)}") from None
+    if not np.isfinite(ts) or ts <= 0:
+        raise ModelError(f"sample_time = {show(value)}; it must be a finite number > 0")
+    return ts
+
+
+def _matrix(name: str, value: ArrayLike, shape: tuple[int, int] | None) -> NDArray[np.float64]:
     try:
         a = np.array(value, dtype=float)
     except (TypeError, ValueError, OverflowError):
@@ -45,7 +60,7 @@ def _matrix(name: str, value, shape: tuple[int, int] | None) -> np.ndarray:
     return a
 
 
-def _names(name: str, value, n: int, default: str) -> tuple[str, ...]:
+def _names(name: str, value: Sequence[str] | None, n: int, default: str) -> tuple[str, ...]:
     if value is None:
         return tuple(f"{default}{k + 1}" for k in range(n))
     if isinstance(value, str):  # tuple("RS") would silently split a string into letters
@@ -61,7 +76,7 @@ def _names(name: str, value, n: int, default: str) -> tuple[str, ...]:
     return names
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class FOPTDModel:
     """A MIMO matrix of first-order-plus-time-delay channels.
 
@@ -93,33 +108,38 @@ class FOPTDModel:
     [0.0, 0.3625, 0.2968]
     """
 
-    gain: np.ndarray
-    time_constant: np.ndarray
-    delay: np.ndarray
-    sample_time: float = 1.0
-    input_names: tuple[str, ...] | None = None
-    output_names: tuple[str, ...] | None = None
-    delay_samples: np.ndarray = field(init=False, repr=False)
+    gain: NDArray[np.float64]
+    time_constant: NDArray[np.float64]
+    delay: NDArray[np.float64]
+    sample_time: float
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    delay_samples: NDArray[np.int_] = field(init=False, repr=False)
 
-    def __post_init__(self) -> None:
+    def __init__(
+        self,
+        gain: ArrayLike,
+        time_constant: ArrayLike,
+        delay: ArrayLike,
+        sample_time: float = 1.0,
+        input_names: Sequence[str] | None = None,
+        output_names: Sequence[str] | None = None,
+    ) -> None:
         set_ = object.__setattr__
-        try:
-            if isinstance(self.sample_time, bool):  # float(True) == 1.0 would pass silently
-                raise TypeError
-            ts = float(self.sample_time)
-        except (TypeError, ValueError, OverflowError):
-            raise ModelError(f"sample_time: expected a number > 0, got {show(self.sample_time)}") from None
-        if not np.isfinite(ts) or ts <= 0:
-            raise ModelError(f"sample_time = {show(self.sample_time)}; it must be a finite number > 0")
-        set_(self, "sample_time", ts)
-        k = _matrix("gain", self.gain, None)
+        set_(self, "sample_time", _sample_time(sample_time))
+        k = _matrix("gain", gain, None)
         if k.size == 0:
             raise ModelError("gain: the model needs at least one output and one input")
         set_(self, "gain", k)
-        t = _matrix("time_constant", self.time_constant, k.shape)
-        d = _matrix("delay", self.delay, k.shape)
-        set_(self, "time_constant", t)
-        set_(self, "delay", d)
+        set_(self, "time_constant", _matrix("time_constant", time_constant, k.shape))
+        set_(self, "delay", _matrix("delay", delay, k.shape))
+        set_(self, "delay_samples", self._check_channels())
+        set_(self, "input_names", _names("input_names", input_names, k.shape[1], "u"))
+        set_(self, "output_names", _names("output_names", output_names, k.shape[0], "y"))
+
+    def _check_channels(self) -> NDArray[np.int_]:
+        """Check the time constants and delays of the present channels; return the delays in samples."""
+        k, t, d, ts = self.gain, self.time_constant, self.delay, self.sample_time
         active = k != 0
         for i, j in np.argwhere(active & (t <= 0)):
             raise ModelError(
@@ -137,9 +157,7 @@ class FOPTDModel:
             )
         whole = np.where(active, whole, 0).astype(int)
         whole.setflags(write=False)
-        set_(self, "delay_samples", whole)
-        set_(self, "input_names", _names("input_names", self.input_names, k.shape[1], "u"))
-        set_(self, "output_names", _names("output_names", self.output_names, k.shape[0], "y"))
+        return whole
 
     # ------------------------------------------------------------------ shape
     @property
@@ -166,13 +184,13 @@ class FOPTDModel:
 
     # --------------------------------------------------------- discretisation
     @property
-    def pole(self) -> np.ndarray:
+    def pole(self) -> NDArray[np.float64]:
         """Discrete pole ``a = exp(-Ts/T)`` per channel, ``(outputs, inputs)`` (0 where K = 0)."""
         with np.errstate(divide="ignore"):
             a = np.exp(-self.sample_time / np.where(self.gain != 0, self.time_constant, np.inf))
         return np.where(self.gain != 0, a, 0.0)
 
-    def markov(self, lags: int) -> np.ndarray:
+    def markov(self, lags: int) -> NDArray[np.float64]:
         """Exact zero-order-hold Markov parameters.
 
         ``h[k-1, i, j] = K (1 - a) a^(k - θ - 1)`` for ``k >= θ + 1`` and 0 before,
@@ -196,7 +214,7 @@ class FOPTDModel:
         h = np.where(e >= 0, self.gain * (1.0 - a) * a ** np.maximum(e, 0), 0.0)
         return h
 
-    def step_response(self, lags: int) -> np.ndarray:
+    def step_response(self, lags: int) -> NDArray[np.float64]:
         """Step response samples ``s[k-1, i, j] = Σ_{m<=k} h[m-1, i, j]``, k = 1..N.
 
         Returns
@@ -211,12 +229,19 @@ class FOPTDModel:
         return np.where(e >= 1, self.gain * (1.0 - a ** np.maximum(e, 0)), 0.0)
 
     @property
-    def steady_state_gain(self) -> np.ndarray:
+    def steady_state_gain(self) -> NDArray[np.float64]:
         """``(outputs, inputs)`` steady-state gain matrix (= K)."""
         return np.array(self.gain)
 
     # ------------------------------------------------------------ perturbing
-    def perturbed(self, *, gain=0.0, time_constant=0.0, delay=0.0, delay_samples=0) -> FOPTDModel:
+    def perturbed(
+        self,
+        *,
+        gain: ArrayLike = 0.0,
+        time_constant: ArrayLike = 0.0,
+        delay: ArrayLike = 0.0,
+        delay_samples: ArrayLike = 0,
+    ) -> FOPTDModel:
         """A new model with relative parameter changes per channel.
 
         Parameters
@@ -280,7 +305,7 @@ class FOPTDModel:
         )
 
     # ------------------------------------------------------------ simulating
-    def simulate(self, u) -> np.ndarray:
+    def simulate(self, u: ArrayLike) -> NDArray[np.float64]:
         """Response to ``u`` from rest: ``y[k] = Σ_{m>=1} h_m u[k-m]``.
 
         Parameters
@@ -296,8 +321,8 @@ class FOPTDModel:
 
         from ._validate import as_signal
 
-        u = as_signal("u", u, self.n_inputs)
-        y = np.zeros((u.shape[0], self.n_outputs))
+        ua = as_signal("u", u, self.n_inputs)
+        y = np.zeros((ua.shape[0], self.n_outputs))
         a = self.pole
         for i in range(self.n_outputs):
             for j in range(self.n_inputs):
@@ -306,10 +331,10 @@ class FOPTDModel:
                 d = int(self.delay_samples[i, j])
                 b = np.zeros(d + 2)
                 b[d + 1] = self.gain[i, j] * (1.0 - a[i, j])
-                y[:, i] += lfilter(b, [1.0, -a[i, j]], u[:, j])
+                y[:, i] += lfilter(b, [1.0, -a[i, j]], ua[:, j])
         return y
 
-    def to_control(self):
+    def to_control(self) -> Any:
         """The same plant as a discrete ``control.StateSpace`` (dt = Ts).
 
         Built from SISO ``control.c2d`` (zero-order hold) pieces times
@@ -320,7 +345,7 @@ class FOPTDModel:
 
         return to_control(self)
 
-    def state_space(self):
+    def state_space(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Minimal-delay-line discrete realisation ``(A, B, C)`` (see :mod:`sim.plant`)."""
         from .plant import realise
 
@@ -333,13 +358,13 @@ class FOPTDModel:
         )
 
 
-def _lags(lags) -> int:
+def _lags(lags: int) -> int:
     if isinstance(lags, bool) or not isinstance(lags, (int, np.integer)) or lags < 1:
         raise ModelError(f"lags = {show(lags)}; it must be a whole number >= 1")
     return int(lags)
 
 
-def _broadcast(name: str, value, shape) -> np.ndarray:
+def _broadcast(name: str, value: ArrayLike, shape: tuple[int, int]) -> NDArray[np.float64]:
     try:
         a = np.array(value, dtype=float)
         a = np.broadcast_to(a, shape).copy()

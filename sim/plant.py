@@ -9,6 +9,7 @@ on ``u`` up to ``k - 1`` only, and ``y_k = Σ_{m>=1} h_m u_{k-m}`` from rest.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from ._validate import as_signal, as_vector
 from .errors import ModelError, SignalError
@@ -19,7 +20,7 @@ __all__ = ["Plant", "realise"]
 _NO_D = "d: this plant has no disturbance block; omit d or give Plant a disturbance model"
 
 
-def realise(model: FOPTDModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def realise(model: FOPTDModel) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Discrete state-space realisation ``(A, B, C)`` of ``model`` (D = 0).
 
     One shift register per input, as long as that input's longest delay, feeds
@@ -131,14 +132,14 @@ class Plant:
         self._x = np.zeros(self._A.shape[0])
         self._xd = None if self.disturbance is None else np.zeros(self._Ad.shape[0])
 
-    def output(self) -> np.ndarray:
+    def output(self) -> NDArray[np.float64]:
         """Current output ``y_k``, shape ``(outputs,)``."""
         y = self._C @ self._x
         if self._xd is not None:
             y = y + self._Cd @ self._xd
         return y
 
-    def step(self, u, d=None) -> np.ndarray:
+    def step(self, u: ArrayLike, d: ArrayLike | None = None) -> NDArray[np.float64]:
         """Apply ``u_k`` (and disturbance ``d_k``) for one sample; return ``y_{k+1}``.
 
         Parameters
@@ -162,7 +163,7 @@ class Plant:
             self._xd = self._Ad @ self._xd if d is None else self._Ad @ self._xd + self._Bd @ d
         return self.output()
 
-    def simulate(self, u, d=None) -> np.ndarray:
+    def simulate(self, u: ArrayLike, d: ArrayLike | None = None) -> NDArray[np.float64]:
         """Batch response from rest; the same numbers as :meth:`step` from :meth:`reset`.
 
         Parameters
@@ -175,10 +176,10 @@ class Plant:
         y : (samples, outputs) ndarray
             ``y[k]`` is the output before ``u[k]`` is applied.
         """
-        u = as_signal("u", u, self.n_inputs)
-        y = self.process.simulate(u)
+        ua = as_signal("u", u, self.n_inputs)
+        y = self.process.simulate(ua)
         if d is not None:
             if self.disturbance is None:
                 raise SignalError(_NO_D)
-            y += self.disturbance.simulate(as_signal("d", d, self.n_disturbances, n_samples=u.shape[0]))
+            y += self.disturbance.simulate(as_signal("d", d, self.n_disturbances, n_samples=ua.shape[0]))
         return y

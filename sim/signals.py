@@ -6,7 +6,10 @@ randomness only from the ``numpy.random.Generator`` it is given.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy.signal import max_len_seq
 
 from ._validate import as_signal, count, per_channel, show
@@ -15,7 +18,7 @@ from .errors import SignalError
 __all__ = ["random_steps", "piecewise_constant", "prbs", "white", "given", "as_generator"]
 
 
-def as_generator(rng) -> np.random.Generator:
+def as_generator(rng: object) -> np.random.Generator:
     """Accept a ``Generator`` or an integer seed; anything else is an error."""
     if isinstance(rng, np.random.Generator):
         return rng
@@ -24,15 +27,15 @@ def as_generator(rng) -> np.random.Generator:
     raise SignalError(f"rng: expected a numpy.random.Generator or a seed >= 0, got {show(rng)}")
 
 
-def _n_samples(n) -> int:
+def _n_samples(n: int) -> int:
     return count("n_samples", n)
 
 
-def _n_channels(channels, value) -> int:
+def _n_channels(channels: int | None, value: ArrayLike) -> int:
     return int(np.size(value)) if channels is None else count("channels", channels)
 
 
-def _dwell(dwell) -> tuple[int, int]:
+def _dwell(dwell: Sequence[int]) -> tuple[int, int]:
     ok = not isinstance(dwell, str)  # "12" would otherwise unpack as (1, 2)
     try:
         lo, hi = (int(v) for v in dwell)
@@ -44,7 +47,14 @@ def _dwell(dwell) -> tuple[int, int]:
     return lo, hi
 
 
-def random_steps(n_samples: int, amplitude, dwell, rng, *, channels: int | None = None) -> np.ndarray:
+def random_steps(
+    n_samples: int,
+    amplitude: ArrayLike,
+    dwell: Sequence[int],
+    rng: np.random.Generator | int,
+    *,
+    channels: int | None = None,
+) -> NDArray[np.float64]:
     """Independent random steps per channel.
 
     Each channel holds 0 for a first dwell, then jumps to levels drawn
@@ -81,7 +91,7 @@ def random_steps(n_samples: int, amplitude, dwell, rng, *, channels: int | None 
     return out
 
 
-def piecewise_constant(n_samples: int, steps) -> np.ndarray:
+def piecewise_constant(n_samples: int, steps: Iterable[tuple[int, ArrayLike]]) -> NDArray[np.float64]:
     """An explicit schedule: ``steps`` is a list of ``(start_sample, values)`` pairs.
 
     Before the first start the signal is 0; each ``values`` (a number or a list
@@ -94,15 +104,15 @@ def piecewise_constant(n_samples: int, steps) -> np.ndarray:
     """
     n = _n_samples(n_samples)
     try:
-        steps = [(s, np.atleast_1d(np.asarray(v, dtype=float))) for s, v in steps]
+        pairs = [(s, np.atleast_1d(np.asarray(v, dtype=float))) for s, v in steps]
     except (TypeError, ValueError, OverflowError):
         raise SignalError("steps: expected a list of [start_sample, values] pairs") from None
-    if not steps:
+    if not pairs:
         raise SignalError("steps: give at least one [start_sample, values] pair")
-    nch = steps[0][1].size
+    nch = pairs[0][1].size
     out = np.zeros((n, nch))
     prev = -1
-    for idx, (s, v) in enumerate(steps):
+    for idx, (s, v) in enumerate(pairs):
         whole = isinstance(s, (int, np.integer)) or (
             isinstance(s, (float, np.floating)) and float(s).is_integer()
         )
@@ -117,7 +127,14 @@ def piecewise_constant(n_samples: int, steps) -> np.ndarray:
     return out
 
 
-def prbs(n_samples: int, amplitude, clock: int, rng, *, channels: int | None = None) -> np.ndarray:
+def prbs(
+    n_samples: int,
+    amplitude: ArrayLike,
+    clock: int,
+    rng: np.random.Generator | int,
+    *,
+    channels: int | None = None,
+) -> NDArray[np.float64]:
     """Maximum-length pseudo-random binary sequences, ``±amplitude``.
 
     Each channel is the same m-sequence (``scipy.signal.max_len_seq``, long
@@ -160,7 +177,9 @@ def prbs(n_samples: int, amplitude, clock: int, rng, *, channels: int | None = N
     return out
 
 
-def white(n_samples: int, std, rng, *, channels: int | None = None) -> np.ndarray:
+def white(
+    n_samples: int, std: ArrayLike, rng: np.random.Generator | int, *, channels: int | None = None
+) -> NDArray[np.float64]:
     """White Gaussian noise with ``std`` per channel.
 
     Parameters
@@ -182,7 +201,7 @@ def white(n_samples: int, std, rng, *, channels: int | None = None) -> np.ndarra
     return as_generator(rng).standard_normal((n, nch)) * s
 
 
-def given(name: str, x, n_channels: int, n_samples: int) -> np.ndarray:
+def given(name: str, x: ArrayLike, n_channels: int, n_samples: int) -> NDArray[np.float64]:
     """A signal supplied as data, checked for shape and finiteness (a copy; ``x`` is untouched).
 
     Returns
