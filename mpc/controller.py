@@ -134,32 +134,42 @@ class MPC:
         Fu[:, self._iu] += np.eye(nu)
         U = tri @ G
         U[:, self._iu] += tile_u
-        rows = []
-        for mat, bound, sign in ((G, hi_rate, 1), (G, lo_rate, -1), (U, hi_lev, 1), (U, lo_lev, -1)):
-            ok = np.isfinite(bound)
-            r = sign * mat[ok]
-            r[:, -1] -= sign * bound[ok]
-            rows.append(r)
-        slack = np.vstack(rows)  # every entry <= 0  <=>  every bound met
+        slack = _slack_rows(((G, hi_rate, 1), (G, lo_rate, -1), (U, hi_lev, 1), (U, lo_lev, -1)))
         self._H = np.vstack([Fx, Fu, slack])
         self._n_state = n + nu
         self._has_bounds = slack.shape[0] > 0
         self._shortcut = settings.shortcut
 
-        # The QP in ΔU, scaled so the Hessian's largest diagonal is 1 (better for OSQP's tolerances).
-        hess = stacked.T @ stacked
-        scale = float(np.max(np.diag(hess)))
-        self._qp_hessian = hess / scale
-        self._q_map = -(pr.su.T * np.tile(qw, P)) @ E / scale
-        self._qp_constraints = np.vstack([np.eye(M * nu), tri])
-        self._l0 = np.concatenate([lo_rate, lo_lev])
-        self._u0 = np.concatenate([hi_rate, hi_lev])
+        self._set_up_qp(
+            stacked,
+            -(pr.su.T * np.tile(qw, P)) @ E,
+            np.vstack([np.eye(M * nu), tri]),
+            np.concatenate([lo_rate, lo_lev]),
+            np.concatenate([hi_rate, hi_lev]),
+        )
         self._bound_shift = np.vstack([np.zeros((M * nu, nu)), tile_u])
-        self._backend = make_backend(settings, self._qp_hessian, self._qp_constraints, self._l0, self._u0)
         self._A, self._B = pr.A, pr.B
         self._z = np.zeros(nz)
         self._yshape = (ny,)
         self.reset()
+
+    def _set_up_qp(
+        self,
+        stacked: NDArray[np.float64],
+        q_map: NDArray[np.float64],
+        constraints: NDArray[np.float64],
+        lower: NDArray[np.float64],
+        upper: NDArray[np.float64],
+    ) -> None:
+        """The QP in ΔU (Hessian ``stacked' stacked``, linear term ``q_map @ z``), scaled so the
+        Hessian's largest diagonal is 1 (better for OSQP's tolerances), and its backend."""
+        hess = stacked.T @ stacked
+        scale = float(np.max(np.diag(hess)))
+        self._qp_hessian = hess / scale
+        self._q_map = q_map / scale
+        self._qp_constraints = constraints
+        self._l0, self._u0 = lower, upper
+        self._backend = make_backend(self.settings, self._qp_hessian, constraints, lower, upper)
 
     # ------------------------------------------------------------------ protocol
     def reset(self) -> None:
@@ -294,6 +304,23 @@ class MPC:
         if not np.all(np.isfinite(a)):
             raise SignalError(f"{name} = {a.tolist()}; every entry must be finite")
         return a
+
+
+def _slack_rows(
+    bounds: tuple[tuple[NDArray[np.float64], NDArray[np.float64], int], ...],
+) -> NDArray[np.float64]:
+    """Rows, maps of z, whose every entry is <= 0 exactly when every finite bound is met.
+
+    Each ``(mat, bound, sign)`` bounds ``mat @ z`` above (sign 1) or below (sign -1) by ``bound``;
+    infinite bounds give no row.
+    """
+    rows = []
+    for mat, bound, sign in bounds:
+        ok = np.isfinite(bound)
+        r = sign * mat[ok]
+        r[:, -1] -= sign * bound[ok]
+        rows.append(r)
+    return np.vstack(rows)
 
 
 def _check_reach(model: FOPTDModel, P: int, qw: np.ndarray) -> None:

@@ -190,27 +190,7 @@ def closed_loop(
     ny = plant.n_outputs
     r = as_signal("setpoints", setpoints, ny)
     n = r.shape[0]
-    if disturbance_model is not None:
-        if not isinstance(disturbance_model, FOPTDModel):
-            raise SignalError(
-                f"disturbance_model: expected an FOPTDModel, got {type(disturbance_model).__name__}"
-            )
-        if disturbance_model.n_outputs != ny or disturbance_model.sample_time != plant.sample_time:
-            raise SignalError(
-                "disturbance_model: must have the plant's outputs and sample time"
-                f" ({ny} outputs, Ts = {plant.sample_time:g})"
-            )
-        if disturbance is None:
-            raise SignalError("disturbance: a disturbance_model needs a disturbance signal")
-        d = as_signal("disturbance", disturbance, disturbance_model.n_inputs, n_samples=n)
-        y_dist = disturbance_model.simulate(d)
-        d_names = disturbance_model.input_names
-    else:
-        if disturbance is not None:
-            raise SignalError("disturbance: given without a disturbance_model")
-        d = np.zeros((n, 0))
-        y_dist = np.zeros((n, ny))
-        d_names = ()
+    d, y_dist, d_names = _disturbance(plant, disturbance_model, disturbance, n)
     std = per_channel("noise_std", noise_std, ny)
     if np.any(std > 0):
         noise = as_generator(rng).standard_normal((n, ny)) * std
@@ -247,6 +227,29 @@ def closed_loop(
         controller_info=info,
         elapsed=elapsed,
     )
+
+
+def _disturbance(
+    plant: FOPTDModel, model: FOPTDModel | None, signal: ArrayLike | None, n: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[str, ...]]:
+    """The checked disturbance signal ``(n, disturbances)``, its output response ``(n, outputs)`` and
+    the disturbance names (no columns, zeros and ``()`` without a disturbance model)."""
+    ny = plant.n_outputs
+    if model is None:
+        if signal is not None:
+            raise SignalError("disturbance: given without a disturbance_model")
+        return np.zeros((n, 0)), np.zeros((n, ny)), ()
+    if not isinstance(model, FOPTDModel):
+        raise SignalError(f"disturbance_model: expected an FOPTDModel, got {type(model).__name__}")
+    if model.n_outputs != ny or model.sample_time != plant.sample_time:
+        raise SignalError(
+            "disturbance_model: must have the plant's outputs and sample time"
+            f" ({ny} outputs, Ts = {plant.sample_time:g})"
+        )
+    if signal is None:
+        raise SignalError("disturbance: a disturbance_model needs a disturbance signal")
+    d = as_signal("disturbance", signal, model.n_inputs, n_samples=n)
+    return d, model.simulate(d), model.input_names
 
 
 def _plain_loop(controller, abc, r_seen: np.ndarray, y_off: np.ndarray):
