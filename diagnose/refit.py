@@ -80,11 +80,11 @@ class FOPTDFit:
         Linearised standard errors from the Jacobian at the optimum.  With
         ``stderr`` given they use those weights, inflated by the reduced χ² when
         it exceeds 1; without, the residual variance sets the scale.  They treat
-        the coefficients' errors as independent, so they are a floor: on the
-        Wood-Berry closed loop (identify.kernel/varx, 3000 samples, unmeasured
-        feed disturbance) the scatter of gain and time constant around the truth
-        is about 5x the stated error when compared with the model, and about
-        1.3x when compared with a baseline record sharing the disturbance.
+        the coefficients' errors as independent, so they are a floor: errors of
+        identified Markov parameters are correlated across lags (by the
+        estimator and by an unmeasured disturbance), and the true scatter of
+        gain and time constant is larger, least so when compared with a
+        baseline record that shares the disturbance.
     delay_stderr : (outputs, inputs) ndarray
         Spread of the delay: the standard deviation over candidate delays
         weighted by ``exp(-Δχ²/2)`` (0 when one delay is clearly best).

@@ -49,22 +49,19 @@ class Thresholds:
     relative_to_baseline : bool
         Compare the gain and β changes *relative to the baseline* with the
         tolerances (see :func:`diagnose.diagnose`); default False: the raw α and
-        ``Signatures.beta_shape`` are compared.  Subtracting a baseline removes the estimator's
+        β / ((1 + α) max|h0|) are compared.  Subtracting a baseline removes the estimator's
         shared bias but adds the baseline's own noise; with independent nominal
         and monitored records (Monte Carlo, or a real engineer's older window) and
-        a nearly unbiased estimator that doubles the variance for nothing.
-        Measured with the default kernel estimator on Table 3 (185 runs): nominal
-        β / max|h0| bias -0.002 ... +0.003 against a spread of 0.004-0.007, and
-        the standard deviation of p21's β 0.0049 raw, 0.0065 relative.  Turn it
-        on for a biased estimator (the paper's subspace method).
+        a nearly unbiased estimator that doubles the variance for nothing (the
+        default kernel estimator's nominal bias is well inside its spread).  Turn
+        it on for a biased estimator (the paper's subspace method).
     attribution : bool
         A channel is mismatched only when η is significant **and** a gain or
         time-constant verdict is beyond its tolerance, or the delay changed
         (default True).  An FOPTD channel cannot change beyond tolerance without
         one of them; a large η that none of them explains is estimation error
-        (Table 3, p21 with a 5 % time-constant change: 4 of 185 runs had
-        η > 0.10 from a noisy tail, none with α or β beyond tolerance).  False:
-        η alone decides, Proposition 1 as stated.
+        (e.g. a noisy tail of a long-delay channel).  False: η alone decides,
+        Proposition 1 as stated.
 
     Notes
     -----
@@ -129,14 +126,11 @@ class LagRule:
 
     Notes
     -----
-    Measured on the Wood-Berry channels (N = 80, exact Markov parameters plus
-    Gaussian error of standard deviation r x peak, 2000 draws each; the paper's
-    and the kernel estimator's errors are at r = 0.02-0.04): the true onset is
-    found in 100 % of draws for white error up to r = 0.10, >= 99 % at 0.15,
-    93-98 % at 0.20 and 80-93 % at 0.25 (the long-delay channel p21 worst);
-    for a smooth estimate (response and error blurred by a 1-lag Gaussian)
-    >= 99.75 % at r = 0.05.  Near the limit errors go both ways; with known
-    standard errors (the 3 s.e. term) they go mostly late.
+    Half the peak tolerates white errors of the coefficients several times
+    larger than the ones the identification methods leave (a few per cent of
+    the peak): an error must reach half the peak on the wrong side of the edge
+    to move λ.  Near that limit the errors go both ways; with known standard
+    errors (the 3 s.e. term) they go mostly late (λ too large).
     """
 
     peak_fraction: float = 0.5

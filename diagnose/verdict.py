@@ -312,18 +312,11 @@ def diagnose(
       "increased" / "decreased" when ``I^α > thresholds.alpha`` and the α change
       is above ``alpha_hi`` / below ``alpha_lo``, else "unchanged".
 
-    With ``thresholds.relative_to_baseline`` (default False) the changes
-    compared with the tolerances are taken relative to the baseline: the gain ratio
-    ``(1 + α) / (1 + α0) - 1`` and the difference of ``Signatures.beta_shape``
-    (β / ((1 + α) max|h0|), β relative to the channel's fitted size), so that the
-    estimator's own nominal bias, shared by a baseline run on the same
-    excitation, cancels.  With the paper's Tables 2 and 1 this turns
-    α = 0.1615, 0.0233, 0.3912, -0.0180 into 0.189, 0.054, 0.473, 0.022 for true
-    changes of 20, 5, 50 and 2 %.  Without a baseline (or with the option off)
-    the raw α and ``beta_shape`` are compared.  The significance levels I always
-    use the raw values, as the paper does.
-
-    A channel without a mismatch verdict reports all three parameters "unchanged".
+    A channel without a mismatch verdict reports all three parameters
+    "unchanged".  The β change is that of β / ((1 + α) max|h0|), β relative to
+    the channel's fitted size, so that a gain change does not read as a
+    time-constant change.  The significance levels I always use the raw
+    values, as the paper does.
 
     Parameters
     ----------
@@ -335,7 +328,7 @@ def diagnose(
         only) x0 = 0 and σ0 = 0: the noise-floor part is skipped (I is 1 for
         every nonzero x) and only the tolerances apply.
     tolerance : Tolerance
-        Maintenance tolerances, e.g. :meth:`Tolerance.from_markov`.
+        Maintenance tolerances, e.g. :meth:`Tolerance.from_model`.
     thresholds : Thresholds, optional
         Noise-floor thresholds; default ``Thresholds()``.
 
@@ -348,6 +341,17 @@ def diagnose(
     DiagnoseError
         Wrong argument types, or baseline or tolerance shapes or channels that do
         not match ``sig``.
+
+    Notes
+    -----
+    With ``thresholds.relative_to_baseline`` (default False) the changes
+    compared with the tolerances are taken relative to the baseline: the gain
+    ratio ``(1 + α) / (1 + α0) - 1`` and the difference of the β statistics, so
+    that the estimator's own nominal bias, shared by a baseline run on the same
+    excitation, cancels.  On the paper's Tables 2 and 1 this turns
+    α = 0.1615, 0.0233, 0.3912, -0.0180 into 0.189, 0.054, 0.473, 0.022 for true
+    changes of 20, 5, 50 and 2 %.  Without a baseline (or with the option off)
+    the raw α and β statistic are compared.
     """
     thresholds = Thresholds() if thresholds is None else thresholds
     _check_arguments(sig, baseline, tolerance, thresholds)

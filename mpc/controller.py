@@ -66,7 +66,7 @@ class MPC:
 
     Examples
     --------
-    >>> from sim import FOPTDModel
+    >>> from mpm_testbed.sim import FOPTDModel
     >>> m = FOPTDModel([[2.0]], [[5.0]], [[1.0]])
     >>> mpc = MPC(m, MPCSettings(prediction_horizon=10, control_horizon=2))
     >>> u = mpc.step([0.0], [1.0])

@@ -1,30 +1,4 @@
-"""Frozen, validated MPC settings.
-
-Defaults are tuned for the Wood–Berry column of the paper's Eq. (20) at a
-1-minute sample time (Section 5) under the standard excitation of this
-project: setpoint random steps of amplitude 1 held 30–90 samples, feed-flow
-steps of 0.1 and measurement noise 0.032.  With them the loop tracks briskly
-(moderate move suppression) and the input bounds rarely bind, which is what
-closed-loop identification of the plant wants.
-
-Why these numbers (measured over 8 seeds of the standard excitation):
-
-* P = 30, M = 5: the horizon covers the longest delay (7 min) plus about
-  1.5 of the longest time constant (21 min); tracking hardly improves with
-  P = 40 or M = 3.
-* output weight 1, move weight 2: Su'Q Su has diagonal entries in the
-  thousands, so this is light suppression: brisk moves, and the loop is
-  stable and offset-free under every mismatch of the paper's Tables 2–8 and
-  +50 % on every gain.
-* u in [-1, 1]: the steady inputs the setpoints need are at most
-  |K^-1 r| = 0.31 and the largest transient input is about 0.73, so the level
-  bounds never bind; |du| <= 0.5 binds only on the largest setpoint jumps,
-  on 0.2–0.6 % of the samples (0.4 % on average) — the solver path is
-  exercised but rare.
-* OSQP eps 1e-9: 1e-7 left 1e-5 errors against an exact active-set solver
-  on active-bound states; 1e-9 gives about 1e-7 at no measurable extra cost
-  (warm-started, and needed on few samples).
-"""
+"""Frozen, validated MPC settings (the reasons for the defaults are in :class:`MPCSettings`' Notes)."""
 
 from __future__ import annotations
 
@@ -83,6 +57,29 @@ class MPCSettings:
     ------
     MPCSettingsError
         Naming the field, the value and the fix.
+
+    Notes
+    -----
+    The defaults are chosen for the Wood–Berry column of the paper's Eq. (20)
+    at a 1-minute sample time (Section 5) under the project's standard
+    excitation (setpoint random steps of amplitude 1 held 30–90 samples,
+    feed-flow steps of 0.1, measurement noise 0.032): the loop tracks briskly
+    and the input bounds rarely bind, which is what closed-loop identification
+    of the plant wants.  Another plant needs its own horizons and bounds.
+
+    * P = 30, M = 5: the horizon covers the longest delay (7 min) plus about
+      1.5 of the longest time constant (21 min); longer horizons or fewer
+      moves change the tracking little.
+    * output weight 1, move weight 2: ``Su'Q Su`` has diagonal entries in the
+      thousands, so this is light suppression: brisk moves, with the loop
+      stable and offset-free under every mismatch of the paper's Tables 2–8.
+    * u in [-1, 1], ``|du| <= 0.5``: wider than the steady and transient inputs
+      the standard setpoints need, so the level bounds do not bind and the rate
+      bound binds only on the largest setpoint jumps: the solver path is
+      exercised but rare.
+    * OSQP eps 1e-9: a looser tolerance leaves visible errors against an exact
+      active-set solver on states with active bounds; the tighter one costs
+      little because the solver is warm-started and needed on few samples.
 
     Examples
     --------

@@ -342,7 +342,7 @@ def _linear_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.
     move_at, next_at = moves.tolist(), next_move.tolist()  # Python scalars: read once per block
     handed = {}  # sample -> the y the controller was shown
     caller_err = np.geterr()
-    # the bound method skips np.dot's __array_function__ dispatch (~0.15 us a sample; same BLAS call)
+    # the bound method skips np.dot's __array_function__ dispatch on every sample (the same BLAS call)
     step, fdot, ndarray, u_shape = controller.step, fused.dot, np.ndarray, (nu,)
     k = synced = 0
     block = _MAX_BLOCK
