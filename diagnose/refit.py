@@ -246,6 +246,19 @@ def _fit_channel(h: np.ndarray, w: np.ndarray, ts: float, max_delay: int, grid: 
     return K, T, d, se_k, se_t, se_d, rss, at_bound
 
 
+def _weights(stderr: ArrayLike | None, h: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Least-squares weights ``1/stderr²`` (ones without ``stderr``), ``h``'s shape."""
+    if stderr is None:
+        return np.ones_like(h)
+    se = markov_array("stderr", stderr, h.shape)
+    if np.any(se <= 0):
+        k, i, j = np.argwhere(se <= 0)[0]
+        raise DiagnoseError(
+            f"stderr[{k}] of {channel_name(i, j)} is {se[k, i, j]}; standard errors must be > 0"
+        )
+    return 1.0 / se**2
+
+
 def refit_foptd(
     h: ArrayLike,
     *,
@@ -299,16 +312,7 @@ def refit_foptd(
         raise DiagnoseError(
             f"max_delay = {max_delay} leaves fewer than 3 of the {n} lags to fit; give at most {n - 3}"
         )
-    if stderr is None:
-        w = np.ones_like(h)
-    else:
-        se = markov_array("stderr", stderr, h.shape)
-        if np.any(se <= 0):
-            k, i, j = np.argwhere(se <= 0)[0]
-            raise DiagnoseError(
-                f"stderr[{k}] of {channel_name(i, j)} is {se[k, i, j]}; standard errors must be > 0"
-            )
-        w = 1.0 / se**2
+    w = _weights(stderr, h)
     grid = np.geomspace(_TAU_MIN, _TAU_MAX, _TAU_GRID)
     out = np.empty((8, ny, nu))
     for i in range(ny):

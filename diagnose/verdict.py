@@ -348,10 +348,9 @@ def diagnose(
     compared with the tolerances are taken relative to the baseline: the gain
     ratio ``(1 + α) / (1 + α0) - 1`` and the difference of the β statistics, so
     that the estimator's own nominal bias, shared by a baseline run on the same
-    excitation, cancels.  On the paper's Tables 2 and 1 this turns
-    α = 0.1615, 0.0233, 0.3912, -0.0180 into 0.189, 0.054, 0.473, 0.022 for true
-    changes of 20, 5, 50 and 2 %.  Without a baseline (or with the option off)
-    the raw α and β statistic are compared.
+    excitation, cancels (on the paper's Tables 2 and 1 the α of true 20, 5, 50
+    and 2 % changes, 0.1615, 0.0233, 0.3912, -0.0180, become 0.189, 0.054,
+    0.473, 0.022).  Otherwise the raw α and β statistic are compared.
     """
     thresholds = Thresholds() if thresholds is None else thresholds
     _check_arguments(sig, baseline, tolerance, thresholds)
