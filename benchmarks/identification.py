@@ -16,7 +16,7 @@ the default kernel (fir, DC).  The paper's single nominal run (Table 1):
 BLAS runs single-threaded unless OPENBLAS_NUM_THREADS / OMP_NUM_THREADS are
 set: on the shared 2-core machine threaded BLAS oversubscribes and the timings
 become meaningless.  The script re-executes itself with glibc's malloc thresholds
-of a Monte Carlo worker (``scenarios.mc_exec.WORKER_MALLOC``) unless they are set,
+of a Monte Carlo worker (``scenarios.montecarlo.executors.WORKER_MALLOC``) unless they are set,
 so its seconds per estimate are what a study's workers see (~10 % less than with
 glibc's defaults).
 
@@ -32,7 +32,7 @@ from __future__ import annotations
 import os
 import sys
 
-from mpm_testbed.scenarios.mc_exec import (  # stdlib only: numpy is not loaded yet
+from mpm_testbed.scenarios.montecarlo.executors import (  # stdlib only: numpy is not loaded yet
     BLAS_VARIABLES,
     WORKER_MALLOC,
 )

@@ -21,8 +21,8 @@ import statistics
 import time
 from pathlib import Path
 
-from mpm_testbed.scenarios.mc_exec import open_executor
-from mpm_testbed.scenarios.montecarlo import run_study, strip_timings
+from mpm_testbed.scenarios.montecarlo.executors import open_executor
+from mpm_testbed.scenarios.montecarlo.study import run_study, strip_timings
 
 TABLE8 = Path(__file__).resolve().parents[1] / "scenarios" / "paper" / "table8.toml"
 

@@ -1,3 +1,81 @@
-"""Scenario files and the ``mpm`` command line."""
+"""Scenario files, the run pipeline, Monte Carlo studies, recorded data and the ``mpm`` command line.
 
-__all__: list[str] = []
+Layout:
+
+- this package: the scenario schema (:mod:`.schema`, :mod:`.toml_io`, :mod:`.tolerance`,
+  :mod:`.errors`) and the run pipeline (:mod:`.run`);
+- :mod:`.cli`: the ``mpm`` command line, one module per command;
+- :mod:`.montecarlo`: Monte Carlo studies, executors, ground truth, rates, calibration, golden files;
+- :mod:`.recorded`: model files, recorded tables, informative segments and their diagnosis;
+- :mod:`.paper`: the paper's Tables 1-8 as scenario files and :func:`reproduce`;
+- :mod:`.report`: text tables, atomically written JSON, figures.
+
+Names are imported from their modules on first use (see :mod:`mpm_testbed.scenarios._lazy`).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from ._lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from .errors import ScenarioError
+    from .montecarlo import Study, run_study
+    from .paper import reproduce
+    from .recorded import (
+        ModelFile,
+        RecordedDiagnosis,
+        Recording,
+        diagnose_recording,
+        load_model_file,
+        load_recording,
+    )
+    from .run import RunResult, run_scenario, simulate_record
+    from .schema import Scenario, SignalSpec, load_scenario, scenario_from_dict
+    from .tolerance import ToleranceSpec
+
+__all__ = [
+    "ModelFile",
+    "RecordedDiagnosis",
+    "Recording",
+    "RunResult",
+    "Scenario",
+    "ScenarioError",
+    "SignalSpec",
+    "Study",
+    "ToleranceSpec",
+    "diagnose_recording",
+    "load_model_file",
+    "load_recording",
+    "load_scenario",
+    "reproduce",
+    "run_scenario",
+    "run_study",
+    "scenario_from_dict",
+    "simulate_record",
+]
+
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "ScenarioError": ".errors",
+        "Scenario": ".schema",
+        "SignalSpec": ".schema",
+        "load_scenario": ".schema",
+        "scenario_from_dict": ".schema",
+        "ToleranceSpec": ".tolerance",
+        "RunResult": ".run",
+        "run_scenario": ".run",
+        "simulate_record": ".run",
+        "ModelFile": ".recorded",
+        "RecordedDiagnosis": ".recorded",
+        "Recording": ".recorded",
+        "diagnose_recording": ".recorded",
+        "load_model_file": ".recorded",
+        "load_recording": ".recorded",
+        "Study": ".montecarlo",
+        "run_study": ".montecarlo",
+        "reproduce": ".paper",
+    },
+)

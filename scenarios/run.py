@@ -24,7 +24,15 @@ from .errors import ScenarioError
 from .schema import Scenario
 from .tolerance import ToleranceSpec
 
-__all__ = ["RunResult", "diagnose_signatures", "resolve_method", "run_scenario", "simulate_record"]
+__all__ = [
+    "RunResult",
+    "diagnose_signatures",
+    "estimate_markov",
+    "mapped_tolerance",
+    "resolve_method",
+    "run_scenario",
+    "simulate_record",
+]
 
 
 Seed = int | np.random.SeedSequence
@@ -69,7 +77,12 @@ def resolve_method(method: str):
     return identify.resolve(method)
 
 
-def _estimate(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
+def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
+    """Identify ``rec`` with ``method`` under the scenario's lags and input limits.
+
+    The scenario's identification options apply only to its own method.  Raises ScenarioError
+    when the estimator returns Markov parameters of the wrong shape.
+    """
     settings = MPCSettings.from_dict(scenario.mpc)
     nu = scenario.model.n_inputs
     limits = (
@@ -141,7 +154,11 @@ _TOLERANCES: dict[tuple, diagnose.Tolerance] = {}
 _TOLERANCES_MAX = 64
 
 
-def _tolerance(model: sim.FOPTDModel, lags: int, tolerance: dict) -> diagnose.Tolerance:
+def mapped_tolerance(model: sim.FOPTDModel, lags: int, tolerance: dict) -> diagnose.Tolerance:
+    """The signature-space bounds of a ``[diagnosis] tolerance`` table mapped through ``model``.
+
+    Cached per (model, lags, table) and read-only, since every run of a study shares them.
+    """
     key = (
         model.gain.tobytes(),
         model.time_constant.tobytes(),
@@ -173,7 +190,7 @@ def diagnose_signatures(
     return diagnose.diagnose(
         sig,
         baseline=baseline_sig,
-        tolerance=_tolerance(model, lags, tolerance),
+        tolerance=mapped_tolerance(model, lags, tolerance),
         thresholds=diagnose.Thresholds.from_dict(thresholds),
     )
 
@@ -208,7 +225,7 @@ def run_scenario(
     rec = simulate_record(scenario, seed) if record is None else record
     t["simulate"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    est = _estimate(scenario, rec, method)
+    est = estimate_markov(scenario, rec, method)
     t["identify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     sig = diagnose.signatures(est.h, h0, noise_level=noise_level(est))
@@ -217,7 +234,7 @@ def run_scenario(
         if baseline is None:
             b_seed = seed if baseline_seed is None else baseline_seed
             b_rec = simulate_record(scenario, b_seed, plant=scenario.model)
-            b_est = _estimate(scenario, b_rec, method)
+            b_est = estimate_markov(scenario, b_rec, method)
         else:
             b_rec, b_est = baseline
         b_sig = diagnose.signatures(b_est.h, h0, noise_level=noise_level(b_est))

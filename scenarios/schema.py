@@ -52,7 +52,8 @@ _TOP = {
     "identification",
     "diagnosis",
 }
-_MODEL = {"sample_time", "inputs", "outputs", "gain", "time_constant", "delay"}
+# the keys a [model] table may have (scenario and model files alike)
+MODEL_KEYS = {"sample_time", "inputs", "outputs", "gain", "time_constant", "delay"}
 _DIST = {"inputs", "gain", "time_constant", "delay", "signal"}
 _PARAMS = ("gain", "time_constant", "delay", "delay_samples")
 _SIGNAL_KEYS = {
@@ -145,7 +146,7 @@ class Scenario:
         if seed is not None:
             kw["seed"] = _seed("--seed", seed)
         if method is not None:
-            kw["method"] = _method("--method", method)
+            kw["method"] = parse_method("--method", method)
         return replace(self, **kw)
 
 
@@ -169,7 +170,8 @@ def _seed(where: str, v) -> int:
     return int(v)
 
 
-def _method(where: str, v) -> str:
+def parse_method(where: str, v) -> str:
+    """``v`` if it names an identification method (built in, or ``package.module:function``)."""
     from mpm_testbed.identify import METHODS
 
     if not isinstance(v, str) or not (v in METHODS or re.fullmatch(r"[\w.]+:\w+", v)):
@@ -179,7 +181,8 @@ def _method(where: str, v) -> str:
     return v
 
 
-def _model(where: str, t: dict, *, outputs=None, ts=None) -> sim.FOPTDModel:
+def parse_model(where: str, t: dict, *, outputs=None, ts=None) -> sim.FOPTDModel:
+    """The FOPTD model of a ``[model]``-like table, every error prefixed with ``where``."""
     for key in ("gain", "time_constant", "delay"):
         if key not in t:
             raise ScenarioError(f"{where}: missing required key {show(key)}")
@@ -241,7 +244,7 @@ def _mismatch(where: str, t, model: sim.FOPTDModel) -> dict[str, np.ndarray]:
     return out
 
 
-def _name_and_description(where: str, doc: dict[str, Any], default: str) -> tuple[str, str]:
+def parse_name_and_description(where: str, doc: dict[str, Any], default: str) -> tuple[str, str]:
     """The optional ``name`` (non-empty string) and ``description`` (string) of a document."""
     name = doc.get("name", default)
     if not isinstance(name, str) or not name:
@@ -256,7 +259,7 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
     """Validate a parsed scenario document (see the module docstring for the schema)."""
     doc = check_keys(source, doc, _TOP)
     w = source
-    name, desc = _name_and_description(w, doc, "scenario")
+    name, desc = parse_name_and_description(w, doc, "scenario")
     seed = _seed(f"{w}: seed", doc.get("seed", 0))
     samples = doc.get("samples", 3000)
     if isinstance(samples, bool) or not isinstance(samples, int) or not 10 <= samples <= 10_000_000:
@@ -264,8 +267,8 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
 
     if "model" not in doc:
         raise ScenarioError(f"{w}: missing the [model] table")
-    mt = check_keys(f"{w}: [model]", doc["model"], _MODEL)
-    model = _model(f"{w}: [model]", mt)
+    mt = check_keys(f"{w}: [model]", doc["model"], MODEL_KEYS)
+    model = parse_model(f"{w}: [model]", mt)
 
     mism = _mismatch(f"{w}: [mismatch]", doc.get("mismatch", {}), model)
     try:
@@ -276,7 +279,7 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
     dist_model = dist_sig = None
     if "disturbance" in doc:
         dt = check_keys(f"{w}: [disturbance]", doc["disturbance"], _DIST)
-        dist_model = _model(f"{w}: [disturbance]", dt, outputs=model.output_names, ts=model.sample_time)
+        dist_model = parse_model(f"{w}: [disturbance]", dt, outputs=model.output_names, ts=model.sample_time)
         if "signal" not in dt:
             raise ScenarioError(f"{w}: [disturbance] missing required key 'signal'")
         dist_sig = _signal(f"{w}: [disturbance.signal]", dt["signal"], _DIST_KINDS)
@@ -299,22 +302,22 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
     _check_mpc(f"{w}: [mpc]", mpc_t, model)
 
     it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
-    method = _method(f"{w}: [identification] method", it.get("method", "kernel"))
+    method = parse_method(f"{w}: [identification] method", it.get("method", "kernel"))
     lags = it.get("lags", 80)
     if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= samples // 4:
         raise ScenarioError(
             f"{w}: [identification] lags = {show(lags)};"
             f" give a whole number from 2 to samples/4 = {samples // 4}"
         )
-    opts = check_keys(f"{w}: [identification] options", it.get("options", {}), _Anything())
+    opts = check_keys(f"{w}: [identification] options", it.get("options", {}), AnyKeys())
 
     dg = check_keys(f"{w}: [diagnosis]", doc.get("diagnosis", {}), {"baseline", "thresholds", "tolerance"})
     baseline = dg.get("baseline", "nominal")
     if baseline not in ("nominal", "model"):
         raise ScenarioError(f"{w}: [diagnosis] baseline = {show(baseline)}; use 'nominal' or 'model'")
-    thr = check_keys(f"{w}: [diagnosis] thresholds", dg.get("thresholds", {}), _Anything())
-    tol = check_keys(f"{w}: [diagnosis] tolerance", dg.get("tolerance", {}), _Anything())
-    _check_diagnosis(f"{w}: [diagnosis]", thr, tol)
+    thr = check_keys(f"{w}: [diagnosis] thresholds", dg.get("thresholds", {}), AnyKeys())
+    tol = check_keys(f"{w}: [diagnosis] tolerance", dg.get("tolerance", {}), AnyKeys())
+    check_diagnosis(f"{w}: [diagnosis]", thr, tol)
 
     return Scenario(
         name=name,
@@ -339,7 +342,7 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
     )
 
 
-class _Anything(frozenset):
+class AnyKeys(frozenset):
     """Key set that admits any key (checked later by the consuming settings object)."""
 
     def __contains__(self, item) -> bool:  # type: ignore[override]
@@ -363,7 +366,8 @@ def _check_mpc(where: str, table: dict, model: sim.FOPTDModel) -> None:
         raise ScenarioError(f"{where} {exc}") from None
 
 
-def _check_diagnosis(where: str, thresholds: dict, tolerance: dict) -> None:
+def check_diagnosis(where: str, thresholds: dict, tolerance: dict) -> None:
+    """Validate a ``[diagnosis]`` table's ``thresholds`` and ``tolerance`` (ScenarioError if not)."""
     from mpm_testbed.diagnose import Thresholds
 
     from .tolerance import ToleranceSpec

@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mpm_testbed.scenarios.errors import ScenarioError
-from mpm_testbed.scenarios.model_file import load_model_file, model_file_from_dict
+from mpm_testbed.scenarios.recorded.model_file import load_model_file, model_file_from_dict
 from mpm_testbed.scenarios.schema import load_scenario, scenario_from_dict
 
 # Keys the schemas know, so random documents get past the first key check and deep into validation.

@@ -5,7 +5,7 @@ The golden file ``tests/data/golden_tables_kernel.json`` (the default estimator)
     mpm montecarlo scenarios/paper/table{1,2,3,4,5,6,7,8}.toml --runs 20 --workers 2 \\
         --save-golden tests/data/golden_tables_kernel.json
 
-Its bounds are Wilson bounds (z = 2) of the observed counts (see :mod:`scenarios.golden`), not
+Its bounds are Wilson bounds (z = 2) of the observed counts (see :mod:`scenarios.montecarlo.golden`), not
 widened to pass.  All 160 runs matched the expected verdicts (every detection rate 100 %, every
 false-alarm rate 0 %), so the bounds are those of 20/20 and 0/20 at an effective n of 10.
 CI size: the 160 runs took 16 s on 2 idle cores (~0.2 s a run: two closed loops and two kernel
@@ -21,8 +21,8 @@ import pytest
 
 from mpm_testbed.scenarios.cli import main
 from mpm_testbed.scenarios.errors import ScenarioError
-from mpm_testbed.scenarios.golden import check_golden, golden_doc, read_golden
-from mpm_testbed.scenarios.mc_rates import wilson_interval
+from mpm_testbed.scenarios.montecarlo.golden import check_golden, golden_doc, read_golden
+from mpm_testbed.scenarios.montecarlo.rates import wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = Path(__file__).parent / "data" / "golden_tables_kernel.json"

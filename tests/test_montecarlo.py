@@ -19,15 +19,15 @@ import pytest
 from mpm_testbed import diagnose, identify
 from mpm_testbed.scenarios.cli import main
 from mpm_testbed.scenarios.errors import ScenarioError
-from mpm_testbed.scenarios.mc_exec import BLAS_VARIABLES, WORKER_MALLOC, open_executor
-from mpm_testbed.scenarios.mc_thresholds import (
+from mpm_testbed.scenarios.montecarlo.calibration import (
     calibrate,
     calibrate_bands,
     flag_rates,
     rediagnose,
     scenario_tolerance,
 )
-from mpm_testbed.scenarios.montecarlo import (
+from mpm_testbed.scenarios.montecarlo.executors import BLAS_VARIABLES, WORKER_MALLOC, open_executor
+from mpm_testbed.scenarios.montecarlo.study import (
     BASELINE_KEY,
     load_variant,
     run_one,
@@ -186,7 +186,7 @@ def test_rediagnose_reproduces_the_records(serial):
 
 
 def test_tolerances_are_reused_only_for_the_same_model_lags_and_table():
-    from mpm_testbed.scenarios.run import _tolerance
+    from mpm_testbed.scenarios.run import mapped_tolerance
     from mpm_testbed.scenarios.tolerance import ToleranceSpec
 
     scn = load_variant(str(Path(SMALL).resolve()))
@@ -200,7 +200,7 @@ def test_tolerances_are_reused_only_for_the_same_model_lags_and_table():
     slower = scn.model.perturbed(time_constant=0.5)
     cases = [(scn.model, scn.lags, {}), (scn.model, scn.lags, {"gain": 0.2}), (slower, scn.lags, {})]
     cases += [(scn.model, scn.lags + 5, {}), (scn.model, scn.lags, {})]  # the last one again: a hit
-    got = [_tolerance(m, lags, table) for m, lags, table in cases]
+    got = [mapped_tolerance(m, lags, table) for m, lags, table in cases]
     assert got[4] is got[0]
     for (m, lags, table), tol in zip(cases, got, strict=True):
         want = fresh(m, lags, table)

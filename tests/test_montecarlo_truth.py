@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from mpm_testbed.scenarios.errors import ScenarioError
-from mpm_testbed.scenarios.mc_rates import format_rates, study_rates, wilson_interval
-from mpm_testbed.scenarios.mc_truth import Significance, expected_conclusions, expected_verdicts
+from mpm_testbed.scenarios.montecarlo.rates import format_rates, study_rates, wilson_interval
+from mpm_testbed.scenarios.montecarlo.truth import Significance, expected_conclusions, expected_verdicts
 from mpm_testbed.scenarios.schema import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -11,8 +11,8 @@ import pytest
 
 from mpm_testbed.scenarios.cli import main
 from mpm_testbed.scenarios.errors import ScenarioError
-from mpm_testbed.scenarios.model_file import ColumnMap, load_model_file, model_file_from_dict
 from mpm_testbed.scenarios.recorded import informative_segments, load_recording, read_table
+from mpm_testbed.scenarios.recorded.model_file import ColumnMap, load_model_file, model_file_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL_TOML = ROOT / "scenarios" / "wood_berry_model.toml"

@@ -2,26 +2,18 @@
 
 from __future__ import annotations
 
-import io
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .plots import _pyplot
-from .report import atomic_write
+from .plots import pyplot, save_png
 
 __all__ = ["plot_power", "plot_roc"]
 
 
-def _save(fig, path: Path) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    atomic_write(path, buf.getvalue())
-
-
 def plot_power(power: Mapping[str, Any], path: str | Path) -> None:
     """One panel per swept parameter: detection probability against change size, a line per channel."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(power), figsize=(4.2 * len(power), 3.6), squeeze=False)
     for ax, (param, p) in zip(axes[0], power.items(), strict=True):
         for c, ys in p["power"].items():
@@ -33,13 +25,13 @@ def plot_power(power: Mapping[str, Any], path: str | Path) -> None:
         ax.set_title(p["verdict"])
         ax.legend(fontsize=8)
     fig.tight_layout()
-    _save(fig, Path(path))
+    save_png(fig, Path(path))
     plt.close(fig)
 
 
 def plot_roc(roc: Mapping[str, Any], path: str | Path) -> None:
     """One panel per verdict: detection against false-alarm rate as its threshold sweeps."""
-    plt = _pyplot()
+    plt = pyplot()
     n = max(len([k for k in roc if k != "positives"]), 1)
     fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.8), squeeze=False)
     curves = {k: v for k, v in roc.items() if k != "positives"}
@@ -55,5 +47,5 @@ def plot_roc(roc: Mapping[str, Any], path: str | Path) -> None:
         ax.set_ylim(-0.02, 1.02)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    _save(fig, Path(path))
+    save_png(fig, Path(path))
     plt.close(fig)

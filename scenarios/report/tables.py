@@ -1,16 +1,10 @@
-"""Text tables, JSON and Markdown output; every file is written atomically."""
+"""Text tables of a run's signatures and verdicts, beside the paper's values when given."""
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
-from pathlib import Path
 from typing import Any
 
-from .errors import ScenarioError
-
-__all__ = ["atomic_write", "format_table", "write_json"]
+__all__ = ["format_table"]
 
 _ROWS = (
     ("eta", "η", "{:.4f}"),
@@ -25,28 +19,6 @@ _ROWS = (
     ("time_constant", "time const.", "{}"),
     ("gain", "gain", "{}"),
 )
-
-
-def atomic_write(path: str | Path, data: bytes | str) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename: never half a file."""
-    path = Path(path)
-    raw = data.encode() if isinstance(data, str) else data
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot write ({exc.strerror})") from None
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(raw)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def write_json(path: str | Path, doc: dict[str, Any]) -> None:
-    atomic_write(path, json.dumps(doc, indent=2, allow_nan=False) + "\n")
 
 
 def _cell(fmt: str, v) -> str:

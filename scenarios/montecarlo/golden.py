@@ -26,9 +26,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .errors import ScenarioError
-from .mc_rates import wilson_interval
-from .report import write_json
+from ..errors import ScenarioError
+from ..report.files import write_json
+from .rates import wilson_interval
 
 __all__ = ["FORMAT", "check_golden", "golden_doc", "read_golden", "save_golden"]
 

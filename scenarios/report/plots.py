@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ScenarioError
-from .report import atomic_write
+from ..errors import ScenarioError
+from .files import atomic_write
 
-__all__ = ["have_matplotlib", "plot_markov", "plot_signals"]
+__all__ = ["have_matplotlib", "plot_markov", "plot_signals", "pyplot", "save_png"]
 
 
 def have_matplotlib() -> bool:
@@ -21,7 +21,8 @@ def have_matplotlib() -> bool:
     return True
 
 
-def _pyplot():
+def pyplot():
+    """``matplotlib.pyplot`` on the Agg backend; a ScenarioError naming the extra if it is missing."""
     try:
         import matplotlib
 
@@ -32,7 +33,8 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path: str | Path) -> None:
+def save_png(fig, path: str | Path) -> None:
+    """Write ``fig`` as a PNG through :func:`atomic_write`."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     atomic_write(path, buf.getvalue())
@@ -40,7 +42,7 @@ def _save(fig, path: str | Path) -> None:
 
 def plot_signals(record, path: str | Path) -> None:
     """Setpoints and measurement noise of a closed-loop record (the paper's Fig. 2)."""
-    plt = _pyplot()
+    plt = pyplot()
     t = record.t
     ny = record.r.shape[1]
     fig, axes = plt.subplots(2, ny, figsize=(5 * ny, 5), sharex=True, squeeze=False)
@@ -51,7 +53,7 @@ def plot_signals(record, path: str | Path) -> None:
         axes[1, i].set_title(f"measurement noise on {record.output_names[i]}")
         axes[1, i].set_xlabel("time")
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path)
     plt.close(fig)
 
 
@@ -74,7 +76,7 @@ def plot_markov(
     reference : str
         Legend label of ``h0``.
     """
-    plt = _pyplot()
+    plt = pyplot()
     lags, ny, nu = h0.shape
     k = np.arange(1, lags + 1)
     fig, axes = plt.subplots(ny, nu, figsize=(4.5 * nu, 3.2 * ny), squeeze=False)
@@ -89,5 +91,5 @@ def plot_markov(
             ax.axhline(0, color="0.8", lw=0.5)
     axes[0, 0].legend(fontsize=8)
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path)
     plt.close(fig)

@@ -38,10 +38,10 @@ import numpy as np
 
 from mpm_testbed import diagnose, sim
 
-from .errors import ScenarioError
-from .mc_truth import VERDICTS
-from .schema import Scenario
-from .tolerance import ToleranceSpec
+from ..errors import ScenarioError
+from ..schema import Scenario
+from ..tolerance import ToleranceSpec
+from .truth import VERDICTS
 
 __all__ = [
     "THRESHOLD_OF",

@@ -14,14 +14,15 @@ from itertools import chain, repeat
 from pathlib import Path
 from typing import Any
 
-from .plots import have_matplotlib, plot_markov, plot_signals
-from .report import atomic_write, format_table, write_json
-from .run import _estimate, run_scenario, simulate_record
-from .schema import load_scenario
+from ..report.files import atomic_write, write_json
+from ..report.plots import have_matplotlib, plot_markov, plot_signals
+from ..report.tables import format_table
+from ..run import estimate_markov, run_scenario, simulate_record
+from ..schema import load_scenario
 
 __all__ = ["PAPER_DIR", "ReproduceResult", "paper_tables", "reproduce"]
 
-PAPER_DIR = Path(__file__).parent / "paper"
+PAPER_DIR = Path(__file__).parent
 PAPER_METHOD = "subspace"
 
 
@@ -93,7 +94,7 @@ def reproduce(
     base = load_scenario(PAPER_DIR / "table1.toml").with_overrides(seed=seed, method=method)
     seed, method = base.seed, base.method
     b_rec = simulate_record(base, seed, plant=base.model)
-    b_est = {m: _estimate(base, b_rec, m) for m in dict.fromkeys((method, PAPER_METHOD))}
+    b_est = {m: estimate_markov(base, b_rec, m) for m in dict.fromkeys((method, PAPER_METHOD))}
     workers = min(2, os.cpu_count() or 1) if workers is None else workers
     pool = _pool(workers)
     try:

@@ -1,7 +1,7 @@
 """Detection and false-alarm rates of a study against the scenario's injected truth.
 
 For every channel and verdict (mismatch, delay, time constant, gain) the truth
-(:func:`scenarios.mc_truth.expected_verdicts`) is either a change - then the
+(:func:`.truth.expected_verdicts`) is either a change - then the
 cell is a *detection rate*, the share of runs returning exactly the expected
 verdict (direction included; "undetermined" gain when the time constant
 changed) - or no change - then it is a *false-alarm rate*, the share of runs
@@ -16,7 +16,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from .mc_truth import VERDICTS, expected_conclusions
+from .truth import VERDICTS, expected_conclusions
 
 __all__ = ["format_rates", "study_rates", "wilson_interval"]
 
@@ -37,7 +37,7 @@ def wilson_interval(successes: int, n: float, z: float = 2.0) -> tuple[float, fl
 def study_rates(
     records: Sequence[Mapping[str, Any]], expected: Mapping[str, Mapping[str, bool | str]]
 ) -> dict[str, Any]:
-    """Rates of ``records`` (from :func:`scenarios.montecarlo.run_one`) against ``expected``.
+    """Rates of ``records`` (from :func:`.study.run_one`) against ``expected``.
 
     Returns
     -------

@@ -5,7 +5,7 @@ simulates its monitored record from ``SeedSequence(root, spawn_key=(k,))`` and
 its own nominal baseline record from ``SeedSequence(root, spawn_key=(k, 1_000_000))``
 (:data:`BASELINE_KEY`), an independent child: today's data are compared with an
 older nominal window, not with the same noise realisation.  Inside each,
-:func:`scenarios.run.simulate_record` takes streams 0, 1, 2 (setpoints,
+:func:`mpm_testbed.scenarios.run.simulate_record` takes streams 0, 1, 2 (setpoints,
 disturbance, noise).  Any run can therefore be recomputed alone
 (:func:`run_one`), and records do not depend on the worker count, the executor
 or the completion order.
@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ScenarioError
-from .schema import Scenario, scenario_from_dict
-from .toml_io import read_toml
+from ..errors import ScenarioError
+from ..schema import Scenario, scenario_from_dict
+from ..toml_io import read_toml
 
 __all__ = [
     "BASELINE_KEY",
@@ -113,7 +113,7 @@ def run_one(
         ``baseline`` (per channel η, σ, α, β of the nominal run, or None),
         ``h0_peak``, ``conclusions``, ``warnings``; ``timings`` in seconds.
     """
-    from .run import run_scenario
+    from ..run import run_scenario
 
     t0 = time.perf_counter()
     ss, bs = run_seeds(root_seed, run_index)
@@ -286,7 +286,7 @@ def run_study(
     runs : int
         Number of runs N >= 1.
     executor : concurrent.futures.Executor, optional
-        Where the runs execute (see :mod:`scenarios.mc_exec`); None runs them here, in order.
+        Where the runs execute (see :mod:`.executors`); None runs them here, in order.
     out : str or Path, optional
         The JSON-lines record file; None keeps records in memory only.
     resume : bool

@@ -2,7 +2,7 @@
 
 A scenario's ``[mismatch]`` table is the truth.  Whether a change is worth
 detecting is a setting, :class:`Significance`, equal by default to the
-maintenance tolerances of :class:`scenarios.tolerance.ToleranceSpec` (10 % gain,
+maintenance tolerances of :class:`mpm_testbed.scenarios.tolerance.ToleranceSpec` (10 % gain,
 20 % time constant, one sample of delay).  With it the paper's tables read as
 the paper reads them: the 20 % and 50 % gain changes, the 50 % time-constant
 change and the +1-sample delay are significant, the 2 % and 5 % ones are not.
@@ -18,9 +18,9 @@ import numpy as np
 
 from mpm_testbed.diagnose.verdict import delay_verdict
 
-from .errors import ScenarioError
-from .schema import Scenario
-from .toml_io import check_keys
+from ..errors import ScenarioError
+from ..schema import Scenario
+from ..toml_io import check_keys
 
 __all__ = ["VERDICTS", "Significance", "expected_conclusions", "expected_verdicts"]
 

@@ -27,9 +27,16 @@ import numpy as np
 
 from mpm_testbed import sim
 
-from .errors import ScenarioError
-from .schema import _MODEL, _Anything, _check_diagnosis, _method, _model, _name_and_description
-from .toml_io import check_keys, read_toml
+from ..errors import ScenarioError
+from ..schema import (
+    MODEL_KEYS,
+    AnyKeys,
+    check_diagnosis,
+    parse_method,
+    parse_model,
+    parse_name_and_description,
+)
+from ..toml_io import check_keys, read_toml
 
 __all__ = ["ColumnMap", "ModelFile", "load_model_file", "model_file_from_dict"]
 
@@ -89,7 +96,7 @@ class ModelFile:
 
         if method is None:
             return self
-        return replace(self, method=_method("--method", method), identification_options={})
+        return replace(self, method=parse_method("--method", method), identification_options={})
 
 
 def load_model_file(path: str | Path) -> ModelFile:
@@ -151,23 +158,23 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
     w = source
     doc = check_keys(w, doc, _TOP)
     _check_ints(w, "", doc)
-    name, desc = _name_and_description(w, doc, "model")
+    name, desc = parse_name_and_description(w, doc, "model")
     if "model" not in doc:
         raise ScenarioError(f"{w}: missing the [model] table")
-    model = _model(f"{w}: [model]", check_keys(f"{w}: [model]", doc["model"], _MODEL))
+    model = parse_model(f"{w}: [model]", check_keys(f"{w}: [model]", doc["model"], MODEL_KEYS))
     ny, nu = model.shape
 
     it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
-    method = _method(f"{w}: [identification] method", it.get("method", "kernel"))
+    method = parse_method(f"{w}: [identification] method", it.get("method", "kernel"))
     lags = it.get("lags", 80)
     if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= 100_000:
         raise ScenarioError(f"{w}: [identification] lags = {lags!r}; give a whole number from 2 to 100000")
-    opts = check_keys(f"{w}: [identification] options", it.get("options", {}), _Anything())
+    opts = check_keys(f"{w}: [identification] options", it.get("options", {}), AnyKeys())
 
     dg = check_keys(f"{w}: [diagnosis]", doc.get("diagnosis", {}), {"thresholds", "tolerance"})
-    thr = check_keys(f"{w}: [diagnosis] thresholds", dg.get("thresholds", {}), _Anything())
-    tol = check_keys(f"{w}: [diagnosis] tolerance", dg.get("tolerance", {}), _Anything())
-    _check_diagnosis(f"{w}: [diagnosis]", thr, tol)
+    thr = check_keys(f"{w}: [diagnosis] thresholds", dg.get("thresholds", {}), AnyKeys())
+    tol = check_keys(f"{w}: [diagnosis] tolerance", dg.get("tolerance", {}), AnyKeys())
+    check_diagnosis(f"{w}: [diagnosis]", thr, tol)
 
     ct = check_keys(f"{w}: [columns]", doc.get("columns", {}), _COLUMNS)
     cw = f"{w}: [columns]"

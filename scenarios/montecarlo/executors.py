@@ -1,6 +1,6 @@
 """Executors for Monte Carlo studies: a process pool with one BLAS thread per worker, or Dask.
 
-Any ``concurrent.futures.Executor`` works with :func:`scenarios.montecarlo.run_study`;
+Any ``concurrent.futures.Executor`` works with :func:`mpm_testbed.scenarios.montecarlo.run_study`;
 :func:`open_executor` builds the three the ``mpm montecarlo`` command offers.
 
 Why pin BLAS.  Each run is a chain of small least-squares problems; with
@@ -36,7 +36,7 @@ from collections.abc import Iterator
 from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import AbstractContextManager, contextmanager
 
-from .errors import ScenarioError
+from ..errors import ScenarioError
 
 __all__ = [
     "BLAS_VARIABLES",

@@ -1,0 +1,5 @@
+"""``python -m mpm_testbed.scenarios.cli``: the ``mpm`` command line."""
+
+from . import main
+
+raise SystemExit(main())

@@ -1,0 +1,79 @@
+"""Argument types for the ``mpm`` sub-commands: each turns a bad value into argparse's one-line error."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+
+__all__ = [
+    "add_method_and_seed",
+    "fraction",
+    "nonneg_int",
+    "pos_int",
+    "setting",
+    "sizes",
+    "whole_number",
+]
+
+
+def whole_number(minimum: int) -> Callable[[str], int]:
+    """A parser for whole numbers ``>= minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            v = None
+        if v is None or v < minimum:
+            raise argparse.ArgumentTypeError(f"expected a whole number >= {minimum}, got {text!r}")
+        return v
+
+    return parse
+
+
+def fraction(text: str) -> float:
+    """A number strictly between 0 and 1."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not 0 < v < 1:
+        raise argparse.ArgumentTypeError(f"expected a number between 0 and 1, got {text!r}")
+    return v
+
+
+nonneg_int = whole_number(0)
+pos_int = whole_number(1)
+
+
+def setting(text: str) -> tuple[str, float | int]:
+    """``KEY=VALUE`` with a numeric value (whole for ``delay``), e.g. ``gain=0.1``."""
+    key, eq, val = text.partition("=")
+    if not eq:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. gain=0.1), got {text!r}")
+    try:
+        num: float | int = int(val) if key.strip() == "delay" else float(val)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{key}: expected a number, got {val!r}") from None
+    return key.strip(), num
+
+
+def sizes(text: str) -> tuple[float, ...]:
+    """Comma-separated positive numbers, e.g. ``0.05,0.1,0.2``."""
+    try:
+        out = tuple(float(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    if not out or any(s <= 0 for s in out):
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers > 0, got {text!r}")
+    return out
+
+
+def add_method_and_seed(sp: argparse.ArgumentParser) -> None:
+    """The ``--method`` and ``--seed`` overrides of the scenario's settings."""
+    sp.add_argument(
+        "--method",
+        help="identification method: subspace, varx, kernel, or package.module:function "
+        "(default: the scenario's)",
+    )
+    sp.add_argument("--seed", type=nonneg_int, help="root seed (default: the scenario's)")

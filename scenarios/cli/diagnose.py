@@ -1,0 +1,92 @@
+"""``mpm diagnose``: mismatch diagnosis of recorded plant data, and by how much each parameter changed.
+
+::
+
+    mpm diagnose --data FILE --model MODEL.toml [--baseline FILE] [--method M] [--json PATH] [--plot DIR]
+
+The work is :func:`mpm_testbed.scenarios.recorded.diagnose_recording`; this module parses the
+arguments, prints its result as a table and writes the JSON and figures.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..errors import ScenarioError
+
+__all__ = ["COMMANDS", "add_parser", "run"]
+
+COMMANDS = {"diagnose"}
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "diagnose",
+        help="diagnose recorded plant data (CSV) against the MPC's model",
+        description="Identify Markov parameters from a recorded closed-loop CSV, diagnose every channel "
+        "against the model and re-estimate gain, time constant and delay of the flagged channels.",
+    )
+    p.add_argument(
+        "--data", required=True, metavar="FILE", help="recorded data: CSV with a header (or Parquet)"
+    )
+    p.add_argument(
+        "--model", required=True, metavar="MODEL.toml", help="model file ([model], [columns], ...)"
+    )
+    p.add_argument("--baseline", metavar="FILE", help="an older, trusted record of the same plant")
+    p.add_argument(
+        "--method", help="identification method: subspace, varx, kernel or package.module:function"
+    )
+    p.add_argument("--json", metavar="PATH", help="write the results as JSON")
+    p.add_argument("--plot", metavar="DIR", help="write figures into DIR")
+
+
+def _warn(msg: str) -> None:
+    print(f"mpm: warning: {msg}", file=sys.stderr)
+
+
+def run(args) -> int:
+    from ..recorded.diagnosis import diagnose_recording
+    from ..recorded.model_file import load_model_file
+    from ..recorded.recording import load_recording
+    from ..report.files import write_json
+    from ..report.tables import format_table
+
+    mf = load_model_file(args.model).with_method(args.method)
+    rec = load_recording(args.data, mf)
+    base = None if args.baseline is None else load_recording(args.baseline, mf)
+    for r in (rec, base):
+        for w in () if r is None else r.warnings:
+            _warn(w)
+    if args.plot:
+        from ..report.plots import have_matplotlib
+
+        if not have_matplotlib():
+            raise ScenarioError("--plot needs matplotlib: pip install 'mpm-testbed[plot]'")
+    res = diagnose_recording(mf, rec, base)
+    doc = res.to_json()
+    for w in doc["estimate_warnings"]:
+        _warn(w)
+    doc["seed"] = 0  # format_table prints it; recorded data has no seed
+    print(format_table(doc).replace(", seed 0", f", rows {rec.rows[0]}-{rec.rows[1]}"))
+    doc["seed"] = None
+    concl = doc["conclusions"]
+    print("conclusions: " + ("; ".join(f"{c}: {', '.join(v)}" for c, v in concl.items()) or "no mismatch"))
+    for line in doc["summary"].values():
+        print(line)
+    if args.json:
+        write_json(args.json, doc)
+    if args.plot:
+        from ..report.plots import plot_markov
+
+        est = {f"identified ({mf.method})": res.h, "FOPTD refit": res.h_refit}
+        if res.h_baseline is not None:
+            est["baseline record"] = res.h_baseline
+        plot_markov(
+            res.h0,
+            est,
+            (mf.model.input_names, mf.model.output_names),
+            Path(args.plot) / "markov.png",
+            reference="control model",
+        )
+    return 0

@@ -1,0 +1,87 @@
+"""``mpm montecarlo``: detection and false-alarm rates over N noisy runs, checked against a golden file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .argtypes import setting
+from .studies import (
+    add_study_arguments,
+    cli_study,
+    open_study_executor,
+    pin_blas_here,
+    report_errors,
+    sigterm_as_interrupt,
+)
+
+__all__ = ["COMMANDS", "add_parser", "run"]
+
+COMMANDS = {"montecarlo"}
+
+
+def add_parser(subparsers) -> None:
+    mc = subparsers.add_parser("montecarlo", help="detection and false-alarm rates over N noisy runs")
+    add_study_arguments(mc, "mpm-montecarlo")
+    mc.add_argument(
+        "--significance",
+        type=setting,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="smallest injected change that counts: gain=0.1, time_constant=0.2, delay=1 (the defaults)",
+    )
+    mc.add_argument("--check", metavar="GOLDEN.json", help="exit 1 if a rate fell below the golden file's")
+    mc.add_argument("--save-golden", metavar="PATH", help="write a golden file of minimum rates")
+    mc.add_argument("--z", type=float, default=2.0, help="margin of --save-golden in binomial s.d. (2)")
+
+
+def run(args) -> int:
+    pin_blas_here()
+    with sigterm_as_interrupt():
+        return _montecarlo(args)
+
+
+def _montecarlo(args) -> int:
+    from ..montecarlo.golden import check_golden, golden_doc, read_golden, save_golden
+    from ..montecarlo.rates import format_rates, study_rates
+    from ..montecarlo.truth import Significance, expected_verdicts
+    from ..report.files import write_json
+
+    sig = Significance.from_dict(dict(args.significance))
+    golden = read_golden(args.check) if args.check else None
+    rates, summary = {}, {}
+    method = None
+    with open_study_executor(args) as ex:
+        for path in args.scenarios:
+            st = cli_study(args, ex, path)
+            method = st.method
+            r = study_rates(st.records, expected_verdicts(st.scenario, sig))
+            rates[st.scenario.name] = r
+            timing = [x["timings"]["total"] for x in st.records if x["error"] is None]
+            summary[st.scenario.name] = {
+                "scenario": st.scenario.name,
+                "method": st.method,
+                "root_seed": st.root_seed,
+                "records": str(st.path),
+                "computed": st.computed,
+                "elapsed": st.elapsed,
+                "mean_run_seconds": sum(timing) / len(timing) if timing else None,
+                "rates": r,
+            }
+            print()
+            print(format_rates(st.scenario.name, r, st.method))
+            print(f"({st.computed} runs computed in {st.elapsed:.1f} s; records {st.path})")
+            report_errors(st)
+    write_json(Path(args.out) / "summary.json", {"significance": sig.as_dict(), "studies": summary})
+    if args.save_golden:
+        save_golden(args.save_golden, golden_doc(rates, method=method, z=args.z))
+        print(f"wrote golden file {args.save_golden}")
+    if golden is not None:
+        bad = check_golden(golden, rates)
+        if bad:
+            print(f"REGRESSION against {args.check}:")
+            for line in bad:
+                print(f"  {line}")
+            return 1
+        print(f"no regression against {args.check}")
+    return 0

@@ -1,0 +1,47 @@
+"""``mpm run``: simulate, identify and diagnose one scenario; print the table, write JSON and figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .argtypes import add_method_and_seed
+
+__all__ = ["COMMANDS", "add_parser", "run"]
+
+COMMANDS = {"run"}
+
+
+def add_parser(subparsers) -> None:
+    r = subparsers.add_parser("run", help="simulate, identify and diagnose one scenario")
+    r.add_argument("scenario", help="scenario TOML file")
+    add_method_and_seed(r)
+    r.add_argument("--json", metavar="PATH", help="write the results as JSON")
+    r.add_argument("--plot", metavar="DIR", help="write figures into DIR")
+
+
+def run(args) -> int:
+    from ..report.files import write_json
+    from ..report.plots import plot_markov, plot_signals
+    from ..report.tables import format_table
+    from ..run import run_scenario
+    from ..schema import load_scenario
+
+    scn = load_scenario(args.scenario).with_overrides(seed=args.seed, method=args.method)
+    res = run_scenario(scn)
+    doc = res.to_json()
+    print(format_table(doc))
+    concl = doc["conclusions"]
+    print("conclusions: " + ("; ".join(f"{c}: {', '.join(v)}" for c, v in concl.items()) or "no mismatch"))
+    if args.json:
+        write_json(args.json, doc)
+    if args.plot:
+        d = Path(args.plot)
+        plot_signals(res.record, d / "signals.png")
+        est = {f"identified ({res.method})": res.estimate.h}
+        plot_markov(
+            res.scenario.plant.markov(scn.lags),
+            est,
+            (scn.model.input_names, scn.model.output_names),
+            d / "markov.png",
+        )
+    return 0

@@ -1,0 +1,122 @@
+"""``mpm thresholds``: calibrate on nominal runs, then power and ROC curves.
+
+The work is :mod:`mpm_testbed.scenarios.montecarlo.thresholds`; this module runs its studies
+where the arguments say, prints the calibration and the curves and writes them to ``--out``.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from pathlib import Path
+
+from .argtypes import fraction, setting, sizes
+from .studies import (
+    add_study_arguments,
+    cli_study,
+    open_study_executor,
+    pin_blas_here,
+    report_errors,
+    sigterm_as_interrupt,
+)
+
+__all__ = ["COMMANDS", "add_parser", "run"]
+
+COMMANDS = {"thresholds"}
+
+
+def add_parser(subparsers) -> None:
+    th = subparsers.add_parser(
+        "thresholds", help="calibrate thresholds on nominal runs; power and ROC curves"
+    )
+    add_study_arguments(th, "mpm-thresholds")
+    th.add_argument("--false-alarm", type=fraction, default=0.01, help="wanted false-alarm rate (0.01)")
+    th.add_argument(
+        "--tolerance",
+        type=setting,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="tolerance for the calibration and power curves, e.g. gain=0.02 (default: the scenario's)",
+    )
+    th.add_argument("--gain-sizes", type=sizes, default=(0.02, 0.05, 0.1, 0.2, 0.5), help="relative")
+    th.add_argument("--tc-sizes", type=sizes, default=(0.05, 0.1, 0.2, 0.5), help="relative")
+    th.add_argument("--delay-sizes", type=sizes, default=(1, 2), help="whole samples")
+    th.add_argument("--power", type=fraction, default=0.95, help="power of the smallest change (0.95)")
+
+
+def run(args) -> int:
+    pin_blas_here()
+    with sigterm_as_interrupt():
+        return _thresholds(args)
+
+
+def _reported_study(args, ex, path, *, mismatch, tag):
+    st = cli_study(args, ex, path, mismatch=mismatch, tag=tag)
+    report_errors(st)
+    return st
+
+
+def _thresholds(args) -> int:
+    from ..montecarlo.thresholds import calibrate_nominal, sweep_changes
+    from ..report.files import write_json
+    from ..report.mc_plots import plot_power, plot_roc
+    from ..report.plots import have_matplotlib
+
+    out = Path(args.out)
+    with open_study_executor(args) as ex:
+        study = partial(_reported_study, args, ex)
+        nominal = calibrate_nominal(
+            args.scenarios, study, false_alarm=args.false_alarm, tolerance=dict(args.tolerance)
+        )
+        cal, origin, spec = nominal.calibration, nominal.origin, nominal.spec
+        print()
+        print(f"Calibrated on {origin}:")
+        print(cal.to_toml(origin))
+        if cal.unreachable:
+            print(f"cannot reach {args.false_alarm:g} by a threshold: {', '.join(cal.unreachable)}")
+        print(
+            "delay false-alarm rate (no threshold): "
+            + ", ".join(f"{c} {r:.1%}" for c, r in cal.delay_false_alarm.items())
+        )
+        sizes = {"gain": args.gain_sizes, "time_constant": args.tc_sizes, "delay": args.delay_sizes}
+        sweep = sweep_changes(nominal, args.scenarios[0], study, sizes=sizes, power=args.power)
+    power, limits, roc, b = sweep.power, sweep.limits, sweep.roc, sweep.bands
+    print()
+    print(f"Power with the calibrated thresholds (tolerance {spec.gain:g} gain, {spec.time_constant:g} τ):")
+    _print_power(power, args.power)
+    print()
+    print(
+        f"Detection limits: noise-floor bands at {args.false_alarm:g} false alarm, no maintenance tolerance"
+        f" (thresholds 0; {cal.runs} nominal runs)"
+    )
+    for c, rates in limits["nominal_flag_rate"].items():
+        i, j = int(c[1]) - 1, int(c[2]) - 1
+        print(
+            f"  {c}: gain change outside [{b['alpha_lo'][i, j]:+.4f}, {b['alpha_hi'][i, j]:+.4f}],"
+            f" time-constant statistic outside [{b['beta_lo'][i, j]:+.4f}, {b['beta_hi'][i, j]:+.4f}];"
+            f" nominal flags: mismatch {rates['mismatch']:.1%}, gain {rates['gain']:.1%},"
+            f" time constant {rates['time_constant']:.1%}"
+        )
+    _print_power({k: v for k, v in limits.items() if k not in ("nominal_flag_rate", "bands")}, args.power)
+    doc = {"calibration": cal.as_dict(), "tolerance": spec.__dict__, "toml": cal.to_toml(origin)}
+    write_json(out / "thresholds.json", doc)
+    write_json(out / "power.json", power)
+    write_json(out / "roc.json", roc)
+    write_json(out / "limits.json", limits)
+    written = ["thresholds.json", "power.json", "roc.json", "limits.json"]
+    if have_matplotlib():
+        plot_power(power, out / "power.png")
+        plot_roc(roc, out / "roc.png")
+        written += ["power.png", "roc.png"]
+    print(f"wrote {', '.join(written)} to {out}/")
+    return 0
+
+
+def _print_power(power, want: float) -> None:
+    for param, p in power.items():
+        unit = "samples" if param == "delay" else "relative"
+        print(f"  {param} ({p['verdict']}; sizes {', '.join(f'{s:g}' for s in p['sizes'])} {unit}):")
+        for c, ys in p["power"].items():
+            sm = p["smallest"][c]
+            tail = f"smallest with >= {want:.0%}: {sm:g}" if sm is not None else f"never {want:.0%}"
+            print(f"    {c}: {'  '.join(f'{y:6.1%}' for y in ys)}   {tail}")

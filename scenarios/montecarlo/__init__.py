@@ -1,0 +1,93 @@
+"""Monte Carlo studies: runs, executors, ground truth, rates, threshold calibration, golden files.
+
+Names are imported from their modules on first use (see :mod:`mpm_testbed.scenarios._lazy`).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from .._lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from .calibration import (
+        Calibration,
+        calibrate,
+        calibrate_bands,
+        flag_rates,
+        power_table,
+        roc_curves,
+        scenario_thresholds,
+        scenario_tolerance,
+    )
+    from .executors import open_executor
+    from .golden import check_golden, golden_doc, read_golden, save_golden
+    from .rates import format_rates, study_rates, wilson_interval
+    from .study import Study, load_variant, run_one, run_study, strip_timings
+    from .thresholds import NominalCalibration, ThresholdSweep, calibrate_nominal, sweep_changes
+    from .truth import Significance, expected_conclusions, expected_verdicts
+
+__all__ = [
+    "Calibration",
+    "NominalCalibration",
+    "Significance",
+    "Study",
+    "ThresholdSweep",
+    "calibrate",
+    "calibrate_bands",
+    "calibrate_nominal",
+    "check_golden",
+    "expected_conclusions",
+    "expected_verdicts",
+    "flag_rates",
+    "format_rates",
+    "golden_doc",
+    "load_variant",
+    "open_executor",
+    "power_table",
+    "read_golden",
+    "roc_curves",
+    "run_one",
+    "run_study",
+    "save_golden",
+    "scenario_thresholds",
+    "scenario_tolerance",
+    "strip_timings",
+    "study_rates",
+    "sweep_changes",
+    "wilson_interval",
+]
+
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "Study": ".study",
+        "load_variant": ".study",
+        "run_one": ".study",
+        "run_study": ".study",
+        "strip_timings": ".study",
+        "open_executor": ".executors",
+        "Significance": ".truth",
+        "expected_conclusions": ".truth",
+        "expected_verdicts": ".truth",
+        "format_rates": ".rates",
+        "study_rates": ".rates",
+        "wilson_interval": ".rates",
+        "Calibration": ".calibration",
+        "calibrate": ".calibration",
+        "calibrate_bands": ".calibration",
+        "flag_rates": ".calibration",
+        "power_table": ".calibration",
+        "roc_curves": ".calibration",
+        "scenario_thresholds": ".calibration",
+        "scenario_tolerance": ".calibration",
+        "NominalCalibration": ".thresholds",
+        "ThresholdSweep": ".thresholds",
+        "calibrate_nominal": ".thresholds",
+        "sweep_changes": ".thresholds",
+        "check_golden": ".golden",
+        "golden_doc": ".golden",
+        "read_golden": ".golden",
+        "save_golden": ".golden",
+    },
+)

@@ -1,0 +1,48 @@
+"""Recorded plant data: model files, table reading, informative segments and the diagnosis.
+
+Names are imported from their modules on first use (see :mod:`mpm_testbed.scenarios._lazy`).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from .._lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from .diagnosis import RecordedDiagnosis, diagnose_recording
+    from .model_file import ColumnMap, ModelFile, load_model_file, model_file_from_dict
+    from .recording import Recording, load_recording
+    from .segments import informative_segments
+    from .table import Table, read_table
+
+__all__ = [
+    "ColumnMap",
+    "ModelFile",
+    "RecordedDiagnosis",
+    "Recording",
+    "Table",
+    "diagnose_recording",
+    "informative_segments",
+    "load_model_file",
+    "load_recording",
+    "model_file_from_dict",
+    "read_table",
+]
+
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "ColumnMap": ".model_file",
+        "ModelFile": ".model_file",
+        "load_model_file": ".model_file",
+        "model_file_from_dict": ".model_file",
+        "Table": ".table",
+        "read_table": ".table",
+        "informative_segments": ".segments",
+        "Recording": ".recording",
+        "load_recording": ".recording",
+        "RecordedDiagnosis": ".diagnosis",
+        "diagnose_recording": ".diagnosis",
+    },
+)

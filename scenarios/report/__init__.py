@@ -1,0 +1,41 @@
+"""Output: text tables, atomically written JSON, figures (matplotlib, the ``plot`` extra).
+
+Names are imported from their modules on first use (see :mod:`mpm_testbed.scenarios._lazy`).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from .._lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from .files import atomic_write, write_json
+    from .mc_plots import plot_power, plot_roc
+    from .plots import have_matplotlib, plot_markov, plot_signals
+    from .tables import format_table
+
+__all__ = [
+    "atomic_write",
+    "format_table",
+    "have_matplotlib",
+    "plot_markov",
+    "plot_power",
+    "plot_roc",
+    "plot_signals",
+    "write_json",
+]
+
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "atomic_write": ".files",
+        "write_json": ".files",
+        "format_table": ".tables",
+        "have_matplotlib": ".plots",
+        "plot_markov": ".plots",
+        "plot_signals": ".plots",
+        "plot_power": ".mc_plots",
+        "plot_roc": ".mc_plots",
+    },
+)
