@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from records import FIR_LAGS as LAGS
+from records import convolve, fir_record
 
 from mpm_testbed import identify
 from mpm_testbed.identify import (
@@ -21,27 +23,6 @@ from mpm_testbed.identify import (
     subspace,
     varx,
 )
-
-LAGS = 8
-
-
-def convolve(h: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Oracle: y[t] = Σ_{k=1}^{N} h_k u[t-k], by explicit loops (zero before the record)."""
-    n = u.shape[0]
-    y = np.zeros((n, h.shape[1]))
-    for t in range(n):
-        for k in range(1, min(t, h.shape[0]) + 1):
-            y[t] += h[k - 1] @ u[t - k]
-    return y
-
-
-def fir_record(n=600, seed=0, ny=2, nu=2, nm=0):
-    """Open-loop data from a random FIR of LAGS coefficients; r = u (its own instrument)."""
-    rng = np.random.default_rng(seed)
-    h = rng.standard_normal((LAGS, ny, nu + nm)) * np.exp(-0.3 * np.arange(LAGS))[:, None, None]
-    x = rng.standard_normal((n, nu + nm))
-    y = convolve(h, x)
-    return x[:, :nu], x[:, nu:], y, h
 
 
 @pytest.mark.parametrize(

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from records import FIR_LAGS as LAGS
+from records import fir_record
 from scipy.optimize import approx_fprime
-from test_identify import LAGS, fir_record
 
 from mpm_testbed.identify import kernel, subspace, varx
 from mpm_testbed.identify.predictor import markov, markov_jacobian

@@ -202,7 +202,7 @@ def test_closed_loop_refit_recovers_the_injected_changes_in_most_seeds(table):
     from mpm_testbed.scenarios.run import simulate_record
     from mpm_testbed.scenarios.schema import load_scenario
 
-    scn = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "paper" / f"table{table}.toml")
+    scn = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "paper" / f"table{table}.toml")
     seeds = (0, 1, 2)
     ok = {p: np.zeros(scn.model.shape, dtype=int) for p in ("gain", "time_constant", "delay")}
     for seed in seeds:
@@ -241,7 +241,7 @@ def test_closed_loop_refit_vs_model_matches_injected_changes(table):
     from mpm_testbed.scenarios.run import simulate_record
     from mpm_testbed.scenarios.schema import load_scenario
 
-    scn = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "paper" / f"table{table}.toml")
+    scn = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "paper" / f"table{table}.toml")
     m = scn.model
     hits = {"gain": 0, "time_constant": 0, "delay": 0}
     for seed in range(1, 7):

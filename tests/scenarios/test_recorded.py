@@ -14,7 +14,7 @@ from mpm_testbed.scenarios.errors import ScenarioError
 from mpm_testbed.scenarios.recorded import informative_segments, load_recording, read_table
 from mpm_testbed.scenarios.recorded.model_file import ColumnMap, load_model_file, model_file_from_dict
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MODEL_TOML = ROOT / "scenarios" / "wood_berry_model.toml"
 HEADER = ["time", "r_yT", "r_yB", "u_R", "u_S", "y_yT", "y_yB"]
 WB_MODEL = {

@@ -18,8 +18,8 @@ import pytest
 
 from mpm_testbed.scenarios.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
-BAD = Path(__file__).parent / "data" / "bad"
+ROOT = Path(__file__).resolve().parents[2]
+BAD = Path(__file__).parents[1] / "data" / "bad"
 EXPECTED = tomllib.loads((BAD / "expected.toml").read_text())
 MODEL = ROOT / "scenarios" / "wood_berry_model.toml"
 CASES = [(group, name, rx) for group, table in EXPECTED.items() for name, rx in table.items()]

@@ -17,6 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from plants import PI, two_by_two, wood_berry
+from records import closed_loop_record
 from scipy.linalg import block_diag, cholesky, qr, solve_triangular
 from scipy.optimize import approx_fprime
 from scipy.signal import lfilter
@@ -31,12 +32,7 @@ kmod = sys.modules["mpm_testbed.identify.kernel"]  # the module (the package re-
 
 
 def _record(plant, ctrl, n, seed, dwell):
-    rng = np.random.default_rng(seed)
-    ny = plant.n_outputs
-    r = sim.random_steps(n, [1.0] * ny, dwell, rng)
-    dist = sim.FOPTDModel([[1.0], [0.8], [0.6]][:ny], [[8.0], [6.0], [7.0]][:ny], [[0.0], [1.0], [2.0]][:ny])
-    w = sim.white(n, 0.3, rng, channels=1)
-    res = sim.closed_loop(plant, ctrl, r, disturbance_model=dist, disturbance=w, noise_std=0.05, rng=rng)
+    res = closed_loop_record(plant, ctrl, n, seed, dwell=dwell, disturbance_std=0.3)
     return res.r, res.u, res.y
 
 

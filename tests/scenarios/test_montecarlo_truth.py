@@ -12,8 +12,8 @@ from mpm_testbed.scenarios.montecarlo.rates import format_rates, study_rates, wi
 from mpm_testbed.scenarios.montecarlo.truth import Significance, expected_conclusions, expected_verdicts
 from mpm_testbed.scenarios.schema import load_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
-PAPER = json.loads((Path(__file__).parent / "data" / "paper_tables.json").read_text())
+ROOT = Path(__file__).resolve().parents[2]
+PAPER = json.loads((Path(__file__).parents[1] / "data" / "paper_tables.json").read_text())
 
 
 def _norm(c):

@@ -37,8 +37,8 @@ from mpm_testbed.scenarios.montecarlo.study import (
 )
 from mpm_testbed.scenarios.run import run_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
-SMALL = str(Path(__file__).parent / "data" / "mc_small.toml")
+ROOT = Path(__file__).resolve().parents[2]
+SMALL = str(Path(__file__).parents[1] / "data" / "mc_small.toml")
 
 
 def flaky_varx(r, u, y, *, lags=80, measured=None, u_limits=None, **options):

@@ -11,8 +11,8 @@ import pytest
 from mpm_testbed.scenarios.errors import ScenarioError
 from mpm_testbed.scenarios.schema import load_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
-PAPER = json.loads((Path(__file__).parent / "data" / "paper_tables.json").read_text())
+ROOT = Path(__file__).resolve().parents[2]
+PAPER = json.loads((Path(__file__).parents[1] / "data" / "paper_tables.json").read_text())
 CH = ["p11", "p12", "p21", "p22"]
 
 

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-PAPER = json.loads((Path(__file__).parent / "data" / "paper_tables.json").read_text())
+ROOT = Path(__file__).resolve().parents[2]
+PAPER = json.loads((Path(__file__).parents[1] / "data" / "paper_tables.json").read_text())
 CHANNEL_KEYS = {
     "input": str,
     "output": str,

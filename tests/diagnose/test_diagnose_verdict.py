@@ -26,7 +26,7 @@ from mpm_testbed.diagnose import (
     signatures,
 )
 
-PAPER = json.loads((Path(__file__).parent / "data" / "paper_tables.json").read_text())
+PAPER = json.loads((Path(__file__).parents[1] / "data" / "paper_tables.json").read_text())
 TABLES = sorted(PAPER["tables"])
 N = 80
 

@@ -24,8 +24,8 @@ from mpm_testbed.scenarios.errors import ScenarioError
 from mpm_testbed.scenarios.montecarlo.golden import check_golden, golden_doc, read_golden
 from mpm_testbed.scenarios.montecarlo.rates import wilson_interval
 
-ROOT = Path(__file__).resolve().parents[1]
-GOLDEN = Path(__file__).parent / "data" / "golden_tables_kernel.json"
+ROOT = Path(__file__).resolve().parents[2]
+GOLDEN = Path(__file__).parents[1] / "data" / "golden_tables_kernel.json"
 KEYS = tuple(range(1, 9))
 TABLES = [str(ROOT / "scenarios" / "paper" / f"table{k}.toml") for k in KEYS]
 

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from mpm_testbed.diagnose import DiagnoseError, significance
 
-PAPER = json.loads((Path(__file__).parent / "data" / "paper_tables.json").read_text())
+PAPER = json.loads((Path(__file__).parents[1] / "data" / "paper_tables.json").read_text())
 
 
 @pytest.mark.parametrize("table", ["2", "3", "4", "5"], ids=lambda t: f"table{t}")

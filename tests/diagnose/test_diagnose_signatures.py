@@ -21,7 +21,7 @@ from scipy.ndimage import gaussian_filter1d
 
 from mpm_testbed.diagnose import DiagnoseError, LagRule, Signatures, first_nonzero_lag, signatures
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).parents[1] / "data"
 PAPER = json.loads((DATA / "paper_tables.json").read_text())
 NOISE_FREE = json.loads((DATA / "signatures_noise_free.json").read_text())
 

@@ -11,22 +11,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from plants import PI, two_by_two
+from records import closed_loop_record
 
-from mpm_testbed import sim
 from mpm_testbed.identify import METHODS
 from mpm_testbed.identify.hankel import past
 
 LAGS = 35  # > 4 of the slowest time constant (7) plus its delay (2)
 PLANT = two_by_two(with_zero=False)
 H0 = PLANT.markov(LAGS)
-DIST = sim.FOPTDModel([[1.0], [0.8]], [[8.0], [6.0]], [[0.0], [1.0]])
 
 
 def record(n, seed=1):
-    rng = np.random.default_rng(seed)
-    r = sim.random_steps(n, [1.0, 1.0], (10, 40), rng)
-    w = sim.white(n, 1.0, rng, channels=1)
-    return sim.closed_loop(PLANT, PI(), r, disturbance_model=DIST, disturbance=w, noise_std=0.05, rng=rng)
+    return closed_loop_record(PLANT, PI(), n, seed)
 
 
 def fir_least_squares(res):
