@@ -1,0 +1,88 @@
+"""The import rules of the layout, checked on the source of every package module.
+
+* No module imports another module's private (``_``-prefixed) names: what two modules share is
+  public in the module that owns it.  (Importing a public name from a ``_module`` is fine.)
+* The project's packages are imported as ``mpm_testbed.<package>`` (or relatively), never as a
+  top-level ``sim``/``mpc``/``identify``/``diagnose``/``scenarios``, which would shadow or be
+  shadowed by other distributions (PyPI's ``identify``, for one).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("sim", "mpc", "identify", "diagnose", "scenarios")
+
+# Known offenders in packages this change did not own, as "path:line: import" strings.  Empty it as
+# they are fixed; a listed entry that no longer occurs fails too, so the list cannot go stale.
+ALLOWED: frozenset[str] = frozenset()
+
+
+def offences(source: str, where: str) -> list[str]:
+    """Every private-name import and every top-level project import in ``source``."""
+    out = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom):
+            mod = "." * node.level + (node.module or "")
+            for alias in node.names:
+                name = alias.name
+                if name.startswith("_") and not (name.startswith("__") and name.endswith("__")):
+                    out.append(f"{where}:{node.lineno}: from {mod} import {name}")
+            if node.level == 0 and (node.module or "").split(".")[0] in PACKAGES:
+                out.append(f"{where}:{node.lineno}: from {mod} import ... (use mpm_testbed.{mod})")
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.split(".")[0] in PACKAGES:
+                    out.append(f"{where}:{node.lineno}: import {alias.name} (use mpm_testbed.{alias.name})")
+    return out
+
+
+def _modules() -> list[Path]:
+    return sorted(p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py"))
+
+
+def test_every_package_has_modules():
+    for pkg in PACKAGES:
+        assert (ROOT / pkg / "__init__.py").is_file(), pkg
+    assert len(_modules()) > 40
+
+
+def test_no_private_or_top_level_imports_across_modules():
+    found = {o for p in _modules() for o in offences(p.read_text(), str(p.relative_to(ROOT)))}
+    assert sorted(found - ALLOWED) == []
+    assert sorted(ALLOWED - found) == [], "fixed: remove these from ALLOWED"
+
+
+@pytest.mark.parametrize(
+    ("source", "count"),
+    [
+        ("from .schema import _model", 1),
+        ("from mpm_testbed.scenarios.run import _estimate, run_scenario", 1),
+        ("from ..plots import pyplot as _pyplot", 0),  # the alias is private, the name is not
+        ("import sim", 1),
+        ("import identify.kernel", 1),
+        ("from diagnose import signatures", 1),
+        ("from mpm_testbed.sim._validate import show", 0),
+        ("from mpm_testbed import diagnose, sim", 0),
+        ("from . import __version__", 0),
+        ("def f():\n    from scenarios.cli import main\n", 1),  # function-level imports count
+    ],
+    ids=[
+        "relative-private",
+        "absolute-private",
+        "private-alias",
+        "top-level-import",
+        "top-level-dotted",
+        "top-level-from",
+        "public-name-of-private-module",
+        "namespaced",
+        "dunder",
+        "nested",
+    ],
+)
+def test_the_checker_flags_what_it_should(source, count):
+    assert len(offences(source, "x.py")) == count
