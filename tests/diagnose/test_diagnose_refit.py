@@ -190,6 +190,7 @@ def _tol(true_change: float) -> float:
     return 0.04 if abs(true_change) <= 0.2 else 0.08
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("table", [8], ids=["table8"])  # gain, time-constant and delay changes at once
 def test_closed_loop_refit_recovers_the_injected_changes_in_most_seeds(table):
     """Paper Table 8 through the closed loop (Tables 2-7 are measured in the report, not here, for

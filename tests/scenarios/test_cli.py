@@ -62,6 +62,7 @@ def _verdicts_to_conclusions(channels):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("k", range(1, 9), ids=[f"table{k}" for k in range(1, 9)])
 def test_run_table_json_verdicts_match_paper(tmp_path, k):
     out = tmp_path / f"t{k}.json"
@@ -139,6 +140,7 @@ def test_help_on_every_command():
         assert p.returncode == 0 and "usage: mpm" in p.stdout
 
 
+@pytest.mark.slow
 def test_reproduce_writes_every_artefact_and_matches_the_paper(tmp_path):
     out = tmp_path / "out"
     p = mpm("reproduce", "--out", out)

@@ -99,6 +99,7 @@ def test_read_golden_errors(tmp_path):
         read_golden(p)
 
 
+@pytest.mark.slow
 def test_detection_accuracy_has_not_regressed(tmp_path, capsys):
     argv = ["montecarlo", *TABLES, "--runs", "20", "--workers", "2"]  # the scenarios' default estimator
     rc = main([*argv, "--out", str(tmp_path), "--no-progress", "--check", str(GOLDEN)])

@@ -93,6 +93,7 @@ def test_any_run_recomputes_alone(serial):
     assert strip_timings(alone) == strip_timings(serial.records[3])
 
 
+@pytest.mark.slow
 def test_identical_records_on_process_pool_and_dask(serial, tmp_path):
     want = [strip_timings(r) for r in serial.records]
     env = {**dict.fromkeys(BLAS_VARIABLES, "1"), **WORKER_MALLOC}
@@ -114,6 +115,7 @@ def test_identical_records_on_process_pool_and_dask(serial, tmp_path):
     assert dict(os.environ) == before
 
 
+@pytest.mark.slow
 def test_resume_after_kill_completes_with_identical_records(serial, tmp_path):
     out = tmp_path / "mc"
     cmd = [
@@ -297,6 +299,7 @@ def test_cli_errors(argv, msg, capsys, tmp_path):
     assert __import__("re").search(msg, err), err
 
 
+@pytest.mark.slow
 def test_thresholds_command_prints_a_pasteable_table(tmp_path, capsys):
     out = tmp_path / "th"
     argv = ["thresholds", SMALL, "--runs", "4", "--workers", "0", "--out", str(out), "--no-progress"]
