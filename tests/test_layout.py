@@ -86,3 +86,33 @@ def test_no_private_or_top_level_imports_across_modules():
 )
 def test_the_checker_flags_what_it_should(source, count):
     assert len(offences(source, "x.py")) == count
+
+
+SCENARIO_PACKAGES = ("", ".cli", ".montecarlo", ".recorded", ".paper", ".report")
+
+
+@pytest.mark.parametrize("sub", SCENARIO_PACKAGES, ids=[s or "scenarios" for s in SCENARIO_PACKAGES])
+def test_every_public_name_of_the_scenarios_packages_resolves(sub):
+    import importlib
+
+    pkg = importlib.import_module("mpm_testbed.scenarios" + sub)
+    assert pkg.__all__, "a package without a public API"
+    for name in pkg.__all__:
+        value = getattr(pkg, name)
+        assert not isinstance(value, type(pkg)), f"{name} resolves to a module, not the public object"
+    assert set(pkg.__all__) <= set(dir(pkg))
+    with pytest.raises(AttributeError, match="no attribute 'not_a_name'"):
+        pkg.not_a_name
+
+
+def test_the_cli_and_the_executors_import_without_numpy():
+    # the CLI and the worker set-up set BLAS thread variables, which only work before numpy loads
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, mpm_testbed.scenarios.cli, mpm_testbed.scenarios.montecarlo.executors;"
+        "print('numpy' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
