@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from ..report.files import atomic_write, write_json
+from ..report.markdown import reproduction_markdown
 from ..report.plots import have_matplotlib, plot_markov, plot_signals
-from ..report.tables import format_table
 from ..run import estimate_markov, run_scenario, simulate_record
 from ..schema import load_scenario
 
@@ -125,35 +125,10 @@ def reproduce(
     elapsed = time.perf_counter() - t_start
     n_paper_ok = sum(d["paper_method"]["matches_paper"] for d in docs.values())
     all_ok = all(d["matches_paper"] for d in docs.values())
-    atomic_write(out / "report.md", _report(docs, method, seed, elapsed, n_paper_ok))
+    atomic_write(out / "report.md", reproduction_markdown(docs, method, seed, elapsed, n_paper_ok))
     return ReproduceResult(docs, all_ok, n_paper_ok, out, elapsed)
 
 
 def _same(got: dict[str, list[str]], want: dict[str, list[str]]) -> bool:
     norm = lambda d: {c: sorted(v) for c, v in d.items() if v}  # noqa: E731
     return norm(got) == norm(want)
-
-
-def _report(docs, method, seed, elapsed, n_paper_ok) -> str:
-    lines = [
-        "# Reproduction of Wang, Song & Xie (2012), Tables 1–8",
-        "",
-        f"Estimator: `{method}`; seed {seed}; one shared nominal baseline (Table 1); {elapsed:.1f} s.",
-        f"Verdicts matching the paper's conclusions: {sum(d['matches_paper'] for d in docs.values())}/8 "
-        f"with `{method}`, {n_paper_ok}/8 with the paper's subspace method.",
-        "",
-        "| table | title | paper's conclusions | ours | match | subspace | match |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    fmt = lambda c: "; ".join(f"{k}: {', '.join(v)}" for k, v in sorted(c.items())) or "none"  # noqa: E731
-    for k, d in docs.items():
-        lines.append(
-            f"| {k} | {d['title']} | {fmt(d['paper_conclusions'])} | {fmt(d['conclusions'])} | "
-            f"{'yes' if d['matches_paper'] else 'no'} | {fmt(d['paper_method']['conclusions'])} | "
-            f"{'yes' if d['paper_method']['matches_paper'] else 'no'} |"
-        )
-    lines.append("")
-    for k, d in docs.items():
-        lines += [f"## Table {k}: {d['title']}", "", "```", format_table(d, d["paper"]), "```", ""]
-    lines += ["Figures: `fig2_signals.png` (setpoints and noise), `fig3_markov.png` (Markov parameters).", ""]
-    return "\n".join(lines)

@@ -1,4 +1,4 @@
-"""Output: text tables, atomically written JSON, figures (matplotlib, the ``plot`` extra).
+"""Output: text tables, Markdown, atomically written JSON, figures (matplotlib, the ``plot`` extra).
 
 Names are imported from their modules on first use (see :mod:`mpm_testbed.scenarios._lazy`).
 """
@@ -11,6 +11,7 @@ from .._lazy import lazy_exports
 
 if TYPE_CHECKING:
     from .files import atomic_write, write_json
+    from .markdown import reproduction_markdown
     from .mc_plots import plot_power, plot_roc
     from .plots import have_matplotlib, plot_markov, plot_signals
     from .tables import format_table
@@ -23,6 +24,7 @@ __all__ = [
     "plot_power",
     "plot_roc",
     "plot_signals",
+    "reproduction_markdown",
     "write_json",
 ]
 
@@ -37,5 +39,6 @@ __getattr__, __dir__ = lazy_exports(
         "plot_signals": ".plots",
         "plot_power": ".mc_plots",
         "plot_roc": ".mc_plots",
+        "reproduction_markdown": ".markdown",
     },
 )
