@@ -1,0 +1,223 @@
+"""Executors for Monte Carlo studies: a process pool with one BLAS thread per worker, or Dask.
+
+Any ``concurrent.futures.Executor`` works with :func:`mpm_testbed.scenarios.montecarlo.run_study`;
+:func:`open_executor` builds the three the ``mpm montecarlo`` command offers.
+
+Why pin BLAS.  Each run is a chain of small least-squares problems; with
+OpenBLAS's default of one thread per core in every worker, K workers on K cores
+oversubscribe the machine and run many times slower (measured on Table 8 with
+the kernel estimator: 27 s per run against 2 s pinned, on 2 shared cores).  The
+variables must be in a worker's environment before it loads numpy, so the pool
+uses the "spawn" start method and the parent's environment holds
+``OMP_NUM_THREADS = OPENBLAS_NUM_THREADS = MKL_NUM_THREADS = 1`` while the pool
+lives (workers start lazily, on submission); the previous values come back when
+it closes.  Dask's nanny sets the same variables in its workers by default
+(``distributed.nanny.pre-spawn-environ``).
+
+Why set glibc's malloc thresholds.  A run allocates and frees numpy temporaries
+of a few MB (the whitened Gram and its Cholesky factor, ~1.7 MB each, at every
+evaluation of the marginal likelihood).  With glibc's default dynamic thresholds
+the heap top is trimmed and regrown, so fresh pages fault in again and again;
+with ``MALLOC_TRIM_THRESHOLD_ = 65536`` (Dask's nanny default) every such array
+is its own ``mmap``.  Workers this module starts get ``WORKER_MALLOC``
+(``mmap`` only above 32 MB, trim only above 64 MB free).  Measured on Table 8,
+15 runs in one worker, median per run: pool 0.21 s default, 0.17 s with
+``WORKER_MALLOC``, 0.26 s with Dask's 65536; a Dask worker 0.21 s with Dask's
+value, 0.18 s without it.  Glibc reads the variables when a process starts, so
+they are set like the BLAS ones; other C libraries ignore them.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import multiprocessing
+import os
+from collections.abc import Iterator
+from concurrent.futures import Executor, ProcessPoolExecutor
+from contextlib import AbstractContextManager, contextmanager
+
+from ..errors import ScenarioError
+
+__all__ = [
+    "BLAS_VARIABLES",
+    "QUIET_DASK",
+    "WORKER_MALLOC",
+    "open_executor",
+    "pinned_blas",
+    "single_blas_thread_here",
+    "worker_environ",
+]
+
+BLAS_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+# glibc malloc tunables for worker processes (see the module doc)
+WORKER_MALLOC = {"MALLOC_MMAP_THRESHOLD_": str(32 << 20), "MALLOC_TRIM_THRESHOLD_": str(64 << 20)}
+
+
+@contextmanager
+def _environ(values: dict[str, str]) -> Iterator[None]:
+    """``os.environ`` updated with ``values`` for the duration, then restored *exactly*.
+
+    Exactly: a Dask nanny writes its ``pre-spawn-environ`` into the environment of
+    the process that runs it (a ``LocalCluster``'s nannies run in ours), and those
+    values must not outlive the cluster.
+    """
+    old = dict(os.environ)
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k in set(os.environ) - set(old):
+            del os.environ[k]
+        os.environ.update(old)
+
+
+def pinned_blas() -> AbstractContextManager[None]:
+    """Set the BLAS thread variables to 1 in ``os.environ`` for the duration (children inherit them)."""
+    return _environ(dict.fromkeys(BLAS_VARIABLES, "1"))
+
+
+def worker_environ() -> AbstractContextManager[None]:
+    """``os.environ`` for starting worker processes: one BLAS thread, ``WORKER_MALLOC`` (restored after)."""
+    return _environ({**dict.fromkeys(BLAS_VARIABLES, "1"), **WORKER_MALLOC})
+
+
+_OPENBLAS_NAMES = (("scipy_openblas", "64_"), ("openblas", "64_"), ("scipy_openblas", ""), ("openblas", ""))
+
+
+def _loaded_openblas() -> list[tuple[ctypes.CDLL, str]]:
+    """OpenBLAS libraries already mapped into this process (Linux), with their symbol prefix."""
+    try:
+        with open("/proc/self/maps", encoding="utf-8") as fh:
+            paths = {ln.split()[-1] for ln in fh if "openblas" in ln.lower() and ".so" in ln}
+    except OSError:
+        return []
+    out = []
+    for p in sorted(paths):
+        try:
+            lib = ctypes.CDLL(p)
+        except OSError:
+            continue
+        for pre, suf in _OPENBLAS_NAMES:
+            if hasattr(lib, f"{pre}_set_num_threads{suf}") and hasattr(lib, f"{pre}_get_num_threads{suf}"):
+                out.append((lib, f"{pre}_%s_num_threads{suf}"))
+                break
+    return out
+
+
+@contextmanager
+def single_blas_thread_here() -> Iterator[None]:
+    """One BLAS thread in *this* process for the duration (runs without an executor).
+
+    Sets the variables (for libraries loaded later) and calls OpenBLAS's
+    ``set_num_threads`` on the ones already loaded, so an in-process study
+    computes bit for bit what a pinned worker computes (the thread count changes
+    the last bits of a least-squares solve).
+    """
+    libs = _loaded_openblas()
+    before = [int(getattr(lib, sym % "get")()) for lib, sym in libs]
+    with pinned_blas():
+        for lib, sym in libs:
+            getattr(lib, sym % "set")(1)
+        try:
+            yield
+        finally:
+            for (lib, sym), n in zip(libs, before, strict=True):
+                getattr(lib, sym % "set")(n)
+
+
+# Dask settings for a LocalCluster.  A run is ~0.2 s of Python-heavy work holding the GIL; every
+# wake-up of a worker's event loop (the 20 ms tick monitor, the 10 ms stack-sampling profiler, the
+# memory and system monitors) has to take the GIL from it, and on a fully loaded machine the waking
+# thread waits for a core, so the compute stalls.  Measured, 80 runs of Table 8 on 2 cores, twice:
+# per-run time in the worker 0.305 / 0.273 s with Dask's defaults, 0.254 / 0.262 s with these
+# (profiler off alone: ~5 %), 0.235 s in the process pool.  The larger part of the remaining gap
+# was the nanny's malloc setting, replaced here by WORKER_MALLOC: with it, 200 runs take 19.9 s
+# through the LocalCluster against 19.6 s in the pool (benchmarks/montecarlo.py).
+QUIET_DASK = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "2s",
+    "distributed.scheduler.work-stealing": False,
+    # the nanny's default MALLOC_TRIM_THRESHOLD_ = 65536 slows a run by ~20 % (module doc)
+    **{f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in WORKER_MALLOC.items()},
+}
+
+
+def _dask():
+    try:
+        import distributed
+    except ImportError:
+        raise ScenarioError(
+            "Dask is not installed; install the extra: pip install 'mpm-testbed[dask]'"
+        ) from None
+    return distributed
+
+
+@contextmanager
+def open_executor(
+    workers: int | None = None, *, scheduler: str | None = None, local_cluster: bool = False
+) -> Iterator[Executor | None]:
+    """The executor of a study, closed on exit.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Worker processes (default: the CPU count).  0 runs in this process (no executor).
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``): runs go to its workers
+        through ``Client.get_executor()``.  The workers must import this package and
+        read the scenario file at the same path.
+    local_cluster : bool
+        Start a Dask ``LocalCluster`` of ``workers`` processes, one thread each, with
+        the settings of ``QUIET_DASK`` (profiler off, slow monitors, no work stealing).
+
+    Yields
+    ------
+    concurrent.futures.Executor or None
+
+    Raises
+    ------
+    ScenarioError
+        Bad ``workers``, both Dask options, or Dask missing.
+    """
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
+        raise ScenarioError(f"workers = {workers!r}; give a whole number >= 0 (0: run in this process)")
+    if scheduler is not None and local_cluster:
+        raise ScenarioError("give either --scheduler ADDRESS or --local-cluster, not both")
+    n = workers if workers is not None else (os.cpu_count() or 1)
+    if scheduler is not None or local_cluster:
+        distributed = _dask()
+        if local_cluster:
+            import dask
+
+            with (
+                worker_environ(),
+                dask.config.set(QUIET_DASK),
+                distributed.LocalCluster(
+                    n_workers=max(n, 1),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                ) as cluster,
+                distributed.Client(cluster) as client,
+            ):
+                yield client.get_executor(pure=False)
+        else:
+            try:
+                client = distributed.Client(scheduler, timeout=30)
+            except (OSError, ValueError, TimeoutError) as exc:
+                raise ScenarioError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+            with client:
+                yield client.get_executor(pure=False)
+        return
+    if n == 0:
+        with single_blas_thread_here():
+            yield None
+        return
+    with worker_environ():
+        pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+        try:
+            yield pool
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
