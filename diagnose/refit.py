@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares, minimize_scalar
 
 from ._validate import channel_name, markov_array
@@ -36,7 +37,9 @@ _TAU_MIN, _TAU_MAX, _TAU_GRID = 0.02, 1e4, 240
 _REFINE = 3
 
 
-def foptd_markov(gain, time_constant, delay, *, sample_time: float, lags: int) -> np.ndarray:
+def foptd_markov(
+    gain: ArrayLike, time_constant: ArrayLike, delay: ArrayLike, *, sample_time: float, lags: int
+) -> NDArray[np.float64]:
     """Markov parameters of FOPTD channels, ``(lags, outputs, inputs)`` (or ``(lags,)`` for scalars).
 
     Parameters
@@ -77,11 +80,11 @@ class FOPTDFit:
         Linearised standard errors from the Jacobian at the optimum.  With
         ``stderr`` given they use those weights, inflated by the reduced χ² when
         it exceeds 1; without, the residual variance sets the scale.  They treat
-        the coefficients' errors as independent, so they are a floor: on the
-        Wood-Berry closed loop (identify.kernel/varx, 3000 samples, unmeasured
-        feed disturbance) the scatter of gain and time constant around the truth
-        is about 5x the stated error when compared with the model, and about
-        1.3x when compared with a baseline record sharing the disturbance.
+        the coefficients' errors as independent, so they are a floor: errors of
+        identified Markov parameters are correlated across lags (by the
+        estimator and by an unmeasured disturbance), and the true scatter of
+        gain and time constant is larger, least so when compared with a
+        baseline record that shares the disturbance.
     delay_stderr : (outputs, inputs) ndarray
         Spread of the delay: the standard deviation over candidate delays
         weighted by ``exp(-Δχ²/2)`` (0 when one delay is clearly best).
@@ -120,14 +123,16 @@ class FOPTDFit:
             a.setflags(write=False)
             object.__setattr__(self, name, a)
 
-    def markov(self, lags: int | None = None) -> np.ndarray:
+    def markov(self, lags: int | None = None) -> NDArray[np.float64]:
         """Markov parameters of the fitted channels, ``(lags, outputs, inputs)`` (0 where unfitted)."""
         n = self.lags if lags is None else lags
         K = np.where(np.isfinite(self.gain), self.gain, 0.0)
         T = np.where(np.isfinite(self.time_constant), self.time_constant, 1.0)
         return foptd_markov(K, T, self.delay, sample_time=self.sample_time, lags=n)
 
-    def relative_to(self, gain, time_constant, delay_samples) -> dict[str, np.ndarray]:
+    def relative_to(
+        self, gain: ArrayLike, time_constant: ArrayLike, delay_samples: ArrayLike
+    ) -> dict[str, NDArray[np.float64]]:
         """Changes versus reference parameters (e.g. the control model), per channel.
 
         Parameters
@@ -241,11 +246,24 @@ def _fit_channel(h: np.ndarray, w: np.ndarray, ts: float, max_delay: int, grid: 
     return K, T, d, se_k, se_t, se_d, rss, at_bound
 
 
+def _weights(stderr: ArrayLike | None, h: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Least-squares weights ``1/stderr²`` (ones without ``stderr``), ``h``'s shape."""
+    if stderr is None:
+        return np.ones_like(h)
+    se = markov_array("stderr", stderr, h.shape)
+    if np.any(se <= 0):
+        k, i, j = np.argwhere(se <= 0)[0]
+        raise DiagnoseError(
+            f"stderr[{k}] of {channel_name(i, j)} is {se[k, i, j]}; standard errors must be > 0"
+        )
+    return 1.0 / se**2
+
+
 def refit_foptd(
-    h,
+    h: ArrayLike,
     *,
     sample_time: float,
-    stderr=None,
+    stderr: ArrayLike | None = None,
     max_delay: int | None = None,
 ) -> FOPTDFit:
     """Least-squares FOPTD parameters of every channel of identified Markov parameters.
@@ -294,16 +312,7 @@ def refit_foptd(
         raise DiagnoseError(
             f"max_delay = {max_delay} leaves fewer than 3 of the {n} lags to fit; give at most {n - 3}"
         )
-    if stderr is None:
-        w = np.ones_like(h)
-    else:
-        se = markov_array("stderr", stderr, h.shape)
-        if np.any(se <= 0):
-            k, i, j = np.argwhere(se <= 0)[0]
-            raise DiagnoseError(
-                f"stderr[{k}] of {channel_name(i, j)} is {se[k, i, j]}; standard errors must be > 0"
-            )
-        w = 1.0 / se**2
+    w = _weights(stderr, h)
     grid = np.geomspace(_TAU_MIN, _TAU_MAX, _TAU_GRID)
     out = np.empty((8, ny, nu))
     for i in range(ny):

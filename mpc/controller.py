@@ -5,7 +5,7 @@ Cost at sample ``k`` (setpoint ``r_k`` held over the horizon)::
     J = Σ_{j=1..P} ||y_{k+j} - r_k||²_Q + Σ_{l=0..M-1} ||Δu_{k+l}||²_R
 
 with the prediction ``Y = phi x + gamma u_prev + su ΔU + 1 b`` of
-:mod:`mpc.prediction` and the DMC output bias ``b = y_k - C x`` (measured
+:mod:`mpc._prediction` and the DMC output bias ``b = y_k - C x`` (measured
 minus model output, held over the horizon), which makes the loop offset-free
 for constant setpoints and disturbances.
 
@@ -37,16 +37,18 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from mpm_testbed.sim import LinearLaw, Model
 
 from ._model import active_channels, control_model, integrating_outputs
+from ._prediction import prediction
+from ._solvers import SOLVED, make_backend
 from .errors import MPCSettingsError, SignalError
-from .prediction import prediction
 from .settings import MPCSettings
-from .solvers import SOLVED, make_backend
 
 __all__ = ["MPC"]
 
@@ -76,7 +78,7 @@ class MPC:
 
     Examples
     --------
-    >>> from sim import FOPTDModel
+    >>> from mpm_testbed.sim import FOPTDModel
     >>> m = FOPTDModel([[2.0]], [[5.0]], [[1.0]])
     >>> mpc = MPC(m, MPCSettings(prediction_horizon=10, control_horizon=2))
     >>> u = mpc.step([0.0], [1.0])
@@ -122,19 +124,8 @@ class MPC:
         E[:, self._iy] = -np.tile(np.eye(ny), (P, 1))
         E[:, self._ix] = -(pr.phi - np.tile(pr.C, (P, 1)))
         E[:, self._iu] = -pr.gamma
-        # Bias b = y - C x of a ramp output i is extrapolated by j g at step j, with the slope
-        # g = (1 - κ) g_prev + κ (b - b_prev).  Fb gives the next [b_prev; g_prev].
-        kappa, nr = settings.ramp_filter, ramp.size
-        Fb = np.zeros((nb, nz))
-        for m, i in enumerate(ramp):
-            ib, ig = self._ib.start + m, self._ib.start + nr + m
-            Fb[m, ny + i] = 1.0
-            Fb[m, self._ix] = -pr.C[i]
-            Fb[nr + m] = kappa * Fb[m]
-            Fb[nr + m, ib] -= kappa
-            Fb[nr + m, ig] += 1.0 - kappa
-            E[np.arange(P) * ny + i] -= np.arange(1, P + 1)[:, None] * Fb[nr + m]
-        self._ramp, self._ramp_map = ramp, Fb
+        self._ramp = ramp
+        self._ramp_map = _ramp_rows(E, pr.C, ramp, settings.ramp_filter, self._ix, self._ib.start)
         sq = np.sqrt(np.tile(qw, P))
         sr = np.sqrt(np.tile(rw, M))
         # DMC law (Su'Q Su + R)^-1 Su'Q by least squares on [Q^½ Su; R^½], not the normal equations.
@@ -159,32 +150,42 @@ class MPC:
         Fu[:, self._iu] += np.eye(nu)
         U = tri @ G
         U[:, self._iu] += tile_u
-        rows = []
-        for mat, bound, sign in ((G, hi_rate, 1), (G, lo_rate, -1), (U, hi_lev, 1), (U, lo_lev, -1)):
-            ok = np.isfinite(bound)
-            r = sign * mat[ok]
-            r[:, -1] -= sign * bound[ok]
-            rows.append(r)
-        slack = np.vstack(rows)  # every entry <= 0  <=>  every bound met
-        self._H = np.vstack([Fx, Fu, Fb, slack])
+        slack = _slack_rows(((G, hi_rate, 1), (G, lo_rate, -1), (U, hi_lev, 1), (U, lo_lev, -1)))
+        self._H = np.vstack([Fx, Fu, self._ramp_map, slack])
         self._n_state = n + nu + nb
         self._has_bounds = slack.shape[0] > 0
         self._shortcut = settings.shortcut
 
-        # The QP in ΔU, scaled so the Hessian's largest diagonal is 1 (better for OSQP's tolerances).
-        hess = stacked.T @ stacked
-        scale = float(np.max(np.diag(hess)))
-        self._qp_hessian = hess / scale
-        self._q_map = -(pr.su.T * np.tile(qw, P)) @ E / scale
-        self._qp_constraints = np.vstack([np.eye(M * nu), tri])
-        self._l0 = np.concatenate([lo_rate, lo_lev])
-        self._u0 = np.concatenate([hi_rate, hi_lev])
+        self._set_up_qp(
+            stacked,
+            -(pr.su.T * np.tile(qw, P)) @ E,
+            np.vstack([np.eye(M * nu), tri]),
+            np.concatenate([lo_rate, lo_lev]),
+            np.concatenate([hi_rate, hi_lev]),
+        )
         self._bound_shift = np.vstack([np.zeros((M * nu, nu)), tile_u])
-        self._backend = make_backend(settings, self._qp_hessian, self._qp_constraints, self._l0, self._u0)
         self._A, self._B = pr.A, pr.B
         self._z = np.zeros(nz)
         self._yshape = (ny,)
         self.reset()
+
+    def _set_up_qp(
+        self,
+        stacked: NDArray[np.float64],
+        q_map: NDArray[np.float64],
+        constraints: NDArray[np.float64],
+        lower: NDArray[np.float64],
+        upper: NDArray[np.float64],
+    ) -> None:
+        """The QP in ΔU (Hessian ``stacked' stacked``, linear term ``q_map @ z``), scaled so the
+        Hessian's largest diagonal is 1 (better for OSQP's tolerances), and its backend."""
+        hess = stacked.T @ stacked
+        scale = float(np.max(np.diag(hess)))
+        self._qp_hessian = hess / scale
+        self._q_map = q_map / scale
+        self._qp_constraints = constraints
+        self._l0, self._u0 = lower, upper
+        self._backend = make_backend(self.settings, self._qp_hessian, constraints, lower, upper)
 
     # ------------------------------------------------------------------ protocol
     def reset(self) -> None:
@@ -199,7 +200,7 @@ class MPC:
         self._statuses: dict[str, int] = {}
         self._backend.reset()
 
-    def step(self, y_measured, r) -> np.ndarray:
+    def step(self, y_measured: ArrayLike, r: ArrayLike) -> NDArray[np.float64]:
         """The input ``u_k`` for measurement ``y_k`` and setpoint ``r_k``.
 
         Parameters
@@ -238,7 +239,7 @@ class MPC:
             return w[self._n : self._n + self._nu]
         return self._solve(z)
 
-    def stats(self) -> dict:
+    def stats(self) -> dict[str, Any]:
         """Counters since the last :meth:`reset`.
 
         Returns
@@ -276,7 +277,7 @@ class MPC:
         rows = np.r_[np.arange(ns), np.arange(n, n + self._nu), np.arange(ns, H.shape[0])]
         return LinearLaw(matrix=H[np.ix_(rows, cols)], n_state=ns)
 
-    def linear_state(self) -> np.ndarray:
+    def linear_state(self) -> NDArray[np.float64]:
         """A copy of the controller state ``c = [x, u_prev, b_prev, g]``, ``(states + inputs + 2 ramps,)``.
 
         ``b_prev`` and ``g`` (last bias and slope of the outputs with a ramp disturbance model) are
@@ -284,7 +285,7 @@ class MPC:
         """
         return self._z[self._ixu].copy()
 
-    def linear_sync(self, state, steps: int) -> None:
+    def linear_sync(self, state: ArrayLike, steps: int) -> None:
         """Set ``c = [x, u_prev, b_prev, g]`` after ``steps`` samples that followed :meth:`linear_law`.
 
         The steps are counted as shortcut steps.
@@ -328,6 +329,43 @@ class MPC:
         if not np.all(np.isfinite(a)):
             raise SignalError(f"{name} = {a.tolist()}; every entry must be finite")
         return a
+
+
+def _slack_rows(
+    bounds: tuple[tuple[NDArray[np.float64], NDArray[np.float64], int], ...],
+) -> NDArray[np.float64]:
+    """Rows, maps of z, whose every entry is <= 0 exactly when every finite bound is met.
+
+    Each ``(mat, bound, sign)`` bounds ``mat @ z`` above (sign 1) or below (sign -1) by ``bound``;
+    infinite bounds give no row.
+    """
+    rows = []
+    for mat, bound, sign in bounds:
+        ok = np.isfinite(bound)
+        r = sign * mat[ok]
+        r[:, -1] -= sign * bound[ok]
+        rows.append(r)
+    return np.vstack(rows)
+
+
+def _ramp_rows(
+    E: NDArray[np.float64], C: NDArray[np.float64], ramp: NDArray[np.intp], kappa: float, ix: slice, ib: int
+) -> NDArray[np.float64]:
+    """The ramp disturbance model: adds ``-j g`` to the tracking error ``E`` (a map of z, rows
+    ``(P * outputs)``) of each ramp output at step j, and returns the rows, maps of z, of the next
+    ``[b_prev; g]`` (``2 * len(ramp)`` of them; b = y - C x, g = (1 - κ) g_prev + κ (b - b_prev))."""
+    ny = C.shape[0]
+    P = E.shape[0] // ny
+    nr = ramp.size
+    Fb = np.zeros((2 * nr, E.shape[1]))
+    for m, i in enumerate(ramp):
+        Fb[m, ny + i] = 1.0  # z = [r, y, ...]: y_i
+        Fb[m, ix] = -C[i]
+        Fb[nr + m] = kappa * Fb[m]
+        Fb[nr + m, ib + m] -= kappa
+        Fb[nr + m, ib + nr + m] += 1.0 - kappa
+        E[np.arange(P) * ny + i] -= np.arange(1, P + 1)[:, None] * Fb[nr + m]
+    return Fb
 
 
 def _check_reach(model: Model, P: int, qw: np.ndarray) -> None:

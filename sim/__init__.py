@@ -1,7 +1,7 @@
 """Discrete-time MIMO plants of FOPTD or mixed channel types, excitation signals and the closed loop."""
 
-from .channel_model import ChannelModel, Model, from_markov
-from .channels import (
+from ._channel_model import ChannelModel, Model, from_markov
+from ._channels import (
     CHANNEL_KINDS,
     FOPTD,
     LTI,
@@ -13,8 +13,8 @@ from .channels import (
     StepResponse,
     Underdamped,
 )
-from .closed_loop import ClosedLoopResult, Controller, LinearLaw, closed_loop
-from .convert import from_control, to_control, to_dlti
+from ._closed_loop import ClosedLoopResult, Controller, LinearLaw, closed_loop
+from ._convert import from_control, to_control, to_dlti
 from .errors import ModelError, SignalError, SimError
 from .foptd import FOPTDModel, channel_name
 from .models import wood_berry, wood_berry_disturbance
