@@ -8,7 +8,7 @@ plant, the closed loop and the MPC take either.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -36,13 +36,17 @@ class Model(Protocol):
     """What the plant, the closed loop and the MPC need from a model matrix.
 
     Met by :class:`sim.FOPTDModel` and :class:`ChannelModel`.  ``y[k]``
-    depends on ``u[0..k-1]`` only; arrays are shaped as in the README.
+    depends on ``u[0..k-1]`` only; arrays are shaped as in the README.  Both
+    classes also have ``perturbed(...)``, whose parameters depend on the channel
+    types, so it is not part of the protocol.
     """
 
-    sample_time: float
-    input_names: tuple[str, ...]
-    output_names: tuple[str, ...]
-
+    @property
+    def sample_time(self) -> float: ...
+    @property
+    def input_names(self) -> tuple[str, ...]: ...
+    @property
+    def output_names(self) -> tuple[str, ...]: ...
     @property
     def shape(self) -> tuple[int, int]: ...
     @property
@@ -59,7 +63,6 @@ class Model(Protocol):
     def step_response(self, lags: int) -> np.ndarray: ...
     def simulate(self, u) -> np.ndarray: ...
     def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
-    def perturbed(self, **changes: Any) -> Model: ...
 
 
 def as_model(name: str, model: Any, error: type[Exception] = ModelError) -> Model:
@@ -87,7 +90,7 @@ def integrating_channels(model: Model) -> np.ndarray:
     return ~np.isfinite(np.asarray(model.steady_state_gain, dtype=float))
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class ChannelModel:
     """A MIMO model matrix of channels of any type from :mod:`sim.channels`.
 
@@ -115,17 +118,23 @@ class ChannelModel:
     [0.0, 0.5, 0.5]
     """
 
-    entries: Any
-    sample_time: float = 1.0
-    input_names: tuple[str, ...] | None = None
-    output_names: tuple[str, ...] | None = None
+    entries: tuple[tuple[Channel | None, ...], ...]
+    sample_time: float
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
     _discrete: tuple[tuple[Discrete | None, ...], ...] = field(init=False, repr=False)
 
-    def __post_init__(self) -> None:
+    def __init__(
+        self,
+        entries: Any,
+        sample_time: float = 1.0,
+        input_names: Sequence[str] | None = None,
+        output_names: Sequence[str] | None = None,
+    ) -> None:
         set_ = object.__setattr__
-        ts = sample_time_value(self.sample_time)
+        ts = sample_time_value(sample_time)
         set_(self, "sample_time", ts)
-        rows = self.entries
+        rows = entries
         if (
             isinstance(rows, Channel | Mapping)
             or not _is_seq(rows)
@@ -141,7 +150,8 @@ class ChannelModel:
         grid = []
         disc = []
         for i, row in enumerate(rows):
-            g_row, d_row = [], []
+            g_row: list[Channel | None] = []
+            d_row: list[Discrete | None] = []
             for j, e in enumerate(row):
                 ch = _channel(channel_name(i, j), e)
                 g_row.append(ch)
@@ -156,8 +166,8 @@ class ChannelModel:
             disc.append(tuple(d_row))
         set_(self, "entries", tuple(grid))
         set_(self, "_discrete", tuple(disc))
-        set_(self, "input_names", signal_names("input_names", self.input_names, nu, "u"))
-        set_(self, "output_names", signal_names("output_names", self.output_names, len(grid), "y"))
+        set_(self, "input_names", signal_names("input_names", input_names, nu, "u"))
+        set_(self, "output_names", signal_names("output_names", output_names, len(grid), "y"))
 
     # ------------------------------------------------------------------ shape
     @property
@@ -190,10 +200,18 @@ class ChannelModel:
         ny, nu = self.shape
         return np.array([[fn(i, j) for j in range(nu)] for i in range(ny)], dtype=dtype)
 
+    def _each(self, fn: Callable[[Channel], Any], absent: Any, dtype: Any = float) -> np.ndarray:
+        """``(outputs, inputs)`` of ``fn(channel)`` for present channels, ``absent`` elsewhere."""
+        return self._map(lambda i, j: absent if (c := self._live(i, j)) is None else fn(c), dtype)
+
+    def _live(self, i: int, j: int) -> Channel | None:
+        """The channel at ``(i, j)`` when it is present and not identically zero, else None."""
+        return self.entries[i][j] if self._discrete[i][j] is not None else None
+
     @property
     def kinds(self) -> np.ndarray:
         """``(outputs, inputs)`` channel kinds (``""`` where absent)."""
-        return self._map(lambda i, j: self.entries[i][j].kind if self._discrete[i][j] else "", object)
+        return self._each(lambda c: c.kind, "", object)
 
     @property
     def active(self) -> np.ndarray:
@@ -203,15 +221,13 @@ class ChannelModel:
     @property
     def integrating(self) -> np.ndarray:
         """``(outputs, inputs)`` bool: channels with a pole at s = 0 (z = 1)."""
-        return self._map(lambda i, j: bool(self._discrete[i][j] and self.entries[i][j].integrating), bool)
+        return self._each(lambda c: c.integrating, False, bool)
 
     @property
     def delay_samples(self) -> np.ndarray:
         """``(outputs, inputs)`` whole-sample dead times (0 for absent channels)."""
         ts = self.sample_time
-        return self._map(
-            lambda i, j: self.entries[i][j].delay_samples(ts) if self._discrete[i][j] else 0, int
-        )
+        return self._each(lambda c: c.delay_samples(ts), 0, int)
 
     @property
     def steady_state_gain(self) -> np.ndarray:
@@ -220,7 +236,7 @@ class ChannelModel:
         ``±inf`` (the sign of the ramp) for an integrating channel, whose step
         response has no final value; 0 for absent channels.
         """
-        return self._map(lambda i, j: self.entries[i][j].steady_state_gain if self._discrete[i][j] else 0.0)
+        return self._each(lambda c: c.steady_state_gain, 0.0)
 
     # ------------------------------------------------------------ responses
     def markov(self, lags: int) -> np.ndarray:
@@ -314,10 +330,11 @@ class ChannelModel:
         out = []
         for i, row in enumerate(self.entries):
             new_row = []
-            for j, ch in enumerate(row):
+            for j, entry in enumerate(row):
                 name = channel_name(i, j)
-                if self._discrete[i][j] is None:
-                    new_row.append(ch)
+                ch = self._live(i, j)
+                if ch is None:
+                    new_row.append(entry)
                     continue
                 ch_changes = {}
                 for k, m in mats.items():
@@ -374,7 +391,7 @@ def _channel(name: str, e) -> Channel | None:
     if isinstance(e, Mapping):
         spec = dict(e)
         kind = spec.pop("kind", None)
-        cls = CHANNEL_KINDS.get(kind)  # type: ignore[arg-type]
+        cls = CHANNEL_KINDS.get(kind)
         if cls is None:
             raise ModelError(f"{name}: kind = {show(kind)}; use one of {', '.join(CHANNEL_KINDS)}")
         try:

@@ -103,7 +103,7 @@ def from_control(
     delays = _delays(delay_samples, (ny, nu))
     entries = []
     for i in range(ny):
-        row = []
+        row: list[LTI | None] = []
         for j in range(nu):
             name = channel_name(i, j)
             try:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._channel_model import as_model
+from ._channel_model import Model, as_model
 from ._validate import as_signal, as_vector
 from .errors import ModelError, SignalError
 from .foptd import FOPTDModel
@@ -21,7 +21,7 @@ __all__ = ["Plant", "realise"]
 _NO_D = "d: this plant has no disturbance block; omit d or give Plant a disturbance model"
 
 
-def realise(model: FOPTDModel) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+def realise(model: Model) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Discrete state-space realisation ``(A, B, C)`` of ``model`` (D = 0).
 
     Any other :class:`sim.Model` (e.g. a :class:`sim.ChannelModel`) gives its
@@ -98,7 +98,7 @@ class Plant:
     (0.0, 0.3935)
     """
 
-    def __init__(self, process: FOPTDModel, disturbance: FOPTDModel | None = None) -> None:
+    def __init__(self, process: Model, disturbance: Model | None = None) -> None:
         as_model("process", process)
         if disturbance is not None:
             as_model("disturbance", disturbance)
