@@ -19,7 +19,7 @@ import numpy as np
 __all__ = ["Split", "copy_split"]
 
 # Split only when copies are at least this share of the rows and the map is at least this tall: below
-# that, one dense product (one call) is cheaper than two calls (measured: Wood–Berry's 30-row map).
+# that, one dense product (one call) costs less than two calls and a gather.
 _MIN_COPY_SHARE, _MIN_ROWS = 0.5, 64
 
 
