@@ -124,7 +124,7 @@ class Signatures:
 
     @property
     def channels(self) -> list[str]:
-        """Channel names ``p{i}{j}`` in row-major (output-major) order."""
+        """Channel names (``p12``, ``p10_3``) in row-major (output-major) order."""
         return [channel_name(i, j) for i in range(self.shape[0]) for j in range(self.shape[1])]
 
 

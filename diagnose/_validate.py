@@ -8,8 +8,14 @@ from .errors import DiagnoseError
 
 
 def channel_name(i: int, j: int) -> str:
-    """Paper-style channel name ``p{i}{j}`` for 0-based output ``i`` and input ``j``."""
-    return f"p{i + 1}{j + 1}"
+    """The channel name of 0-based output ``i`` and input ``j``: ``p12``, ``p10_3``, ``p3_12``.
+
+    The paper's ``p{i}{j}`` while both 1-based indices are below 10, an underscore between them
+    beyond, so that no name reads two ways.  This is a copy of ``mpm_testbed.sim.channel_name``
+    (diagnose takes arrays and never imports the simulator); a test checks the two agree.
+    """
+    a, b = int(i) + 1, int(j) + 1
+    return f"p{a}{b}" if a < 10 and b < 10 else f"p{a}_{b}"
 
 
 def markov_array(name: str, value, shape: tuple[int, ...] | None = None) -> np.ndarray:

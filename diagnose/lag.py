@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._validate import markov_array
+from ._validate import channel_name, markov_array
 from .errors import DiagnoseError
 from .settings import LagRule
 
@@ -63,7 +63,7 @@ def first_nonzero_lag(
         if np.any(s < 0):
             k, i, j = np.argwhere(s < 0)[0]
             raise DiagnoseError(
-                f"noise_level[{k}] of p{i + 1}{j + 1} is {s[k, i, j]}; standard errors must be >= 0"
+                f"noise_level[{k}] of {channel_name(i, j)} is {s[k, i, j]}; standard errors must be >= 0"
             )
         level = np.maximum(level, rule.noise_multiple * s)
     hit = (a >= level) & (a > 0)

@@ -122,7 +122,7 @@ class RunResult:
         m = self.scenario.model
         chans = {}
         for name, verdict in self.diagnosis.channels.items():
-            i, j = int(name[1]) - 1, int(name[2]) - 1
+            i, j = m.channel_index(name)
             chans[name] = {"input": m.input_names[j], "output": m.output_names[i], **verdict.as_dict()}
         return {
             "scenario": self.scenario.name,

@@ -17,6 +17,7 @@ A scenario file has these tables (all keys are checked; unknown keys are errors)
     [mismatch]       the plant is the model perturbed by these relative changes:
                      gain / time_constant / delay / delay_samples as (outputs, inputs) matrices,
                      or per channel: p12 = {time_constant = 0.5, delay_samples = 1}
+                     (channels ``p12``, ``p10_3`` past 9, or tag names ``"R->yT"``)
     [mpc]            MPC settings (see mpc.MPCSettings)
     [identification] method = "kernel", lags = 80, options = {...}
     [diagnosis]      baseline = "nominal" | "model", thresholds = {...}, tolerance = {...}
@@ -65,7 +66,6 @@ _SIGNAL_KEYS = {
 }
 _SETPOINT_KINDS = ("random_steps", "piecewise", "prbs")
 _DIST_KINDS = ("random_steps", "white", "given")
-_CHANNEL = re.compile(r"^p([1-9][0-9]*)([1-9][0-9]*)$")
 
 
 @dataclass(frozen=True)
@@ -214,10 +214,10 @@ def _signal(where: str, t, kinds) -> SignalSpec:
 
 def _mismatch(where: str, t, model: sim.FOPTDModel) -> dict[str, np.ndarray]:
     ny, nu = model.shape
-    allowed = set(_PARAMS) | {f"p{i + 1}{j + 1}" for i in range(ny) for j in range(nu)}
-    t = check_keys(where, t, allowed)
+    t = check_keys(where, t, AnyKeys())  # each key is a parameter or names a channel
     out = {p: np.zeros((ny, nu)) for p in _PARAMS}
     given = {p: np.zeros((ny, nu), dtype=bool) for p in _PARAMS}
+    named: dict[tuple[int, int], str] = {}
     for key, val in t.items():
         if key in _PARAMS:
             try:
@@ -229,8 +229,10 @@ def _mismatch(where: str, t, model: sim.FOPTDModel) -> dict[str, np.ndarray]:
             out[key] = out[key] + arr
             given[key][:] = True
             continue
-        m = _CHANNEL.match(key)
-        i, j = int(m.group(1)) - 1, int(m.group(2)) - 1
+        i, j = _channel_key(where, key, model)
+        if (i, j) in named:
+            raise ScenarioError(f"{where}: keys {show(named[i, j])} and {show(key)} name the same channel")
+        named[i, j] = key
         ch = check_keys(f"{where}.{key}", val, set(_PARAMS))
         for p, v in ch.items():
             if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -242,6 +244,17 @@ def _mismatch(where: str, t, model: sim.FOPTDModel) -> dict[str, np.ndarray]:
         if not np.all(np.isfinite(out[p])):
             raise ScenarioError(f"{where}: {p} must be finite")
     return out
+
+
+def _channel_key(where: str, key: str, model: sim.FOPTDModel) -> tuple[int, int]:
+    """The channel a ``[mismatch]`` key names (``p12``, ``p10_3`` or ``"R->yT"``), or a ScenarioError."""
+    try:
+        return model.channel_index(key)
+    except sim.ChannelNameError as exc:
+        params = ", ".join(_PARAMS)
+        raise ScenarioError(
+            f"{where}: unknown key {show(key)}: {exc.reason}; matrix keys: {params}"
+        ) from None
 
 
 def parse_name_and_description(where: str, doc: dict[str, Any], default: str) -> tuple[str, str]:

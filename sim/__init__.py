@@ -16,8 +16,9 @@ from ._channels import (
 from ._closed_loop import ClosedLoopResult, Controller, LinearLaw, closed_loop
 from ._convert import from_control, to_control, to_dlti
 from .errors import ModelError, SignalError, SimError
-from .foptd import FOPTDModel, channel_name
+from .foptd import FOPTDModel
 from .models import wood_berry, wood_berry_disturbance
+from .names import ChannelNameError, channel_name, parse_channel
 from .plant import Plant, realise
 from .signals import piecewise_constant, prbs, random_steps, white
 
@@ -42,6 +43,7 @@ __all__ = [
     "Plant",
     "realise",
     "channel_name",
+    "parse_channel",
     "closed_loop",
     "ClosedLoopResult",
     "Controller",
@@ -55,4 +57,5 @@ __all__ = [
     "SimError",
     "ModelError",
     "SignalError",
+    "ChannelNameError",
 ]

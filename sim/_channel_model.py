@@ -21,12 +21,12 @@ from .errors import ModelError
 from .foptd import (
     DELAY_SNAP_SAMPLES,
     FOPTDModel,
-    channel_name,
     lag_count,
     relative_change,
     sample_time_value,
     signal_names,
 )
+from .names import channel_name, parse_channel
 
 __all__ = ["Model", "ChannelModel", "from_markov", "as_model", "active_channels", "integrating_channels"]
 
@@ -185,8 +185,16 @@ class ChannelModel:
 
     @property
     def channels(self) -> list[str]:
-        """Channel names ``p{i}{j}`` in row-major order."""
+        """Channel names (:func:`~mpm_testbed.sim.channel_name`) in row-major order."""
         return [channel_name(i, j) for i in range(self.n_outputs) for j in range(self.n_inputs)]
+
+    def channel_index(self, name: str) -> tuple[int, int]:
+        """The 0-based ``(output, input)`` of a channel named ``p12``, ``p10_3`` or ``"R->yT"``.
+
+        Raises :class:`~mpm_testbed.sim.ChannelNameError` (a ``ValueError``) naming the valid
+        range when ``name`` is no channel of this model; see :func:`~mpm_testbed.sim.parse_channel`.
+        """
+        return parse_channel(name, self.shape, self.input_names, self.output_names)
 
     def channel(self, i: int, j: int) -> Channel | None:
         """The channel object from 0-based input ``j`` to output ``i`` (None when absent)."""

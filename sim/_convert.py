@@ -17,7 +17,7 @@ from ._channels import LTI
 from ._discrete import tf_to_ss
 from ._validate import show
 from .errors import ModelError
-from .foptd import channel_name
+from .names import channel_name
 
 __all__ = ["from_control", "to_control", "to_dlti"]
 

@@ -15,19 +15,15 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._validate import show
 from .errors import ModelError
+from .names import channel_name, parse_channel
 
-__all__ = ["FOPTDModel", "channel_name"]
+__all__ = ["FOPTDModel"]
 
 # A relative delay change may miss a whole sample by this much and still be
 # accepted (the paper prints 33.33 % for 3 -> 4 min: +0.9999 samples).
 DELAY_SNAP_SAMPLES = 0.01
 # Delays given in time units must be whole samples to this relative precision.
 _WHOLE_TOL = 1e-9
-
-
-def channel_name(i: int, j: int) -> str:
-    """Paper-style channel name ``p{i}{j}`` for 0-based output ``i`` and input ``j``."""
-    return f"p{i + 1}{j + 1}"
 
 
 def sample_time_value(value: float) -> float:
@@ -175,8 +171,16 @@ class FOPTDModel:
 
     @property
     def channels(self) -> list[str]:
-        """Channel names ``p{i}{j}`` in row-major order (output-major)."""
+        """Channel names (:func:`~mpm_testbed.sim.channel_name`) in row-major order (output-major)."""
         return [channel_name(i, j) for i in range(self.n_outputs) for j in range(self.n_inputs)]
+
+    def channel_index(self, name: str) -> tuple[int, int]:
+        """The 0-based ``(output, input)`` of a channel named ``p12``, ``p10_3`` or ``"R->yT"``.
+
+        Raises :class:`~mpm_testbed.sim.ChannelNameError` (a ``ValueError``) naming the valid
+        range when ``name`` is no channel of this model; see :func:`~mpm_testbed.sim.parse_channel`.
+        """
+        return parse_channel(name, self.shape, self.input_names, self.output_names)
 
     def channel_label(self, i: int, j: int) -> str:
         """Human label such as ``"p12 (S -> yT)"``."""

@@ -90,7 +90,7 @@ def _thresholds(args) -> int:
         f" (thresholds 0; {cal.runs} nominal runs)"
     )
     for c, rates in limits["nominal_flag_rate"].items():
-        i, j = int(c[1]) - 1, int(c[2]) - 1
+        i, j = nominal.scenario.model.channel_index(c)
         print(
             f"  {c}: gain change outside [{b['alpha_lo'][i, j]:+.4f}, {b['alpha_hi'][i, j]:+.4f}],"
             f" time-constant statistic outside [{b['beta_lo'][i, j]:+.4f}, {b['beta_hi'][i, j]:+.4f}];"

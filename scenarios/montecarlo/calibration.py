@@ -76,7 +76,7 @@ def _signatures(per_channel: Mapping[str, Mapping[str, float]], peak: Mapping[st
     sigma, h0_peak = np.zeros(shape, dtype=int), np.zeros(shape)
     for i in range(shape[0]):
         for j in range(shape[1]):
-            name = f"p{i + 1}{j + 1}"
+            name = sim.channel_name(i, j)
             if name not in per_channel:
                 continue
             for k in arrays:
@@ -115,7 +115,7 @@ def _statistics(records, scenario, tolerance) -> dict[str, dict[str, np.ndarray]
     for rec in records:
         diag = rediagnose(rec, scenario, thresholds=zero, tolerance=tolerance)
         for name, v in diag.channels.items():
-            i, j = int(name[1]) - 1, int(name[2]) - 1
+            i, j = scenario.model.channel_index(name)
             beyond = {
                 "eta": v.eta > tol["eta"][i, j],
                 "alpha": not tol["alpha_lo"][i, j] <= v.alpha_change <= tol["alpha_hi"][i, j],

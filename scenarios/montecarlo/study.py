@@ -134,7 +134,7 @@ def run_one(
         rec["channels"] = {name: v.as_dict() for name, v in diag.channels.items()}
         names = list(diag.channels)
         sig, base = res.signatures, res.baseline_signatures
-        idx = {f"p{i + 1}{j + 1}": (i, j) for i in range(sig.shape[0]) for j in range(sig.shape[1])}
+        idx = {n: scn.model.channel_index(n) for n in names}
         rec["h0_peak"] = {n: float(sig.h0_peak[idx[n]]) for n in names}
         rec["baseline"] = (
             None

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from mpm_testbed import sim
 from mpm_testbed.diagnose.verdict import delay_verdict
 
 from ..errors import ScenarioError
@@ -103,7 +104,7 @@ def expected_verdicts(
             mismatch = bool(delay != "unchanged" or tc == "changed" or abs(dg[i, j]) >= s.gain - _EPS)
             if not mismatch:
                 gain = "unchanged"
-            out[f"p{i + 1}{j + 1}"] = dict(mismatch=mismatch, delay=delay, time_constant=tc, gain=gain)
+            out[sim.channel_name(i, j)] = dict(mismatch=mismatch, delay=delay, time_constant=tc, gain=gain)
     return out
 
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from mpm_testbed import diagnose
+from mpm_testbed import diagnose, sim
 from mpm_testbed.diagnose.refit import FOPTDFit, refit_foptd
 
 from ..errors import ScenarioError
@@ -152,7 +152,7 @@ class RecordedDiagnosis:
         chans, refit, summary = {}, {}, {}
         for i in range(m.shape[0]):
             for j in range(m.shape[1]):
-                name = f"p{i + 1}{j + 1}"
+                name = sim.channel_name(i, j)
                 if name not in self.diagnosis.channels:  # absent from the model: not diagnosed
                     continue
                 verdict = self.diagnosis.channels[name]

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mpm_testbed import sim
+
 from ..errors import ScenarioError
 from .files import atomic_write
 
@@ -87,7 +89,7 @@ def plot_markov(
             ax.plot(k, h0[:, i, j], "k-", lw=1.6, label=reference)
             for (label, h), style in zip(estimates.items(), ("--", ":", "-."), strict=False):
                 ax.plot(k, h[:, i, j], style, lw=1.2, label=label)
-            ax.set_title(f"p{i + 1}{j + 1}: {ins[j]} → {outs[i]}")
+            ax.set_title(f"{sim.channel_name(i, j)}: {ins[j]} → {outs[i]}")
             ax.axhline(0, color="0.8", lw=0.5)
     axes[0, 0].legend(fontsize=8)
     fig.tight_layout()

@@ -41,7 +41,7 @@ def test_noise_free_signatures_of_tables_1_to_8(lags, table):
     n = int(lags)
     s = signatures(table_plant(table).markov(n), wood_berry().markov(n))
     for ch, ref in NOISE_FREE["N"][lags][table].items():
-        i, j = int(ch[1]) - 1, int(ch[2]) - 1
+        i, j = wood_berry().channel_index(ch)
         assert s.sigma[i, j] == ref["sigma"]
         for key in ("eta", "alpha", "beta"):
             assert getattr(s, key)[i, j] == pytest.approx(ref[key], abs=1e-6), (ch, key)

@@ -248,7 +248,7 @@ def test_noise_floor_bands_are_the_nominal_quantiles():
     p = 0.4
     bands = calibrate_bands(nominal.records, scn, false_alarm=p).broadcast(scn.model.shape)
     for c in ("p11", "p12", "p21", "p22"):
-        i, j = int(c[1]) - 1, int(c[2]) - 1
+        i, j = scn.model.channel_index(c)
         rows = [r["channels"][c] for r in nominal.records]
         alpha = np.array([r["alpha"] for r in rows])  # raw: the default thresholds compare raw values
         shape = np.array([r["beta"] for r in rows]) / nominal.records[0]["h0_peak"][c] / (1 + alpha)
