@@ -2,7 +2,8 @@
 
 ::
 
-    mpm diagnose --data FILE --model MODEL.toml [--baseline FILE] [--method M] [--json PATH] [--plot DIR]
+    mpm diagnose --data FILE --model MODEL.toml [--baseline FILE] [--method M] [--format F] [--json PATH|-]
+                 [--plot DIR]
 
 The work is :func:`mpm_testbed.scenarios.recorded.diagnose_recording`; this module parses the
 arguments, prints its result as a table and writes the JSON and figures.
@@ -14,6 +15,8 @@ import sys
 from pathlib import Path
 
 from ..errors import ScenarioError
+from .output import Output, add_output_arguments
+from .run import conclusions_line
 
 __all__ = ["COMMANDS", "add_parser", "run"]
 
@@ -37,7 +40,7 @@ def add_parser(subparsers) -> None:
     p.add_argument(
         "--method", help="identification method: subspace, varx, kernel or package.module:function"
     )
-    p.add_argument("--json", metavar="PATH", help="write the results as JSON")
+    add_output_arguments(p)
     p.add_argument("--plot", metavar="DIR", help="write figures into DIR")
 
 
@@ -49,9 +52,9 @@ def run(args) -> int:
     from ..recorded.diagnosis import diagnose_recording
     from ..recorded.model_file import load_model_file
     from ..recorded.recording import load_recording
-    from ..report.files import write_json
-    from ..report.tables import format_table
+    from ..report.tables import render
 
+    out = Output(args)
     mf = load_model_file(args.model).with_method(args.method)
     rec = load_recording(args.data, mf)
     base = None if args.baseline is None else load_recording(args.baseline, mf)
@@ -67,15 +70,15 @@ def run(args) -> int:
     doc = res.to_json()
     for w in doc["estimate_warnings"]:
         _warn(w)
-    doc["seed"] = 0  # format_table prints it; recorded data has no seed
-    print(format_table(doc).replace(", seed 0", f", rows {rec.rows[0]}-{rec.rows[1]}"))
-    doc["seed"] = None
-    concl = doc["conclusions"]
-    print("conclusions: " + ("; ".join(f"{c}: {', '.join(v)}" for c, v in concl.items()) or "no mismatch"))
+    # recorded data has no seed: the title names the rows used instead
+    title = (
+        f"{doc['scenario']}  (method {doc['method']}, rows {rec.rows[0]}-{rec.rows[1]}, lags {doc['lags']})"
+    )
+    out.table(render(doc, out.format, title=title))
+    out.say(conclusions_line(doc["conclusions"]))
     for line in doc["summary"].values():
-        print(line)
-    if args.json:
-        write_json(args.json, doc)
+        out.say(line)
+    out.json(doc)
     if args.plot:
         from ..report.plots import plot_markov
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .argtypes import setting
+from .output import Output, add_output_arguments
 from .studies import (
     add_study_arguments,
     cli_study,
@@ -33,6 +34,7 @@ def add_parser(subparsers) -> None:
     mc.add_argument("--check", metavar="GOLDEN.json", help="exit 1 if a rate fell below the golden file's")
     mc.add_argument("--save-golden", metavar="PATH", help="write a golden file of minimum rates")
     mc.add_argument("--z", type=float, default=2.0, help="margin of --save-golden in binomial s.d. (2)")
+    add_output_arguments(mc, "the summary (summary.json's document)")
 
 
 def run(args) -> int:
@@ -43,10 +45,13 @@ def run(args) -> int:
 
 def _montecarlo(args) -> int:
     from ..montecarlo.golden import check_golden, golden_doc, read_golden, save_golden
-    from ..montecarlo.rates import format_rates, study_rates
+    from ..montecarlo.rates import RATES_CSV_KEYS, rates_csv_rows, render_rates, study_rates
     from ..montecarlo.truth import Significance, expected_verdicts
     from ..report.files import write_json
+    from ..report.tables import csv_table, json_text
 
+    out = Output(args)
+    csv_rows: list[dict] = []
     sig = Significance.from_dict(dict(args.significance))
     golden = read_golden(args.check) if args.check else None
     rates, summary = {}, {}
@@ -68,20 +73,27 @@ def _montecarlo(args) -> int:
                 "mean_run_seconds": sum(timing) / len(timing) if timing else None,
                 "rates": r,
             }
-            print()
-            print(format_rates(st.scenario.name, r, st.method))
-            print(f"({st.computed} runs computed in {st.elapsed:.1f} s; records {st.path})")
-            report_errors(st)
-    write_json(Path(args.out) / "summary.json", {"significance": sig.as_dict(), "studies": summary})
+            if out.format in ("text", "long", "markdown"):
+                out.table("\n" + render_rates(st.scenario.name, r, st.method, out.format))
+            csv_rows += rates_csv_rows(st.scenario.name, r, st.method)
+            out.say(f"({st.computed} runs computed in {st.elapsed:.1f} s; records {st.path})")
+            report_errors(st, out.say)
+    doc = {"significance": sig.as_dict(), "studies": summary}
+    write_json(Path(args.out) / "summary.json", doc)
+    if out.format == "csv":
+        out.table(csv_table(csv_rows, RATES_CSV_KEYS))
+    elif out.format == "json":
+        out.table(json_text(doc))
+    out.json(doc)
     if args.save_golden:
         save_golden(args.save_golden, golden_doc(rates, method=method, z=args.z))
-        print(f"wrote golden file {args.save_golden}")
+        out.say(f"wrote golden file {args.save_golden}")
     if golden is not None:
         bad = check_golden(golden, rates)
         if bad:
-            print(f"REGRESSION against {args.check}:")
+            out.say(f"REGRESSION against {args.check}:")
             for line in bad:
-                print(f"  {line}")
+                out.say(f"  {line}")
             return 1
-        print(f"no regression against {args.check}")
+        out.say(f"no regression against {args.check}")
     return 0

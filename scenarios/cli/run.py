@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .argtypes import add_method_and_seed
+from .output import Output, add_output_arguments
 
 __all__ = ["COMMANDS", "add_parser", "run"]
 
@@ -15,25 +16,23 @@ def add_parser(subparsers) -> None:
     r = subparsers.add_parser("run", help="simulate, identify and diagnose one scenario")
     r.add_argument("scenario", help="scenario TOML file")
     add_method_and_seed(r)
-    r.add_argument("--json", metavar="PATH", help="write the results as JSON")
+    add_output_arguments(r)
     r.add_argument("--plot", metavar="DIR", help="write figures into DIR")
 
 
 def run(args) -> int:
-    from ..report.files import write_json
     from ..report.plots import plot_markov, plot_signals
-    from ..report.tables import format_table
+    from ..report.tables import render
     from ..run import run_scenario
     from ..schema import load_scenario
 
+    out = Output(args)
     scn = load_scenario(args.scenario).with_overrides(seed=args.seed, method=args.method)
     res = run_scenario(scn)
     doc = res.to_json()
-    print(format_table(doc))
-    concl = doc["conclusions"]
-    print("conclusions: " + ("; ".join(f"{c}: {', '.join(v)}" for c, v in concl.items()) or "no mismatch"))
-    if args.json:
-        write_json(args.json, doc)
+    out.table(render(doc, out.format))
+    out.say(conclusions_line(doc["conclusions"]))
+    out.json(doc)
     if args.plot:
         d = Path(args.plot)
         plot_signals(res.record, d / "signals.png")
@@ -45,3 +44,8 @@ def run(args) -> int:
             d / "markov.png",
         )
     return 0
+
+
+def conclusions_line(concl: dict[str, list[str]]) -> str:
+    """``conclusions: p12: time_constant, delay; ...`` or ``conclusions: no mismatch``."""
+    return "conclusions: " + ("; ".join(f"{c}: {', '.join(v)}" for c, v in concl.items()) or "no mismatch")

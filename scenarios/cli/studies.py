@@ -92,12 +92,12 @@ def cli_study(args, ex, path, *, mismatch=None, tag="", method=None):
     )
 
 
-def report_errors(study) -> None:
-    """One line naming how many runs of ``study`` failed and the first error."""
+def report_errors(study, say=print) -> None:
+    """One line (through ``say``) naming how many runs of ``study`` failed and the first error."""
     errs = study.errors
     if errs:
         first = errs[0]
-        print(f"{study.scenario.name}: {len(errs)} failed; run {first['run']}: {first['error']}")
+        say(f"{study.scenario.name}: {len(errs)} failed; run {first['run']}: {first['error']}")
 
 
 def _terminate(signum, frame):

@@ -18,7 +18,16 @@ from typing import Any
 
 from .truth import VERDICTS, expected_conclusions
 
-__all__ = ["format_rates", "study_rates", "wilson_interval"]
+__all__ = [
+    "RATES_CSV_KEYS",
+    "format_rates",
+    "format_rates_long",
+    "rates_csv_rows",
+    "rates_markdown",
+    "render_rates",
+    "study_rates",
+    "wilson_interval",
+]
 
 _NULL = ("unchanged", False)
 
@@ -92,20 +101,76 @@ def format_rates(name: str, rates: Mapping[str, Any], method: str) -> str:
     """
     chans = list(rates["channels"])
     w = 13
-    lines = [
-        f"{name} ({method}): {rates['all_match_count']}/{rates['runs']} runs with all verdicts matching "
-        f"({_pct(rates['all_match'])}); conclusions match {_pct(rates['conclusions_match'])}; "
-        f"{rates['errors']} failed",
-        " " * 15 + "".join(c.rjust(w) for c in chans),
-    ]
+    lines = [_headline(name, rates, method), " " * 15 + "".join(c.rjust(w) for c in chans)]
     for v in VERDICTS:
-        cells = []
-        for c in chans:
-            cell = rates["channels"][c][v]
-            tag = "D" if cell["kind"] == "detection" else "FA"
-            cells.append(f"{tag} {_pct(cell['rate'])}".rjust(w))
+        cells = [_rate_cell(rates["channels"][c][v]).rjust(w) for c in chans]
         lines.append(v.ljust(15) + "".join(cells))
     return "\n".join(lines)
+
+
+def _headline(name: str, rates: Mapping[str, Any], method: str) -> str:
+    return (
+        f"{name} ({method}): {rates['all_match_count']}/{rates['runs']} runs with all verdicts matching "
+        f"({_pct(rates['all_match'])}); conclusions match {_pct(rates['conclusions_match'])}; "
+        f"{rates['errors']} failed"
+    )
+
+
+def _rate_cell(cell: Mapping[str, Any]) -> str:
+    tag = "D" if cell["kind"] == "detection" else "FA"
+    return f"{tag} {_pct(cell['rate'])}"
+
+
+def _channel_rows(rates: Mapping[str, Any]) -> list[dict[str, str]]:
+    return [
+        {"channel": c, **{v: _rate_cell(cells[v]) for v in VERDICTS}}
+        for c, cells in rates["channels"].items()
+    ]
+
+
+def _columns():
+    from ..report.tables import Column
+
+    return (Column("channel", "channel"), *(Column(v, v.replace("_", " "), right=True) for v in VERDICTS))
+
+
+def format_rates_long(name: str, rates: Mapping[str, Any], method: str) -> str:
+    """The results table of one scenario with a row per channel (any number of channels)."""
+    from ..report.tables import long_text
+
+    return long_text(_channel_rows(rates), _columns(), _headline(name, rates, method))
+
+
+def rates_markdown(name: str, rates: Mapping[str, Any], method: str) -> str:
+    """The results of one scenario as a Markdown paragraph and a table with a row per channel."""
+    from ..report.tables import markdown_table
+
+    return _headline(name, rates, method) + "\n\n" + markdown_table(_channel_rows(rates), _columns())
+
+
+RATES_CSV_KEYS = ("scenario", "method", "channel", "verdict", "expected", "kind", "count", "n", "rate")
+
+
+def rates_csv_rows(name: str, rates: Mapping[str, Any], method: str) -> list[dict[str, Any]]:
+    """A row per channel and verdict (the keys of :data:`RATES_CSV_KEYS`), for CSV."""
+    return [
+        {"scenario": name, "method": method, "channel": c, "verdict": v, **cells[v]}
+        for c, cells in rates["channels"].items()
+        for v in VERDICTS
+    ]
+
+
+def render_rates(name: str, rates: Mapping[str, Any], method: str, fmt: str = "text") -> str:
+    """One scenario's rates as ``text`` (wide up to 4 channels, else long), ``long`` or ``markdown``."""
+    from ..report.tables import WIDE_MAX
+
+    if fmt == "markdown":
+        return rates_markdown(name, rates, method)
+    if fmt == "long" or (fmt == "text" and len(rates["channels"]) > WIDE_MAX):
+        return format_rates_long(name, rates, method)
+    if fmt == "text":
+        return format_rates(name, rates, method)
+    raise ValueError(f"format {fmt!r}: per-scenario tables are text, long or markdown")
 
 
 def _pct(x: float) -> str:
