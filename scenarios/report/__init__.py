@@ -1,4 +1,6 @@
-"""Output: text tables, Markdown, atomically written JSON, figures (matplotlib, the ``plot`` extra).
+"""Output: tables (wide or long text, Markdown, CSV), the Markdown report, atomic JSON, figures.
+
+Figures need matplotlib (the ``plot`` extra).
 
 Names are imported from their modules on first use (see :mod:`mpm_testbed.scenarios._lazy`).
 """
@@ -14,11 +16,13 @@ if TYPE_CHECKING:
     from .markdown import reproduction_markdown
     from .mc_plots import plot_power, plot_roc
     from .plots import have_matplotlib, plot_markov, plot_signals
-    from .tables import format_table
+    from .tables import format_long, format_table, render
 
 __all__ = [
     "atomic_write",
+    "format_long",
     "format_table",
+    "render",
     "have_matplotlib",
     "plot_markov",
     "plot_power",
@@ -34,6 +38,8 @@ __getattr__, __dir__ = lazy_exports(
         "atomic_write": ".files",
         "write_json": ".files",
         "format_table": ".tables",
+        "format_long": ".tables",
+        "render": ".tables",
         "have_matplotlib": ".plots",
         "plot_markov": ".plots",
         "plot_signals": ".plots",

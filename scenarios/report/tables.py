@@ -21,6 +21,7 @@ __all__ = [
     "LINE_WIDTH",
     "WIDE_MAX",
     "Column",
+    "channel_rows",
     "csv_table",
     "format_long",
     "format_table",
