@@ -218,3 +218,16 @@ def test_array_packages_never_import_the_simulator_or_its_users(package):
 )
 def test_the_import_checker_resolves_what_it_should(source, found):
     assert _packages_imported(source, "mpm_testbed.diagnose.verdict") == found
+
+
+def test_a_channel_model_of_any_types_reads_names_the_same_way():
+    m = sim.ChannelModel(
+        [[sim.FOPTD(1.0, 4.0, 1.0)] * 11, [sim.Integrating(0.2, delay=2.0)] * 11],
+        sample_time=1.0,
+        output_names=("L", "T"),
+    )
+    assert m.channels[10] == "p1_11" and m.channels[-1] == "p2_11"
+    assert [m.channel_index(c) for c in m.channels] == [(i, j) for i in range(2) for j in range(11)]
+    assert m.channel_index("u11->T") == (1, 10)
+    with pytest.raises(ChannelNameError, match=r"did you mean p1_11\?"):
+        m.channel_index("p111")
