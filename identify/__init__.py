@@ -16,7 +16,10 @@ Three estimators with one signature (plain arrays in, one
 from __future__ import annotations
 
 import importlib
+import inspect
 from collections.abc import Callable
+
+import numpy as np
 
 from .checks import check_excitation
 from .errors import IdentifyError, InsufficientExcitation
@@ -61,8 +64,38 @@ def resolve(method: str) -> Callable[..., MarkovEstimate]:
     return fn
 
 
+_SIGNATURE = "fn(r, u, y, *, lags=..., **options)"
+
+
+def _has_signature(fn: Callable[..., object]) -> bool:
+    try:
+        inspect.signature(fn)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def _bind_problem(fn: Callable[..., object], args: tuple, kw: dict) -> str | None:
+    """Why ``fn`` cannot take an estimator's arguments; None if it can or its signature is unknown."""
+    try:
+        sig = inspect.signature(fn)
+    except (TypeError, ValueError):  # some built-ins have none: the call itself will tell
+        return None
+    try:
+        sig.bind(*args, **kw)
+    except TypeError as exc:
+        return str(exc)
+    return None
+
+
 def estimate(method: str, r, u, y, **kw) -> MarkovEstimate:
     """Run the estimator ``method`` (see :func:`resolve`) on ``r, u, y``.
+
+    A user method is checked on both sides: it must accept the estimator arguments
+    ``fn(r, u, y, *, lags=..., ...)`` and return a :class:`MarkovEstimate` whose
+    Markov parameters are not all zero (an estimate that saw no response of any
+    channel cannot say whether the model matches; read as "no mismatch" it would be
+    a confident wrong answer).
 
     Returns
     -------
@@ -71,9 +104,30 @@ def estimate(method: str, r, u, y, **kw) -> MarkovEstimate:
     Raises
     ------
     IdentifyError
-        Unknown method, or a user method that does not return a MarkovEstimate.
+        Unknown method, a method that cannot be called with the estimator arguments,
+        or one that does not return a usable MarkovEstimate.
     """
-    out = resolve(method)(r, u, y, **kw)
+    fn = resolve(method)
+    user = method not in METHODS
+    unknown_signature = False
+    if user:
+        problem = _bind_problem(fn, (r, u, y), kw)
+        if problem:
+            raise IdentifyError(f"method = {method!r} is not an estimator {_SIGNATURE}: {problem}")
+        unknown_signature = not _has_signature(fn)
+    try:
+        out = fn(r, u, y, **kw)
+    except TypeError as exc:
+        if not unknown_signature:  # a bug inside an estimator that takes the arguments: not ours to hide
+            raise
+        raise IdentifyError(f"method = {method!r} is not an estimator {_SIGNATURE}: {exc}") from None
     if not isinstance(out, MarkovEstimate):
         raise IdentifyError(f"method = {method!r} returned {type(out).__name__}, expected a MarkovEstimate")
+    if not np.all(np.isfinite(out.h)):
+        raise IdentifyError(f"method = {method!r} returned Markov parameters that are not all finite")
+    if out.h.size and not np.any(out.h):
+        raise IdentifyError(
+            f"method = {method!r} returned Markov parameters that are all zero: no channel's response"
+            " was identified, so the data cannot tell whether the model matches (inconclusive)"
+        )
     return out

@@ -66,6 +66,8 @@ _SIGNAL_KEYS = {
 }
 _SETPOINT_KINDS = ("random_steps", "piecewise", "prbs")
 _DIST_KINDS = ("random_steps", "white", "given")
+# Larger magnitudes are typos, and squaring them in a regression overflows (the CSV reader's rule too).
+MAX_MAGNITUDE = 1e100
 
 
 @dataclass(frozen=True)
@@ -209,7 +211,59 @@ def _signal(where: str, t, kinds) -> SignalSpec:
     for k in sorted(allowed):
         if k not in t:
             raise ScenarioError(f"{where}: kind {show(kind)} needs key {show(k)}")
+    if kind == "given":
+        t["values"] = _given_values(where, t["values"])
     return SignalSpec(kind, t)
+
+
+def _given_values(where: str, v) -> list:
+    """The ``values`` of a ``given`` signal: a list of numbers (one channel) or of equal-length rows."""
+    try:
+        arr = np.array(v, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        arr = None
+    ok = arr is not None and arr.ndim in (1, 2) and arr.size > 0 and not isinstance(v, (str, bool))
+    if ok and any(isinstance(x, (str, bool)) for x in np.array(v, dtype=object).ravel()):
+        ok = False
+    if not ok:
+        raise ScenarioError(
+            f"{where}: values must be a list of numbers (or of rows, one number per channel), got {show(v)}"
+        )
+    if not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > MAX_MAGNITUDE):
+        k = int(np.flatnonzero(~np.isfinite(arr.ravel()) | (np.abs(arr.ravel()) > MAX_MAGNITUDE))[0])
+        raise ScenarioError(
+            f"{where}: values[{k}] = {arr.ravel()[k]:g}; every value must be finite"
+            f" and within ±{MAX_MAGNITUDE:g}"
+        )
+    return arr.tolist()
+
+
+def check_response_within_lags(where: str, model: sim.FOPTDModel, lags: int, what: str) -> None:
+    """Refuse a channel whose response falls outside the ``lags`` Markov parameters altogether.
+
+    The diagnosis compares the first ``lags`` Markov parameters of each channel with the
+    model's; a channel whose delay is ``lags`` samples or more, or whose time constant is so
+    long that ``exp(-Ts/T)`` rounds to 1 (its Markov parameters are 0 in floating point), has
+    nothing there: it would be read as a lost gain, or vanish from the results.
+    """
+    h = model.markov(lags)
+    for i, j in zip(*np.nonzero(model.gain), strict=True):
+        if np.any(h[:, i, j]):
+            continue
+        name = sim.channel_name(i, j)
+        d = float(model.delay[i, j]) / model.sample_time
+        tau = float(model.time_constant[i, j])
+        if d >= lags:
+            need = f"{d + np.ceil(tau / model.sample_time) + 1:.0f}"
+            d = f"{d:.0f}"
+            raise ScenarioError(
+                f"{where}: the {what}'s delay of {name} is {d} samples, not within lags = {lags};"
+                f" raise [identification] lags to at least {need} (its delay plus one time constant)"
+            )
+        raise ScenarioError(
+            f"{where}: time_constant of {name} = {tau:g} is so long against sample_time ="
+            f" {model.sample_time:g} that its response is zero in floating point; give a real time constant"
+        )
 
 
 def _mismatch(where: str, t, model: sim.FOPTDModel) -> dict[str, np.ndarray]:
@@ -306,6 +360,11 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
         ) from None
     if not np.all(np.isfinite(noise)) or np.any(noise < 0):
         raise ScenarioError(f"{w}: [noise] std must be finite and >= 0, got {noise.tolist()}")
+    if np.any(noise > MAX_MAGNITUDE):
+        raise ScenarioError(
+            f"{w}: [noise] std = {noise.max():g} is beyond {MAX_MAGNITUDE:g}; squaring such outputs"
+            " in a regression overflows: rescale the outputs"
+        )
 
     if "setpoints" not in doc:
         raise ScenarioError(f"{w}: missing the [setpoints] table")
@@ -323,6 +382,8 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
             f" give a whole number from 2 to samples/4 = {samples // 4}"
         )
     opts = check_keys(f"{w}: [identification] options", it.get("options", {}), AnyKeys())
+    check_response_within_lags(f"{w}: [model]", model, lags, "model")
+    check_response_within_lags(f"{w}: [mismatch]", plant, lags, "plant")
 
     dg = check_keys(f"{w}: [diagnosis]", doc.get("diagnosis", {}), {"baseline", "thresholds", "tolerance"})
     baseline = dg.get("baseline", "nominal")

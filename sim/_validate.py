@@ -52,7 +52,7 @@ def per_channel(name: str, value, n: int, *, nonnegative: bool = True) -> np.nda
         raise SignalError(f"{name}: must be finite, got {v.tolist()}")
     if nonnegative and np.any(v < 0):
         raise SignalError(f"{name}: must be >= 0, got {v.tolist()}")
-    return v
+    return v + 0.0  # -0.0 becomes 0.0: uniform(-a, a) refuses a = -0.0 ("high - low < 0")
 
 
 def as_vector(name: str, x, n: int) -> np.ndarray:

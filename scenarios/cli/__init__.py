@@ -9,10 +9,14 @@ package loads no numpy: :func:`main` sets the BLAS thread count first.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import os
 import sys
+import traceback
+import warnings
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
 
 __all__ = ["UsageError", "build_parser", "main"]
 
@@ -72,8 +76,51 @@ def build_parser() -> argparse.ArgumentParser:
 _BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
+# Exit codes: 0 done, 1 a check failed (reproduction, golden file), 2 a user mistake, 130 interrupted,
+# 141 (128 + SIGPIPE, what a shell reports for a writer whose pipe closed) when standard output was
+# closed by its reader: every file was written before anything was printed, so only printed text is lost.
+EXIT_BROKEN_PIPE = 141
+
+
+def _quiet_stdout() -> None:
+    """Point standard output at /dev/null so the interpreter's final flush cannot fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``mpm``; returns the exit code."""
+    try:
+        rc = _main(argv)
+        sys.stdout.flush()  # inside the try: a closed pipe shows here, not at exit
+        return rc
+    except KeyboardInterrupt:
+        print("mpm: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        _quiet_stdout()
+        return EXIT_BROKEN_PIPE
+    except OSError as exc:
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EIO):  # standard output on a full disk
+            _quiet_stdout()
+            print(f"mpm: error: cannot write to standard output ({exc.strerror})", file=sys.stderr)
+            return 1
+        raise
+
+
+def _numeric_failure(exc: Warning) -> str:
+    tb = traceback.extract_tb(exc.__traceback__)
+    where = f" ({Path(tb[-1].filename).name}:{tb[-1].lineno})" if tb else ""
+    return (
+        f"numerical failure: {exc}{where}; a number of the input is too large or not a number"
+        " (check its magnitudes)"
+    )
+
+
+def _main(argv: list[str] | None) -> int:
     for var in _BLAS_THREAD_VARS:
         os.environ.setdefault(var, "1")
     parser = build_parser()
@@ -82,11 +129,19 @@ def main(argv: list[str] | None = None) -> int:
         if args.command is None:
             parser.print_help()
             return 0
-        return next(m for m in _commands() if args.command in m.COMMANDS).run(args)
-    except _user_errors() as exc:
+        from ..errors import FLOATING_POINT_WARNINGS
+
+        with warnings.catch_warnings():
+            # inf or NaN out of arithmetic means an input was too large or not a number: refused in
+            # one line, not a page of RuntimeWarnings before an error or, worse, a result
+            warnings.filterwarnings("error", message=FLOATING_POINT_WARNINGS, category=RuntimeWarning)
+            return next(m for m in _commands() if args.command in m.COMMANDS).run(args)
+    except RuntimeWarning as exc:
+        print(f"mpm: error: {_numeric_failure(exc)}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # not BaseException: Ctrl-C must not wait for the imports of _user_errors
+        if not isinstance(exc, _user_errors()):
+            raise
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"mpm: error: {msg}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("mpm: interrupted", file=sys.stderr)
-        return 130

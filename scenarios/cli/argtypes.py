@@ -10,9 +10,11 @@ __all__ = [
     "fraction",
     "nonneg_int",
     "pos_int",
+    "positive_number",
     "setting",
     "sizes",
     "whole_number",
+    "whole_sizes",
 ]
 
 
@@ -64,9 +66,42 @@ def sizes(text: str) -> tuple[float, ...]:
         out = tuple(float(s) for s in text.split(",") if s.strip())
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
-    if not out or any(s <= 0 for s in out):
+    if not out or not all(0 < s < float("inf") for s in out):
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers > 0, got {text!r}")
     return out
+
+
+def whole_sizes(text: str) -> tuple[int, ...]:
+    """Comma-separated whole numbers >= 1, e.g. ``1,2`` (delay changes in samples: never truncated)."""
+    out = []
+    for s in (s.strip() for s in text.split(",")):
+        if not s:
+            continue
+        try:
+            v = int(s)
+        except ValueError:
+            v = 0
+        if v < 1:
+            raise argparse.ArgumentTypeError(
+                f"expected comma-separated whole numbers of samples >= 1, got {text!r}"
+            )
+        out.append(v)
+    if not out:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated whole numbers of samples >= 1, got {text!r}"
+        )
+    return tuple(out)
+
+
+def positive_number(text: str) -> float:
+    """A finite number > 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not (v > 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return v
 
 
 def add_method_and_seed(sp: argparse.ArgumentParser) -> None:

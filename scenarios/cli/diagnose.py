@@ -55,17 +55,19 @@ def run(args) -> int:
     from ..report.tables import render
 
     out = Output(args)
+    if args.plot:
+        from ..report.files import check_output_dir
+        from ..report.plots import have_matplotlib
+
+        if not have_matplotlib():
+            raise ScenarioError("--plot needs matplotlib: pip install 'mpm-testbed[plot]'")
+        check_output_dir(args.plot, "--plot")
     mf = load_model_file(args.model).with_method(args.method)
     rec = load_recording(args.data, mf)
     base = None if args.baseline is None else load_recording(args.baseline, mf)
     for r in (rec, base):
         for w in () if r is None else r.warnings:
             _warn(w)
-    if args.plot:
-        from ..report.plots import have_matplotlib
-
-        if not have_matplotlib():
-            raise ScenarioError("--plot needs matplotlib: pip install 'mpm-testbed[plot]'")
     res = diagnose_recording(mf, rec, base)
     doc = res.to_json()
     for w in doc["estimate_warnings"]:
@@ -92,4 +94,5 @@ def run(args) -> int:
             Path(args.plot) / "markov.png",
             reference="control model",
         )
+    out.release()  # files first: a closed or full standard output must not cost the results
     return 0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .argtypes import setting
+from .argtypes import positive_number, setting
 from .output import Output, add_output_arguments
 from .studies import (
     add_study_arguments,
@@ -33,7 +33,9 @@ def add_parser(subparsers) -> None:
     )
     mc.add_argument("--check", metavar="GOLDEN.json", help="exit 1 if a rate fell below the golden file's")
     mc.add_argument("--save-golden", metavar="PATH", help="write a golden file of minimum rates")
-    mc.add_argument("--z", type=float, default=2.0, help="margin of --save-golden in binomial s.d. (2)")
+    mc.add_argument(
+        "--z", type=positive_number, default=2.0, help="margin of --save-golden in binomial s.d. (2)"
+    )
     add_output_arguments(mc, "the summary (summary.json's document)")
 
 
@@ -47,13 +49,16 @@ def _montecarlo(args) -> int:
     from ..montecarlo.golden import check_golden, golden_doc, read_golden, save_golden
     from ..montecarlo.rates import RATES_CSV_KEYS, rates_csv_rows, render_rates, study_rates
     from ..montecarlo.truth import Significance, expected_verdicts
-    from ..report.files import write_json
+    from ..report.files import check_output_dir, check_output_file, write_json
     from ..report.tables import csv_table, json_text
 
     out = Output(args)
     csv_rows: list[dict] = []
     sig = Significance.from_dict(dict(args.significance))
     golden = read_golden(args.check) if args.check else None
+    check_output_dir(args.out, "--out")
+    if args.save_golden:
+        check_output_file(args.save_golden, "--save-golden")
     rates, summary = {}, {}
     method = None
     with open_study_executor(args) as ex:
@@ -62,7 +67,7 @@ def _montecarlo(args) -> int:
             method = st.method
             r = study_rates(st.records, expected_verdicts(st.scenario, sig))
             rates[st.scenario.name] = r
-            timing = [x["timings"]["total"] for x in st.records if x["error"] is None]
+            timing = [x.total_seconds() for x in st.records if x.error is None]
             summary[st.scenario.name] = {
                 "scenario": st.scenario.name,
                 "method": st.method,
@@ -88,12 +93,15 @@ def _montecarlo(args) -> int:
     if args.save_golden:
         save_golden(args.save_golden, golden_doc(rates, method=method, z=args.z))
         out.say(f"wrote golden file {args.save_golden}")
+    rc = 0
     if golden is not None:
         bad = check_golden(golden, rates)
         if bad:
             out.say(f"REGRESSION against {args.check}:")
             for line in bad:
                 out.say(f"  {line}")
-            return 1
-        out.say(f"no regression against {args.check}")
-    return 0
+            rc = 1
+        else:
+            out.say(f"no regression against {args.check}")
+    out.release()  # every file is written: now the tables
+    return rc

@@ -3,6 +3,11 @@
 Standard output carries one thing a program can read when asked to: with ``--json -`` only the
 JSON document, with ``--format csv`` or ``--format json`` only that table; every line meant for
 a person (conclusions, summaries, notes) then goes to standard error instead.
+
+Files first.  Whatever a command prints is held until :meth:`Output.release`, which a command
+calls once its files are written: a closed or full standard output then loses printed text
+only, never a result (the ``--json`` file is written at once).  The ``--json`` path is checked
+when the ``Output`` is made, before any computing.
 """
 
 from __future__ import annotations
@@ -46,16 +51,31 @@ class Output:
         self._table: IO[str] | None = err if json_to_stdout else out
         if json_to_stdout and self.format == "json":
             self._table = None  # the same JSON once, on standard output
+        self._held: list[tuple[IO[str], str]] = []
+        if self.json_path and not json_to_stdout:
+            from ..report.files import check_output_file
+
+            check_output_file(self.json_path, "--json")
+
+    def _write(self, stream: IO[str], text: str) -> None:
+        self._held.append((stream, text))
 
     def table(self, text: str) -> None:
         """Print the rendered table (nothing when the JSON on standard output is the table)."""
         if self._table is not None:
-            self._table.write(text if text.endswith("\n") else text + "\n")
-            self._table.flush()
+            self._write(self._table, text if text.endswith("\n") else text + "\n")
 
     def say(self, line: str = "") -> None:
         """Print a line for a person."""
-        print(line, file=self.human, flush=True)
+        self._write(self.human, line + "\n")
+
+    def release(self) -> None:
+        """Print what was held, in order (call it once the command's files are written)."""
+        held, self._held = self._held, []
+        for stream, text in held:
+            stream.write(text)
+        for stream in {id(s): s for s, _ in held}.values():
+            stream.flush()
 
     def json(self, doc: dict[str, Any]) -> None:
         """Write ``doc`` where ``--json`` says (standard output for ``-``; nothing without it)."""
@@ -63,7 +83,6 @@ class Output:
         from ..report.tables import json_text
 
         if self.json_path == "-":
-            self._out.write(json_text(doc))
-            self._out.flush()
+            self._write(self._out, json_text(doc))
         elif self.json_path:
             write_json(self.json_path, doc)

@@ -17,7 +17,10 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     from ..paper.reproduction import reproduce
+    from ..report.files import check_output_dir
     from ..report.tables import format_table
+
+    check_output_dir(args.out, "--out")
 
     res = reproduce(args.out, seed=args.seed, method=args.method, progress=lambda s: print(s, flush=True))
     for k, doc in res.tables.items():

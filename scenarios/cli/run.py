@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from .argtypes import add_method_and_seed
@@ -21,15 +22,20 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    from ..report.files import check_output_dir
     from ..report.plots import plot_markov, plot_signals
     from ..report.tables import render
     from ..run import run_scenario
     from ..schema import load_scenario
 
     out = Output(args)
+    if args.plot:
+        check_output_dir(args.plot, "--plot")
     scn = load_scenario(args.scenario).with_overrides(seed=args.seed, method=args.method)
     res = run_scenario(scn)
     doc = res.to_json()
+    for w in doc["estimate_warnings"]:
+        print(f"mpm: warning: {w}", file=sys.stderr)
     out.table(render(doc, out.format))
     out.say(conclusions_line(doc["conclusions"]))
     out.json(doc)
@@ -43,6 +49,7 @@ def run(args) -> int:
             (scn.model.input_names, scn.model.output_names),
             d / "markov.png",
         )
+    out.release()  # files first: a closed or full standard output must not cost the results
     return 0
 
 

@@ -20,10 +20,11 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from ..report.files import atomic_write
+    from ..report.files import atomic_write, check_output_file
     from ..run import simulate_record
     from ..schema import load_scenario
 
+    check_output_file(args.out, "--out")
     scn = load_scenario(args.scenario).with_overrides(seed=args.seed)
     rec = simulate_record(scn)
     buf = io.StringIO()

@@ -97,7 +97,7 @@ def report_errors(study, say=print) -> None:
     errs = study.errors
     if errs:
         first = errs[0]
-        say(f"{study.scenario.name}: {len(errs)} failed; run {first['run']}: {first['error']}")
+        say(f"{study.scenario.name}: {len(errs)} failed; run {first.run}: {first.error}")
 
 
 def _terminate(signum, frame):

@@ -9,7 +9,7 @@ from __future__ import annotations
 from functools import partial
 from pathlib import Path
 
-from .argtypes import fraction, setting, sizes
+from .argtypes import fraction, setting, sizes, whole_sizes
 from .studies import (
     add_study_arguments,
     cli_study,
@@ -40,7 +40,7 @@ def add_parser(subparsers) -> None:
     )
     th.add_argument("--gain-sizes", type=sizes, default=(0.02, 0.05, 0.1, 0.2, 0.5), help="relative")
     th.add_argument("--tc-sizes", type=sizes, default=(0.05, 0.1, 0.2, 0.5), help="relative")
-    th.add_argument("--delay-sizes", type=sizes, default=(1, 2), help="whole samples")
+    th.add_argument("--delay-sizes", type=whole_sizes, default=(1, 2), help="whole samples")
     th.add_argument("--power", type=fraction, default=0.95, help="power of the smallest change (0.95)")
 
 
@@ -50,54 +50,59 @@ def run(args) -> int:
         return _thresholds(args)
 
 
-def _reported_study(args, ex, path, *, mismatch, tag):
+def _reported_study(args, ex, report, path, *, mismatch, tag):
     st = cli_study(args, ex, path, mismatch=mismatch, tag=tag)
-    report_errors(st)
+    report_errors(st, report.append)
     return st
 
 
 def _thresholds(args) -> int:
     from ..montecarlo.thresholds import calibrate_nominal, sweep_changes
-    from ..report.files import write_json
+    from ..report.files import check_output_dir, write_json
     from ..report.mc_plots import plot_power, plot_roc
     from ..report.plots import have_matplotlib
 
     out = Path(args.out)
+    check_output_dir(out, "--out")
+    report: list[str] = []  # printed once every file is written
+    say = report.append
     with open_study_executor(args) as ex:
-        study = partial(_reported_study, args, ex)
+        study = partial(_reported_study, args, ex, report)
         nominal = calibrate_nominal(
             args.scenarios, study, false_alarm=args.false_alarm, tolerance=dict(args.tolerance)
         )
         cal, origin, spec = nominal.calibration, nominal.origin, nominal.spec
-        print()
-        print(f"Calibrated on {origin}:")
-        print(cal.to_toml(origin))
+        say("")
+        say(f"Calibrated on {origin}:")
+        say(cal.to_toml(origin))
         if cal.unreachable:
-            print(f"cannot reach {args.false_alarm:g} by a threshold: {', '.join(cal.unreachable)}")
-        print(
+            say(f"cannot reach {args.false_alarm:g} by a threshold: {', '.join(cal.unreachable)}")
+        say(
             "delay false-alarm rate (no threshold): "
             + ", ".join(f"{c} {r:.1%}" for c, r in cal.delay_false_alarm.items())
         )
         sizes = {"gain": args.gain_sizes, "time_constant": args.tc_sizes, "delay": args.delay_sizes}
         sweep = sweep_changes(nominal, args.scenarios[0], study, sizes=sizes, power=args.power)
     power, limits, roc, b = sweep.power, sweep.limits, sweep.roc, sweep.bands
-    print()
-    print(f"Power with the calibrated thresholds (tolerance {spec.gain:g} gain, {spec.time_constant:g} τ):")
-    _print_power(power, args.power)
-    print()
-    print(
+    say("")
+    say(f"Power with the calibrated thresholds (tolerance {spec.gain:g} gain, {spec.time_constant:g} τ):")
+    report += _power_lines(power, args.power)
+    say("")
+    say(
         f"Detection limits: noise-floor bands at {args.false_alarm:g} false alarm, no maintenance tolerance"
         f" (thresholds 0; {cal.runs} nominal runs)"
     )
     for c, rates in limits["nominal_flag_rate"].items():
         i, j = nominal.scenario.model.channel_index(c)
-        print(
+        say(
             f"  {c}: gain change outside [{b['alpha_lo'][i, j]:+.4f}, {b['alpha_hi'][i, j]:+.4f}],"
             f" time-constant statistic outside [{b['beta_lo'][i, j]:+.4f}, {b['beta_hi'][i, j]:+.4f}];"
             f" nominal flags: mismatch {rates['mismatch']:.1%}, gain {rates['gain']:.1%},"
             f" time constant {rates['time_constant']:.1%}"
         )
-    _print_power({k: v for k, v in limits.items() if k not in ("nominal_flag_rate", "bands")}, args.power)
+    report += _power_lines(
+        {k: v for k, v in limits.items() if k not in ("nominal_flag_rate", "bands")}, args.power
+    )
     doc = {"calibration": cal.as_dict(), "tolerance": spec.__dict__, "toml": cal.to_toml(origin)}
     write_json(out / "thresholds.json", doc)
     write_json(out / "power.json", power)
@@ -108,15 +113,18 @@ def _thresholds(args) -> int:
         plot_power(power, out / "power.png")
         plot_roc(roc, out / "roc.png")
         written += ["power.png", "roc.png"]
-    print(f"wrote {', '.join(written)} to {out}/")
+    say(f"wrote {', '.join(written)} to {out}/")
+    print("\n".join(report))
     return 0
 
 
-def _print_power(power, want: float) -> None:
+def _power_lines(power, want: float) -> list[str]:
+    lines = []
     for param, p in power.items():
         unit = "samples" if param == "delay" else "relative"
-        print(f"  {param} ({p['verdict']}; sizes {', '.join(f'{s:g}' for s in p['sizes'])} {unit}):")
+        lines.append(f"  {param} ({p['verdict']}; sizes {', '.join(f'{s:g}' for s in p['sizes'])} {unit}):")
         for c, ys in p["power"].items():
             sm = p["smallest"][c]
             tail = f"smallest with >= {want:.0%}: {sm:g}" if sm is not None else f"never {want:.0%}"
-            print(f"    {c}: {'  '.join(f'{y:6.1%}' for y in ys)}   {tail}")
+            lines.append(f"    {c}: {'  '.join(f'{y:6.1%}' for y in ys)}   {tail}")
+    return lines

@@ -23,13 +23,16 @@ if TYPE_CHECKING:
     from .executors import open_executor
     from .golden import check_golden, golden_doc, read_golden, save_golden
     from .rates import format_rates, study_rates, wilson_interval
-    from .study import Study, load_variant, run_one, run_study, strip_timings
+    from .record import RecordError, RunRecord
+    from .study import Study, load_variant, run_one, run_study, scenario_digest, strip_timings
     from .thresholds import NominalCalibration, ThresholdSweep, calibrate_nominal, sweep_changes
     from .truth import Significance, expected_conclusions, expected_verdicts
 
 __all__ = [
     "Calibration",
     "NominalCalibration",
+    "RecordError",
+    "RunRecord",
     "Significance",
     "Study",
     "ThresholdSweep",
@@ -50,6 +53,7 @@ __all__ = [
     "run_one",
     "run_study",
     "save_golden",
+    "scenario_digest",
     "scenario_thresholds",
     "scenario_tolerance",
     "strip_timings",
@@ -66,6 +70,9 @@ __getattr__, __dir__ = lazy_exports(
         "run_one": ".study",
         "run_study": ".study",
         "strip_timings": ".study",
+        "scenario_digest": ".study",
+        "RunRecord": ".record",
+        "RecordError": ".record",
         "open_executor": ".executors",
         "Significance": ".truth",
         "expected_conclusions": ".truth",

@@ -41,6 +41,7 @@ from mpm_testbed import diagnose, sim
 from ..errors import ScenarioError
 from ..schema import Scenario
 from ..tolerance import ToleranceSpec
+from .record import RunRecord
 from .truth import VERDICTS
 
 __all__ = [
@@ -87,7 +88,7 @@ def _signatures(per_channel: Mapping[str, Mapping[str, float]], peak: Mapping[st
 
 
 def rediagnose(
-    record: Mapping[str, Any],
+    record: RunRecord,
     scenario: Scenario,
     *,
     thresholds: diagnose.Thresholds,
@@ -98,9 +99,17 @@ def rediagnose(
     With the scenario's own settings this returns the record's verdicts.
     """
     shape = scenario.model.shape
-    sig = _signatures(record["channels"], record["h0_peak"], shape)
-    base = None if record["baseline"] is None else _signatures(record["baseline"], record["h0_peak"], shape)
+    if record.channels is None or record.h0_peak is None:
+        raise ScenarioError(f"run {record.run} failed ({record.error}); it has no signatures to diagnose")
+    sig = _signatures(record.channels, record.h0_peak, shape)
+    base = None if record.baseline is None else _signatures(record.baseline, record.h0_peak, shape)
     return diagnose.diagnose(sig, baseline=base, tolerance=tolerance, thresholds=thresholds)
+
+
+def _all_failed(records: Sequence[RunRecord]) -> str:
+    first = next((r for r in records if r.error is not None), None)
+    tail = "" if first is None else f"; run {first.run}: {first.error}"
+    return f"every one of the {len(records)} runs failed{tail}"
 
 
 def scenario_thresholds(scenario: Scenario, **override: float) -> diagnose.Thresholds:
@@ -183,7 +192,7 @@ class Calibration:
 
 
 def calibrate(
-    records: Sequence[Mapping[str, Any]],
+    records: Sequence[RunRecord],
     scenario: Scenario,
     *,
     false_alarm: float = 0.01,
@@ -193,7 +202,7 @@ def calibrate(
 
     Parameters
     ----------
-    records : sequence of dict
+    records : sequence of RunRecord
         Runs of a nominal scenario (failed runs are skipped).
     scenario : Scenario
         For the control model, lags and the thresholds' switches.
@@ -203,7 +212,9 @@ def calibrate(
         Default: the scenario's.
     """
     tolerance = scenario_tolerance(scenario) if tolerance is None else tolerance
-    ok = [r for r in records if r["error"] is None]
+    ok = [r for r in records if r.error is None]
+    if not ok:
+        raise ScenarioError(f"calibrate: {_all_failed(records)}")
     stats = _statistics(ok, scenario, tolerance)
     per = {c: {k: _quantile(d[k], false_alarm) for k in ("eta", "alpha", "beta")} for c, d in stats.items()}
     thr = {k: max(v[k] for v in per.values()) for k in ("eta", "alpha", "beta")}
@@ -213,7 +224,7 @@ def calibrate(
 
 
 def calibrate_bands(
-    records: Sequence[Mapping[str, Any]], scenario: Scenario, *, false_alarm: float = 0.01
+    records: Sequence[RunRecord], scenario: Scenario, *, false_alarm: float = 0.01
 ) -> diagnose.Tolerance:
     """Noise-floor bands per channel from nominal ``records`` (see the module notes).
 
@@ -228,9 +239,9 @@ def calibrate_bands(
         sign; ``eta``: the smallest positive number (no gate); the scenario's delay
         tolerance.
     """
-    ok = [r for r in records if r["error"] is None]
+    ok = [r for r in records if r.error is None]
     if not ok:
-        raise ScenarioError("calibrate_bands: no nominal run without error")
+        raise ScenarioError(f"calibrate_bands: no nominal run without error ({_all_failed(records)})")
     if not 0 < false_alarm < 1:
         raise ScenarioError(f"false_alarm = {false_alarm!r}; give a fraction in (0, 1)")
     shape = scenario.model.shape
@@ -259,7 +270,7 @@ def calibrate_bands(
 
 
 def flag_rates(
-    records: Sequence[Mapping[str, Any]],
+    records: Sequence[RunRecord],
     scenario: Scenario,
     *,
     thresholds: diagnose.Thresholds,
@@ -267,7 +278,7 @@ def flag_rates(
     want: Mapping[str, Any] | None = None,
 ) -> dict[str, dict[str, float]]:
     """Share of runs per channel and verdict whose verdict is ``want[verdict]`` (default: any change)."""
-    ok = [r for r in records if r["error"] is None]
+    ok = [r for r in records if r.error is None]
     counts: dict[str, dict[str, int]] = {}
     for rec in ok:
         diag = rediagnose(rec, scenario, thresholds=thresholds, tolerance=tolerance)
@@ -285,7 +296,7 @@ POWER_VERDICT = {"gain": ("gain", "increased"), "time_constant": ("time_constant
 
 
 def power_table(
-    variants: Mapping[str, Mapping[float, Sequence[Mapping[str, Any]]]],
+    variants: Mapping[str, Mapping[float, Sequence[RunRecord]]],
     scenario: Scenario,
     *,
     thresholds: diagnose.Thresholds,
@@ -330,8 +341,8 @@ def _want(verdict: str, value: str) -> dict[str, Any]:
 
 
 def roc_curves(
-    nominal: Sequence[Mapping[str, Any]],
-    positives: Mapping[str, Sequence[Mapping[str, Any]]],
+    nominal: Sequence[RunRecord],
+    positives: Mapping[str, Sequence[RunRecord]],
     scenario: Scenario,
     *,
     base: Mapping[str, float],

@@ -32,6 +32,8 @@ from __future__ import annotations
 import ctypes
 import multiprocessing
 import os
+import threading
+import time
 from collections.abc import Iterator
 from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import AbstractContextManager, contextmanager
@@ -45,6 +47,7 @@ __all__ = [
     "open_executor",
     "pinned_blas",
     "single_blas_thread_here",
+    "watch_parent",
     "worker_environ",
 ]
 
@@ -123,6 +126,31 @@ def single_blas_thread_here() -> Iterator[None]:
         finally:
             for (lib, sym), n in zip(libs, before, strict=True):
                 getattr(lib, sym % "set")(n)
+
+
+PARENT_POLL_SECONDS = 0.5
+
+
+def _exit_when_orphaned(parent: int, poll: float) -> None:
+    while True:
+        time.sleep(poll)
+        if os.getppid() != parent:
+            os._exit(1)  # no cleanup: the parent that wanted the results is gone
+
+
+def watch_parent(parent: int, poll: float = PARENT_POLL_SECONDS) -> None:
+    """In a worker: exit as soon as the process ``parent`` is no longer this process's parent.
+
+    A pool worker otherwise outlives a parent killed with SIGKILL (it blocks reading its
+    task queue forever), keeping the caller's pipes open and, through its inherited file
+    descriptor, multiprocessing's resource tracker alive too.  A daemon thread polls
+    ``os.getppid()``, which changes when the parent dies (the orphan is re-parented);
+    this works on every POSIX system, unlike Linux's ``PR_SET_PDEATHSIG``, which also
+    fires when the *thread* that started the worker ends.  The pool's initializer.
+    """
+    if os.getppid() != parent:
+        os._exit(1)
+    threading.Thread(target=_exit_when_orphaned, args=(parent, poll), daemon=True, name="mpm-parent").start()
 
 
 # Dask settings for a LocalCluster.  A run is ~0.2 s of Python-heavy work holding the GIL; every
@@ -216,7 +244,12 @@ def open_executor(
             yield None
         return
     with worker_environ():
-        pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+        pool = ProcessPoolExecutor(
+            max_workers=n,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=watch_parent,
+            initargs=(os.getpid(),),
+        )
         try:
             yield pool
         finally:

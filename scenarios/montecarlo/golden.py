@@ -47,10 +47,20 @@ def _bound(count: int, n: int, kind: str, z: float, check_runs: int) -> dict[str
 def golden_doc(
     rates: Mapping[str, Mapping[str, Any]], *, method: str, z: float = 2.0, check_runs: int | None = None
 ) -> dict[str, Any]:
-    """A golden document from the rates of a study (``{table: study_rates(...)}``)."""
+    """A golden document from the rates of a study (``{table: study_rates(...)}``).
+
+    Raises ScenarioError when a table has a failed run: a golden file of minimum rates must
+    come from a study whose every run was measured.
+    """
+    if not isinstance(z, (int, float)) or isinstance(z, bool) or not 0 < z < 100:
+        raise ScenarioError(f"--z = {z!r}; give a margin in binomial standard deviations, > 0 (e.g. 2)")
     tables = {}
     runs = None
     for name, r in rates.items():
+        if r["errors"]:
+            raise ScenarioError(
+                f"cannot save a golden file: {r['errors']} of the {r['runs']} runs of {name} failed"
+            )
         n = r["runs"]
         runs = n if runs is None else runs
         m = n if check_runs is None else check_runs
@@ -87,7 +97,52 @@ def read_golden(path: str | Path) -> dict[str, Any]:
         raise ScenarioError(f"--check {path}: not a readable JSON file ({exc})") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise ScenarioError(f"--check {path}: not a golden file (format {FORMAT!r} expected)")
+    problem = _golden_problem(doc)
+    if problem:
+        raise ScenarioError(f"--check {path}: not a valid golden file: {problem}")
     return doc
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and v == v
+
+
+def _cell_problem(where: str, cell: Any, kinds: tuple[str, ...]) -> str | None:
+    if not isinstance(cell, dict):
+        return f"{where} must be an object"
+    if cell.get("kind") not in kinds:
+        return f"{where}.kind must be one of {', '.join(kinds)}"
+    bound = "max" if cell["kind"] == "false_alarm" else "min"
+    for key in ("observed", bound):
+        if not _is_num(cell.get(key)):
+            return f"{where} lacks a number {key!r}"
+    return None
+
+
+def _golden_problem(doc: Mapping[str, Any]) -> str | None:
+    """The first structural problem of a golden document (None: it can be checked against)."""
+    tables = doc.get("tables")
+    if not isinstance(tables, dict) or not tables:
+        return "'tables' must be a non-empty object"
+    for name, t in tables.items():
+        if not isinstance(t, dict):
+            return f"tables.{name} must be an object"
+        if isinstance(t.get("runs"), bool) or not isinstance(t.get("runs"), int) or t["runs"] < 1:
+            return f"tables.{name}.runs must be a whole number >= 1"
+        bad = _cell_problem(f"tables.{name}.all_match", t.get("all_match"), ("all_match",))
+        if bad:
+            return bad
+        chans = t.get("channels")
+        if not isinstance(chans, dict):
+            return f"tables.{name}.channels must be an object"
+        for c, cells in chans.items():
+            if not isinstance(cells, dict):
+                return f"tables.{name}.channels.{c} must be an object"
+            for v, cell in cells.items():
+                bad = _cell_problem(f"tables.{name}.channels.{c}.{v}", cell, ("detection", "false_alarm"))
+                if bad:
+                    return bad
+    return None
 
 
 def check_golden(golden: Mapping[str, Any], rates: Mapping[str, Mapping[str, Any]]) -> list[str]:
@@ -114,6 +169,9 @@ def check_golden(golden: Mapping[str, Any], rates: Mapping[str, Mapping[str, Any
                     continue
                 cells.append((f"{c} {v} {gcell['kind'].replace('_', ' ')}", gcell, rc["rate"]))
         for label, gcell, got in cells:
+            if got is None:
+                out.append(f"{name} {label}: not measured ({r['errors']} of {r['runs']} runs failed)")
+                continue
             if "min" in gcell and not got >= gcell["min"]:
                 out.append(
                     f"{name} {label}: {got:.1%} < minimum {gcell['min']:.1%} "

@@ -16,6 +16,8 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from ..errors import ScenarioError
+from .record import RunRecord
 from .truth import VERDICTS, expected_conclusions
 
 __all__ = [
@@ -44,7 +46,7 @@ def wilson_interval(successes: int, n: float, z: float = 2.0) -> tuple[float, fl
 
 
 def study_rates(
-    records: Sequence[Mapping[str, Any]], expected: Mapping[str, Mapping[str, bool | str]]
+    records: Sequence[RunRecord], expected: Mapping[str, Mapping[str, bool | str]]
 ) -> dict[str, Any]:
     """Rates of ``records`` (from :func:`.study.run_one`) against ``expected``.
 
@@ -53,29 +55,35 @@ def study_rates(
     dict
         ``runs``, ``errors``, ``all_match``/``all_match_count``, ``conclusions_match``,
         and ``channels[name][verdict] = {"expected", "kind": "detection" | "false_alarm",
-        "count", "n", "rate"}`` over the runs without error.
+        "count", "n", "rate"}`` over the runs without error.  A rate with no run to
+        measure it (every run failed) is None, never a number: ``errors`` says why.
     """
-    ok = [r for r in records if r.get("error") is None]
+    # the channels of every run without error (a finished run always has them: RunRecord.from_json)
+    ok = [r.channels for r in records if r.error is None and r.channels is not None]
+    concl = [r.conclusions or {} for r in records if r.error is None and r.channels is not None]
+    missing = sorted({c for ch in ok for c in expected if c not in ch})
+    if missing:
+        raise ScenarioError(
+            f"records lack channel(s) {', '.join(missing)} of the scenario; they are of another model"
+        )
     want_concl = _norm(expected_conclusions(expected))
-    all_match = sum(
-        all(r["channels"][c][v] == e[v] for c, e in expected.items() for v in VERDICTS) for r in ok
-    )
-    concl_match = sum(_norm(r["conclusions"]) == want_concl for r in ok)
+    all_match = sum(all(ch[c][v] == e[v] for c, e in expected.items() for v in VERDICTS) for ch in ok)
+    concl_match = sum(_norm(x) == want_concl for x in concl)
     channels: dict[str, dict[str, Any]] = {}
     for c, e in expected.items():
         cells = {}
         for v in VERDICTS:
             positive = e[v] not in _NULL
             if positive:
-                count = sum(r["channels"][c][v] == e[v] for r in ok)
+                count = sum(ch[c][v] == e[v] for ch in ok)
             else:
-                count = sum(r["channels"][c][v] not in _NULL for r in ok)
+                count = sum(ch[c][v] not in _NULL for ch in ok)
             cells[v] = {
                 "expected": e[v],
                 "kind": "detection" if positive else "false_alarm",
                 "count": count,
                 "n": len(ok),
-                "rate": count / len(ok) if ok else float("nan"),
+                "rate": count / len(ok) if ok else None,
             }
         channels[c] = cells
     n = len(records)
@@ -83,8 +91,8 @@ def study_rates(
         "runs": n,
         "errors": n - len(ok),
         "all_match_count": all_match,
-        "all_match": all_match / n if n else float("nan"),
-        "conclusions_match": concl_match / n if n else float("nan"),
+        "all_match": all_match / n if n else None,
+        "conclusions_match": concl_match / n if n else None,
         "channels": channels,
     }
 
@@ -173,5 +181,5 @@ def render_rates(name: str, rates: Mapping[str, Any], method: str, fmt: str = "t
     raise ValueError(f"format {fmt!r}: per-scenario tables are text, long or markdown")
 
 
-def _pct(x: float) -> str:
-    return "n/a" if x != x else f"{100 * x:.1f}%"
+def _pct(x: float | None) -> str:
+    return "n/a" if x is None or x != x else f"{100 * x:.1f}%"

@@ -10,31 +10,48 @@ disturbance, noise).  Any run can therefore be recomputed alone
 (:func:`run_one`), and records do not depend on the worker count, the executor
 or the completion order.
 
-Records.  One JSON object per run (:func:`run_one`), appended and flushed to a
-JSON-lines file as each run finishes, after a header line naming the study
-(:class:`RecordFile`); ``resume=True`` reads the file back (a truncated last
-line from a crash is dropped), and only the missing runs are computed.  A run
-that raises is recorded with its ``error`` and the study goes on.
+Records.  One :class:`.record.RunRecord` per run (:func:`run_one`), appended
+and flushed to a JSON-lines file as each run finishes, after a header line
+naming the study (:class:`RecordFile`); ``resume=True`` reads the file back (a
+truncated last line from a crash is dropped), and only the missing runs are
+computed.  A run that raises is recorded with its ``error`` and the study goes on.
+
+What binds a record file to its study.  The header holds the scenario's name,
+path, root seed, method and mismatch variant, the tool's version and a digest of
+the *resolved* scenario (after ``extends``, with every default filled in; see
+:func:`scenario_digest`), with one digest per part so a refusal can say what
+changed.  Resuming after the scenario file was edited would otherwise mix runs
+of two scenarios and score the old ones against the new truth; such a resume is
+refused, as is one of a file written by another version.  Every record line is
+validated (:meth:`.record.RunRecord.from_json`): a line that is not a record of
+this study (not an object, a field missing or of the wrong type, a negative run
+index, a seed not the study's) makes the resume fail with the file and line
+number, since a damaged file cannot be trusted for the runs it seems to hold.
+Records of run indices at or beyond ``runs`` (from a longer study of the same
+scenario) stay in the file and are left out of the result.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 import os
 import time
 import traceback
+import warnings
 from collections.abc import Mapping
 from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import ScenarioError
+from ..errors import FLOATING_POINT_WARNINGS, ScenarioError
 from ..schema import Scenario, scenario_from_dict
 from ..toml_io import read_toml
+from .record import BASELINE_KEY, SIGNATURE_KEYS, RecordError, RunRecord
 
 __all__ = [
     "BASELINE_KEY",
@@ -45,12 +62,14 @@ __all__ = [
     "run_one",
     "run_seeds",
     "run_study",
+    "scenario_digest",
     "strip_timings",
+    "study_header",
+    "tool_version",
 ]
 
-BASELINE_KEY = 1_000_000
-FORMAT = "mpm-montecarlo/1"
-_SIG_KEYS = ("eta", "sigma", "alpha", "beta")
+# /2: the header binds the file to the resolved scenario's digest and the tool version
+FORMAT = "mpm-montecarlo/2"
 
 
 def run_seeds(root: int, k: int) -> tuple[np.random.SeedSequence, np.random.SeedSequence]:
@@ -65,18 +84,29 @@ def _variant_key(mismatch: Mapping[str, Any] | None) -> str | None:
     return None if mismatch is None else json.dumps(mismatch, sort_keys=True)
 
 
-@lru_cache(maxsize=64)
-def _load_cached(path: str, variant: str | None) -> Scenario:
-    doc = read_toml(path)
-    doc.setdefault("name", Path(path).stem)
-    if variant is not None:
-        doc["mismatch"] = json.loads(variant)
-    return scenario_from_dict(doc, source=path)
+_VALIDATED: dict[tuple[str, str], Scenario] = {}
+_VALIDATED_MAX = 64
 
 
 def load_variant(path: str | Path, mismatch: Mapping[str, Any] | None = None) -> Scenario:
-    """The scenario at ``path``, its ``[mismatch]`` table replaced by ``mismatch`` when given (cached)."""
-    return _load_cached(str(path), _variant_key(mismatch))
+    """The scenario at ``path``, its ``[mismatch]`` table replaced by ``mismatch`` when given.
+
+    The files are read on every call and only the validation is cached, by content: a
+    file edited between two calls (the two halves of a resumed study) is never served
+    from the cache.
+    """
+    doc = read_toml(path)
+    doc.setdefault("name", Path(path).stem)
+    if mismatch is not None:
+        doc["mismatch"] = json.loads(_variant_key(mismatch))
+    key = (str(path), json.dumps(doc, sort_keys=True, default=repr))
+    scn = _VALIDATED.get(key)
+    if scn is None:
+        scn = scenario_from_dict(doc, source=str(path))
+        if len(_VALIDATED) >= _VALIDATED_MAX:
+            _VALIDATED.clear()
+        _VALIDATED[key] = scn
+    return scn
 
 
 def run_one(
@@ -85,8 +115,8 @@ def run_one(
     root_seed: int,
     method: str | None = None,
     mismatch: Mapping[str, Any] | None = None,
-) -> dict[str, Any]:
-    """Run ``run_index`` of a study: simulate, identify, diagnose; the JSON-able record.
+) -> RunRecord:
+    """Run ``run_index`` of a study: simulate, identify, diagnose; its :class:`.record.RunRecord`.
 
     A top-level function of plain arguments, so it pickles to any worker; the
     scenario is loaded there (cached per process).
@@ -106,62 +136,197 @@ def run_one(
 
     Returns
     -------
-    dict
-        ``run``, ``root_seed``, ``spawn_key``, ``baseline_spawn_key``, ``scenario``,
-        ``method``, ``error`` (None, or ``"Type: message"``), and, without error,
-        ``channels`` (per channel η, σ, α, β, I^η, I^α, I^β and the four verdicts),
-        ``baseline`` (per channel η, σ, α, β of the nominal run, or None),
-        ``h0_peak``, ``conclusions``, ``warnings``; ``timings`` in seconds.
+    RunRecord
+        A failed run has its ``error`` (``"Type: message (file:line)"``) and no channels.
     """
     from ..run import run_scenario
 
     t0 = time.perf_counter()
     ss, bs = run_seeds(root_seed, run_index)
-    rec: dict[str, Any] = {
+    head: dict[str, Any] = {
         "run": run_index,
         "root_seed": root_seed,
         "spawn_key": list(ss.spawn_key),
         "baseline_spawn_key": list(bs.spawn_key),
         "scenario": None,
         "method": method,
-        "error": None,
     }
     try:
         scn = load_variant(scenario_path, mismatch).with_overrides(method=method)
-        rec.update(scenario=scn.name, method=scn.method)
-        res = run_scenario(scn, seed=ss, baseline_seed=bs)
+        head.update(scenario=scn.name, method=scn.method)
+        with warnings.catch_warnings():
+            # inf or NaN out of arithmetic: a failed run, the same on every executor
+            warnings.filterwarnings("error", message=FLOATING_POINT_WARNINGS, category=RuntimeWarning)
+            res = run_scenario(scn, seed=ss, baseline_seed=bs)
         diag = res.diagnosis
-        rec["channels"] = {name: v.as_dict() for name, v in diag.channels.items()}
         names = list(diag.channels)
         sig, base = res.signatures, res.baseline_signatures
         idx = {n: scn.model.channel_index(n) for n in names}
-        rec["h0_peak"] = {n: float(sig.h0_peak[idx[n]]) for n in names}
-        rec["baseline"] = (
-            None
-            if base is None
-            else {n: {k: _num(getattr(base, k)[idx[n]]) for k in _SIG_KEYS} for n in names}
-        )
-        rec["conclusions"] = diag.conclusions()
         warns = list(getattr(res.estimate, "warnings", ()))
         if res.baseline_estimate is not None:
             warns += [f"baseline: {w}" for w in getattr(res.baseline_estimate, "warnings", ())]
-        rec["warnings"] = warns
-        rec["timings"] = {k: round(v, 6) for k, v in res.timings.items()}
+        timings = {k: round(v, 6) for k, v in res.timings.items()}
+        timings["total"] = round(time.perf_counter() - t0, 6)
+        return RunRecord(
+            **head,
+            channels={name: v.as_dict() for name, v in diag.channels.items()},
+            h0_peak={n: float(sig.h0_peak[idx[n]]) for n in names},
+            baseline=(
+                None
+                if base is None
+                else {n: {k: _num(getattr(base, k)[idx[n]]) for k in SIGNATURE_KEYS} for n in names}
+            ),
+            conclusions=diag.conclusions(),
+            warnings=warns,
+            timings=timings,
+        )
     except Exception as exc:  # a failing run is a result of the study, not its end
         last = traceback.extract_tb(exc.__traceback__)[-1]
-        rec["error"] = f"{type(exc).__name__}: {exc} ({Path(last.filename).name}:{last.lineno})"
-        rec["timings"] = {}
-    rec["timings"]["total"] = round(time.perf_counter() - t0, 6)
-    return rec
+        err = f"{type(exc).__name__}: {exc} ({Path(last.filename).name}:{last.lineno})"
+        return RunRecord(**head, error=err, timings={"total": round(time.perf_counter() - t0, 6)})
 
 
 def _num(v) -> float | int:
     return int(v) if isinstance(v, (np.integer, int)) else float(v)
 
 
-def strip_timings(record: Mapping[str, Any]) -> dict[str, Any]:
-    """``record`` without its ``timings`` (the part that must be identical across executors)."""
-    return {k: v for k, v in record.items() if k != "timings"}
+def strip_timings(record: RunRecord) -> dict[str, Any]:
+    """``record``'s JSON without its ``timings`` (the part that must be identical across executors)."""
+    return record.to_json(timings=False)
+
+
+def tool_version() -> str:
+    """The installed ``mpm-testbed`` version (``0+unknown`` from a bare source tree)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("mpm-testbed")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def _canon(v: Any) -> Any:
+    """``v`` as plain JSON values: arrays to lists, dataclasses to dicts, tuples to lists."""
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return {f.name: _canon(getattr(v, f.name)) for f in dataclasses.fields(v)}
+    if isinstance(v, np.ndarray):
+        return _canon(v.tolist())
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, Mapping):
+        return {str(k): _canon(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_canon(x) for x in v]
+    if isinstance(v, float) and not np.isfinite(v):
+        return repr(v)
+    return v
+
+
+def _model(m) -> dict[str, Any] | None:
+    if m is None:
+        return None
+    keys = ("gain", "time_constant", "delay", "sample_time", "input_names", "output_names")
+    return {k: _canon(getattr(m, k)) for k in keys}
+
+
+def _resolved_parts(scn: Scenario) -> dict[str, Any]:
+    """What a run of ``scn`` depends on, part by part, with every default filled in."""
+    from mpm_testbed import diagnose
+    from mpm_testbed.mpc import MPCSettings
+
+    from ..tolerance import ToleranceSpec
+
+    sig = scn.disturbance_signal
+    return {
+        "seed": scn.seed,
+        "samples": scn.samples,
+        "model": _model(scn.model),
+        "mismatch": _canon(scn.mismatch),
+        "disturbance": {
+            "model": _model(scn.disturbance_model),
+            "signal": None if sig is None else {"kind": sig.kind, **_canon(sig.params)},
+        },
+        "noise": _canon(scn.noise_std),
+        "setpoints": {"kind": scn.setpoints.kind, **_canon(scn.setpoints.params)},
+        "mpc": _canon(MPCSettings.from_dict(scn.mpc)),
+        "identification": {
+            "method": scn.method,
+            "lags": scn.lags,
+            "options": _canon(scn.identification_options),
+        },
+        "diagnosis": {
+            "baseline": scn.baseline,
+            "thresholds": _canon(diagnose.Thresholds.from_dict(scn.thresholds)),
+            "tolerance": _canon(ToleranceSpec.from_dict(scn.tolerance)),
+        },
+    }
+
+
+def _sha(doc: Any) -> str:
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=repr).encode()).hexdigest()
+
+
+def scenario_digest(scn: Scenario) -> dict[str, Any]:
+    """Digests of the resolved scenario: ``{"sha256": whole, "parts": {part: first 16 hex digits}}``.
+
+    Resolved: after ``extends`` and the mismatch variant, with the MPC, threshold and
+    tolerance defaults filled in, so two files that describe the same runs have the
+    same digest and an edit of anything a run depends on changes it (the name and
+    description do not count).  The parts are the tables of a scenario file plus
+    ``seed`` and ``samples``.
+    """
+    parts = _resolved_parts(scn)
+    return {"sha256": _sha(parts), "parts": {k: _sha(v)[:16] for k, v in parts.items()}}
+
+
+def _changed(old: Any, new: Mapping[str, Any]) -> str:
+    """What differs between two headers, in words (for the refusal of a resume)."""
+    if not isinstance(old, dict):
+        return f"its header is {old!r:.60}"
+    if old.get("format") != new["format"]:
+        return f"format {old.get('format')!r}, this version writes {new['format']!r}"
+    what = []
+    for key in ("scenario", "source", "root_seed", "method", "mismatch"):
+        if old.get(key) != new[key]:
+            what.append(f"{key} {old.get(key)!r} -> {new[key]!r}")
+    od, nd = old.get("digest"), new["digest"]
+    if isinstance(od, dict) and od != nd:
+        op = od.get("parts")
+        oparts: dict[str, Any] = op if isinstance(op, dict) else {}
+        diff = sorted(k for k in set(oparts) | set(nd["parts"]) if oparts.get(k) != nd["parts"].get(k))
+        what.append(
+            "scenario content differs from the study's" + (f" (changed: {', '.join(diff)})" if diff else "")
+        )
+    elif od != nd:
+        what.append("scenario content differs from the study's")
+    if old.get("version") != new["version"]:
+        what.append(f"written by mpm {old.get('version')}, this is mpm {new['version']}")
+    return "; ".join(what) or "header differs"
+
+
+def _header(scn: Scenario, path: str, mismatch: Mapping[str, Any] | None) -> dict[str, Any]:
+    return {
+        "scenario": scn.name,
+        "source": path,
+        "root_seed": scn.seed,
+        "method": scn.method,
+        "mismatch": None if mismatch is None else json.loads(_variant_key(mismatch)),
+        "version": tool_version(),
+        "digest": scenario_digest(scn),
+    }
+
+
+def study_header(
+    scenario_path: str | Path,
+    *,
+    seed: int | None = None,
+    method: str | None = None,
+    mismatch: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The header line a study of these arguments writes (and expects on resume)."""
+    path = str(Path(scenario_path).resolve())
+    scn = load_variant(path, mismatch).with_overrides(seed=seed, method=method)
+    return {"format": FORMAT, **_header(scn, path, mismatch)}
 
 
 class RecordFile:
@@ -172,44 +337,74 @@ class RecordFile:
     path : Path
         The file.
     header : dict
-        What identifies the study (scenario, source, root seed, method, mismatch);
-        resuming a file with another header is an error.
+        What identifies the study (scenario, source, root seed, method, mismatch,
+        version, digest); resuming a file with another header is an error.
     """
 
     def __init__(self, path: str | Path, header: dict[str, Any]) -> None:
         self.path = Path(path)
         self.header = {"format": FORMAT, **header}
 
-    def read(self) -> dict[int, dict[str, Any]]:
-        """Finished records by run index; a truncated last line is dropped (and cut from the file)."""
-        raw = self.path.read_bytes()
+    def read(self) -> dict[int, RunRecord]:
+        """Finished records by run index; a truncated last line is dropped (and cut from the file).
+
+        Raises
+        ------
+        ScenarioError
+            The file is empty, of another study, or a line is not a valid record
+            of this study (the message names the file and line number).
+        """
+        try:
+            raw = self.path.read_bytes()
+        except OSError as exc:
+            raise ScenarioError(f"{self.path}: cannot read ({exc.strerror})") from None
         lines = raw.split(b"\n")
         good_end = len(raw) if raw.endswith(b"\n") else len(raw) - len(lines[-1])
         if not raw.endswith(b"\n"):
             lines = lines[:-1]  # the run being written when the study died
-        lines = [ln for ln in lines if ln.strip()]
-        if not lines:
+        numbered = [(n, ln) for n, ln in enumerate(lines, 1) if ln.strip()]
+        if not numbered:
             raise ScenarioError(f"{self.path}: empty record file; remove it and start again")
         docs = []
-        for n, ln in enumerate(lines, 1):
+        for n, ln in numbered:
             try:
-                docs.append(json.loads(ln))
-            except json.JSONDecodeError:
+                docs.append((n, json.loads(ln)))
+            except (json.JSONDecodeError, UnicodeDecodeError):
                 raise ScenarioError(
                     f"{self.path}: line {n} is not JSON; the file is damaged, remove it or use another --out"
                 ) from None
-        head = docs[0].get("header") if isinstance(docs[0], dict) else None
+        first = docs[0][1]
+        head = first.get("header") if isinstance(first, dict) else first
         if head != self.header:
             raise ScenarioError(
-                f"{self.path}: written by another study ({head}); use another --out or remove the file"
+                f"{self.path}: written by another study ({_changed(head, self.header)});"
+                " use another --out or remove the file"
             )
+        out: dict[int, RunRecord] = {}
+        for n, d in docs[1:]:
+            try:
+                rec = RunRecord.from_json(d)
+                self._check_belongs(rec)
+            except RecordError as exc:
+                raise ScenarioError(
+                    f"{self.path}: line {n} is not a record of this study ({exc});"
+                    " the file is damaged, remove it or use another --out"
+                ) from None
+            out.setdefault(rec.run, rec)
         if good_end != len(raw):
             with open(self.path, "r+b") as fh:
                 fh.truncate(good_end)
-        out: dict[int, dict[str, Any]] = {}
-        for d in docs[1:]:
-            out.setdefault(int(d["run"]), d)
         return out
+
+    def _check_belongs(self, rec: RunRecord) -> None:
+        """A valid record of *this* study: its seed, scenario and method (None: failed before loading)."""
+        h = self.header
+        if rec.root_seed != h["root_seed"]:
+            raise RecordError(f"root_seed = {rec.root_seed}, the study's is {h['root_seed']}")
+        for key in ("scenario", "method"):
+            got = getattr(rec, key)
+            if got is not None and got != h[key]:
+                raise RecordError(f"{key} = {got!r}, the study's is {h[key]!r}")
 
     def start(self) -> None:
         """Create the file with its header (the directory too)."""
@@ -224,10 +419,10 @@ class RecordFile:
         except OSError as exc:
             raise ScenarioError(f"{self.path}: cannot write ({exc.strerror})") from None
 
-    def append(self, record: dict[str, Any]) -> None:
+    def append(self, record: RunRecord) -> None:
         """Append one record and flush it to disk (a crash loses no finished run)."""
         with open(self.path, "a", encoding="utf-8") as fh:
-            fh.write(json.dumps(record, allow_nan=True) + "\n")
+            fh.write(json.dumps(record.to_json(), allow_nan=True) + "\n")
             fh.flush()
             os.fsync(fh.fileno())
 
@@ -242,7 +437,7 @@ class Study:
         As loaded (with the method override and mismatch variant).
     root_seed : int
     method : str
-    records : list of dict
+    records : list of RunRecord
         One per run, sorted by run index.
     computed : int
         Runs computed by this call (the others were read back by ``resume``).
@@ -255,14 +450,15 @@ class Study:
     scenario: Scenario
     root_seed: int
     method: str
-    records: list[dict[str, Any]]
+    records: list[RunRecord]
     computed: int
     elapsed: float
     path: Path | None = None
 
     @property
-    def errors(self) -> list[dict[str, Any]]:
-        return [r for r in self.records if r["error"] is not None]
+    def errors(self) -> list[RunRecord]:
+        """The records of failed runs."""
+        return [r for r in self.records if r.error is not None]
 
 
 def run_study(
@@ -313,17 +509,10 @@ def run_study(
     path = str(Path(scenario_path).resolve())
     scn = load_variant(path, mismatch).with_overrides(seed=seed, method=method)
     root, meth = scn.seed, scn.method
-    done: dict[int, dict[str, Any]] = {}
+    done: dict[int, RunRecord] = {}
     rf = None
     if out is not None:
-        header = {
-            "scenario": scn.name,
-            "source": path,
-            "root_seed": root,
-            "method": meth,
-            "mismatch": None if mismatch is None else json.loads(_variant_key(mismatch)),
-        }
-        rf = RecordFile(out, header)
+        rf = RecordFile(out, _header(scn, path, mismatch))
         if resume and rf.path.exists():
             done = {k: v for k, v in rf.read().items() if k < runs}
         else:
@@ -334,7 +523,7 @@ def run_study(
         for rec in _execute(executor, todo, path, root, meth, mismatch):
             if rf is not None:
                 rf.append(rec)
-            done[rec["run"]] = rec
+            done[rec.run] = rec
             if bar is not None:
                 bar.update(1)
     finally:

@@ -23,6 +23,7 @@ from typing import Any
 
 from mpm_testbed import diagnose
 
+from ..errors import ScenarioError
 from ..schema import Scenario
 from ..tolerance import ToleranceSpec
 from ..toml_io import read_toml
@@ -36,6 +37,7 @@ from .calibration import (
     scenario_thresholds,
     scenario_tolerance,
 )
+from .record import RunRecord
 
 __all__ = ["NominalCalibration", "ThresholdSweep", "calibrate_nominal", "nominal_key", "sweep_changes"]
 
@@ -50,6 +52,17 @@ def nominal_key(path: str) -> str:
     doc = read_toml(path)
     return json.dumps(
         {k: v for k, v in doc.items() if k not in ("name", "description", "mismatch")}, sort_keys=True
+    )
+
+
+def _measured(st: Any, what: str) -> Any:
+    """``st`` if at least one of its runs finished; a curve point needs a measured run."""
+    if len(st.errors) < len(st.records):
+        return st
+    first = st.errors[0]
+    raise ScenarioError(
+        f"{st.scenario.name} ({what}): every one of the {len(st.records)} runs failed;"
+        f" run {first.run}: {first.error}"
     )
 
 
@@ -70,7 +83,7 @@ class NominalCalibration:
         The maintenance tolerance (the scenario's, overridden) and its signature-space bounds.
     calibration : Calibration
         Thresholds reaching ``false_alarm`` per channel.
-    records : list of dict
+    records : list of RunRecord
         Every nominal run record.
     false_alarm : float
     """
@@ -79,7 +92,7 @@ class NominalCalibration:
     spec: ToleranceSpec
     tolerance: diagnose.Tolerance
     calibration: Calibration
-    records: list[dict[str, Any]]
+    records: list[RunRecord]
     false_alarm: float
 
     @property
@@ -103,14 +116,14 @@ def calibrate_nominal(
     ``tolerance`` overrides keys of the first scenario's ``[diagnosis] tolerance``.
     """
     seen: set[str] = set()
-    records: list[dict[str, Any]] = []
+    records: list[RunRecord] = []
     first = None
     for path in paths:
         key = nominal_key(path)
         if key in seen:
             continue
         seen.add(key)
-        st = study(path, mismatch={}, tag="-nominal")
+        st = _measured(study(path, mismatch={}, tag="-nominal"), "nominal")
         first = first or st
         records += st.records
     scn = first.scenario
@@ -163,8 +176,12 @@ def sweep_changes(
     for param, grid in sizes.items():
         variants[param] = {}
         for size in grid:
+            if param == "delay" and (isinstance(size, bool) or float(size) != int(size) or size < 1):
+                raise ScenarioError(f"delay size {size!r}: delays change by whole samples >= 1 (e.g. 1,2)")
             value = int(size) if param == "delay" else float(size)
-            st = study(path, mismatch={_VARIANT[param]: value}, tag=f"-{param}{value:g}")
+            st = _measured(
+                study(path, mismatch={_VARIANT[param]: value}, tag=f"-{param}{value:g}"), f"{param} {value:g}"
+            )
             variants[param][value] = st.records
     records = nominal.records
     pw = power_table(variants, scn, thresholds=thr, tolerance=tol, power=power)

@@ -32,6 +32,7 @@ from ..schema import (
     MODEL_KEYS,
     AnyKeys,
     check_diagnosis,
+    check_response_within_lags,
     parse_method,
     parse_model,
     parse_name_and_description,
@@ -170,6 +171,7 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
     if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= 100_000:
         raise ScenarioError(f"{w}: [identification] lags = {lags!r}; give a whole number from 2 to 100000")
     opts = check_keys(f"{w}: [identification] options", it.get("options", {}), AnyKeys())
+    check_response_within_lags(f"{w}: [model]", model, lags, "model")
 
     dg = check_keys(f"{w}: [diagnosis]", doc.get("diagnosis", {}), {"thresholds", "tolerance"})
     thr = check_keys(f"{w}: [diagnosis] thresholds", dg.get("thresholds", {}), AnyKeys())

@@ -7,6 +7,7 @@ Most files run in-process through ``scenarios.cli.main`` (fast); a handful throu
 
 from __future__ import annotations
 
+import json
 import re
 import subprocess
 import sys
@@ -22,7 +23,23 @@ ROOT = Path(__file__).resolve().parents[2]
 BAD = Path(__file__).parents[1] / "data" / "bad"
 EXPECTED = tomllib.loads((BAD / "expected.toml").read_text())
 MODEL = ROOT / "scenarios" / "wood_berry_model.toml"
+SMALL = Path(__file__).parents[1] / "data" / "mc_small.toml"
 CASES = [(group, name, rx) for group, table in EXPECTED.items() for name, rx in table.items()]
+FILE_CASES = [c for c in CASES if c[0] != "command"]
+COMMAND_CASES = [c for c in CASES if c[0] == "command"]
+
+
+def zeros(r, u, y, *, lags=80, **options):
+    """An estimator plug-in (``--method test_bad_inputs:zeros``) that identifies nothing."""
+    from mpm_testbed.identify import MarkovEstimate
+
+    h = np.zeros((lags, y.shape[1], u.shape[1]))
+    return MarkovEstimate(h=h, stderr=None, method="zeros", settings={}, n_samples=len(y), elapsed=0.0)
+
+
+def fails(r, u, y, *, lags=80, **options):
+    """An estimator plug-in (``--method test_bad_inputs:fails``) that always raises."""
+    raise RuntimeError("this estimator always fails")
 
 
 def test_corpus_is_complete():
@@ -30,7 +47,7 @@ def test_corpus_is_complete():
     listed = {name for _, name, _ in CASES}
     assert files == listed
     assert len(listed) >= 40
-    assert {g for g, _, _ in CASES} == {"scenario", "model", "csv"}
+    assert {g for g, _, _ in CASES} == {"scenario", "model", "csv", "command"}
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +72,7 @@ def _argv(group: str, name: str, out: Path, good_csv: Path) -> list[str]:
     return ["diagnose", "--data", f, "--model", str(MODEL), "--json", str(out / "d.json")]
 
 
-@pytest.mark.parametrize(("group", "name", "rx"), CASES, ids=[n for _, n, _ in CASES])
+@pytest.mark.parametrize(("group", "name", "rx"), FILE_CASES, ids=[n for _, n, _ in FILE_CASES])
 def test_bad_input_in_process(group, name, rx, tmp_path, good_csv, capsys):
     out = tmp_path / "out"
     rc = main(_argv(group, name, out, good_csv))
@@ -65,6 +82,46 @@ def test_bad_input_in_process(group, name, rx, tmp_path, good_csv, capsys):
     assert len(err) == 1 and err[0].startswith("mpm: error: "), cap.err
     assert re.search(rx, err[0]), err[0]
     assert not out.exists() or not any(out.iterdir())  # no partial file, no temporary left
+
+
+def _setup_command(name: str, tmp: Path) -> tuple[list[str], dict[Path, bytes], bool]:
+    """The argv of a [command] case and the files it starts with (created under ``tmp``)."""
+    from mpm_testbed.scenarios.montecarlo.study import study_header
+
+    case = tomllib.loads((BAD / name).read_text())
+    subst = {"{SMALL}": str(SMALL), "{OUT}": str(tmp / "out"), "{TMP}": str(tmp)}
+    header = json.dumps({"header": study_header(SMALL)})
+    made = {}
+    for rel, text in case.get("files", {}).items():
+        f = tmp / rel
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_text(text.replace("{HEADER}", header))
+        made[f] = f.read_bytes()
+    argv = [a for arg in case["argv"] for a in [_subst(arg, subst)]]
+    return argv, made, case.get("keeps_records", False)
+
+
+def _subst(arg: str, subst: dict[str, str]) -> str:
+    for k, v in subst.items():
+        arg = arg.replace(k, v)
+    return arg
+
+
+@pytest.mark.parametrize(("group", "name", "rx"), COMMAND_CASES, ids=[n for _, n, _ in COMMAND_CASES])
+def test_bad_command_in_process(group, name, rx, tmp_path, capsys):
+    argv, made, keeps_records = _setup_command(name, tmp_path)
+    rc = main(argv)
+    cap = capsys.readouterr()
+    assert rc == 2, cap.err + cap.out
+    err = [line for line in cap.err.splitlines() if not line.startswith("mpm: warning: ")]
+    assert len(err) == 1 and err[0].startswith("mpm: error: "), cap.err
+    assert re.search(rx, err[0]), err[0]
+    assert cap.out == "", cap.out  # nothing printed before the error
+    left = {p for p in tmp_path.rglob("*") if p.is_file()}
+    if keeps_records:  # the finished (failed) runs stay, so the study can be resumed
+        left = {p for p in left if "records" not in p.parts}
+    assert left == set(made), sorted(map(str, left - set(made)))
+    assert all(p.read_bytes() == b for p, b in made.items())  # a refused resume leaves the file as it was
 
 
 @pytest.mark.parametrize(

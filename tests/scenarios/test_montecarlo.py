@@ -5,6 +5,7 @@ Uses ``tests/data/mc_small.toml`` (Table 8, 600 samples, 30 lags, varx) so a run
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -27,6 +28,7 @@ from mpm_testbed.scenarios.montecarlo.calibration import (
     scenario_tolerance,
 )
 from mpm_testbed.scenarios.montecarlo.executors import BLAS_VARIABLES, WORKER_MALLOC, open_executor
+from mpm_testbed.scenarios.montecarlo.record import RunRecord
 from mpm_testbed.scenarios.montecarlo.study import (
     BASELINE_KEY,
     load_variant,
@@ -56,7 +58,8 @@ def _worker_env():
 
 def _records(path):
     lines = Path(path).read_text().splitlines()
-    return json.loads(lines[0])["header"], {json.loads(x)["run"]: json.loads(x) for x in lines[1:]}
+    recs = [RunRecord.from_json(json.loads(x)) for x in lines[1:]]
+    return json.loads(lines[0])["header"], {r.run: r for r in recs}
 
 
 @pytest.fixture(scope="module")
@@ -80,11 +83,11 @@ def test_record_is_run_scenario_with_the_documented_seeds(serial):
     with open_executor(0):
         res = run_scenario(scn, seed=ss, baseline_seed=bs)
     rec = serial.records[2]
-    assert rec["run"] == 2 and rec["spawn_key"] == [2] and rec["baseline_spawn_key"] == [2, BASELINE_KEY]
-    assert rec["channels"] == {k: v.as_dict() for k, v in res.diagnosis.channels.items()}
-    assert rec["baseline"]["p12"]["eta"] == float(res.baseline_signatures.eta[0, 1])
-    assert rec["conclusions"] == res.diagnosis.conclusions()
-    assert [r["run"] for r in serial.records] == [0, 1, 2, 3, 4]
+    assert rec.run == 2 and rec.spawn_key == [2] and rec.baseline_spawn_key == [2, BASELINE_KEY]
+    assert rec.channels == {k: v.as_dict() for k, v in res.diagnosis.channels.items()}
+    assert rec.baseline["p12"]["eta"] == float(res.baseline_signatures.eta[0, 1])
+    assert rec.conclusions == res.diagnosis.conclusions()
+    assert [r.run for r in serial.records] == [0, 1, 2, 3, 4]
 
 
 def test_any_run_recomputes_alone(serial):
@@ -172,11 +175,11 @@ def test_resume_after_kill_completes_with_identical_records(serial, tmp_path):
 def test_failing_runs_are_recorded_and_the_study_goes_on(tmp_path):
     with open_executor(0) as ex:
         st = run_study(SMALL, 6, executor=ex, method="test_montecarlo:flaky_varx", out=tmp_path / "f.jsonl")
-    errs = [r for r in st.records if r["error"]]
-    assert [r["run"] for r in errs] == [0, 1, 3, 5]
-    assert all("RuntimeError: flaky estimator refused this record" in r["error"] for r in errs)
-    ok = [r for r in st.records if not r["error"]]
-    assert ok[0]["method"] == "test_montecarlo:flaky_varx" and ok[0]["channels"]
+    errs = [r for r in st.records if r.error]
+    assert [r.run for r in errs] == [0, 1, 3, 5]
+    assert all("RuntimeError: flaky estimator refused this record" in r.error for r in errs)
+    ok = [r for r in st.records if not r.error]
+    assert ok[0].method == "test_montecarlo:flaky_varx" and ok[0].channels
 
 
 def test_rediagnose_reproduces_the_records(serial):
@@ -184,7 +187,7 @@ def test_rediagnose_reproduces_the_records(serial):
     tol = scenario_tolerance(scn)
     for rec in serial.records:
         d = rediagnose(rec, scn, thresholds=diagnose.Thresholds(), tolerance=tol)
-        assert {k: v.as_dict() for k, v in d.channels.items()} == rec["channels"]
+        assert {k: v.as_dict() for k, v in d.channels.items()} == rec.channels
 
 
 def test_tolerances_are_reused_only_for_the_same_model_lags_and_table():
@@ -249,9 +252,9 @@ def test_noise_floor_bands_are_the_nominal_quantiles():
     bands = calibrate_bands(nominal.records, scn, false_alarm=p).broadcast(scn.model.shape)
     for c in ("p11", "p12", "p21", "p22"):
         i, j = scn.model.channel_index(c)
-        rows = [r["channels"][c] for r in nominal.records]
+        rows = [r.channels[c] for r in nominal.records]
         alpha = np.array([r["alpha"] for r in rows])  # raw: the default thresholds compare raw values
-        shape = np.array([r["beta"] for r in rows]) / nominal.records[0]["h0_peak"][c] / (1 + alpha)
+        shape = np.array([r["beta"] for r in rows]) / nominal.records[0].h0_peak[c] / (1 + alpha)
         for key, v in (("alpha", alpha), ("beta", shape)):
             lo, hi = np.quantile(v, p / 4, method="lower"), np.quantile(v, 1 - p / 4, method="higher")
             assert bands[f"{key}_lo"][i, j] == pytest.approx(min(lo, 0.0), abs=1e-12)
@@ -260,7 +263,7 @@ def test_noise_floor_bands_are_the_nominal_quantiles():
     with pytest.raises(ScenarioError, match=r"false_alarm = 1.5; give a fraction in \(0, 1\)"):
         calibrate_bands(nominal.records, scn, false_alarm=1.5)
     with pytest.raises(ScenarioError, match=r"calibrate_bands: no nominal run without error"):
-        calibrate_bands([{**nominal.records[0], "error": "x"}], scn)
+        calibrate_bands([dataclasses.replace(nominal.records[0], error="x")], scn)
 
 
 def test_study_errors(tmp_path):

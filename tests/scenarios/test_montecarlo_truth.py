@@ -9,6 +9,7 @@ import pytest
 
 from mpm_testbed.scenarios.errors import ScenarioError
 from mpm_testbed.scenarios.montecarlo.rates import format_rates, study_rates, wilson_interval
+from mpm_testbed.scenarios.montecarlo.record import BASELINE_KEY, RunRecord
 from mpm_testbed.scenarios.montecarlo.truth import Significance, expected_conclusions, expected_verdicts
 from mpm_testbed.scenarios.schema import load_scenario
 
@@ -83,8 +84,9 @@ def test_significance_unknown_key():
 
 
 def _rec(run, verdicts, error=None):
+    head = dict(run=run, root_seed=0, spawn_key=[run], baseline_spawn_key=[run, BASELINE_KEY], scenario="t")
     if error:
-        return {"run": run, "error": error}
+        return RunRecord(**head, method="m", error=error)
     chans = {
         c: dict(zip(("mismatch", "delay", "time_constant", "gain"), v, strict=True))
         for c, v in verdicts.items()
@@ -102,7 +104,7 @@ def _rec(run, verdicts, error=None):
         ]
         if f:
             concl[c] = f
-    return {"run": run, "error": None, "channels": chans, "conclusions": concl}
+    return RunRecord(**head, method="m", channels=chans, conclusions=concl)
 
 
 def test_rates_counted_by_hand():
@@ -131,6 +133,18 @@ def test_rates_counted_by_hand():
     assert p22["delay"]["count"] == 0
     text = format_rates("t", r, "m")
     assert "1/4 runs with all verdicts matching (25.0%)" in text and "D 66.7%" in text and "FA 33.3%" in text
+
+
+def test_rates_of_a_study_whose_every_run_failed_are_null_not_nan():
+    expected = {
+        "p11": {"mismatch": True, "delay": "unchanged", "time_constant": "unchanged", "gain": "increased"}
+    }
+    r = study_rates([_rec(0, None, error="E: x"), _rec(1, None, error="E: y")], expected)
+    assert (r["runs"], r["errors"], r["all_match"]) == (2, 2, 0.0)
+    cell = r["channels"]["p11"]["gain"]
+    assert cell["rate"] is None and cell["n"] == 0 and cell["count"] == 0
+    json.dumps(r, allow_nan=False)  # summary.json refuses NaN; null is what it gets
+    assert "D n/a" in format_rates("t", r, "m") and "2 failed" in format_rates("t", r, "m")
 
 
 def test_wilson_interval_closed_forms():
