@@ -28,20 +28,20 @@ With the prior starting one lag before the dead time (``lead=1``) ML fits
 the jump from 0 by a too-fast decay (fir + TC p21 0.13).
 
 Hyperparameters ``(c, λ)`` (DC: ``(c, λ, ρ)``) per block and the noise scale
-maximise the marginal likelihood (:mod:`identify.tc`).
+maximise the marginal likelihood (:mod:`identify._tc`).
 
 Computation (``"fir"``).  The whitened regressor (``outputs x rows`` by
 ``outputs x inputs x fir_lags``) is never formed: its columns are lagged copies
 of a few filtered signals, so ``Xw'Xw`` and ``Xw'yw`` follow from lag
-cross-products (:func:`identify.gram.lag_gram`), and the VARX order search and stage 1 use
+cross-products (:func:`identify._gram.lag_gram`), and the VARX order search and stage 1 use
 Gram matrices the same way.  Where the Gram route's ``y'y - z'z`` would lose
-more than ``identify.gram.GRAM_TOL`` (noise-free data, near-collinear inputs) the explicit
+more than ``identify._gram.GRAM_TOL`` (noise-free data, near-collinear inputs) the explicit
 matrices are QR-factored instead.  The hyperparameter search starts from the
 stage-1 Markov estimate (:func:`_start`) with ``σ²`` profiled out and, with
 several outputs, one output's channels at a time, the others integrated out
-exactly (:mod:`identify.blocks`); the estimate is the full coupled posterior.
+exactly (:mod:`identify._blocks`); the estimate is the full coupled posterior.
 Wood-Berry (3000 samples, lags 80, ``benchmarks/identification.py``): ~0.04 s per
-estimate (0.05 s before the blocked triangular inverse of :mod:`identify.triangular`;
+estimate (0.05 s before the blocked triangular inverse of :mod:`identify._triangular`;
 joint search 0.076 s, dense QR route 0.8 s, both measured on an earlier machine); mean
 η0 0.021 / 0.031 / 0.037 / 0.031 (0.021 / 0.030 / 0.036 / 0.031 on the earlier machine's
 BLAS; joint search there 0.020 / 0.029 / 0.036 / 0.030).
@@ -49,26 +49,29 @@ BLAS; joint search there 0.020 / 0.029 / 0.036 / 0.030).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.linalg import cholesky, solve_triangular
 from scipy.signal import lfilter
 
-from . import blocks, predictor
+from . import _blocks, _decoupled, predictor
 from ._common import Run, whole
+from ._gram import gram_parts, lag_gram, qr_parts
+from ._tc import KERNELS, Marginal, fit_hyper
+from ._triangular import inv_upper
 from .checks import check_rank
 from .errors import IdentifyError, InsufficientExcitation
-from .gram import gram_parts, lag_gram, qr_parts
 from .hankel import past
 from .kernel_varx import kernel_varx
 from .result import MarkovEstimate
-from .tc import KERNELS, Marginal, fit_hyper
-from .triangular import inv_upper
 from .varx import DEFAULT_MAX_ORDER, fit_orders, select_order
 
 __all__ = ["kernel"]
 
 MAX_ITER = 200
 STRUCTURES = ("fir", "varx")
+ROUTES = ("auto", "coupled", "per_output")
 # A stage-1 Markov coefficient is "significant" beyond this many standard errors.
 SIGNIFICANT = 4.0
 
@@ -83,6 +86,7 @@ _OPTIONS = {
     "lead": 0,
     "delay_search": 1,
     "fir_lags": None,
+    "route": "auto",
 }
 
 # The "fir" structure estimates this many times the requested lags and returns
@@ -95,8 +99,11 @@ FIR_LAG_FACTOR = 1.5
 # Hyperparameter start (see _start): λ range for the stage-1 decay, and ρ.
 START_LAMBDA = (0.6, 0.99)
 START_RHO = 0.999
-# Stage-1 standard errors are first computed for this many lags (see _fir).
+# Stage-1 standard errors are first computed for this many lags (see _stage1_stderr).
 SE1_LAGS = 30
+# route="auto": the coupled stage 2 while it has at most this many parameters
+# (outputs x inputs x fir_lags), the per-output stage 2 beyond (see the module doc).
+COUPLED_MAX = 2000
 
 
 def _order(y: np.ndarray, u: np.ndarray, cap: int) -> int:
@@ -132,9 +139,45 @@ def _start(h1: np.ndarray, skip: np.ndarray, nu: int, s2: float, kern: str) -> n
     return np.concatenate([*x0, [np.log(s2)]])
 
 
-def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, search, n_fir):
-    rec, N = run.rec, n_fir
-    ny, nu = rec.ny, rec.nu
+@dataclass(frozen=True, eq=False)
+class Stage1:
+    """The least-squares VARX prewhitening stage of the "fir" structure and what stage 2 needs of it.
+
+    Attributes
+    ----------
+    order : int
+        VARX order ``n``.
+    t0, rows : int
+        First equation row (``n_fir + order``) and the number of rows.
+    A : (order, outputs, outputs) ndarray
+        The VARX's output polynomial ``Â``.
+    Sigma : (outputs, outputs) ndarray
+        Innovation covariance.
+    yF : (rows, outputs) ndarray
+        ``(I - Â(q)) y`` on the equation rows.
+    h1, se1 : (n_fir, outputs, inputs) ndarray
+        The VARX's Markov parameters and their standard errors (``inf`` beyond the
+        lags examined).
+    skip, lo : (channels,) ndarray of int
+        Channel-major start of each prior (the first significant lag less ``lead``)
+        and the earliest start the delay search may try.
+    """
+
+    order: int
+    t0: int
+    rows: int
+    A: np.ndarray
+    Sigma: np.ndarray
+    yF: np.ndarray
+    h1: np.ndarray
+    se1: np.ndarray
+    skip: np.ndarray
+    lo: np.ndarray
+
+
+def _stage1(rec, order, max_order, n_fir, shift, lead, search) -> Stage1:
+    """Stage 1: the least-squares VARX on the rows stage 2 uses, its Markov estimate and the prior starts."""
+    N, ny, nu = n_fir, rec.ny, rec.nu
     w = ny + nu
     if order is None:
         cap = min(max_order, rec.n // (1 + 3 * w) - 1)
@@ -144,13 +187,11 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     n = order
     t0 = N + n
     rows = rec.n - t0
-    n_par = ny * nu * N
-    if ny * rows <= n_par:
+    if ny * rows <= ny * nu * N:
         raise InsufficientExcitation(
             f"kernel: {rec.n} samples are too few for lags = {N} with a prewhitening order {n};"
-            f" at least {t0 + n_par // ny + 1} needed"
+            f" at least {t0 + nu * N + 1} needed"
         )
-    # stage 1: least-squares VARX on the same rows
     Y = rec.y[t0:]
     Phi = past(np.hstack([rec.y, rec.u]), n, t0, rec.n)
     parts1 = gram_parts(*lag_gram(np.hstack([rec.y, rec.u]), n, t0, Y), Y.T @ Y)
@@ -164,50 +205,95 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
         E1 = Y - Phi @ theta1
         EE1 = E1.T @ E1
     Sigma = EE1 / max(rows - n * w, 1)
-    A, _ = predictor.split(theta1, ny, nu)
-    # whitening W with W' W = Σ^{-1}:  W = L^{-1} for Σ = L L'
-    Lw = cholesky(Sigma, lower=True, check_finite=False)
-    W = solve_triangular(Lw, np.eye(ny), lower=True, check_finite=False)
-    # filtered outputs yF_i = y_i - Σ_j A_j[i,:] y_{t-j}, and filtered inputs
-    # v[i, a, b] = (δ_ia - Σ_j A_j[i, a] q^-j) u_b, then the regressors v shifted by k = 1..N
+    A, B1 = predictor.split(theta1, ny, nu)
+    # filtered outputs yF_i = y_i - Σ_j A_j[i,:] y_{t-j}
     yF = rec.y[t0:] - Phi[:, : n * w].reshape(rows, n, w)[:, :, :ny].reshape(rows, n * ny) @ np.concatenate(
         [A[j].T for j in range(n)]
     )
-    V = np.empty((ny, rec.n, ny, nu))  # equation i, sample, channel (a, b)
-    for i in range(ny):
-        for a in range(ny):
-            poly = np.concatenate([[1.0 if i == a else 0.0], -A[:, i, a]])
-            V[i, :, a] = lfilter(poly, [1.0], rec.u, axis=0)  # (samples, nu); v[t] uses u[t-n..t]
-    # Leading lags that stage 1 finds insignificant get no parameter: a TC/DC prior
-    # decays from its first lag and fights a dead time.  Starting it ``lead`` lags
-    # before the first significant one costs accuracy: with lead = 1 the prior has
-    # to fit a jump from 0 to the peak, which drives ML to a too-fast decay λ
-    # (Wood-Berry, 6 seeds, TC: mean η0 p21 0.128 with lead 1, 0.066 with lead 0).
-    # A weak first coefficient can miss the threshold, so the ``search`` earlier
-    # starts of each channel are compared by marginal likelihood (at the fitted
-    # hyperparameters; refitted when a start moves).
-    B1 = predictor.split(theta1, ny, nu)[1]
     h1 = predictor.markov(A, B1, N)
-    # stage-1 standard errors: only the lags up to each channel's first significant one
-    # are ever used (the test below, and the skipped lags' reported errors)
+    se1 = _stage1_stderr(A, B1, h1, R1, Sigma)
+    skip, lo = _starts(h1, se1, shift, lead, search)
+    return Stage1(n, t0, rows, A, Sigma, yF, h1, se1, skip, lo)
+
+
+def _stage1_stderr(A, B1, h1, R1, Sigma) -> np.ndarray:
+    """Stage-1 standard errors, only as far as the prior starts need them.
+
+    Only the lags up to each channel's first significant one are ever used (the
+    start test, and the skipped lags' reported errors), so they are computed for
+    ``SE1_LAGS`` lags first, for all lags only when some channel has none there.
+    """
+    N = h1.shape[0]
     se1 = np.full_like(h1, np.inf)
     for upto in (min(SE1_LAGS, N), N):
         se1[:upto] = predictor.stderr_shared(predictor.markov_jacobian(A, B1, h1[:upto]), R1, Sigma)
         if np.all(np.any(np.abs(h1[:upto]) > SIGNIFICANT * se1[:upto], axis=0)) or upto == N:
             break
-    nb = ny * nu
-    skip = np.zeros(nb, dtype=int)  # channel-major (a, b)
+    return se1
+
+
+def _starts(h1, se1, shift, lead, search):
+    """``(skip, lo)``: channel-major prior starts and the earliest starts the delay search may try.
+
+    Leading lags that stage 1 finds insignificant get no parameter: a TC/DC prior
+    decays from its first lag and fights a dead time.  Starting it ``lead`` lags
+    before the first significant one costs accuracy: the prior then has to fit a
+    jump from 0 to the peak, which drives ML to a too-fast decay λ.  A weak first
+    coefficient can miss the threshold, so ``search`` earlier starts of each channel
+    are compared by marginal likelihood (at the fitted hyperparameters; refitted when
+    a start moves).
+    """
+    _, ny, nu = h1.shape
+    skip = np.zeros(ny * nu, dtype=int)
     if shift:
-        for ch in range(nb):
+        for ch in range(ny * nu):
             sig = np.flatnonzero(np.abs(h1[:, ch // nu, ch % nu]) > SIGNIFICANT * se1[:, ch // nu, ch % nu])
             skip[ch] = max(0, int(sig[0]) - lead) if sig.size else 0
     lo = np.maximum(skip - search, 0) if shift else skip
+    return skip, lo
+
+
+@dataclass(frozen=True, eq=False)
+class Posterior:
+    """Stage 2's result in the channel-major layout (channel ``ch``'s lags ``skip[ch]..n_fir-1``).
+
+    ``x`` is ``[log c, shape, log σ²]`` per channel (one ``log σ²`` per output for the
+    per-output route: ``s2`` then has one entry per output).
+    """
+
+    theta: np.ndarray
+    pinv: np.ndarray | None
+    s2: np.ndarray
+    skip: np.ndarray
+    c: np.ndarray
+    shape: np.ndarray
+    fun: float
+    nit: int
+    ok: bool
+    cond: float
+
+
+def _coupled_problem(rec, s1: Stage1, N: int):
+    """The coupled stage-2 regression: ``(Gk, bk, zz, perp, n_eq, offs, cond)``.
+
+    Equations ``i' = Σ_i W[i', i] (equation i)`` whitened by ``W'W = Σ^{-1}``; ``Xw'Xw``
+    and ``Xw'yw`` from the lag cross-products of the whitened signals, never the
+    ``(ny rows, n_par)`` matrix (unless the Gram route is inexact: then its QR).
+    """
+    ny, nu, nb = rec.ny, rec.nu, rec.ny * rec.nu
+    t0, rows, lo = s1.t0, s1.rows, s1.lo
+    Lw = cholesky(s1.Sigma, lower=True, check_finite=False)
+    W = solve_triangular(Lw, np.eye(ny), lower=True, check_finite=False)
+    # filtered inputs v[i, a, b] = (δ_ia - Σ_j A_j[i, a] q^-j) u_b
+    V = np.empty((ny, rec.n, ny, nu))  # equation i, sample, channel (a, b)
+    for i in range(ny):
+        for a in range(ny):
+            poly = np.concatenate([[1.0 if i == a else 0.0], -s1.A[:, i, a]])
+            V[i, :, a] = lfilter(poly, [1.0], rec.u, axis=0)  # (samples, nu); v[t] uses u[t-n..t]
     offs = np.concatenate([[0], np.cumsum(N - lo)[:-1]])
     n_kept = int(np.sum(N - lo))
-    # whitened equations i' = Σ_i W[i', i] (equation i): Xw'Xw and Xw'yw from the
-    # lag cross-products of the whitened signals, never the (ny rows, n_par) matrix
     Vw = np.einsum("ij,jtp->itp", W, V.reshape(ny, rec.n, nb))
-    Yw = yF @ W.T
+    Yw = s1.yF @ W.T
     # the equations stacked: one lag Gram of the ny signal sets, lag-major (k, channel) -> channel-major
     Gl, bl = lag_gram(Vw, N, t0, Yw.T[:, :, None])
     # (lag k, channel) -> the kept lags lo..N-1 of each channel, one block copy per channel pair
@@ -230,25 +316,32 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
     else:
         R, Z, perp = gram[0], gram[1], np.diag(gram[2])
     cond = check_rank("kernel", R, f"whitened lag-{N} regressor matrix")
-    zz, n_eq = float(Z[:, 0] @ Z[:, 0]), ny * rows
+    return Gk, bk, float(Z[:, 0] @ Z[:, 0]), float(perp[0]), ny * rows, offs, cond
+
+
+def _coupled(rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool) -> Posterior:
+    """Stage 2 with all outputs coupled (the exact posterior under the full VARX whitening)."""
+    ny, nu, nb = rec.ny, rec.nu, rec.ny * rec.nu
+    Gk, bk, zz, perp, n_eq, offs, cond = _coupled_problem(rec, s1, N)
+    lo = s1.lo
 
     def problem(sk):
         # the kept columns are one contiguous run per channel: copy blocks, not elements
-        rr = blocks.runs(offs, lo, N, sk, range(nb))
-        return Marginal(blocks.take(Gk, rr, rr), bk[blocks.cols(rr)], zz, float(perp[0]), n_eq, N - sk, kern)
+        rr = _blocks.runs(offs, lo, N, sk, range(nb))
+        return Marginal(_blocks.take(Gk, rr, rr), bk[_blocks.cols(rr)], zz, perp, n_eq, N - sk, kern)
 
-    s2_ls = max(float(perp[0]) / max(n_eq - int(np.sum(N - skip)), 1), 1e-12)
-    x0 = _start(h1, skip, nu, s2_ls, kern)
-    if ny > 1:  # outputs one at a time, the rest integrated out (identify.blocks); then the joint posterior
-        res, skip, post = blocks.block_search(
-            Gk, bk, zz, float(perp[0]), n_eq, N, offs, nu, kern, skip, lo, x0, max_iter, want_se
-        )
+    s2_ls = max(perp / max(n_eq - int(np.sum(N - s1.skip)), 1), 1e-12)
+    x0 = _start(s1.h1, s1.skip, nu, s2_ls, kern)
+    if ny > 1:  # outputs one at a time, the rest integrated out (identify._blocks); then the joint posterior
+        prob = _blocks.BlockProblem(Gk, bk, zz, perp, n_eq, N, offs, nu, kern)
+        res, skip, post = _blocks.block_search(prob, s1.skip, lo, x0, max_iter, want_se)
         th, s2, pinv = post.theta, post.s2, post.pinv
         c = np.exp(res.x[:nb])
     else:
+        skip = s1.skip
         obj = problem(skip)
         res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=x0, profile=True)
-        skip, moved = blocks.earlier_starts(
+        skip, moved = _blocks.earlier_starts(
             lambda sk: problem(sk).value(res.x), float(res.fun), skip, lo, range(nb)
         )
         if moved:
@@ -259,45 +352,96 @@ def _fir(run: Run, order, max_order, max_iter, want_se, shift, kern, lead, searc
         if want_se:
             Ui = inv_upper(L.T)[0]  # P^{-1} = Ui Ui' (L.T is upper, Fortran-ordered)
             pinv = np.einsum("ij,ij->i", Ui, Ui)
-    keep = np.concatenate([ch * N + np.arange(skip[ch], N) for ch in range(nb)])
-    skip = skip.reshape(ny, nu)
+    shape = res.x[nb : nb * (2 + (kern == "dc"))].reshape(-1, nb)
+    return Posterior(
+        th, pinv, np.array([s2]), skip, c, shape, float(res.fun), int(res.nit), bool(res.success), cond
+    )
+
+
+def _per_output(rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool) -> Posterior:
+    """Stage 2 as one MISO posterior per output (:mod:`identify._decoupled`)."""
+    ny, nu = rec.ny, rec.nu
+    nb, ns = ny * nu, 1 + (kern == "dc")
+    th, pinv, s2, skip, c, shape = [], [], np.empty(ny), s1.skip.copy(), np.empty(nb), np.empty((ns, nb))
+    fun, nit, ok, cond = 0.0, 0, True, 0.0
+    for i in range(ny):
+        chans = slice(i * nu, (i + 1) * nu)
+        pr = _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, s1.h1, i, s1.t0, N, s1.lo[chans])
+        s2_ls = max(pr.perp / max(pr.n_eq - int(np.sum(N - s1.skip[chans])), 1), 1e-12)
+        x0 = _start(s1.h1[:, i : i + 1], s1.skip[chans], nu, s2_ls, kern)
+        out = _decoupled.tune_output(pr, s1.skip[chans], s1.lo[chans], x0, kern, max_iter, want_se)
+        th.append(out["theta"])
+        pinv.append(out["pinv"])
+        s2[i], skip[chans] = out["s2"], out["skip"]
+        c[chans] = np.exp(out["x"][:nu])
+        shape[:, chans] = out["x"][nu:-1].reshape(ns, nu)
+        fun, nit, ok, cond = fun + out["fun"], nit + out["nit"], ok and out["success"], max(cond, pr.cond)
+    pinv_all = np.concatenate(pinv) if want_se else None
+    return Posterior(np.concatenate(th), pinv_all, s2, skip, c, shape, fun, nit, ok, cond)
+
+
+def _route(route: str, ny: int, nu: int, n_fir: int) -> str:
+    """The stage-2 route: ``route`` itself, or for ``"auto"`` by the coupled size (``COUPLED_MAX``)."""
+    if route != "auto":
+        return route
+    return "coupled" if ny == 1 or ny * nu * n_fir <= COUPLED_MAX else "per_output"
+
+
+def _fir(run: Run, o: dict, n_fir: int):
+    """The "fir" structure: ``(h, stderr, settings, residual_std, info, converged)``."""
+    rec, N = run.rec, n_fir
+    ny, nu = rec.ny, rec.nu
+    shift, kern = o["dead_time"], o["kernel"]
+    s1 = _stage1(rec, o["order"], o["max_order"], N, shift, o["lead"], o["delay_search"])
+    route = _route(o["route"], ny, nu, N)
+    stage2 = _coupled if route == "coupled" else _per_output
+    post = stage2(rec, s1, N, kern, o["max_iter"], o["stderr"])
+    skip = post.skip
+    keep = np.concatenate([ch * N + np.arange(skip[ch], N) for ch in range(ny * nu)])
     full = np.zeros(ny * nu * N)
-    full[keep] = th
+    full[keep] = post.theta
     h = full.reshape(ny, nu, N).transpose(2, 0, 1).copy()
+    # per-parameter σ²: one for the coupled route, one per output for the per-output route
+    s2 = np.repeat(post.s2, keep.size // post.s2.size) if route == "coupled" else post.s2[keep // (nu * N)]
     se = None
-    if want_se:
+    if o["stderr"]:
         # skipped lags carry no parameter; report the stage-1 VARX error there
-        full = se1.transpose(1, 2, 0).reshape(-1).copy()
-        full[keep] = np.sqrt(s2 * pinv)
+        full = s1.se1.transpose(1, 2, 0).reshape(-1).copy()
+        full[keep] = np.sqrt(s2 * post.pinv)
         se = full.reshape(ny, nu, N).transpose(2, 0, 1)
+    sigma2 = float(post.s2[0]) if route == "coupled" else post.s2.tolist()
     hyper = {
-        "c": c.reshape(ny, nu).tolist(),
-        "lambda": res.x[nb : 2 * nb].reshape(ny, nu).tolist(),
-        **({"rho": res.x[2 * nb : 3 * nb].reshape(ny, nu).tolist()} if kern == "dc" else {}),
-        "sigma2": float(s2),
-        "objective": float(res.fun),
-        "iterations": int(res.nit),
-        "converged": bool(res.success),
+        "c": post.c.reshape(ny, nu).tolist(),
+        "lambda": post.shape[0].reshape(ny, nu).tolist(),
+        **({"rho": post.shape[1].reshape(ny, nu).tolist()} if kern == "dc" else {}),
+        "sigma2": sigma2,
+        "objective": post.fun,
+        "iterations": post.nit,
+        "converged": post.ok,
     }
     settings = {
         "structure": "fir",
-        "prewhitening_order": n,
+        "prewhitening_order": s1.order,
         "kernel": kern.upper(),
-        "lead": lead,
-        "delay_search": search,
-        "max_iter": max_iter,
+        "lead": o["lead"],
+        "delay_search": o["delay_search"],
+        "max_iter": o["max_iter"],
+        "fir_lags": N,
     }
+    if o["route"] != "auto" or route != "coupled":
+        settings["route"] = route
     info = {
         "hyperparameters": hyper,
-        "prewhitening_order": n,
-        "condition": cond,
-        "innovation_cov": Sigma,
-        "skipped_lags": skip,
+        "prewhitening_order": s1.order,
+        "condition": post.cond,
+        "innovation_cov": s1.Sigma,
+        "skipped_lags": skip.reshape(ny, nu),
     }
-    settings["fir_lags"] = N
+    if route != "coupled":
+        info["route"] = route
     out = run.lags
-    se = None if se is None else se[:out]
-    return h[:out], se, settings, np.sqrt(np.diag(Sigma) * s2), info, [res.success]
+    resid = np.sqrt(np.diag(s1.Sigma) * post.s2)
+    return h[:out], None if se is None else se[:out], settings, resid, info, [post.ok]
 
 
 def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) -> MarkovEstimate:
@@ -348,21 +492,23 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
         raise IdentifyError(f"kernel: structure = {o['structure']!r}; use 'fir' or 'varx'")
     if o["kernel"] not in KERNELS:
         raise IdentifyError(f"kernel: kernel = {o['kernel']!r}; use 'tc' or 'dc'")
-    order = whole("kernel", "order", o["order"], allow_none=True)
-    max_iter = whole("kernel", "max_iter", o["max_iter"])
-    lead = whole("kernel", "lead", o["lead"], minimum=0)
-    search = whole("kernel", "delay_search", o["delay_search"], minimum=0)
+    if o["route"] not in ROUTES:
+        raise IdentifyError(f"kernel: route = {o['route']!r}; use 'auto', 'coupled' or 'per_output'")
+    o["order"] = whole("kernel", "order", o["order"], allow_none=True)
+    o["max_iter"] = whole("kernel", "max_iter", o["max_iter"])
+    o["lead"] = whole("kernel", "lead", o["lead"], minimum=0)
+    o["delay_search"] = whole("kernel", "delay_search", o["delay_search"], minimum=0)
     n_fir = o["fir_lags"]
     if n_fir is None:
         n_fir = int(np.ceil(FIR_LAG_FACTOR * run.lags))
     n_fir = whole("kernel", "fir_lags", n_fir, minimum=run.lags)
     if o["structure"] == "fir":
-        max_order = whole("kernel", "max_order", o["max_order"])
-        h, se, settings, resid, info, ok = _fir(
-            run, order, max_order, max_iter, o["stderr"], o["dead_time"], o["kernel"], lead, search, n_fir
-        )
+        o["max_order"] = whole("kernel", "max_order", o["max_order"])
+        h, se, settings, resid, info, ok = _fir(run, o, n_fir)
     else:
-        h, se, settings, resid, info, ok = kernel_varx(run, order, max_iter, o["stderr"], o["kernel"])
+        h, se, settings, resid, info, ok = kernel_varx(
+            run, o["order"], o["max_iter"], o["stderr"], o["kernel"]
+        )
     if not all(ok):
         run.warnings.append("kernel: the marginal-likelihood search stopped before converging (max_iter)")
     return run.result(h, se, settings, residual_std=resid, info=info)

@@ -13,11 +13,11 @@ from scipy.linalg import lstsq
 
 from . import predictor
 from ._common import Run
+from ._gram import qr_parts
+from ._tc import Marginal, fit_hyper
 from .checks import check_rank
 from .errors import InsufficientExcitation
-from .gram import qr_parts
 from .hankel import past
-from .tc import Marginal, fit_hyper
 
 __all__ = ["kernel_varx", "DEFAULT_ORDER"]
 

@@ -5,7 +5,7 @@ TC ``K[k, l] = c λ^max(k, l)`` and DC ``K[k, l] = c λ^((k+l)/2) ρ^|k-l|``
 ``K^{-1}`` of both is tridiagonal: TC is a Brownian-motion covariance at times
 ``λ^k``, DC is ``D T D`` with ``D = diag(λ^(k/2))`` and the AR(1) correlation
 ``T = ρ^|k-l|``.  :func:`precision_parts` gives the band of a unit-``c`` inverse, its log
-determinant and their shape derivatives, as :class:`identify.tc.Marginal` uses
+determinant and their shape derivatives, as :class:`identify._tc.Marginal` uses
 them at every marginal-likelihood step.
 """
 

@@ -22,9 +22,12 @@ from scipy.optimize import approx_fprime
 from scipy.signal import lfilter
 
 from mpm_testbed import identify, sim
-from mpm_testbed.identify import blocks, gram, predictor, tc
+from mpm_testbed.identify import _blocks as blocks
+from mpm_testbed.identify import _gram as gram
+from mpm_testbed.identify import _tc as tc
+from mpm_testbed.identify import predictor
+from mpm_testbed.identify._tc import Marginal, fit_hyper
 from mpm_testbed.identify.hankel import past
-from mpm_testbed.identify.tc import Marginal, fit_hyper
 from mpm_testbed.identify.varx import fit_orders
 
 kmod = sys.modules["mpm_testbed.identify.kernel"]  # the module (the package re-exports the function)
@@ -130,17 +133,19 @@ def _spy_on_full_problems(monkeypatch) -> list:
     """Record the full stage-2 Marginal problem (all channels, at the stage-1 prior starts) of each estimate.
 
     With several outputs the estimator never builds it: the search and the posterior run
-    on reduced, one-output problems (:mod:`identify.blocks`).  The spy builds it from the
+    on reduced, one-output problems (:mod:`identify._blocks`).  The spy builds it from the
     inputs handed to the search, as the single-output path does.
     """
     seen, search = [], blocks.block_search
 
-    def spy(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, *rest):
-        rr = blocks.runs(offs, lo, n_fir, skip, range(skip.size))
+    def spy(p, skip, lo, *rest):
+        rr = blocks.runs(p.offs, lo, p.n_fir, skip, range(skip.size))
         seen.append(
-            Marginal(blocks.take(Gk, rr, rr), bk[blocks.cols(rr)], zz, perp, n_eq, n_fir - skip, kern)
+            Marginal(
+                blocks.take(p.Gk, rr, rr), p.bk[blocks.cols(rr)], p.zz, p.perp, p.n_eq, p.n_fir - skip, p.kern
+            )
         )
-        return search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, *rest)
+        return search(p, skip, lo, *rest)
 
     monkeypatch.setattr(blocks, "block_search", spy)
     return seen

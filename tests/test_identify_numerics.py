@@ -14,9 +14,9 @@ from scipy.optimize import approx_fprime
 from test_identify import LAGS, fir_record
 
 from mpm_testbed.identify import kernel, subspace, varx
+from mpm_testbed.identify._tc import Marginal, dc_kernel, dc_precision, tc_kernel, tc_precision
+from mpm_testbed.identify._triangular import inv_upper
 from mpm_testbed.identify.predictor import markov, markov_jacobian
-from mpm_testbed.identify.tc import Marginal, dc_kernel, dc_precision, tc_kernel, tc_precision
-from mpm_testbed.identify.triangular import inv_upper
 
 
 # ------------------------------------------------------------------ oracles of the numerics

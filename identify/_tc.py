@@ -28,8 +28,8 @@ from scipy.linalg import LinAlgError
 from scipy.linalg.lapack import dpotrf, dpotrs, dtrtrs
 from scipy.optimize import minimize
 
+from ._triangular import inv_upper
 from .priors import dc_kernel, dc_precision, precision_parts, tc_kernel, tc_precision
-from .triangular import inv_upper
 
 __all__ = ["tc_kernel", "tc_precision", "dc_kernel", "dc_precision", "Marginal", "fit_hyper", "KERNELS"]
 

@@ -8,7 +8,7 @@ whole problem with the other channels ``o`` integrated out at their current
 hyperparameters: for regressors ``[Φ_g, Φ_o]`` and ``P_o = Φ_o'Φ_o + K_o(γ)^{-1}
 = U'U``, the block ``g`` sees the Gram ``Φ_g'Φ_g - C'C`` and right side
 ``Φ_g'y - C'z`` with ``C = U^{-T} Φ_o'Φ_g``, ``z = U^{-T} Φ_o'y``
-(:meth:`identify.tc.Marginal.whiten`), a problem of half the size.  Each
+(:meth:`identify._tc.Marginal.whiten`), a problem of half the size.  Each
 output in turn, followed by the delay search of its channels (earlier
 prior starts compared by marginal likelihood, refitted when one moves), and a
 second visit of all but the last output (:func:`_visits`).  The full coupled
@@ -18,16 +18,17 @@ factoring the full ``P``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from types import SimpleNamespace
 
 import numpy as np
 from scipy.linalg.blas import dtrmm
 from scipy.linalg.lapack import dtrtrs
 
-from .tc import Marginal, fit_hyper
-from .triangular import inv_upper
+from ._tc import Marginal, fit_hyper
+from ._triangular import inv_upper
 
-__all__ = ["block_search", "earlier_starts", "runs", "take", "cols"]
+__all__ = ["BlockProblem", "block_search", "earlier_starts", "runs", "take", "cols"]
 
 
 def _visits(ny: int) -> list[int]:
@@ -91,10 +92,11 @@ def _shape_rows(idx, nb, ns):
     return (np.arange(1 + ns)[:, None] * nb + np.asarray(idx)).ravel()
 
 
-def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, max_iter, want_pinv=True):
-    """Hyperparameters and prior starts by block-coordinate search over the outputs.
+@dataclass(frozen=True, eq=False)
+class BlockProblem:
+    """The coupled stage-2 regression that :func:`block_search` tunes.
 
-    Parameters
+    Attributes
     ----------
     Gk : (n, n) ndarray
         Whitened Gram ``Xw'Xw`` over the lags ``lo..n_fir-1`` of every channel
@@ -111,6 +113,25 @@ def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, ma
     nu : int
         Inputs (a block is ``nu`` consecutive channels).
     kern : {"tc", "dc"}
+    """
+
+    Gk: np.ndarray
+    bk: np.ndarray
+    zz: float
+    perp: float
+    n_eq: int
+    n_fir: int
+    offs: np.ndarray
+    nu: int
+    kern: str
+
+
+def block_search(prob: BlockProblem, skip, lo, x0, max_iter: int, want_pinv: bool = True):
+    """Hyperparameters and prior starts by block-coordinate search over the outputs.
+
+    Parameters
+    ----------
+    prob : BlockProblem
     skip, lo : (channels,) ndarray of int
         Start of each prior, and the earliest start the delay search may try.
     x0 : (channels * (1 + shapes) + 1,) ndarray
@@ -131,6 +152,8 @@ def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, ma
         the diagonal of ``P^{-1}`` (the covariance is ``σ² P^{-1}``; None without
         ``want_pinv``), ``s2`` - ``σ²``.
     """
+    Gk, bk, zz, perp, n_eq = prob.Gk, prob.bk, prob.zz, prob.perp, prob.n_eq
+    n_fir, offs, nu, kern = prob.n_fir, prob.offs, prob.nu, prob.kern
     nb = skip.size
     ny = nb // nu
     ns = 1 + (kern == "dc")

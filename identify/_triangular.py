@@ -1,6 +1,6 @@
 """The inverse of an upper-triangular matrix, blocked so that most of the work is matrix products.
 
-The marginal-likelihood gradient (:mod:`identify.tc`) needs the band of ``P^{-1} = U^{-1} U^{-T}``
+The marginal-likelihood gradient (:mod:`identify._tc`) needs the band of ``P^{-1} = U^{-1} U^{-T}``
 at every evaluation, i.e. ``U^{-1}`` for a 150-250 square factor.  LAPACK's ``dtrtri`` as
 shipped with numpy/scipy's OpenBLAS runs at about a third of the speed of a matrix product at
 these sizes; splitting ``U = [[U11, U12], [0, U22]]`` gives

@@ -1,0 +1,177 @@
+"""Benchmark: cost and accuracy of the default estimator on random FOPTD plants of growing size.
+
+Per plant size (outputs x inputs), one ``mpm run`` pipeline through the library
+(:func:`mpm_testbed.scenarios.run.run_scenario`: the monitored closed loop with a
++60 % time-constant change on channel p11, the nominal baseline loop, both
+estimates with the default ``kernel`` estimator, the diagnosis), 3000 samples,
+80 lags, MPC with default settings, measurement noise 0.03, random-step
+setpoints (amplitude 1, dwell 30-90).
+
+The random plant (:func:`random_plant`, seeded ``numpy.random.Generator``):
+time constants uniform in [5, 30] samples, delays whole in [0, 8] samples, the
+"diagonal" gain (input ``i mod inputs`` for output ``i``) uniform in [1, 2] with a
+random sign, the others uniform in [-0.6, 0.6] / sqrt(inputs) (diagonally
+dominant at every size, so the MPC stays well posed).
+
+Each size runs in a fresh subprocess, so its peak resident memory
+(``ru_maxrss``; tracemalloc misses BLAS workspaces) is its own.  Printed per size:
+seconds per estimate (mean of the two), the whole ``mpm run``, peak memory, mean
+η0 of the nominal estimate against the TRUE plant's Markov parameters over all
+channels and over the channels whose response is above the noise (peak |h0| of
+the channel over its 80 lags above 2x the noise std), whether the +60 % time
+constant on p11 was found, and which estimator route ran.  Last, the exponent
+``b`` of a least-squares fit ``time ~ a n^b`` over the square sizes 4..20.
+
+BLAS runs single-threaded (the 2-core machine is shared) unless
+OPENBLAS_NUM_THREADS / OMP_NUM_THREADS are set.
+
+    python benchmarks/scaling.py [--sizes 2 4 6 8 10 15 20 5x20] [--seed 1] [--method kernel]
+
+A size is ``n`` (n x n) or ``INPUTSxOUTPUTS`` (``5x20``: 5 inputs, 20 outputs).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import resource  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+SAMPLES = 3000
+LAGS = 80
+NOISE = 0.03
+TC_CHANGE = 0.6
+# Move weight and bounds for gains of order 1 (the defaults suit Wood-Berry's gains of 6-19).
+MPC = {"move_weight": 0.05, "u_min": -5.0, "u_max": 5.0, "du_max": 1.0}
+DEFAULT_SIZES = ("2", "4", "6", "8", "10", "15", "20", "5x20")
+
+
+def random_plant(n_out: int, n_in: int, rng: np.random.Generator) -> dict:
+    """A random FOPTD model table (``[model]`` of a scenario): see the module doc."""
+    gain = rng.uniform(-0.6, 0.6, (n_out, n_in)) / np.sqrt(n_in)
+    for i in range(n_out):
+        gain[i, i % n_in] = rng.choice([-1.0, 1.0]) * rng.uniform(1.0, 2.0)
+    return {
+        "sample_time": 1.0,
+        "inputs": [f"u{j + 1}" for j in range(n_in)],
+        "outputs": [f"y{i + 1}" for i in range(n_out)],
+        "gain": gain.round(4).tolist(),
+        "time_constant": rng.uniform(5.0, 30.0, (n_out, n_in)).round(2).tolist(),
+        "delay": rng.integers(0, 9, (n_out, n_in)).astype(float).tolist(),
+    }
+
+
+def scenario_doc(n_out: int, n_in: int, seed: int, method: str) -> dict:
+    """The scenario of one size: random plant, +60 % time constant on p11, nominal baseline."""
+    tc = np.zeros((n_out, n_in))
+    tc[0, 0] = TC_CHANGE
+    return {
+        "name": f"scaling_{n_in}x{n_out}",
+        "seed": seed,
+        "samples": SAMPLES,
+        "model": random_plant(n_out, n_in, np.random.default_rng([seed, n_out, n_in])),
+        "noise": {"std": NOISE},
+        "setpoints": {"kind": "random_steps", "amplitude": 1.0, "dwell": [30, 90]},
+        "mpc": dict(MPC),
+        "identification": {"method": method, "lags": LAGS},
+        "diagnosis": {"baseline": "nominal"},
+        "mismatch": {"time_constant": tc.tolist()},
+    }
+
+
+def eta0(h: np.ndarray, h0: np.ndarray) -> np.ndarray:
+    """Eq. (18) per channel: ``Σ_k |h_k - h0_k| / Σ_k |h0_k|``, shape (outputs, inputs)."""
+    return np.abs(h - h0).sum(axis=0) / np.abs(h0).sum(axis=0)
+
+
+def child(n_out: int, n_in: int, seed: int, method: str) -> dict:
+    """One size, in this process: the numbers of one line of the table."""
+    from mpm_testbed.scenarios.run import run_scenario
+    from mpm_testbed.scenarios.schema import scenario_from_dict
+
+    sc = scenario_from_dict(scenario_doc(n_out, n_in, seed, method))
+    t0 = time.perf_counter()
+    res = run_scenario(sc)
+    total = time.perf_counter() - t0
+    h0 = sc.model.markov(LAGS)
+    e = eta0(np.asarray(res.baseline_estimate.h), h0)
+    live = np.abs(h0).max(axis=0) > 2.0 * NOISE
+    p11 = res.diagnosis.channels["p11"]
+    info = res.estimate.info
+    return {
+        "size": f"{n_in}x{n_out}",
+        "n_out": n_out,
+        "n_in": n_in,
+        "estimate_s": 0.5 * (res.estimate.elapsed + res.baseline_estimate.elapsed),
+        "run_s": total,
+        "maxrss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+        "eta0_all": float(e.mean()),
+        "eta0_live": float(e[live].mean()),
+        "live": int(live.sum()),
+        "tc_found": p11.time_constant == "changed",
+        "route": info.get("route", "coupled"),
+    }
+
+
+def _parse_size(s: str) -> tuple[int, int]:
+    if "x" in s:
+        n_in, n_out = (int(v) for v in s.split("x"))
+    else:
+        n_in = n_out = int(s)
+    return n_out, n_in
+
+
+def fitted_exponent(rows: list[dict]) -> float | None:
+    """``b`` of ``time ~ a n^b`` (least squares in logs) over the square sizes 4 <= n <= 20."""
+    pts = [(r["n_out"], r["estimate_s"]) for r in rows if r["n_out"] == r["n_in"] and 4 <= r["n_out"] <= 20]
+    if len(pts) < 2:
+        return None
+    n, t = np.log(np.array(pts, dtype=float)).T
+    return float(np.polyfit(n, t, 1)[0])
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", nargs="+", default=list(DEFAULT_SIZES))
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--method", default="kernel")
+    p.add_argument("--child", nargs=2, type=int, metavar=("OUTPUTS", "INPUTS"), help=argparse.SUPPRESS)
+    a = p.parse_args(argv)
+    if a.child:
+        print(json.dumps(child(a.child[0], a.child[1], a.seed, a.method)))
+        return
+    print(
+        f"{'plant':>6} {'route':>9} {'s/estimate':>11} {'mpm run s':>10} {'peak GB':>8}"
+        f" {'eta0 all':>9} {'eta0 live':>10} {'+60% T p11':>11}"
+    )
+    rows = []
+    for s in a.sizes:
+        n_out, n_in = _parse_size(s)
+        cmd = [sys.executable, __file__, "--child", str(n_out), str(n_in), "--seed", str(a.seed)]
+        out = subprocess.run([*cmd, "--method", a.method], capture_output=True, text=True)
+        if out.returncode != 0:
+            print(f"{s:>6} failed: {out.stderr.strip().splitlines()[-1] if out.stderr else out.returncode}")
+            continue
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        rows.append(r)
+        print(
+            f"{r['size']:>6} {r['route']:>9} {r['estimate_s']:11.2f} {r['run_s']:10.1f} {r['maxrss_gb']:8.2f}"
+            f" {r['eta0_all']:9.3f} {r['eta0_live']:10.3f} {'found' if r['tc_found'] else 'missed':>11}",
+            flush=True,
+        )
+    b = fitted_exponent(rows)
+    if b is not None:
+        print(f"fitted exponent of s/estimate vs n over square sizes 4..20: {b:.2f}")
+
+
+if __name__ == "__main__":
+    main()
