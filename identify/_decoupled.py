@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import cholesky, solve_triangular
+from scipy.linalg.blas import dsymm, dsymv, dsyrk
 from scipy.linalg.lapack import dpotrf
 from scipy.signal import lfilter
 
@@ -54,7 +55,7 @@ __all__ = ["OutputProblem", "output_problem", "tune_output", "SWEEPS"]
 
 # Gauss-Seidel sweeps over an output's channels.  The start (from the stage-1
 # estimate) is close: the second sweep moves -2 log L by little (see the tests).
-SWEEPS = 2
+SWEEPS = 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -185,24 +186,26 @@ def _fresh(pr: OutputProblem, st: _State, kern: str) -> None:
     if info != 0:
         raise np.linalg.LinAlgError(f"P is not positive definite (dpotrf info {info})")
     V = inv_upper(U)[0]
-    M = np.zeros_like(pr.G)
-    M[np.ix_(cols, cols)] = V @ V.T
+    M = np.zeros_like(pr.G, order="F")
+    M[np.ix_(cols, cols)] = dsyrk(1.0, V)  # V V', upper triangle
     st.M = M
 
 
 def _visit(pr: OutputProblem, st: _State, b: int, kern: str, max_iter: int, lo: np.ndarray) -> None:
     """Tune channel ``b`` (hyperparameters and start) with the other channels integrated out; update ``M``."""
-    M, G, g = st.M, pr.G, pr.g
+    M, G, g = st.M, pr.G, pr.g  # M: upper triangle only (symmetric BLAS)
     Bc, Ba = pr.full(b), pr.active(b, st.skip[b])
-    C = cholesky(M[Ba, Ba], lower=False, check_finite=False)  # M_bb = C'C
-    W1 = solve_triangular(C, M[:, Ba].T, trans="T", check_finite=False).T  # M_ob C^{-1}
+    Mb = np.vstack([M[: Ba.start, Ba], np.triu(M[Ba, Ba]), M[Ba, Ba.stop :].T])  # M[:, Ba]
+    Mb[Ba] += np.triu(Mb[Ba], 1).T
+    C = cholesky(Mb[Ba], lower=False, check_finite=False)  # M_bb = C'C
+    W1 = solve_triangular(C, Mb.T, trans="T", check_finite=False).T  # M_ob C^{-1}
     Gb = G[:, Bc]
-    Y = M @ Gb - W1 @ (W1.T @ Gb)  # P_oo^{-1} G_ob
+    Y = dsymm(1.0, M, Gb) - W1 @ (W1.T @ Gb)  # P_oo^{-1} G_ob
     Y[Bc] = 0.0
     S = G[Bc, Bc] - Gb.T @ Y
     w1g = W1.T @ g
     r = g[Bc] - Y.T @ g
-    zz = pr.zz - (g @ (M @ g) - w1g @ w1g)
+    zz = pr.zz - (g @ dsymv(1.0, M, g) - w1g @ w1g)
     lo_b = int(pr.lo[b])
 
     def reduced(sk):
@@ -225,10 +228,10 @@ def _visit(pr: OutputProblem, st: _State, b: int, kern: str, max_iter: int, lo: 
     Z = -Y[:, k0:]
     Z[np.arange(Bc.start + k0, Bc.stop), np.arange(Z.shape[1])] = 1.0
     W2 = solve_triangular(L, Z.T, lower=True, check_finite=False).T  # Z L^{-T}
-    M -= W1 @ W1.T
+    M = dsyrk(-1.0, W1, beta=1.0, c=M, overwrite_c=1)
     M[Bc] = 0.0
     M[:, Bc] = 0.0
-    M += W2 @ W2.T
+    st.M = dsyrk(1.0, W2, beta=1.0, c=M, overwrite_c=1)
     st.skip = skip
     st.s2 = float(np.exp(res.x[-1]))
     st.gam[b] = res.x[0] - res.x[-1]
@@ -270,12 +273,11 @@ def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_
     for _ in range(SWEEPS):
         for b in range(nu):
             _visit(pr, st, b, kern, max_iter, lo)
-    _fresh(pr, st, kern)  # the posterior from a clean factor, not the updated inverse
     cols = np.concatenate(
         [np.arange(pr.active(b, st.skip[b]).start, pr.active(b, st.skip[b]).stop) for b in range(nu)]
     )
-    Ma = st.M[np.ix_(cols, cols)]
-    theta = Ma @ pr.g[cols]
+    Ma = np.asfortranarray(st.M[np.ix_(cols, cols)])
+    theta = dsymv(1.0, Ma, pr.g[cols])
     x = np.concatenate([st.gam + np.log(st.s2), st.shape.ravel(), [np.log(st.s2)]])
     obj = Marginal(pr.G[np.ix_(cols, cols)], pr.g[cols], pr.zz, pr.perp, pr.n_eq, pr.n_fir - st.skip, kern)
     return {

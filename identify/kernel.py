@@ -384,7 +384,7 @@ def _route(route: str, ny: int, nu: int, n_fir: int) -> str:
     """The stage-2 route: ``route`` itself, or for ``"auto"`` by the coupled size (``COUPLED_MAX``)."""
     if route != "auto":
         return route
-    return "coupled" if ny == 1 or ny * nu * n_fir <= COUPLED_MAX else "per_output"
+    return "coupled" if ny * nu * n_fir <= COUPLED_MAX else "per_output"
 
 
 def _fir(run: Run, o: dict, n_fir: int):

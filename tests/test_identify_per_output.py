@@ -1,0 +1,185 @@
+"""The per-output stage 2 of the kernel estimator (``route="per_output"``, :mod:`identify._decoupled`).
+
+Oracles: the output's regression built densely with numpy (explicit regressor, plug-in
+noise by explicit convolution); the coupled stage 2 at a per-output noise model (diagonal
+``Â`` and ``Σ``), where the coupled posterior factorises exactly into the per-output ones;
+the dense posterior and a joint L-BFGS search of the same marginal likelihood.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from plants import PI
+from scipy.signal import lfilter
+
+from mpm_testbed import identify, sim
+from mpm_testbed.identify import _decoupled
+from mpm_testbed.identify._common import Run
+from mpm_testbed.identify._tc import Marginal, fit_hyper
+
+kmod = sys.modules["mpm_testbed.identify.kernel"]
+LAGS = 16
+
+
+def _three_by_three_record(seed: int = 4, disturbance: bool = True):
+    """A 3x3 loop under PI with a common disturbance (non-diagonal noise model)."""
+    plant = sim.FOPTDModel(
+        [[1.0, 0.3, 0.0], [0.2, 0.8, 0.25], [0.0, 0.3, 1.2]],
+        [[5.0, 7.0, 1.0], [6.0, 4.0, 8.0], [1.0, 5.0, 6.0]],
+        [[1.0, 2.0, 0.0], [3.0, 1.0, 2.0], [0.0, 2.0, 1.0]],
+    )
+    rng = np.random.default_rng(seed)
+    r = sim.random_steps(1200, [1.0] * 3, (10, 40), rng)
+    kw = {}
+    if disturbance:
+        dist = sim.FOPTDModel([[1.0], [0.8], [0.6]], [[8.0], [6.0], [7.0]], [[0.0], [1.0], [2.0]])
+        kw = {"disturbance_model": dist, "disturbance": sim.white(1200, 0.3, rng, channels=1)}
+    res = sim.closed_loop(plant, PI((0.4, 0.4, 0.3), (4.0, 3.0, 5.0)), r, noise_std=0.05, rng=rng, **kw)
+    return plant, res.r, res.u, res.y
+
+
+def _stage1(r, u, y):
+    run = Run("kernel", r, u, y, LAGS, None, None, {}, kmod._OPTIONS)
+    n_fir = int(np.ceil(kmod.FIR_LAG_FACTOR * LAGS))
+    return run.rec, kmod._stage1(run.rec, None, kmod.DEFAULT_MAX_ORDER, n_fir, True, 0, 1), n_fir
+
+
+def _dense_output(y, u, A, Sigma, h1, i, t0, n_fir, lo):
+    """Output ``i``'s regression written out: every regressor column, plug-in by np.convolve."""
+    n, ny = y.shape
+    nu = u.shape[1]
+    poly = np.r_[1.0, -A[:, i, i]]
+    filt = np.column_stack([np.convolve(u[:, b], poly)[:n] for b in range(nu)])
+    target = np.convolve(y[:, i], poly)[:n]
+    for a in range(ny):
+        if a == i:
+            continue
+        fit = sum(np.convolve(u[:, b], np.r_[0.0, h1[:, a, b]])[:n] for b in range(nu))
+        target = target - np.convolve(y[:, a] - fit, np.r_[0.0, A[:, i, a]])[:n]
+    s = 1.0 / np.sqrt(Sigma[i, i])
+    cols = [s * filt[t0 - k : n - k, b] for b in range(nu) for k in range(lo[b] + 1, n_fir + 1)]
+    return np.column_stack(cols), s * target[t0:]
+
+
+def test_output_problem_matches_the_dense_regression():
+    _, r, u, y = _three_by_three_record()
+    rec, s1, n_fir = _stage1(r, u, y)
+    for i in range(rec.ny):
+        lo = s1.lo[i * rec.nu : (i + 1) * rec.nu]
+        pr = _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, s1.h1, i, s1.t0, n_fir, lo)
+        X, t = _dense_output(rec.y, rec.u, s1.A, s1.Sigma, s1.h1, i, s1.t0, n_fir, lo)
+        scale = float(np.max(np.abs(X.T @ X)))
+        np.testing.assert_allclose(pr.G, X.T @ X, rtol=0, atol=1e-10 * scale)
+        np.testing.assert_allclose(pr.g, X.T @ t, rtol=0, atol=1e-10 * float(np.max(np.abs(X.T @ t))))
+        assert pr.zz + pr.perp == pytest.approx(float(t @ t), rel=1e-10)
+        assert pr.n_eq == t.size
+
+
+def _diagonal_noise_model(rec, s1):
+    """Stage 1 with the cross-output noise terms removed: ``Â`` and ``Σ`` diagonal."""
+    A = s1.A * np.eye(rec.ny)[None]
+    Sigma = np.diag(np.diag(s1.Sigma))
+    yF = np.column_stack(
+        [lfilter(np.r_[1.0, -A[:, i, i]], [1.0], rec.y[:, i])[s1.t0 :] for i in range(rec.ny)]
+    )
+    return replace(s1, A=A, Sigma=Sigma, yF=yF)
+
+
+def test_per_output_posterior_is_the_coupled_one_under_a_per_output_noise_model():
+    """Diagonal ``Â``, ``Σ``: the coupled P is block diagonal by output, so both posteriors agree."""
+    _, r, u, y = _three_by_three_record()
+    rec, s1, n_fir = _stage1(r, u, y)
+    s1 = _diagonal_noise_model(rec, s1)
+    Gk, bk, zz, perp, n_eq, _, _ = kmod._coupled_problem(rec, s1, n_fir)
+    nb, nu = rec.ny * rec.nu, rec.nu
+    rng = np.random.default_rng(0)
+    logc, lam, rho = rng.uniform(-4, -1, nb), rng.uniform(0.6, 0.9, nb), rng.uniform(0.5, 0.95, nb)
+    sk = s1.lo  # every channel from its earliest start: the layout's columns, no selection
+    coupled = Marginal(Gk, bk, zz, perp, n_eq, n_fir - sk, "dc")
+    _, _, _, L, th_c, _ = coupled.parts(np.r_[logc, lam, rho, 0.0])
+    pinv_c = np.sum(np.linalg.inv(L) ** 2, axis=0)
+    at = 0
+    for i in range(rec.ny):
+        ch = slice(i * nu, (i + 1) * nu)
+        pr = _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, s1.h1, i, s1.t0, n_fir, s1.lo[ch])
+        obj = Marginal(pr.G, pr.g, pr.zz, pr.perp, pr.n_eq, n_fir - sk[ch], "dc")
+        _, _, _, Li, th_i, _ = obj.parts(np.r_[logc[ch], lam[ch], rho[ch], 0.0])
+        m = th_i.size
+        np.testing.assert_allclose(th_i, th_c[at : at + m], rtol=0, atol=1e-8 * np.max(np.abs(th_c)))
+        np.testing.assert_allclose(np.sum(np.linalg.inv(Li) ** 2, axis=0), pinv_c[at : at + m], rtol=1e-8)
+        at += m
+    assert at == th_c.size
+
+
+@pytest.fixture(scope="module")
+def searched():
+    """One output's problem and the Gauss-Seidel search's result on it."""
+    _, r, u, y = _three_by_three_record()
+    rec, s1, n_fir = _stage1(r, u, y)
+    i, nu = 1, rec.nu
+    ch = slice(i * nu, (i + 1) * nu)
+    pr = _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, s1.h1, i, s1.t0, n_fir, s1.lo[ch])
+    s2 = pr.perp / (pr.n_eq - int(np.sum(n_fir - s1.skip[ch])))
+    x0 = kmod._start(s1.h1[:, i : i + 1], s1.skip[ch], nu, s2, "dc")
+    out = _decoupled.tune_output(pr, s1.skip[ch], s1.lo[ch], x0, "dc", 200, True)
+    return pr, out, n_fir
+
+
+def _active_problem(pr, skip, n_fir):
+    cols = np.concatenate(
+        [np.arange(pr.active(b, skip[b]).start, pr.active(b, skip[b]).stop) for b in range(skip.size)]
+    )
+    return Marginal(pr.G[np.ix_(cols, cols)], pr.g[cols], pr.zz, pr.perp, pr.n_eq, n_fir - skip, "dc")
+
+
+def test_search_posterior_is_the_dense_posterior_at_its_hyperparameters(searched):
+    """The inverse maintained by rank updates gives the posterior of a fresh factorisation."""
+    pr, out, n_fir = searched
+    obj = _active_problem(pr, out["skip"], n_fir)
+    _, s2, _, L, theta, _ = obj.parts(out["x"])
+    np.testing.assert_allclose(out["theta"], theta, rtol=0, atol=1e-8 * np.max(np.abs(theta)))
+    np.testing.assert_allclose(out["pinv"], np.sum(np.linalg.inv(L) ** 2, axis=0), rtol=1e-7)
+    assert out["s2"] == pytest.approx(s2, rel=1e-10)
+    assert out["fun"] == pytest.approx(obj.value(out["x"]), rel=1e-12)
+
+
+def test_search_reaches_the_joint_optimum(searched, monkeypatch):
+    """A joint L-BFGS search from the result, run to a tight tolerance, gains < 0.5 in -2 log L."""
+    pr, out, n_fir = searched
+    obj = _active_problem(pr, out["skip"], n_fir)
+    monkeypatch.setattr(sys.modules["mpm_testbed.identify._tc"], "FTOL_PROFILED", 1e-8)
+    res, _ = fit_hyper(obj, None, out["s2"], 2000, x0=out["x"], profile=True)
+    gain = (out["fun"] - float(res.fun)) * pr.n_eq
+    assert -1e-6 <= gain < 0.5
+
+
+def test_per_output_route_estimates_like_the_coupled_route():
+    """On white, independent measurement noise both routes give nearly the same estimate."""
+    plant, r, u, y = _three_by_three_record(seed=7, disturbance=False)
+    h0 = plant.markov(LAGS)
+    ests = {route: identify.kernel(r, u, y, lags=LAGS, route=route) for route in ("coupled", "per_output")}
+    eta = {k: np.abs(e.h - h0).sum() / np.abs(h0).sum() for k, e in ests.items()}
+    diff = np.abs(ests["coupled"].h - ests["per_output"].h).sum() / np.abs(h0).sum()
+    assert diff < 0.5 * eta["coupled"]
+    assert eta["per_output"] < 1.3 * eta["coupled"]
+    assert ests["per_output"].info["route"] == "per_output"
+    assert ests["per_output"].stderr.shape == ests["coupled"].stderr.shape
+
+
+def test_auto_route_is_coupled_while_small_and_per_output_beyond():
+    assert kmod._route("auto", 2, 2, 120) == "coupled"
+    assert kmod._route("auto", 1, 40, 120) == "per_output"  # one output: the same problem, a cheaper search
+    assert kmod._route("auto", 10, 10, 120) == "per_output"
+    assert kmod._route("coupled", 10, 10, 120) == "coupled"
+
+
+def test_unknown_route_is_refused():
+    _, r, u, y = _three_by_three_record()
+    with pytest.raises(
+        identify.IdentifyError, match=r"kernel: route = 'fast'; use 'auto', 'coupled' or 'per_output'"
+    ):
+        identify.kernel(r, u, y, lags=LAGS, route="fast")
