@@ -1,8 +1,8 @@
 """Block-coordinate search of the kernel ("fir") marginal likelihood, one output block at a time.
 
-Stage 2 of :func:`identify.kernel` has one prior per channel ``p_ij``; its joint
-hyperparameter search costs one Cholesky of the full ``P`` (all channels,
-~470 parameters on Wood-Berry) per evaluation.  Here the channels of one output
+Stage 2 of :func:`identify.kernel` (``route="coupled"``) has one prior per channel
+``p_ij``; a joint hyperparameter search would cost one Cholesky of the full ``P``
+(all channels) per evaluation.  Here the channels of one output
 ``i`` (the block ``g``) are tuned on the *exact* marginal likelihood of the
 whole problem with the other channels ``o`` integrated out at their current
 hyperparameters: for regressors ``[Φ_g, Φ_o]`` and ``P_o = Φ_o'Φ_o + K_o(γ)^{-1}
@@ -35,10 +35,8 @@ def _visits(ny: int) -> list[int]:
     """Outputs in the order tuned: each once, then all but the last once more.
 
     The first pass tunes the early outputs against the later ones' start
-    hyperparameters; the revisit makes up for that.  Wood-Berry under PI (the
-    test record, 1500 samples): one pass ends 9.9 above the joint optimum in
-    -2 log L, with the revisit 0.005, two full passes 0.005; MPC benchmark
-    (20 seeds): 50 / 53 / 62 ms per estimate, same η0.
+    hyperparameters; the revisit makes up for that.  The last output is not
+    revisited: it was tuned against every other output's final values already.
     """
     return [*range(ny), *range(ny - 1)]
 

@@ -1,17 +1,19 @@
 """The inverse of an upper-triangular matrix, blocked so that most of the work is matrix products.
 
 The marginal-likelihood gradient (:mod:`identify._tc`) needs the band of ``P^{-1} = U^{-1} U^{-T}``
-at every evaluation, i.e. ``U^{-1}`` for a 150-250 square factor.  LAPACK's ``dtrtri`` as
-shipped with numpy/scipy's OpenBLAS runs at about a third of the speed of a matrix product at
-these sizes; splitting ``U = [[U11, U12], [0, U22]]`` gives
+at every evaluation, i.e. ``U^{-1}`` for a factor of a few hundred columns.  Splitting
+``U = [[U11, U12], [0, U22]]`` gives
 
     U^{-1} = [[V1, -V1 U12 V2], [0, V2]],   V1 = U11^{-1},  V2 = U22^{-1},
 
-two half-size inverses (recursively) and two triangular products (``dtrmm``).  One core of
-the 2-vCPU development machine, OpenBLAS 0.3 from the scipy wheel: n = 235, 0.47 -> 0.26 ms;
-n = 160, 0.14 -> 0.11 ms; a Table 8 kernel estimate 42.3 -> 38.6 ms (median of 8 x 6 records).
-The result agrees with ``dtrtri`` to rounding (the same operations, re-associated); it is
-what LAPACK's own blocked ``dtrtri`` does, with the block products left to ``dtrmm``.
+two half-size inverses (recursively) and two triangular products (``dtrmm``).
+
+Notes
+-----
+LAPACK's ``dtrtri`` as shipped with numpy/scipy's OpenBLAS runs well below the speed
+of a matrix product at these sizes; the split leaves the bulk of the work to
+``dtrmm``.  The result agrees with ``dtrtri`` to rounding (the same operations,
+re-associated); it is what LAPACK's own blocked ``dtrtri`` does.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from scipy.linalg.lapack import dtrtri
 
 __all__ = ["inv_upper"]
 
-# Below this size dtrtri itself is as fast as the split (measured 48-128: 96 best at n = 235).
+# Below this size dtrtri itself is as fast as the split.
 LEAF = 96
 
 

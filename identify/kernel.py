@@ -14,37 +14,45 @@ plant's Markov parameters enter the whitened equation
 
     (I - Â(q)) y_t = Σ_{k=1}^{N} (I - Â(q)) h_k u_{t-k} + e_t
 
-linearly; stage 2 estimates all ``h`` jointly (outputs coupled through ``Â``,
-equations whitened by the stage-1 innovation covariance) under one prior per
-channel ``p_ij`` that starts at the channel's dead time (``dead_time=True``):
-the first lag stage 1 finds significant, ``lead`` lags earlier (default 0),
-and up to ``delay_search`` earlier starts (default 1) compared by marginal
-likelihood.  With the DC kernel (``kernel="dc"``, default) the prior then fits a
+linearly; stage 2 estimates ``h`` under one prior per channel ``p_ij`` that
+starts at the channel's dead time (``dead_time=True``): the first lag stage 1
+finds significant, ``lead`` lags earlier (default 0), and up to
+``delay_search`` earlier starts (default 1) compared by marginal likelihood.
+With the DC kernel (``kernel="dc"``, default) the prior then fits a
 first-order-plus-dead-time tail almost exactly (ML drives ρ -> 1 and λ to the
-square of the pole).  Wood–Berry benchmark (MPC, feed-flow disturbance, 20
-seeds), mean η0 p11, p12, p21, p22: fir + DC 0.028, 0.025, 0.038, 0.026;
-varx + TC 0.057, 0.066, 0.147, 0.078; fir + TC 0.046, 0.053, 0.073, 0.057.
-With the prior starting one lag before the dead time (``lead=1``) ML fits
-the jump from 0 by a too-fast decay (fir + TC p21 0.13).
+square of the pole).  Hyperparameters ``(c, λ)`` (DC: ``(c, λ, ρ)``) per channel
+and the noise scale maximise the marginal likelihood (:mod:`identify._tc`).
 
-Hyperparameters ``(c, λ)`` (DC: ``(c, λ, ρ)``) per block and the noise scale
-maximise the marginal likelihood (:mod:`identify._tc`).
+Stage 2 has two routes (option ``route``):
 
-Computation (``"fir"``).  The whitened regressor (``outputs x rows`` by
-``outputs x inputs x fir_lags``) is never formed: its columns are lagged copies
-of a few filtered signals, so ``Xw'Xw`` and ``Xw'yw`` follow from lag
-cross-products (:func:`identify._gram.lag_gram`), and the VARX order search and stage 1 use
+- ``"coupled"``: all ``h`` jointly, outputs coupled through ``Â`` and the
+  equations whitened by the full innovation covariance - the exact posterior of
+  the stage-1 noise model.  The search tunes one output's channels at a time with
+  the others integrated out exactly (:mod:`identify._blocks`); the estimate is
+  the full coupled posterior.
+- ``"per_output"``: one MISO posterior per output, the other outputs' noise
+  plugged in from stage 1 (:mod:`identify._decoupled`); exact when ``Â`` and the
+  innovation covariance are diagonal, consistent under feedback either way.
+- ``"auto"`` (default): ``"coupled"`` while it has at most ``COUPLED_MAX``
+  parameters (outputs x inputs x fir_lags), ``"per_output"`` beyond.
+
+Notes
+-----
+The switch is by cost.  The coupled route factors matrices over all
+``ny · nu · fir_lags`` parameters, once or more per output visited, so its cost
+grows like ``n^5`` for an ``n x n`` plant and its memory like ``n^4``; the
+per-output route factors ``ny`` problems of ``nu · fir_lags`` parameters.  Below
+``COUPLED_MAX`` the coupled route costs a fraction of a second and uses the
+cross-output noise correlation (a disturbance common to several outputs), so
+it is kept there; ``benchmarks/scaling.py`` prints both costs by plant size.
+
+The whitened regressor is never formed: its columns are lagged copies of a few
+filtered signals, so its Gram follows from lag cross-products
+(:func:`identify._gram.lag_gram`), and the VARX order search and stage 1 use
 Gram matrices the same way.  Where the Gram route's ``y'y - z'z`` would lose
-more than ``identify._gram.GRAM_TOL`` (noise-free data, near-collinear inputs) the explicit
-matrices are QR-factored instead.  The hyperparameter search starts from the
-stage-1 Markov estimate (:func:`_start`) with ``σ²`` profiled out and, with
-several outputs, one output's channels at a time, the others integrated out
-exactly (:mod:`identify._blocks`); the estimate is the full coupled posterior.
-Wood-Berry (3000 samples, lags 80, ``benchmarks/identification.py``): ~0.04 s per
-estimate (0.05 s before the blocked triangular inverse of :mod:`identify._triangular`;
-joint search 0.076 s, dense QR route 0.8 s, both measured on an earlier machine); mean
-η0 0.021 / 0.031 / 0.037 / 0.031 (0.021 / 0.030 / 0.036 / 0.031 on the earlier machine's
-BLAS; joint search there 0.020 / 0.029 / 0.036 / 0.030).
+more than ``identify._gram.GRAM_TOL`` (noise-free data, near-collinear inputs)
+the explicit matrices are QR-factored instead.  The hyperparameter search
+starts from the stage-1 Markov estimate (:func:`_start`) with ``σ²`` profiled out.
 """
 
 from __future__ import annotations
@@ -101,9 +109,11 @@ START_LAMBDA = (0.6, 0.99)
 START_RHO = 0.999
 # Stage-1 standard errors are first computed for this many lags (see _stage1_stderr).
 SE1_LAGS = 30
+# Stage-1 Jacobians larger than this many entries are built one input column at a time.
+SE1_MAX_ENTRIES = 4_000_000
 # route="auto": the coupled stage 2 while it has at most this many parameters
 # (outputs x inputs x fir_lags), the per-output stage 2 beyond (see the module doc).
-COUPLED_MAX = 2000
+COUPLED_MAX = 1200
 
 
 def _order(y: np.ndarray, u: np.ndarray, cap: int) -> int:
@@ -226,10 +236,34 @@ def _stage1_stderr(A, B1, h1, R1, Sigma) -> np.ndarray:
     N = h1.shape[0]
     se1 = np.full_like(h1, np.inf)
     for upto in (min(SE1_LAGS, N), N):
-        se1[:upto] = predictor.stderr_shared(predictor.markov_jacobian(A, B1, h1[:upto]), R1, Sigma)
+        se1[:upto] = _markov_stderr(A, B1, h1[:upto], R1, Sigma)
         if np.all(np.any(np.abs(h1[:upto]) > SIGNIFICANT * se1[:upto], axis=0)) or upto == N:
             break
     return se1
+
+
+def _markov_stderr(A, B1, h, R1, Sigma) -> np.ndarray:
+    """Delta-method standard errors of the VARX Markov parameters ``h (lags, outputs, inputs)``.
+
+    The Jacobian has ``lags x outputs x inputs x outputs x params`` entries; beyond
+    ``SE1_MAX_ENTRIES`` it is built one input column at a time (column ``j`` of ``h``
+    depends on ``Â`` and column ``j`` of ``B̂`` only), the parameters of the other
+    columns' ``B̂`` entering as zeros.
+    """
+    lags, ny, nu = h.shape
+    n = A.shape[0]
+    w = ny + nu
+    if lags * ny * nu * ny * n * w <= SE1_MAX_ENTRIES:
+        return predictor.stderr_shared(predictor.markov_jacobian(A, B1, h), R1, Sigma)
+    se = np.empty_like(h)
+    for j in range(nu):
+        Jj = predictor.markov_jacobian(A, B1[:, :, j : j + 1], h[:, :, j : j + 1])
+        # column j's parameter layout [y lags, u_j] per lag -> the full layout [y lags, u] per lag
+        idx = (np.arange(n)[:, None] * w + np.r_[np.arange(ny), ny + j][None, :]).ravel()
+        J = np.zeros((lags, ny, 1, ny, n * w))
+        J[..., idx] = Jj
+        se[:, :, j : j + 1] = predictor.stderr_shared(J, R1, Sigma)
+    return se
 
 
 def _starts(h1, se1, shift, lead, search):

@@ -183,3 +183,18 @@ def test_unknown_route_is_refused():
         identify.IdentifyError, match=r"kernel: route = 'fast'; use 'auto', 'coupled' or 'per_output'"
     ):
         identify.kernel(r, u, y, lags=LAGS, route="fast")
+
+
+def test_columnwise_stage1_stderr_equals_the_joint_one(monkeypatch):
+    """Large stage-1 Jacobians are built per input column: same standard errors as the joint one."""
+    _, r, u, y = _three_by_three_record()
+    rec, s1, _ = _stage1(r, u, y)
+    order = s1.order
+    parts = kmod.qr_parts(kmod.past(np.hstack([rec.y, rec.u]), order, s1.t0, rec.n), rec.y[s1.t0 :])
+    theta = kmod.solve_triangular(parts[0], parts[1])
+    A, B1 = kmod.predictor.split(theta, rec.ny, rec.nu)
+    h1 = kmod.predictor.markov(A, B1, 20)
+    joint = kmod._markov_stderr(A, B1, h1, parts[0], s1.Sigma)
+    monkeypatch.setattr(kmod, "SE1_MAX_ENTRIES", 0)
+    cols = kmod._markov_stderr(A, B1, h1, parts[0], s1.Sigma)
+    np.testing.assert_allclose(cols, joint, rtol=1e-12)
