@@ -15,10 +15,11 @@ dominant at every size, so the MPC stays well posed).
 
 Each size runs in a fresh subprocess, so its peak resident memory
 (``ru_maxrss``; tracemalloc misses BLAS workspaces) is its own.  Printed per size:
-seconds per estimate (mean of the two), the whole ``mpm run``, peak memory, mean
+wall seconds per estimate (mean of the two), wall and CPU seconds of the whole
+``mpm run`` (CPU time is what contention on a shared machine does not inflate), peak memory, mean
 η0 of the nominal estimate against the TRUE plant's Markov parameters over all
-channels and over the channels whose response is above the noise (peak |h0| of
-the channel over its 80 lags above 2x the noise std), whether the +60 % time
+channels and over the channels whose response is above the noise (steady-state
+|gain| at least 5x the noise std), whether the +60 % time
 constant on p11 was found, and which estimator route ran.  Last, the exponent
 ``b`` of a least-squares fit ``time ~ a n^b`` over the square sizes 4..20.
 
@@ -52,6 +53,8 @@ NOISE = 0.03
 TC_CHANGE = 0.6
 # Move weight and bounds for gains of order 1 (the defaults suit Wood-Berry's gains of 6-19).
 MPC = {"move_weight": 0.05, "u_min": -5.0, "u_max": 5.0, "du_max": 1.0}
+# A channel is "above the noise" when its steady-state gain is at least this many noise std.
+LIVE_GAIN = 5.0
 DEFAULT_SIZES = ("2", "4", "6", "8", "10", "15", "20", "5x20")
 
 
@@ -99,12 +102,12 @@ def child(n_out: int, n_in: int, seed: int, method: str) -> dict:
     from mpm_testbed.scenarios.schema import scenario_from_dict
 
     sc = scenario_from_dict(scenario_doc(n_out, n_in, seed, method))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu()
     res = run_scenario(sc)
-    total = time.perf_counter() - t0
+    total, cpu = time.perf_counter() - t0, _cpu() - c0
     h0 = sc.model.markov(LAGS)
     e = eta0(np.asarray(res.baseline_estimate.h), h0)
-    live = np.abs(h0).max(axis=0) > 2.0 * NOISE
+    live = np.abs(sc.model.gain) >= LIVE_GAIN * NOISE
     p11 = res.diagnosis.channels["p11"]
     info = res.estimate.info
     return {
@@ -113,6 +116,7 @@ def child(n_out: int, n_in: int, seed: int, method: str) -> dict:
         "n_in": n_in,
         "estimate_s": 0.5 * (res.estimate.elapsed + res.baseline_estimate.elapsed),
         "run_s": total,
+        "run_cpu_s": cpu,
         "maxrss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
         "eta0_all": float(e.mean()),
         "eta0_live": float(e[live].mean()),
@@ -120,6 +124,11 @@ def child(n_out: int, n_in: int, seed: int, method: str) -> dict:
         "tc_found": p11.time_constant == "changed",
         "route": info.get("route", "coupled"),
     }
+
+
+def _cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
 
 
 def _parse_size(s: str) -> tuple[int, int]:
@@ -164,7 +173,8 @@ def main(argv=None) -> None:
         r = json.loads(out.stdout.strip().splitlines()[-1])
         rows.append(r)
         print(
-            f"{r['size']:>6} {r['route']:>9} {r['estimate_s']:11.2f} {r['run_s']:10.1f} {r['maxrss_gb']:8.2f}"
+            f"{r['size']:>6} {r['route']:>10} {r['estimate_s']:11.2f} {r['run_s']:10.1f}"
+            f" {r['run_cpu_s']:10.1f} {r['maxrss_gb']:8.2f}"
             f" {r['eta0_all']:9.3f} {r['eta0_live']:10.3f} {'found' if r['tc_found'] else 'missed':>11}",
             flush=True,
         )

@@ -44,14 +44,14 @@ from scipy.linalg.blas import dsymm, dsymv, dsyrk
 from scipy.linalg.lapack import dpotrf
 from scipy.signal import lfilter
 
-from ._blocks import earlier_starts
+from ._blocks import earlier_starts, take
 from ._gram import gram_parts, lag_gram, qr_parts
 from ._tc import Marginal, fit_hyper
 from ._triangular import inv_upper
 from .checks import check_rank
 from .priors import precision_parts
 
-__all__ = ["OutputProblem", "output_problem", "tune_output", "SWEEPS"]
+__all__ = ["OutputProblem", "plugin_noise", "output_problem", "tune_output", "SWEEPS"]
 
 # Gauss-Seidel sweeps over an output's channels.  The start (from the stage-1
 # estimate) is close: the second sweep moves -2 log L by little (see the tests).
@@ -97,8 +97,18 @@ class OutputProblem:
         return slice(int(self.offs[b] + start - self.lo[b]), int(self.offs[b] + self.n_fir - self.lo[b]))
 
 
-def output_problem(y, u, A, Sigma, h1, i, t0, n_fir, lo) -> OutputProblem:
-    """Build output ``i``'s problem (see the module doc) from the stage-1 ``A (n, ny, ny)``, ``Σ``, ``h1``.
+def plugin_noise(y: np.ndarray, u: np.ndarray, h1: np.ndarray) -> np.ndarray:
+    """``v̂ = y - Ĝ u (samples, outputs)``: each output's noise under the stage-1 Markov estimate ``h1``."""
+    n, ny = y.shape
+    fit = np.zeros((n, ny))
+    for a in range(ny):
+        for b in range(u.shape[1]):
+            fit[:, a] += lfilter(np.concatenate([[0.0], h1[:, a, b]]), [1.0], u[:, b])
+    return y - fit
+
+
+def output_problem(y, u, A, Sigma, vhat, i, t0, n_fir, lo) -> OutputProblem:
+    """Build output ``i``'s problem (see the module doc) from the stage-1 ``A (n, ny, ny)``, ``Σ`` and ``v̂``.
 
     Parameters
     ----------
@@ -106,8 +116,8 @@ def output_problem(y, u, A, Sigma, h1, i, t0, n_fir, lo) -> OutputProblem:
     u : (samples, inputs) ndarray
     A : (order, outputs, outputs) ndarray
     Sigma : (outputs, outputs) ndarray
-    h1 : (n_fir, outputs, inputs) ndarray
-        Stage-1 Markov estimate, for the other outputs' plug-in noise.
+    vhat : (samples, outputs) ndarray
+        The other outputs' plug-in noise (:func:`plugin_noise`).
     i : int
     t0 : int
         First equation row.
@@ -121,10 +131,8 @@ def output_problem(y, u, A, Sigma, h1, i, t0, n_fir, lo) -> OutputProblem:
     v = lfilter(poly, [1.0], u, axis=0)  # (1 - Â_ii(q)) u
     target = lfilter(poly, [1.0], y[:, i])
     for a in range(ny):
-        if a == i or not np.any(A[:, i, a]):
-            continue
-        fit = sum(lfilter(np.concatenate([[0.0], h1[:, a, b]]), [1.0], u[:, b]) for b in range(nu))
-        target -= lfilter(np.concatenate([[0.0], A[:, i, a]]), [1.0], y[:, a] - fit)
+        if a != i and np.any(A[:, i, a]):
+            target -= lfilter(np.concatenate([[0.0], A[:, i, a]]), [1.0], vhat[:, a])
     scale = 1.0 / np.sqrt(Sigma[i, i])
     v, target = v * scale, target[t0:] * scale
     Gl, bl = lag_gram(v, n_fir, t0, target[:, None])
@@ -168,10 +176,8 @@ class _State:
 def _fresh(pr: OutputProblem, st: _State, kern: str) -> None:
     """Factor ``P`` at the state's hyperparameters and set ``M = P^{-1}``."""
     nu = st.skip.size
-    cols = np.concatenate(
-        [np.arange(pr.active(b, st.skip[b]).start, pr.active(b, st.skip[b]).stop) for b in range(nu)]
-    )
-    P = pr.G[np.ix_(cols, cols)]
+    runs = [pr.active(b, st.skip[b]) for b in range(nu)]
+    P = take(pr.G, runs, runs)
     at = 0
     for b in range(nu):
         size = pr.n_fir - int(st.skip[b])
@@ -185,9 +191,12 @@ def _fresh(pr: OutputProblem, st: _State, kern: str) -> None:
     U, info = dpotrf(P, lower=0, clean=1)
     if info != 0:
         raise np.linalg.LinAlgError(f"P is not positive definite (dpotrf info {info})")
-    V = inv_upper(U)[0]
+    Minv = dsyrk(1.0, inv_upper(U)[0])  # V V' = P^{-1}, upper triangle
     M = np.zeros_like(pr.G, order="F")
-    M[np.ix_(cols, cols)] = dsyrk(1.0, V)  # V V', upper triangle
+    at = np.concatenate([[0], np.cumsum([r.stop - r.start for r in runs])])
+    for j, rc in enumerate(runs):  # column runs; the upper triangle needs rows up to the diagonal block
+        for k, rr in enumerate(runs[: j + 1]):
+            M[rr, rc] = Minv[at[k] : at[k + 1], at[j] : at[j + 1]]
     st.M = M
 
 
@@ -273,19 +282,17 @@ def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_
     for _ in range(SWEEPS):
         for b in range(nu):
             _visit(pr, st, b, kern, max_iter, lo)
-    cols = np.concatenate(
-        [np.arange(pr.active(b, st.skip[b]).start, pr.active(b, st.skip[b]).stop) for b in range(nu)]
-    )
-    Ma = np.asfortranarray(st.M[np.ix_(cols, cols)])
-    theta = dsymv(1.0, Ma, pr.g[cols])
+    runs = [pr.active(b, st.skip[b]) for b in range(nu)]
+    cols = np.concatenate([np.arange(r.start, r.stop) for r in runs])
+    theta = dsymv(1.0, st.M, pr.g)[cols]  # M is zero outside the active columns
     x = np.concatenate([st.gam + np.log(st.s2), st.shape.ravel(), [np.log(st.s2)]])
-    obj = Marginal(pr.G[np.ix_(cols, cols)], pr.g[cols], pr.zz, pr.perp, pr.n_eq, pr.n_fir - st.skip, kern)
+    obj = Marginal(take(pr.G, runs, runs), pr.g[cols], pr.zz, pr.perp, pr.n_eq, pr.n_fir - st.skip, kern)
     return {
         "x": x,
         "fun": float(obj.value(x)),
         "skip": st.skip,
         "theta": theta,
-        "pinv": np.diag(Ma).copy() if want_se else None,
+        "pinv": np.diag(st.M)[cols].copy() if want_se else None,
         "s2": st.s2,
         "nit": st.nit,
         "success": st.ok,

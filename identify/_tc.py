@@ -245,6 +245,16 @@ class Marginal:
         return val / N, g / N
 
 
+def _default_start(obj: Marginal, theta_ls: np.ndarray, s2: float) -> np.ndarray:
+    """``λ_b = 0.9`` (DC: ``ρ_b = 0.9``), ``c_b`` from block ``b``'s first least-squares coefficients."""
+    nb, lam0 = obj.nb, 0.9
+    blocks = [theta_ls[s : s + m] for s, m in zip(obj.starts, obj.sizes, strict=True)]
+    floor = 1e-12 * max(float(np.max(theta_ls**2)), 1e-300)
+    c0 = np.array([max(float(np.mean(tb[:5] ** 2)) / lam0**3, floor) for tb in blocks])
+    x0 = [np.log(c0), np.full(nb, lam0)] + [np.full(nb, RHO0)] * (obj.n_shape - 1)
+    return np.concatenate([*x0, [np.log(s2)]])
+
+
 def fit_hyper(
     obj: Marginal,
     theta_ls: np.ndarray | None,
@@ -265,12 +275,7 @@ def fit_hyper(
     bounds = [(-40.0, 20.0)] * nb + [LAMBDA_BOUNDS] * nb + [RHO_BOUNDS] * nb * (obj.n_shape - 1)
     bounds += [(-60.0, 20.0)]
     if x0 is None:
-        lam0 = 0.9
-        blocks = [theta_ls[s : s + m] for s, m in zip(obj.starts, obj.sizes, strict=True)]
-        floor = 1e-12 * max(float(np.max(theta_ls**2)), 1e-300)
-        c0 = np.array([max(float(np.mean(tb[:5] ** 2)) / lam0**3, floor) for tb in blocks])
-        x0 = [np.log(c0), np.full(nb, lam0)] + [np.full(nb, RHO0)] * (obj.n_shape - 1)
-        x0 = np.concatenate([*x0, [np.log(s2)]])
+        x0 = _default_start(obj, theta_ls, s2)
     x0 = np.asarray(x0, dtype=float)
     x0 = np.clip(x0, [b[0] for b in bounds], [b[1] for b in bounds])
     if obj.kernel == "tc" and not profile:

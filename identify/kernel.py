@@ -260,9 +260,13 @@ def _markov_stderr(A, B1, h, R1, Sigma) -> np.ndarray:
         Jj = predictor.markov_jacobian(A, B1[:, :, j : j + 1], h[:, :, j : j + 1])
         # column j's parameter layout [y lags, u_j] per lag -> the full layout [y lags, u] per lag
         idx = (np.arange(n)[:, None] * w + np.r_[np.arange(ny), ny + j][None, :]).ravel()
-        J = np.zeros((lags, ny, 1, ny, n * w))
-        J[..., idx] = Jj
-        se[:, :, j : j + 1] = predictor.stderr_shared(J, R1, Sigma)
+        J = np.zeros((lags, ny, ny, n * w))
+        J[..., idx] = Jj[:, :, 0]
+        # cov(θ[:, a], θ[:, b]) = Σ_ab (R'R)^{-1}: var = Σ_ab g_a' Σ_ab g_b with g_a = R^{-T} J_a'
+        Gs = solve_triangular(R1, J.transpose(3, 0, 1, 2).reshape(n * w, -1), trans="T", check_finite=False)
+        Gs = Gs.reshape(n * w, lags * ny, ny)
+        var = np.einsum("pxa,pxa->x", Gs, Gs @ Sigma)
+        se[:, :, j] = np.sqrt(np.maximum(var, 0.0)).reshape(lags, ny)
     return se
 
 
@@ -398,9 +402,10 @@ def _per_output(rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool
     nb, ns = ny * nu, 1 + (kern == "dc")
     th, pinv, s2, skip, c, shape = [], [], np.empty(ny), s1.skip.copy(), np.empty(nb), np.empty((ns, nb))
     fun, nit, ok, cond = 0.0, 0, True, 0.0
+    vhat = _decoupled.plugin_noise(rec.y, rec.u, s1.h1)
     for i in range(ny):
         chans = slice(i * nu, (i + 1) * nu)
-        pr = _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, s1.h1, i, s1.t0, N, s1.lo[chans])
+        pr = _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, vhat, i, s1.t0, N, s1.lo[chans])
         s2_ls = max(pr.perp / max(pr.n_eq - int(np.sum(N - s1.skip[chans])), 1), 1e-12)
         x0 = _start(s1.h1[:, i : i + 1], s1.skip[chans], nu, s2_ls, kern)
         out = _decoupled.tune_output(pr, s1.skip[chans], s1.lo[chans], x0, kern, max_iter, want_se)

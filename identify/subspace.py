@@ -78,6 +78,32 @@ def read_toeplitz(Lu: np.ndarray, f: int, ny: int, nu: int, lags: int, readout: 
     return h, spread
 
 
+def _closed_loop_maps(rec, p: int, f: int, start: int, stop: int):
+    """``(L_yr, L_ur, Q, Y_f0)``: Eq. (13)'s closed-loop maps given the past, and what the residual needs.
+
+    ``L_yr (f ny, f nz)``, ``L_ur (f nu, f nz)``; ``Q`` spans the future setpoints
+    with the past projected out, ``Y_f0`` is the first future output block (same
+    projection).
+    """
+    ny, nz = rec.ny, rec.z.shape[1]
+    Wp = past(np.hstack([rec.y, rec.u, rec.z]), p, start, stop)
+    # [R_f, Y_f, U_f] in one array, so one projection serves both regressions of Eq. (13)
+    M = np.hstack([future(x, f, start, stop) for x in (rec.z, rec.y, rec.u)])
+    # W_p is collinear by construction under an LTI controller (u_p is a function of
+    # y_p and r_p), which leaves L_yr, L_ur untouched: keep an independent subset of
+    # W_p's columns (pivoted QR), project it out of [R_f, Y_f, U_f] (Frisch-Waugh),
+    # and check only that R_f keeps rank of its own.
+    Qw, Rw, _ = qr(Wp, mode="economic", pivoting=True, check_finite=False)
+    dw = np.abs(np.diag(Rw))
+    Qw = Qw[:, dw > 1e-10 * dw[0]]
+    M -= Qw @ (Qw.T @ M)
+    nzf = f * nz
+    Q, Rr = qr(M[:, :nzf], mode="economic", check_finite=False)
+    check_rank("subspace", Rr, "future-setpoint block R_f (given the past W_p)")
+    coef = lstsq(Rr, Q.T @ M[:, nzf:], check_finite=False, lapack_driver="gelsy")[0]
+    return coef[:, : f * ny].T, coef[:, f * ny :].T, Q, M[:, nzf : nzf + ny]
+
+
 def subspace(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) -> MarkovEstimate:
     """The paper's closed-loop subspace estimate (Eqs. 8-14).
 
@@ -130,23 +156,7 @@ def subspace(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options
             f"subspace: {rec.n} samples are too few for past = {p}, future = {f}"
             f" ({n_reg} regressors); at least {n_reg + p + f} samples needed"
         )
-    Wp = past(np.hstack([rec.y, rec.u, rec.z]), p, start, stop)
-    # [R_f, Y_f, U_f] in one array, so one projection serves both regressions of Eq. (13)
-    M = np.hstack([future(x, f, start, stop) for x in (rec.z, rec.y, rec.u)])
-    # W_p is collinear by construction under an LTI controller (u_p is a function of
-    # y_p and r_p), which leaves L_yr, L_ur untouched: keep an independent subset of
-    # W_p's columns (pivoted QR), project it out of [R_f, Y_f, U_f] (Frisch-Waugh),
-    # and check only that R_f keeps rank of its own.
-    Qw, Rw, _ = qr(Wp, mode="economic", pivoting=True, check_finite=False)
-    dw = np.abs(np.diag(Rw))
-    Qw = Qw[:, dw > 1e-10 * dw[0]]
-    M -= Qw @ (Qw.T @ M)
-    nzf = f * nz
-    Q, Rr = qr(M[:, :nzf], mode="economic", check_finite=False)
-    check_rank("subspace", Rr, "future-setpoint block R_f (given the past W_p)")
-    coef = lstsq(Rr, Q.T @ M[:, nzf:], check_finite=False, lapack_driver="gelsy")[0]
-    Lyr = coef[:, : f * ny].T  # (f ny, f nz)
-    Lur = coef[:, f * ny :].T  # (f nu, f nz)
+    Lyr, Lur, Q, yf0 = _closed_loop_maps(rec, p, f, start, stop)
     # Eq. (14): L_u = L_yr L_ur^+, i.e. L_ur' L_u' = L_yr' in the least-squares sense.
     sv = np.linalg.svd(Lur, compute_uv=False)
     if sv[-1] <= 1e-8 * sv[0]:
@@ -156,7 +166,6 @@ def subspace(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options
         )
     Lu = lstsq(Lur.T, Lyr.T, check_finite=False, lapack_driver="gelsy")[0].T
     h, spread = read_toeplitz(Lu, f, ny, nu, run.lags, o["readout"])
-    yf0 = M[:, nzf : nzf + ny]
     resid = yf0 - Q @ (Q.T @ yf0)
     return run.result(
         h,

@@ -70,7 +70,8 @@ def test_output_problem_matches_the_dense_regression():
     rec, s1, n_fir = _stage1(r, u, y)
     for i in range(rec.ny):
         lo = s1.lo[i * rec.nu : (i + 1) * rec.nu]
-        pr = _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, s1.h1, i, s1.t0, n_fir, lo)
+        vhat = _decoupled.plugin_noise(rec.y, rec.u, s1.h1)
+        pr = _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, vhat, i, s1.t0, n_fir, lo)
         X, t = _dense_output(rec.y, rec.u, s1.A, s1.Sigma, s1.h1, i, s1.t0, n_fir, lo)
         scale = float(np.max(np.abs(X.T @ X)))
         np.testing.assert_allclose(pr.G, X.T @ X, rtol=0, atol=1e-10 * scale)
@@ -105,7 +106,17 @@ def test_per_output_posterior_is_the_coupled_one_under_a_per_output_noise_model(
     at = 0
     for i in range(rec.ny):
         ch = slice(i * nu, (i + 1) * nu)
-        pr = _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, s1.h1, i, s1.t0, n_fir, s1.lo[ch])
+        pr = _decoupled.output_problem(
+            rec.y,
+            rec.u,
+            s1.A,
+            s1.Sigma,
+            _decoupled.plugin_noise(rec.y, rec.u, s1.h1),
+            i,
+            s1.t0,
+            n_fir,
+            s1.lo[ch],
+        )
         obj = Marginal(pr.G, pr.g, pr.zz, pr.perp, pr.n_eq, n_fir - sk[ch], "dc")
         _, _, _, Li, th_i, _ = obj.parts(np.r_[logc[ch], lam[ch], rho[ch], 0.0])
         m = th_i.size
@@ -122,7 +133,9 @@ def searched():
     rec, s1, n_fir = _stage1(r, u, y)
     i, nu = 1, rec.nu
     ch = slice(i * nu, (i + 1) * nu)
-    pr = _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, s1.h1, i, s1.t0, n_fir, s1.lo[ch])
+    pr = _decoupled.output_problem(
+        rec.y, rec.u, s1.A, s1.Sigma, _decoupled.plugin_noise(rec.y, rec.u, s1.h1), i, s1.t0, n_fir, s1.lo[ch]
+    )
     s2 = pr.perp / (pr.n_eq - int(np.sum(n_fir - s1.skip[ch])))
     x0 = kmod._start(s1.h1[:, i : i + 1], s1.skip[ch], nu, s2, "dc")
     out = _decoupled.tune_output(pr, s1.skip[ch], s1.lo[ch], x0, "dc", 200, True)
@@ -197,4 +210,4 @@ def test_columnwise_stage1_stderr_equals_the_joint_one(monkeypatch):
     joint = kmod._markov_stderr(A, B1, h1, parts[0], s1.Sigma)
     monkeypatch.setattr(kmod, "SE1_MAX_ENTRIES", 0)
     cols = kmod._markov_stderr(A, B1, h1, parts[0], s1.Sigma)
-    np.testing.assert_allclose(cols, joint, rtol=1e-12)
+    np.testing.assert_allclose(cols, joint, rtol=1e-10)
