@@ -27,6 +27,7 @@ BLAS runs single-threaded (the 2-core machine is shared) unless
 OPENBLAS_NUM_THREADS / OMP_NUM_THREADS are set.
 
     python benchmarks/scaling.py [--sizes 2 4 6 8 10 15 20 5x20] [--seed 1] [--method kernel]
+                                 [--route auto|coupled|per_output]
 
 A size is ``n`` (n x n) or ``INPUTSxOUTPUTS`` (``5x20``: 5 inputs, 20 outputs).
 """
@@ -73,7 +74,7 @@ def random_plant(n_out: int, n_in: int, rng: np.random.Generator) -> dict:
     }
 
 
-def scenario_doc(n_out: int, n_in: int, seed: int, method: str) -> dict:
+def scenario_doc(n_out: int, n_in: int, seed: int, method: str, options: dict | None = None) -> dict:
     """The scenario of one size: random plant, +60 % time constant on p11, nominal baseline."""
     tc = np.zeros((n_out, n_in))
     tc[0, 0] = TC_CHANGE
@@ -85,7 +86,7 @@ def scenario_doc(n_out: int, n_in: int, seed: int, method: str) -> dict:
         "noise": {"std": NOISE},
         "setpoints": {"kind": "random_steps", "amplitude": 1.0, "dwell": [30, 90]},
         "mpc": dict(MPC),
-        "identification": {"method": method, "lags": LAGS},
+        "identification": {"method": method, "lags": LAGS, "options": dict(options or {})},
         "diagnosis": {"baseline": "nominal"},
         "mismatch": {"time_constant": tc.tolist()},
     }
@@ -96,12 +97,12 @@ def eta0(h: np.ndarray, h0: np.ndarray) -> np.ndarray:
     return np.abs(h - h0).sum(axis=0) / np.abs(h0).sum(axis=0)
 
 
-def child(n_out: int, n_in: int, seed: int, method: str) -> dict:
+def child(n_out: int, n_in: int, seed: int, method: str, options: dict) -> dict:
     """One size, in this process: the numbers of one line of the table."""
     from mpm_testbed.scenarios.run import run_scenario
     from mpm_testbed.scenarios.schema import scenario_from_dict
 
-    sc = scenario_from_dict(scenario_doc(n_out, n_in, seed, method))
+    sc = scenario_from_dict(scenario_doc(n_out, n_in, seed, method, options))
     t0, c0 = time.perf_counter(), _cpu()
     res = run_scenario(sc)
     total, cpu = time.perf_counter() - t0, _cpu() - c0
@@ -122,7 +123,7 @@ def child(n_out: int, n_in: int, seed: int, method: str) -> dict:
         "eta0_live": float(e[live].mean()),
         "live": int(live.sum()),
         "tc_found": p11.time_constant == "changed",
-        "route": info.get("route", "coupled"),
+        "route": info.get("route", "coupled") if res.estimate.method == "kernel" else res.estimate.method,
     }
 
 
@@ -153,10 +154,15 @@ def main(argv=None) -> None:
     p.add_argument("--sizes", nargs="+", default=list(DEFAULT_SIZES))
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--method", default="kernel")
+    p.add_argument(
+        "--route", choices=("auto", "coupled", "per_output"), help="kernel's stage-2 route (default: auto)"
+    )
     p.add_argument("--child", nargs=2, type=int, metavar=("OUTPUTS", "INPUTS"), help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.child:
-        print(json.dumps(child(a.child[0], a.child[1], a.seed, a.method)))
+        print(
+            json.dumps(child(a.child[0], a.child[1], a.seed, a.method, {"route": a.route} if a.route else {}))
+        )
         return
     print(
         f"{'plant':>6} {'route':>9} {'s/estimate':>11} {'mpm run s':>10} {'peak GB':>8}"
@@ -166,7 +172,8 @@ def main(argv=None) -> None:
     for s in a.sizes:
         n_out, n_in = _parse_size(s)
         cmd = [sys.executable, __file__, "--child", str(n_out), str(n_in), "--seed", str(a.seed)]
-        out = subprocess.run([*cmd, "--method", a.method], capture_output=True, text=True)
+        cmd += ["--method", a.method] + (["--route", a.route] if a.route else [])
+        out = subprocess.run(cmd, capture_output=True, text=True)
         if out.returncode != 0:
             print(f"{s:>6} failed: {out.stderr.strip().splitlines()[-1] if out.stderr else out.returncode}")
             continue

@@ -46,6 +46,12 @@ per-output route factors ``ny`` problems of ``nu · fir_lags`` parameters.  Belo
 cross-output noise correlation (a disturbance common to several outputs), so
 it is kept there; ``benchmarks/scaling.py`` prints both costs by plant size.
 
+The stage-1 standard errors that place the priors' starts cost
+``outputs² x inputs x lags x (order x (outputs + inputs))²``; the per-output route
+looks for each channel's first significant coefficient within ``SE1_LAGS`` lags only
+(a channel with none there starts at lag 0 and its prior's scale decides), where
+the coupled route extends the search to all ``fir_lags`` lags.
+
 The whitened regressor is never formed: its columns are lagged copies of a few
 filtered signals, so its Gram follows from lag cross-products
 (:func:`identify._gram.lag_gram`), and the VARX order search and stage 1 use
@@ -185,8 +191,12 @@ class Stage1:
     lo: np.ndarray
 
 
-def _stage1(rec, order, max_order, n_fir, shift, lead, search) -> Stage1:
-    """Stage 1: the least-squares VARX on the rows stage 2 uses, its Markov estimate and the prior starts."""
+def _stage1(rec, order, max_order, n_fir, shift, lead, search, se_lags=None) -> Stage1:
+    """Stage 1: the least-squares VARX on the rows stage 2 uses, its Markov estimate and the prior starts.
+
+    ``se_lags``: examine only this many lags for each channel's first significant
+    coefficient (default: as many as it takes, up to ``n_fir``).
+    """
     N, ny, nu = n_fir, rec.ny, rec.nu
     w = ny + nu
     if order is None:
@@ -221,23 +231,25 @@ def _stage1(rec, order, max_order, n_fir, shift, lead, search) -> Stage1:
         [A[j].T for j in range(n)]
     )
     h1 = predictor.markov(A, B1, N)
-    se1 = _stage1_stderr(A, B1, h1, R1, Sigma)
+    se1 = _stage1_stderr(A, B1, h1, R1, Sigma, se_lags)
     skip, lo = _starts(h1, se1, shift, lead, search)
     return Stage1(n, t0, rows, A, Sigma, yF, h1, se1, skip, lo)
 
 
-def _stage1_stderr(A, B1, h1, R1, Sigma) -> np.ndarray:
+def _stage1_stderr(A, B1, h1, R1, Sigma, se_lags=None) -> np.ndarray:
     """Stage-1 standard errors, only as far as the prior starts need them.
 
     Only the lags up to each channel's first significant one are ever used (the
     start test, and the skipped lags' reported errors), so they are computed for
-    ``SE1_LAGS`` lags first, for all lags only when some channel has none there.
+    ``SE1_LAGS`` lags first, for all lags only when some channel has none there
+    (and ``se_lags`` is None).
     """
     N = h1.shape[0]
     se1 = np.full_like(h1, np.inf)
-    for upto in (min(SE1_LAGS, N), N):
+    passes = (min(SE1_LAGS, N), N) if se_lags is None else (min(se_lags, N),)
+    for upto in passes:
         se1[:upto] = _markov_stderr(A, B1, h1[:upto], R1, Sigma)
-        if np.all(np.any(np.abs(h1[:upto]) > SIGNIFICANT * se1[:upto], axis=0)) or upto == N:
+        if np.all(np.any(np.abs(h1[:upto]) > SIGNIFICANT * se1[:upto], axis=0)) or upto == passes[-1]:
             break
     return se1
 
@@ -431,8 +443,10 @@ def _fir(run: Run, o: dict, n_fir: int):
     rec, N = run.rec, n_fir
     ny, nu = rec.ny, rec.nu
     shift, kern = o["dead_time"], o["kernel"]
-    s1 = _stage1(rec, o["order"], o["max_order"], N, shift, o["lead"], o["delay_search"])
     route = _route(o["route"], ny, nu, N)
+    # per-output route: starts searched over SE1_LAGS lags only (see the module Notes)
+    se_lags = None if route == "coupled" else SE1_LAGS
+    s1 = _stage1(rec, o["order"], o["max_order"], N, shift, o["lead"], o["delay_search"], se_lags)
     stage2 = _coupled if route == "coupled" else _per_output
     post = stage2(rec, s1, N, kern, o["max_iter"], o["stderr"])
     skip = post.skip
