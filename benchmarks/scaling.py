@@ -4,7 +4,8 @@ Per plant size (outputs x inputs), one ``mpm run`` pipeline through the library
 (:func:`mpm_testbed.scenarios.run.run_scenario`: the monitored closed loop with a
 +60 % time-constant change on channel p11, the nominal baseline loop, both
 estimates with the default ``kernel`` estimator, the diagnosis), 3000 samples,
-80 lags, MPC with default settings, measurement noise 0.03, random-step
+80 lags, MPC (move weight 0.05, inputs within ±5, moves within ±1: the
+defaults suit Wood-Berry's gains of 6-19, these gains of 1-2), measurement noise 0.03, random-step
 setpoints (amplitude 1, dwell 30-90).
 
 The random plant (:func:`random_plant`, seeded ``numpy.random.Generator``):
@@ -15,13 +16,14 @@ dominant at every size, so the MPC stays well posed).
 
 Each size runs in a fresh subprocess, so its peak resident memory
 (``ru_maxrss``; tracemalloc misses BLAS workspaces) is its own.  Printed per size:
-wall seconds per estimate (mean of the two), wall and CPU seconds of the whole
+wall and CPU seconds per estimate (mean of the two), wall and CPU seconds of the whole
 ``mpm run`` (CPU time is what contention on a shared machine does not inflate), peak memory, mean
 η0 of the nominal estimate against the TRUE plant's Markov parameters over all
 channels and over the channels whose response is above the noise (steady-state
-|gain| at least 5x the noise std), whether the +60 % time
+|gain| at least 5x the noise std) and over the dominant channels, whether the +60 % time
 constant on p11 was found, and which estimator route ran.  Last, the exponent
-``b`` of a least-squares fit ``time ~ a n^b`` over the square sizes 4..20.
+``b`` of a least-squares fit ``CPU time per estimate ~ a n^b`` over the square
+sizes 4..20 (CPU time: the exponent should not depend on what else the machine runs).
 
 BLAS runs single-threaded (the 2-core machine is shared) unless
 OPENBLAS_NUM_THREADS / OMP_NUM_THREADS are set.
@@ -99,16 +101,30 @@ def eta0(h: np.ndarray, h0: np.ndarray) -> np.ndarray:
 
 def child(n_out: int, n_in: int, seed: int, method: str, options: dict) -> dict:
     """One size, in this process: the numbers of one line of the table."""
+    from mpm_testbed import identify
     from mpm_testbed.scenarios.run import run_scenario
     from mpm_testbed.scenarios.schema import scenario_from_dict
 
     sc = scenario_from_dict(scenario_doc(n_out, n_in, seed, method, options))
+    est_cpu = []
+    estimate = identify.estimate
+
+    def timed(*args, **kw):  # the pipeline calls identify.estimate once per record
+        c = _cpu()
+        out = estimate(*args, **kw)
+        est_cpu.append(_cpu() - c)
+        return out
+
+    identify.estimate = timed
     t0, c0 = time.perf_counter(), _cpu()
     res = run_scenario(sc)
     total, cpu = time.perf_counter() - t0, _cpu() - c0
+    identify.estimate = estimate
     h0 = sc.model.markov(LAGS)
     e = eta0(np.asarray(res.baseline_estimate.h), h0)
     live = np.abs(sc.model.gain) >= LIVE_GAIN * NOISE
+    dominant = np.zeros(e.shape, dtype=bool)
+    dominant[np.arange(n_out), np.arange(n_out) % n_in] = True
     p11 = res.diagnosis.channels["p11"]
     info = res.estimate.info
     return {
@@ -116,11 +132,13 @@ def child(n_out: int, n_in: int, seed: int, method: str, options: dict) -> dict:
         "n_out": n_out,
         "n_in": n_in,
         "estimate_s": 0.5 * (res.estimate.elapsed + res.baseline_estimate.elapsed),
+        "estimate_cpu_s": float(np.mean(est_cpu)),
         "run_s": total,
         "run_cpu_s": cpu,
         "maxrss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
         "eta0_all": float(e.mean()),
         "eta0_live": float(e[live].mean()),
+        "eta0_dominant": float(e[dominant].mean()),
         "live": int(live.sum()),
         "tc_found": p11.time_constant == "changed",
         "route": info.get("route", "coupled") if res.estimate.method == "kernel" else res.estimate.method,
@@ -142,7 +160,9 @@ def _parse_size(s: str) -> tuple[int, int]:
 
 def fitted_exponent(rows: list[dict]) -> float | None:
     """``b`` of ``time ~ a n^b`` (least squares in logs) over the square sizes 4 <= n <= 20."""
-    pts = [(r["n_out"], r["estimate_s"]) for r in rows if r["n_out"] == r["n_in"] and 4 <= r["n_out"] <= 20]
+    pts = [
+        (r["n_out"], r["estimate_cpu_s"]) for r in rows if r["n_out"] == r["n_in"] and 4 <= r["n_out"] <= 20
+    ]
     if len(pts) < 2:
         return None
     n, t = np.log(np.array(pts, dtype=float)).T
@@ -165,8 +185,8 @@ def main(argv=None) -> None:
         )
         return
     print(
-        f"{'plant':>6} {'route':>9} {'s/estimate':>11} {'mpm run s':>10} {'peak GB':>8}"
-        f" {'eta0 all':>9} {'eta0 live':>10} {'+60% T p11':>11}"
+        f"{'plant':>6} {'route':>10} {'s/estimate':>10} {'CPU s/est':>9} {'run s':>7} {'run CPU s':>9}"
+        f" {'peak GB':>7} {'eta0 all':>8} {'above noise':>11} {'dominant':>8} {'+60% T p11':>10}"
     )
     rows = []
     for s in a.sizes:
@@ -180,14 +200,14 @@ def main(argv=None) -> None:
         r = json.loads(out.stdout.strip().splitlines()[-1])
         rows.append(r)
         print(
-            f"{r['size']:>6} {r['route']:>10} {r['estimate_s']:11.2f} {r['run_s']:10.1f}"
-            f" {r['run_cpu_s']:10.1f} {r['maxrss_gb']:8.2f}"
-            f" {r['eta0_all']:9.3f} {r['eta0_live']:10.3f} {'found' if r['tc_found'] else 'missed':>11}",
+            f"{r['size']:>6} {r['route']:>10} {r['estimate_s']:10.2f} {r['estimate_cpu_s']:9.2f}"
+            f" {r['run_s']:7.1f} {r['run_cpu_s']:9.1f} {r['maxrss_gb']:7.2f} {r['eta0_all']:8.3f}"
+            f" {r['eta0_live']:11.3f} {r['eta0_dominant']:8.3f} {'found' if r['tc_found'] else 'missed':>10}",
             flush=True,
         )
     b = fitted_exponent(rows)
     if b is not None:
-        print(f"fitted exponent of s/estimate vs n over square sizes 4..20: {b:.2f}")
+        print(f"fitted exponent of CPU s/estimate vs n over the square sizes 4..20: {b:.2f}")
 
 
 if __name__ == "__main__":

@@ -187,6 +187,7 @@ def block_search(prob: BlockProblem, skip, lo, x0, max_iter: int, want_pinv: boo
             r = tune(skip, r.x)
         s2 = float(np.exp(r.x[-1]))
         xr[idx] = np.concatenate([r.x[:nu] - r.x[-1], r.x[nu:-1]])
+    assert last is not None  # every visit tunes
     obj, r = last
     # C holds g's columns from its earliest starts lo; the reduced problem keeps those from skip
     theta, pinv = _posterior(obj, r.x, U_o, C[:, cols(runs(og, lo, n_fir, skip, g))], z, want_pinv)

@@ -18,8 +18,8 @@ class Run:
         self.t0 = time.perf_counter()
         self.method = method
         self.common, self.opts = take_options(method, options, own)
-        self.rec, self.lags = prepare(method, r, u, y, lags, measured, self.common)
         self.rec: Record
+        self.rec, self.lags = prepare(method, r, u, y, lags, measured, self.common)
         self.saturation = saturation_share(self.rec.u, u_limits, self.rec.n_plant_inputs)
         self.warnings = list(
             saturation_warnings(self.saturation, float(self.common["saturation_warn_share"]))

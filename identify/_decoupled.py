@@ -193,10 +193,10 @@ def _fresh(pr: OutputProblem, st: _State, kern: str) -> None:
         raise np.linalg.LinAlgError(f"P is not positive definite (dpotrf info {info})")
     Minv = dsyrk(1.0, inv_upper(U)[0])  # V V' = P^{-1}, upper triangle
     M = np.zeros_like(pr.G, order="F")
-    at = np.concatenate([[0], np.cumsum([r.stop - r.start for r in runs])])
+    pos = np.concatenate([[0], np.cumsum([r.stop - r.start for r in runs])])
     for j, rc in enumerate(runs):  # column runs; the upper triangle needs rows up to the diagonal block
         for k, rr in enumerate(runs[: j + 1]):
-            M[rr, rc] = Minv[at[k] : at[k + 1], at[j] : at[j + 1]]
+            M[rr, rc] = Minv[pos[k] : pos[k + 1], pos[j] : pos[j + 1]]
     st.M = M
 
 

@@ -43,7 +43,7 @@ def qr_parts(X: np.ndarray, Y: np.ndarray):
     return R, Z, np.einsum("ti,ti->i", E, E)
 
 
-def lag_gram(s: np.ndarray, lags: int, start: int, y: np.ndarray):
+def lag_gram(s: np.ndarray, lags: int, start: int, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``H'H`` and ``H'y`` for the lagged regressor ``H = past(s, lags, start, samples)``, without ``H``.
 
     ``C[k, l] = Σ_{t=start}^{n-1} s[t-k] s[t-l]`` obeys

@@ -99,7 +99,8 @@ class Marginal:
         # P's off-diagonal neighbours (k, k+1) that lie inside one block (the rest stay 0)
         self._inner = np.ones(max(self.n - 1, 0), dtype=bool)
         self._inner[self.starts[1:] - 1] = False
-        self._last = (None, None)  # (x bytes, factor) of the last profiled evaluation
+        # (x bytes, factor) of the last profiled evaluation
+        self._last: tuple[bytes | None, tuple | None] = (None, None)
 
     def _band(self, pre, c, s2):
         """``s2 K^{-1}``'s diagonal and first off-diagonal over all blocks, and ``log det K``."""
@@ -132,7 +133,7 @@ class Marginal:
     def parts(self, x):
         """``(c, s2, pre, L, theta, log det K)`` at ``x``; ``L`` lower triangular with ``L L' = P``."""
         key, hit = self._last
-        if key == np.asarray(x, dtype=float).tobytes():
+        if hit is not None and key == np.asarray(x, dtype=float).tobytes():
             c, s2, pre, U, logdetK, theta = hit
         else:
             c, s2, pre, U, logdetK = self._factor(x)
@@ -275,6 +276,8 @@ def fit_hyper(
     bounds = [(-40.0, 20.0)] * nb + [LAMBDA_BOUNDS] * nb + [RHO_BOUNDS] * nb * (obj.n_shape - 1)
     bounds += [(-60.0, 20.0)]
     if x0 is None:
+        if theta_ls is None:
+            raise ValueError("fit_hyper: give x0 or theta_ls")
         x0 = _default_start(obj, theta_ls, s2)
     x0 = np.asarray(x0, dtype=float)
     x0 = np.clip(x0, [b[0] for b in bounds], [b[1] for b in bounds])

@@ -67,7 +67,7 @@ def read_toeplitz(Lu: np.ndarray, f: int, ny: int, nu: int, lags: int, readout: 
     """
     blocks = Lu.reshape(f, ny, f, nu).transpose(0, 2, 1, 3)  # (row block, col block, ny, nu)
     h = np.empty((lags, ny, nu))
-    spread = np.empty((lags, ny, nu)) if readout == "diagonal" else None
+    spread = np.empty((lags, ny, nu))
     for k in range(1, lags + 1):
         if readout == "column":
             h[k - 1] = blocks[k, 0]
@@ -75,7 +75,7 @@ def read_toeplitz(Lu: np.ndarray, f: int, ny: int, nu: int, lags: int, readout: 
             diag = blocks[np.arange(k, f), np.arange(0, f - k)]
             h[k - 1] = diag.mean(axis=0)
             spread[k - 1] = diag.std(axis=0, ddof=1) / np.sqrt(diag.shape[0]) if diag.shape[0] > 1 else np.nan
-    return h, spread
+    return h, (spread if readout == "diagonal" else None)
 
 
 def _closed_loop_maps(rec, p: int, f: int, start: int, stop: int):
