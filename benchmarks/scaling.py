@@ -21,7 +21,8 @@ wall and CPU seconds per estimate (mean of the two), wall and CPU seconds of the
 η0 of the nominal estimate against the TRUE plant's Markov parameters over all
 channels and over the channels whose response is above the noise (steady-state
 |gain| at least 5x the noise std) and over the dominant channels, whether the +60 % time
-constant on p11 was found, and which estimator route ran.  Last, the exponent
+constant on p11 was found, how many other channels the diagnosis flags as
+mismatched (false alarms: only p11 changed), and which estimator route ran.  Last, the exponent
 ``b`` of a least-squares fit ``CPU time per estimate ~ a n^b`` over the square
 sizes 4..20 (CPU time: the exponent should not depend on what else the machine runs).
 
@@ -126,6 +127,8 @@ def child(n_out: int, n_in: int, seed: int, method: str, options: dict) -> dict:
     dominant = np.zeros(e.shape, dtype=bool)
     dominant[np.arange(n_out), np.arange(n_out) % n_in] = True
     p11 = res.diagnosis.channels["p11"]
+    # channels other than p11 flagged as mismatched (names ambiguous past 9 are counted once)
+    false_flags = sum(v.mismatch for name, v in res.diagnosis.channels.items() if name != "p11")
     info = res.estimate.info
     return {
         "size": f"{n_in}x{n_out}",
@@ -141,6 +144,7 @@ def child(n_out: int, n_in: int, seed: int, method: str, options: dict) -> dict:
         "eta0_dominant": float(e[dominant].mean()),
         "live": int(live.sum()),
         "tc_found": p11.time_constant == "changed",
+        "false_flags": int(false_flags),
         "route": info.get("route", "coupled") if res.estimate.method == "kernel" else res.estimate.method,
     }
 
@@ -202,7 +206,8 @@ def main(argv=None) -> None:
         print(
             f"{r['size']:>6} {r['route']:>10} {r['estimate_s']:10.2f} {r['estimate_cpu_s']:9.2f}"
             f" {r['run_s']:7.1f} {r['run_cpu_s']:9.1f} {r['maxrss_gb']:7.2f} {r['eta0_all']:8.3f}"
-            f" {r['eta0_live']:11.3f} {r['eta0_dominant']:8.3f} {'found' if r['tc_found'] else 'missed':>10}",
+            f" {r['eta0_live']:11.3f} {r['eta0_dominant']:8.3f} {'found' if r['tc_found'] else 'missed':>10}"
+            f" {r['false_flags']:13d}",
             flush=True,
         )
     b = fitted_exponent(rows)

@@ -25,7 +25,12 @@ output's marginal likelihood by Gauss-Seidel sweeps over its channels: channel
 integrated out at their current hyperparameters, and so is its delay search.  The
 Schur complement of the others comes from the maintained inverse ``M = P^{-1}``
 (``P_oo^{-1} = M_oo - M_ob M_bb^{-1} M_bo``), and a tuned channel updates ``M`` by two
-rank-``lags`` products - no factorisation of ``P`` per evaluation.
+rank-``lags`` products - no factorisation of ``P`` per evaluation.  Besides the
+delay search's earlier starts, a channel whose prior starts past lag 0 is also
+tuned with its prior starting at lag 0, and the start of larger marginal
+likelihood kept (``ZERO_START``): a weak channel's first significant stage-1
+coefficient can lie far past its dead time, and a prior that starts too late
+cannot fit the response before it.
 
 Notes
 -----
@@ -56,6 +61,7 @@ __all__ = ["OutputProblem", "plugin_noise", "output_problem", "tune_output", "SW
 # Gauss-Seidel sweeps over an output's channels.  The start (from the stage-1
 # estimate) is close: the second sweep moves -2 log L by little (see the tests).
 SWEEPS = 1
+ZERO_START = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -232,6 +238,14 @@ def _visit(pr: OutputProblem, st: _State, b: int, kern: str, max_iter: int, lo: 
     skip, moved = earlier_starts(lambda sk: reduced(sk).value(res.x), float(res.fun), st.skip, lo, [b])
     if moved:
         res, parts = tune(skip, res.x)
+    if ZERO_START and skip[b] > lo_b == 0:
+        # a weak channel's first significant stage-1 coefficient can lie far past its
+        # dead time: compare the prior starting at lag 0, tuned as well, by marginal likelihood
+        at0 = skip.copy()
+        at0[b] = 0
+        res0, parts0 = tune(at0, res.x)
+        if res0.fun < res.fun:
+            res, parts, skip = res0, parts0, at0
     L = parts[3]  # L L' = P_red (lower)
     k0 = int(skip[b]) - lo_b
     Z = -Y[:, k0:]

@@ -32,7 +32,9 @@ Stage 2 has two routes (option ``route``):
   the full coupled posterior.
 - ``"per_output"``: one MISO posterior per output, the other outputs' noise
   plugged in from stage 1 (:mod:`identify._decoupled`); exact when ``Â`` and the
-  innovation covariance are diagonal, consistent under feedback either way.
+  innovation covariance are diagonal, consistent under feedback either way.  Each
+  channel's prior start is also compared with a start at lag 0 by marginal
+  likelihood.
 - ``"auto"`` (default): ``"coupled"`` while it has at most ``COUPLED_MAX``
   parameters (outputs x inputs x fir_lags), ``"per_output"`` beyond.
 
@@ -417,7 +419,8 @@ def _per_output(rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool
     vhat = _decoupled.plugin_noise(rec.y, rec.u, s1.h1)
     for i in range(ny):
         chans = slice(i * nu, (i + 1) * nu)
-        pr = _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, vhat, i, s1.t0, N, s1.lo[chans])
+        lo = np.zeros(nu, dtype=int) if _decoupled.ZERO_START else s1.lo[chans]
+        pr = _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, vhat, i, s1.t0, N, lo)
         s2_ls = max(pr.perp / max(pr.n_eq - int(np.sum(N - s1.skip[chans])), 1), 1e-12)
         x0 = _start(s1.h1[:, i : i + 1], s1.skip[chans], nu, s2_ls, kern)
         out = _decoupled.tune_output(pr, s1.skip[chans], s1.lo[chans], x0, kern, max_iter, want_se)

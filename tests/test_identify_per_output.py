@@ -170,15 +170,17 @@ def test_search_reaches_the_joint_optimum(searched, monkeypatch):
     assert -1e-6 <= gain < 0.5
 
 
-def test_per_output_route_estimates_like_the_coupled_route():
-    """On white, independent measurement noise both routes give nearly the same estimate."""
+def test_per_output_route_is_as_accurate_as_the_coupled_route():
+    """White, independent measurement noise: both routes see the same model; the per-output one is
+    no less accurate against the true plant and agrees with the coupled one on the strong channels."""
     plant, r, u, y = _three_by_three_record(seed=7, disturbance=False)
     h0 = plant.markov(LAGS)
     ests = {route: identify.kernel(r, u, y, lags=LAGS, route=route) for route in ("coupled", "per_output")}
     eta = {k: np.abs(e.h - h0).sum() / np.abs(h0).sum() for k, e in ests.items()}
-    diff = np.abs(ests["coupled"].h - ests["per_output"].h).sum() / np.abs(h0).sum()
-    assert diff < 0.5 * eta["coupled"]
-    assert eta["per_output"] < 1.3 * eta["coupled"]
+    assert eta["per_output"] <= 1.1 * eta["coupled"]
+    d = np.arange(3)
+    strong = [np.asarray(e.h)[:, d, d] for e in ests.values()]
+    assert np.abs(strong[0] - strong[1]).sum() < 0.1 * np.abs(h0[:, d, d]).sum()
     assert ests["per_output"].info["route"] == "per_output"
     assert ests["per_output"].stderr.shape == ests["coupled"].stderr.shape
 
