@@ -520,10 +520,11 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
         order; ``"varx"``: default 20; ``"fir"``: default by BIC over
         ``1..max_order``), ``max_order`` (int, 40), ``max_iter`` (int, 200:
         L-BFGS-B iterations), ``"fir"`` only: ``dead_time`` (bool),
-        ``lead`` (int >= 0, 0), ``delay_search`` (int >= 0, 1) and
+        ``lead`` (int >= 0, 0), ``delay_search`` (int >= 0, 1),
         ``fir_lags`` (int >= lags; default 1.5 x lags: lags estimated before
-        the result is truncated to ``lags``, see ``FIR_LAG_FACTOR``); ``stderr``
-        (bool), and the common options.
+        the result is truncated to ``lags``, see ``FIR_LAG_FACTOR``) and
+        ``route`` (``"auto"`` default, ``"coupled"`` or ``"per_output"``: the
+        stage 2, see the module doc); ``stderr`` (bool), and the common options.
 
     Returns
     -------
@@ -534,8 +535,12 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
         propagated by linearisation, outputs taken as independent.
         ``info["hyperparameters"]`` holds ``c``, ``lambda`` (per channel for
         ``"fir"``, per regressor channel and output for ``"varx"``), ``rho``
-        (DC only), ``sigma2``; ``"fir"``: ``info["skipped_lags"]`` (outputs,
-        inputs) - the lags before each channel's prior starts (``h`` = 0 there).
+        (DC only), ``sigma2`` (one per output for the per-output route) and
+        ``objective`` (``-2 log L`` per equation row; summed over the outputs
+        for the per-output route); ``"fir"``: ``info["skipped_lags"]`` (outputs,
+        inputs) - the lags before each channel's prior starts (``h`` = 0 there);
+        ``info["route"]`` when the per-output route ran (``settings["route"]``
+        whenever the route was not the automatic coupled one).
 
     Notes
     -----
