@@ -191,6 +191,7 @@ def main(argv=None) -> None:
     print(
         f"{'plant':>6} {'route':>10} {'s/estimate':>10} {'CPU s/est':>9} {'run s':>7} {'run CPU s':>9}"
         f" {'peak GB':>7} {'eta0 all':>8} {'above noise':>11} {'dominant':>8} {'+60% T p11':>10}"
+        f" {'other flagged':>13}"
     )
     rows = []
     for s in a.sizes:
