@@ -56,6 +56,7 @@ def fir_record(n=600, seed=0, ny=2, nu=2, nm=0):
         (kernel, 1e-4, {"structure": "fir", "kernel": "tc"}),
         (kernel, 1e-4, {}),
         (kernel, 1e-4, {"structure": "varx", "kernel": "dc"}),
+        (kernel, 1e-4, {"route": "per_output"}),
     ],
     ids=[
         "subspace-diag",
@@ -65,6 +66,7 @@ def fir_record(n=600, seed=0, ny=2, nu=2, nm=0):
         "kernel-fir",
         "kernel-fir-dc (default)",
         "kernel-varx-dc",
+        "kernel-fir-dc per output",
     ],
 )
 def test_noise_free_fir_recovered(fn, tol, kw):

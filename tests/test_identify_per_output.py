@@ -213,3 +213,30 @@ def test_columnwise_stage1_stderr_equals_the_joint_one(monkeypatch):
     monkeypatch.setattr(kmod, "SE1_MAX_ENTRIES", 0)
     cols = kmod._markov_stderr(A, B1, h1, parts[0], s1.Sigma)
     np.testing.assert_allclose(cols, joint, rtol=1e-10)
+
+
+def test_qr_fallback_gives_the_gram_route_problem(monkeypatch):
+    """Where the Gram route is inexact the explicit regressor is QR-factored: the same problem."""
+    _, r, u, y = _three_by_three_record()
+    rec, s1, n_fir = _stage1(r, u, y)
+    vhat = _decoupled.plugin_noise(rec.y, rec.u, s1.h1)
+    lo = s1.lo[: rec.nu]
+    fast = _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, vhat, 0, s1.t0, n_fir, lo)
+    monkeypatch.setattr(sys.modules["mpm_testbed.identify._gram"], "GRAM_TOL", -1.0)
+    slow = _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, vhat, 0, s1.t0, n_fir, lo)
+    np.testing.assert_allclose(slow.G, fast.G, rtol=0, atol=1e-9 * np.max(np.abs(fast.G)))
+    np.testing.assert_allclose(slow.g, fast.g, rtol=0, atol=1e-9 * np.max(np.abs(fast.g)))
+    assert slow.zz == pytest.approx(fast.zz, rel=1e-9)
+    assert slow.perp == pytest.approx(fast.perp, rel=1e-6)
+
+
+def test_measured_disturbance_is_a_channel_of_the_per_output_route():
+    rng = np.random.default_rng(3)
+    h = rng.standard_normal((8, 2, 3)) * np.exp(-0.3 * np.arange(8))[:, None, None]
+    x = rng.standard_normal((600, 3))
+    y = np.zeros((600, 2))  # y_t = Σ_k h_k x_{t-k}, the record starting at rest
+    for k in range(1, 9):
+        y[k:] += x[:-k] @ h[k - 1].T
+    est = identify.kernel(x[:, :2], x[:, :2], y, lags=8, measured=x[:, 2:], route="per_output")
+    assert est.h.shape == (8, 2, 3)
+    np.testing.assert_allclose(est.h, h, atol=1e-4)
