@@ -37,6 +37,7 @@ from mpm_testbed.identify import (
         (kernel, 1e-4, {"structure": "fir", "kernel": "tc"}),
         (kernel, 1e-4, {}),
         (kernel, 1e-4, {"structure": "varx", "kernel": "dc"}),
+        (kernel, 1e-4, {"route": "per_output"}),
     ],
     ids=[
         "subspace-diag",
@@ -46,6 +47,7 @@ from mpm_testbed.identify import (
         "kernel-fir",
         "kernel-fir-dc (default)",
         "kernel-varx-dc",
+        "kernel-fir-dc per output",
     ],
 )
 def test_noise_free_fir_recovered(fn, tol, kw):

@@ -1,14 +1,14 @@
 """Block-coordinate search of the kernel ("fir") marginal likelihood, one output block at a time.
 
-Stage 2 of :func:`identify.kernel` has one prior per channel ``p_ij``; its joint
-hyperparameter search costs one Cholesky of the full ``P`` (all channels,
-~470 parameters on Wood-Berry) per evaluation.  Here the channels of one output
+Stage 2 of :func:`identify.kernel` (``route="coupled"``) has one prior per channel
+``p_ij``; a joint hyperparameter search would cost one Cholesky of the full ``P``
+(all channels) per evaluation.  Here the channels of one output
 ``i`` (the block ``g``) are tuned on the *exact* marginal likelihood of the
 whole problem with the other channels ``o`` integrated out at their current
 hyperparameters: for regressors ``[Φ_g, Φ_o]`` and ``P_o = Φ_o'Φ_o + K_o(γ)^{-1}
 = U'U``, the block ``g`` sees the Gram ``Φ_g'Φ_g - C'C`` and right side
 ``Φ_g'y - C'z`` with ``C = U^{-T} Φ_o'Φ_g``, ``z = U^{-T} Φ_o'y``
-(:meth:`identify.tc.Marginal.whiten`), a problem of half the size.  Each
+(:meth:`identify._tc.Marginal.whiten`), a problem of half the size.  Each
 output in turn, followed by the delay search of its channels (earlier
 prior starts compared by marginal likelihood, refitted when one moves), and a
 second visit of all but the last output (:func:`_visits`).  The full coupled
@@ -18,26 +18,25 @@ factoring the full ``P``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from types import SimpleNamespace
 
 import numpy as np
 from scipy.linalg.blas import dtrmm
 from scipy.linalg.lapack import dtrtrs
 
-from .tc import Marginal, fit_hyper
-from .triangular import inv_upper
+from ._tc import Marginal, fit_hyper
+from ._triangular import inv_upper
 
-__all__ = ["block_search", "earlier_starts", "runs", "take", "cols"]
+__all__ = ["BlockProblem", "block_search", "earlier_starts", "runs", "take", "cols"]
 
 
 def _visits(ny: int) -> list[int]:
     """Outputs in the order tuned: each once, then all but the last once more.
 
     The first pass tunes the early outputs against the later ones' start
-    hyperparameters; the revisit makes up for that.  Wood-Berry under PI (the
-    test record, 1500 samples): one pass ends 9.9 above the joint optimum in
-    -2 log L, with the revisit 0.005, two full passes 0.005; MPC benchmark
-    (20 seeds): 50 / 53 / 62 ms per estimate, same η0.
+    hyperparameters; the revisit makes up for that.  The last output is not
+    revisited: it was tuned against every other output's final values already.
     """
     return [*range(ny), *range(ny - 1)]
 
@@ -91,10 +90,11 @@ def _shape_rows(idx, nb, ns):
     return (np.arange(1 + ns)[:, None] * nb + np.asarray(idx)).ravel()
 
 
-def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, max_iter, want_pinv=True):
-    """Hyperparameters and prior starts by block-coordinate search over the outputs.
+@dataclass(frozen=True, eq=False)
+class BlockProblem:
+    """The coupled stage-2 regression that :func:`block_search` tunes.
 
-    Parameters
+    Attributes
     ----------
     Gk : (n, n) ndarray
         Whitened Gram ``Xw'Xw`` over the lags ``lo..n_fir-1`` of every channel
@@ -111,6 +111,25 @@ def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, ma
     nu : int
         Inputs (a block is ``nu`` consecutive channels).
     kern : {"tc", "dc"}
+    """
+
+    Gk: np.ndarray
+    bk: np.ndarray
+    zz: float
+    perp: float
+    n_eq: int
+    n_fir: int
+    offs: np.ndarray
+    nu: int
+    kern: str
+
+
+def block_search(prob: BlockProblem, skip, lo, x0, max_iter: int, want_pinv: bool = True):
+    """Hyperparameters and prior starts by block-coordinate search over the outputs.
+
+    Parameters
+    ----------
+    prob : BlockProblem
     skip, lo : (channels,) ndarray of int
         Start of each prior, and the earliest start the delay search may try.
     x0 : (channels * (1 + shapes) + 1,) ndarray
@@ -131,6 +150,8 @@ def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, ma
         the diagonal of ``P^{-1}`` (the covariance is ``σ² P^{-1}``; None without
         ``want_pinv``), ``s2`` - ``σ²``.
     """
+    Gk, bk, zz, perp, n_eq = prob.Gk, prob.bk, prob.zz, prob.perp, prob.n_eq
+    n_fir, offs, nu, kern = prob.n_fir, prob.offs, prob.nu, prob.kern
     nb = skip.size
     ny = nb // nu
     ns = 1 + (kern == "dc")
@@ -166,6 +187,7 @@ def block_search(Gk, bk, zz, perp, n_eq, n_fir, offs, nu, kern, skip, lo, x0, ma
             r = tune(skip, r.x)
         s2 = float(np.exp(r.x[-1]))
         xr[idx] = np.concatenate([r.x[:nu] - r.x[-1], r.x[nu:-1]])
+    assert last is not None  # every visit tunes
     obj, r = last
     # C holds g's columns from its earliest starts lo; the reduced problem keeps those from skip
     theta, pinv = _posterior(obj, r.x, U_o, C[:, cols(runs(og, lo, n_fir, skip, g))], z, want_pinv)

@@ -28,8 +28,8 @@ from scipy.linalg import LinAlgError
 from scipy.linalg.lapack import dpotrf, dpotrs, dtrtrs
 from scipy.optimize import minimize
 
+from ._triangular import inv_upper
 from .priors import dc_kernel, dc_precision, precision_parts, tc_kernel, tc_precision
-from .triangular import inv_upper
 
 __all__ = ["tc_kernel", "tc_precision", "dc_kernel", "dc_precision", "Marginal", "fit_hyper", "KERNELS"]
 
@@ -99,7 +99,8 @@ class Marginal:
         # P's off-diagonal neighbours (k, k+1) that lie inside one block (the rest stay 0)
         self._inner = np.ones(max(self.n - 1, 0), dtype=bool)
         self._inner[self.starts[1:] - 1] = False
-        self._last = (None, None)  # (x bytes, factor) of the last profiled evaluation
+        # (x bytes, factor) of the last profiled evaluation
+        self._last: tuple[bytes | None, tuple | None] = (None, None)
 
     def _band(self, pre, c, s2):
         """``s2 K^{-1}``'s diagonal and first off-diagonal over all blocks, and ``log det K``."""
@@ -132,7 +133,7 @@ class Marginal:
     def parts(self, x):
         """``(c, s2, pre, L, theta, log det K)`` at ``x``; ``L`` lower triangular with ``L L' = P``."""
         key, hit = self._last
-        if key == np.asarray(x, dtype=float).tobytes():
+        if hit is not None and key == np.asarray(x, dtype=float).tobytes():
             c, s2, pre, U, logdetK, theta = hit
         else:
             c, s2, pre, U, logdetK = self._factor(x)
@@ -245,6 +246,16 @@ class Marginal:
         return val / N, g / N
 
 
+def _default_start(obj: Marginal, theta_ls: np.ndarray, s2: float) -> np.ndarray:
+    """``λ_b = 0.9`` (DC: ``ρ_b = 0.9``), ``c_b`` from block ``b``'s first least-squares coefficients."""
+    nb, lam0 = obj.nb, 0.9
+    blocks = [theta_ls[s : s + m] for s, m in zip(obj.starts, obj.sizes, strict=True)]
+    floor = 1e-12 * max(float(np.max(theta_ls**2)), 1e-300)
+    c0 = np.array([max(float(np.mean(tb[:5] ** 2)) / lam0**3, floor) for tb in blocks])
+    x0 = [np.log(c0), np.full(nb, lam0)] + [np.full(nb, RHO0)] * (obj.n_shape - 1)
+    return np.concatenate([*x0, [np.log(s2)]])
+
+
 def fit_hyper(
     obj: Marginal,
     theta_ls: np.ndarray | None,
@@ -265,12 +276,9 @@ def fit_hyper(
     bounds = [(-40.0, 20.0)] * nb + [LAMBDA_BOUNDS] * nb + [RHO_BOUNDS] * nb * (obj.n_shape - 1)
     bounds += [(-60.0, 20.0)]
     if x0 is None:
-        lam0 = 0.9
-        blocks = [theta_ls[s : s + m] for s, m in zip(obj.starts, obj.sizes, strict=True)]
-        floor = 1e-12 * max(float(np.max(theta_ls**2)), 1e-300)
-        c0 = np.array([max(float(np.mean(tb[:5] ** 2)) / lam0**3, floor) for tb in blocks])
-        x0 = [np.log(c0), np.full(nb, lam0)] + [np.full(nb, RHO0)] * (obj.n_shape - 1)
-        x0 = np.concatenate([*x0, [np.log(s2)]])
+        if theta_ls is None:
+            raise ValueError("fit_hyper: give x0 or theta_ls")
+        x0 = _default_start(obj, theta_ls, s2)
     x0 = np.asarray(x0, dtype=float)
     x0 = np.clip(x0, [b[0] for b in bounds], [b[1] for b in bounds])
     if obj.kernel == "tc" and not profile:
