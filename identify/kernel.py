@@ -71,8 +71,10 @@ import numpy as np
 from scipy.linalg import cholesky, solve_triangular
 from scipy.signal import lfilter
 
-from . import _blocks, _decoupled, predictor
+from . import predictor
+from ._blocks import BlockProblem, block_search, cols, earlier_starts, runs, take
 from ._common import Run, whole
+from ._decoupled import ZERO_START, output_problem, plugin_noise, tune_output
 from ._gram import gram_parts, lag_gram, qr_parts
 from ._tc import KERNELS, Marginal, fit_hyper
 from ._triangular import inv_upper
@@ -379,23 +381,21 @@ def _coupled(rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool) -
 
     def problem(sk):
         # the kept columns are one contiguous run per channel: copy blocks, not elements
-        rr = _blocks.runs(offs, lo, N, sk, range(nb))
-        return Marginal(_blocks.take(Gk, rr, rr), bk[_blocks.cols(rr)], zz, perp, n_eq, N - sk, kern)
+        rr = runs(offs, lo, N, sk, range(nb))
+        return Marginal(take(Gk, rr, rr), bk[cols(rr)], zz, perp, n_eq, N - sk, kern)
 
     s2_ls = max(perp / max(n_eq - int(np.sum(N - s1.skip)), 1), 1e-12)
     x0 = _start(s1.h1, s1.skip, nu, s2_ls, kern)
     if ny > 1:  # outputs one at a time, the rest integrated out (identify._blocks); then the joint posterior
-        prob = _blocks.BlockProblem(Gk, bk, zz, perp, n_eq, N, offs, nu, kern)
-        res, skip, post = _blocks.block_search(prob, s1.skip, lo, x0, max_iter, want_se)
+        prob = BlockProblem(Gk, bk, zz, perp, n_eq, N, offs, nu, kern)
+        res, skip, post = block_search(prob, s1.skip, lo, x0, max_iter, want_se)
         th, s2, pinv = post.theta, post.s2, post.pinv
         c = np.exp(res.x[:nb])
     else:
         skip = s1.skip
         obj = problem(skip)
         res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=x0, profile=True)
-        skip, moved = _blocks.earlier_starts(
-            lambda sk: problem(sk).value(res.x), float(res.fun), skip, lo, range(nb)
-        )
+        skip, moved = earlier_starts(lambda sk: problem(sk).value(res.x), float(res.fun), skip, lo, range(nb))
         if moved:
             obj = problem(skip)
             res, parts = fit_hyper(obj, None, s2_ls, max_iter, x0=res.x, profile=True)
@@ -416,14 +416,14 @@ def _per_output(rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool
     nb, ns = ny * nu, 1 + (kern == "dc")
     th, pinv, s2, skip, c, shape = [], [], np.empty(ny), s1.skip.copy(), np.empty(nb), np.empty((ns, nb))
     fun, nit, ok, cond = 0.0, 0, True, 0.0
-    vhat = _decoupled.plugin_noise(rec.y, rec.u, s1.h1)
+    vhat = plugin_noise(rec.y, rec.u, s1.h1)
     for i in range(ny):
         chans = slice(i * nu, (i + 1) * nu)
-        lo = np.zeros(nu, dtype=int) if _decoupled.ZERO_START else s1.lo[chans]
-        pr = _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, vhat, i, s1.t0, N, lo)
+        lo = np.zeros(nu, dtype=int) if ZERO_START else s1.lo[chans]
+        pr = output_problem(rec.y, rec.u, s1.A, s1.Sigma, vhat, i, s1.t0, N, lo)
         s2_ls = max(pr.perp / max(pr.n_eq - int(np.sum(N - s1.skip[chans])), 1), 1e-12)
         x0 = _start(s1.h1[:, i : i + 1], s1.skip[chans], nu, s2_ls, kern)
-        out = _decoupled.tune_output(pr, s1.skip[chans], s1.lo[chans], x0, kern, max_iter, want_se)
+        out = tune_output(pr, s1.skip[chans], s1.lo[chans], x0, kern, max_iter, want_se)
         th.append(out["theta"])
         pinv.append(out["pinv"])
         s2[i], skip[chans] = out["s2"], out["skip"]

@@ -143,7 +143,7 @@ def _spy_on_full_problems(monkeypatch) -> list:
         )
         return search(p, skip, lo, *rest)
 
-    monkeypatch.setattr(blocks, "block_search", spy)
+    monkeypatch.setattr(kmod, "block_search", spy)  # kernel binds the name at import
     return seen
 
 
