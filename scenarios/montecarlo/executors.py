@@ -44,6 +44,7 @@ __all__ = [
     "BLAS_VARIABLES",
     "QUIET_DASK",
     "WORKER_MALLOC",
+    "cluster_environ",
     "open_executor",
     "pinned_blas",
     "single_blas_thread_here",
@@ -170,6 +171,27 @@ QUIET_DASK = {
     # the nanny's default MALLOC_TRIM_THRESHOLD_ = 65536 slows a run by ~20 % (module doc)
     **{f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in WORKER_MALLOC.items()},
 }
+
+
+def cluster_environ() -> dict[str, str]:
+    """Environment variables for the ``dask scheduler`` and ``dask worker`` processes of a cluster you run.
+
+    One BLAS thread and ``WORKER_MALLOC`` for the workers, and ``QUIET_DASK`` as
+    Dask reads configuration from the environment (``DASK_`` variables, ``__`` for
+    nesting); the nanny's ``pre-spawn-environ`` is one dict literal, since Dask
+    lower-cases the names of such variables and the malloc names are upper case.
+    ``work-stealing`` is read by the scheduler, the rest by the workers and
+    nannies, so both get the same set.
+    """
+    env = {**dict.fromkeys(BLAS_VARIABLES, "1"), **WORKER_MALLOC}
+    spawn = "distributed.nanny.pre-spawn-environ."
+    for key, value in QUIET_DASK.items():
+        if not key.startswith(spawn):
+            env["DASK_" + key.upper().replace(".", "__").replace("-", "_")] = str(value)
+    env["DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON"] = repr(
+        {k[len(spawn) :]: v for k, v in QUIET_DASK.items() if k.startswith(spawn)}
+    )
+    return env
 
 
 def _dask():
