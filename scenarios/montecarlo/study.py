@@ -538,12 +538,18 @@ def _execute(executor, todo, path, root, method, mismatch):
         for k in todo:
             yield run_one(path, k, root, method, mismatch)
         return
-    futures = [executor.submit(run_one, path, k, root, method, mismatch) for k in todo]
+    # Each future is let go as soon as its record is out: a Dask worker keeps a result in its
+    # memory while any reference to its future lives, so holding them all would grow every
+    # worker by one record per run until the study ends.
+    pending = {executor.submit(run_one, path, k, root, method, mismatch) for k in todo}
     try:
-        for fut in as_completed(futures):
-            yield fut.result()
+        for fut in as_completed(pending):
+            pending.discard(fut)
+            rec = fut.result()
+            del fut
+            yield rec
     finally:
-        for fut in futures:
+        for fut in pending:
             fut.cancel()
 
 
