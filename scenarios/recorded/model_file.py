@@ -15,11 +15,17 @@ It reuses the scenario schema's ``[model]``, ``[identification]`` and
     nan = "split"          # NaN gaps: "split" into segments (the best one is used) or "refuse"
     min_setpoint_changes = 5   # activity an informative segment needs, per setpoint
     max_quiet = 0          # split at stretches longer than this without a setpoint change (0: never)
+    delimiter = ","        # CSV field separator (";" where the decimal mark is a comma)
+    decimal = "."          # "." or ","
+    missing = []           # cell texts read as gaps, beside empty/nan and the historian status words
+    time_unit = "min"      # the unit of [model] sample_time; needed when the time column holds timestamps
+    resample = "none"      # "zoh": put irregular records on the sample-time grid by zero-order hold
+    max_gap = 5            # with resample: refuse steps between records longer than this many samples
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,12 +44,25 @@ from ..schema import (
     parse_name_and_description,
 )
 from ..toml_io import check_keys, read_toml
+from .table import TableFormat
 
 __all__ = ["ColumnMap", "ModelFile", "load_model_file", "model_file_from_dict"]
 
 _TOP = {"name", "description", "model", "identification", "diagnosis", "columns", "limits", "data"}
 _COLUMNS = {"time", "setpoints", "inputs", "outputs", "measured"}
-_DATA = {"nan", "min_setpoint_changes", "max_quiet"}
+_DATA = {
+    "nan",
+    "min_setpoint_changes",
+    "max_quiet",
+    "delimiter",
+    "decimal",
+    "missing",
+    "time_unit",
+    "resample",
+    "max_gap",
+}
+# Seconds per unit of a timestamp column's [data] time_unit.
+TIME_UNITS = {"s": 1.0, "min": 60.0, "h": 3600.0, "d": 86400.0}
 
 
 @dataclass(frozen=True)
@@ -74,6 +93,14 @@ class ModelFile:
     u_limits : (u_min, u_max) of (inputs,) ndarray, or None
     nan_policy : "split" or "refuse"
     min_setpoint_changes, max_quiet : int
+    table_format : TableFormat
+        Delimiter, decimal mark and the cell texts read as gaps.
+    time_unit : str or None
+        Unit of ``[model] sample_time`` (``"s"``, ``"min"``, ``"h"``, ``"d"``), to read timestamps.
+    resample : bool
+        Put irregular records on the sample-time grid by zero-order hold.
+    max_gap : int
+        With ``resample``: the longest step between records, in samples, that may be held over.
     """
 
     name: str
@@ -90,6 +117,10 @@ class ModelFile:
     min_setpoint_changes: int
     max_quiet: int
     source: str = "<dict>"
+    table_format: TableFormat = field(default_factory=TableFormat)
+    time_unit: str | None = None
+    resample: bool = False
+    max_gap: int = 5
 
     def with_method(self, method: str | None) -> ModelFile:
         """A copy with another identification method (the ``--method`` flag)."""
@@ -223,6 +254,7 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
             f"{w}: [data] max_quiet = {quiet} is shorter than 2 * lags = {2 * lags}; a step's response"
             " must fit in a segment (give 0 to never split)"
         )
+    fmt, unit, resample, gap = _record_format(w, dt)
     return ModelFile(
         name=name,
         description=desc,
@@ -238,4 +270,33 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
         min_setpoint_changes=changes,
         max_quiet=quiet,
         source=source,
+        table_format=fmt,
+        time_unit=unit,
+        resample=resample,
+        max_gap=gap,
     )
+
+
+def _record_format(w: str, dt: dict[str, Any]) -> tuple[TableFormat, str | None, bool, int]:
+    """The ``[data]`` keys on how the record is written: format, time unit, resampling."""
+    missing = dt.get("missing", [])
+    if (
+        isinstance(missing, str)
+        or not isinstance(missing, list)
+        or not all(isinstance(s, str) for s in missing)
+    ):
+        raise ScenarioError(f'{w}: [data] missing = {missing!r}; give a list of strings, e.g. ["Bad", "Off"]')
+    try:
+        fmt = TableFormat(
+            delimiter=dt.get("delimiter", ","), decimal=dt.get("decimal", "."), missing=tuple(missing)
+        )
+    except ScenarioError as exc:
+        raise ScenarioError(f"{w}: {exc}") from None
+    unit = dt.get("time_unit")
+    if unit is not None and unit not in TIME_UNITS:
+        raise ScenarioError(f"{w}: [data] time_unit = {unit!r}; use one of {', '.join(TIME_UNITS)}")
+    how = dt.get("resample", "none")
+    if how not in ("none", "zoh"):
+        raise ScenarioError(f"{w}: [data] resample = {how!r}; use 'none' or 'zoh' (zero-order hold)")
+    gap = _int(f"{w}: [data] max_gap", dt.get("max_gap", 5), 1)
+    return fmt, unit, how == "zoh", gap

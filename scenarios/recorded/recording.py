@@ -9,16 +9,15 @@ estimators take one contiguous record.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import ScenarioError
-from .model_file import ModelFile
+from .model_file import TIME_UNITS, ModelFile
 from .segments import informative_segments
-from .table import format_rows, read_table
+from .table import Table, format_rows, read_table
 
-__all__ = ["Recording", "load_recording"]
+__all__ = ["Recording", "load_recording", "resample_zoh"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,11 +55,13 @@ class Recording:
         return self.y.shape[0]
 
 
-def load_recording(path: str | Path, mf: ModelFile, *, lags: int | None = None) -> Recording:
-    """Read ``path`` with the column map of ``mf`` and choose the rows to identify.
+def load_recording(source, mf: ModelFile, *, lags: int | None = None) -> Recording:
+    """Read ``source`` (a CSV or Parquet path, or a pandas DataFrame) with the column map of ``mf``
+    and choose the rows to identify.
 
     Checks, in order: missing columns, NaN gaps (refused or split, per ``mf.nan_policy``),
-    sample time, constant signals, segment length and setpoint activity.
+    sample time (or resampling to it, with ``[data] resample = "zoh"``), constant signals,
+    segment length and setpoint activity.
 
     Raises
     ------
@@ -68,21 +69,24 @@ def load_recording(path: str | Path, mf: ModelFile, *, lags: int | None = None) 
         One line naming the file, the column and the rows.
     """
     lags = mf.lags if lags is None else lags
-    tab = read_table(path)
-    src, cols, warn = tab.source, mf.columns, []
-    missing = [c for c in cols.all if c not in tab.columns]
-    if missing:
-        raise ScenarioError(
-            f"{src}: missing column{'s' if len(missing) > 1 else ''} {', '.join(map(repr, missing))};"
-            f" the file has {', '.join(tab.columns)} (map them in the model file's [columns] table)"
-        )
-    time_col = cols.time if cols.time in tab.columns else None
+    cols = mf.columns
+    tab = read_table(source, cols.all, time=cols.time, fmt=mf.table_format)
+    src, warn = tab.source, []
+    time_col = cols.time if tab.time is not None else None
     if cols.time is not None and time_col is None:
         warn.append(f"{src}: no time column {cols.time!r}; sample time not checked")
+    data, rows = tab.values, tab.row_numbers
+    ts = mf.model.sample_time
+    t = None if time_col is None else _model_time(tab, mf, time_col)
+    if t is not None and mf.resample:
+        data, rows, t, w = resample_zoh(
+            data, rows, t, ts, max_gap=mf.max_gap, where=f"{src}: column {time_col!r}"
+        )
+        warn += [f"{src}: {x}" for x in w]
     used = [*cols.all, *([time_col] if time_col else [])]
-    data = np.column_stack([tab.column(c) for c in used])
+    if t is not None:
+        data = np.column_stack([data, t])
     nan = np.isnan(data)
-    rows = tab.row_numbers
     if nan.any():
         c = int(np.flatnonzero(nan.any(axis=0))[0])
         where = f"column {used[c]!r}: NaN or empty in {format_rows(rows[nan[:, c]])}"
@@ -93,25 +97,8 @@ def load_recording(path: str | Path, mf: ModelFile, *, lags: int | None = None) 
         bad = nan.any(axis=1)
         warn.append(f"{src}: {where}; {format_rows(rows[bad])} skipped, the record is split at the gaps")
     valid = ~nan.any(axis=1)
-    ts = mf.model.sample_time
-    if time_col is not None:
-        t = data[:, -1]
-        for seg in np.split(np.flatnonzero(valid), np.flatnonzero(np.diff(np.flatnonzero(valid)) > 1) + 1):
-            if seg.size < 2:
-                continue
-            dt = np.diff(t[seg])
-            off = np.flatnonzero(np.abs(dt - dt[0]) > 1e-6 * max(abs(dt[0]), 1e-12))
-            if off.size:
-                k = seg[off[0]]
-                raise ScenarioError(
-                    f"{src}: column {time_col!r}: sample time not constant: step {dt[off[0]]:g} at rows"
-                    f" {rows[k]}-{rows[k + 1]}, {dt[0]:g} before; resample the record to a constant step"
-                )
-            if abs(dt[0] - ts) > 1e-6 * ts:
-                raise ScenarioError(
-                    f"{src}: column {time_col!r}: sample time {dt[0]:g} (rows {rows[seg[0]]}-{rows[seg[-1]]})"
-                    f" does not match the model's sample_time = {ts:g}; resample the data or fix [model]"
-                )
+    if t is not None:
+        _check_sample_time(f"{src}: column {time_col!r}", t, valid, rows, ts, mf.resample)
     sig = data[:, : len(cols.all)]
     for c, name in enumerate(cols.all):
         x = sig[valid, c]
@@ -163,3 +150,122 @@ def load_recording(path: str | Path, mf: ModelFile, *, lags: int | None = None) 
         n_rows=len(rows),
         source=src,
     )
+
+
+def _model_time(tab: Table, mf: ModelFile, name: str) -> np.ndarray:
+    """The time column in the model's time unit (timestamps: since the first, via ``[data] time_unit``)."""
+    t = np.asarray(tab.time, dtype=float)
+    if not tab.time_is_timestamp:
+        return t
+    if mf.time_unit is None:
+        raise ScenarioError(
+            f"{tab.source}: column {name!r} holds timestamps; set [data] time_unit (s, min, h or d:"
+            f" the unit of [model] sample_time = {mf.model.sample_time:g}) in the model file"
+        )
+    return t / TIME_UNITS[mf.time_unit]
+
+
+def _time_tolerance(t: np.ndarray, ts: float) -> float:
+    """How far a step may be from ``ts`` and still count as ``ts``.
+
+    Relative 1e-6 of the step, plus the rounding of the time values themselves: epoch seconds
+    (~1.7e9) carry ~2e-7 s of float error, which at a 0.1 s step is 2e-6 relative.
+    """
+    finite = t[np.isfinite(t)]
+    scale = float(np.max(np.abs(finite))) if finite.size else 0.0
+    return 1e-6 * abs(ts) + 8 * float(np.spacing(scale))
+
+
+def _check_sample_time(where: str, t, valid, rows, ts: float, resampled: bool) -> None:
+    idx = np.flatnonzero(valid)
+    tol = _time_tolerance(t, ts)
+    hint = "" if resampled else ', or set [data] resample = "zoh"'
+    for seg in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1):
+        if seg.size < 2:
+            continue
+        dt = np.diff(t[seg])
+        off = np.flatnonzero(np.abs(dt - dt[0]) > tol)
+        if off.size:
+            k = seg[off[0]]
+            raise ScenarioError(
+                f"{where}: sample time not constant: step {dt[off[0]]:g} at rows"
+                f" {rows[k]}-{rows[k + 1]}, {dt[0]:g} before; resample the record to a constant step{hint}"
+            )
+        if abs(dt[0] - ts) > tol:
+            raise ScenarioError(
+                f"{where}: sample time {dt[0]:g} (rows {rows[seg[0]]}-{rows[seg[-1]]})"
+                f" does not match the model's sample_time = {ts:g}; resample the data or fix [model]"
+            )
+
+
+def resample_zoh(
+    data: np.ndarray, rows: np.ndarray, t: np.ndarray, ts: float, *, max_gap: int, where: str = "time"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    """Put irregular records on the grid ``t[0] + k * ts`` by zero-order hold.
+
+    Each grid time takes the last record at or before it; a record up to half a sample late
+    still counts for its grid time, since historians stamp scans with jitter.  Grid times with no
+    record within half a sample are *filled* (the previous record held); rows whose grid time a
+    later row also claims are superseded.
+
+    Parameters
+    ----------
+    data : (rows, columns) ndarray
+    rows : (rows,) ndarray of int
+        Spreadsheet rows; the result's row numbers are those of the record each sample holds.
+    t : (rows,) ndarray
+        Time of each row in the model's unit; rows without a time are dropped.
+    max_gap : int
+        Longest step between consecutive records, in samples, that may be held over.
+
+    Returns
+    -------
+    data, rows, t, warnings
+
+    Raises
+    ------
+    ScenarioError
+        Time going backwards, or a step longer than ``max_gap`` samples (naming the rows).
+    """
+    warnings = []
+    keep = np.isfinite(t)
+    if not keep.all():
+        warnings.append(f"{where}: no time in {format_rows(rows[~keep])}; those rows are not used")
+        data, rows, t = data[keep], rows[keep], t[keep]
+    if t.size < 2:
+        raise ScenarioError(f"{where}: fewer than 2 rows with a time; nothing to resample")
+    dt = np.diff(t)
+    back = np.flatnonzero(dt < 0)
+    if back.size:
+        k = int(back[0])
+        raise ScenarioError(
+            f"{where}: time goes backwards at rows {rows[k]}-{rows[k + 1]}; sort the export by time"
+        )
+    tol = _time_tolerance(t, ts)
+    long = np.flatnonzero(dt > max_gap * ts + tol)
+    if long.size:
+        k = int(long[0])
+        more = f" (and {long.size - 1} more)" if long.size > 1 else ""
+        raise ScenarioError(
+            f"{where}: gap of {dt[k]:g} (= {dt[k] / ts:.4g} samples) between rows {rows[k]}-{rows[k + 1]}"
+            f"{more} is longer than [data] max_gap = {max_gap} samples; export the stretches apart,"
+            " or raise max_gap if holding the values over the gap is right"
+        )
+    n = int(np.floor((t[-1] - t[0]) / ts + 0.5)) + 1
+    grid = t[0] + ts * np.arange(n)
+    src = np.searchsorted(t, grid + 0.5 * ts - tol, side="right") - 1
+    near = np.abs(t[src] - grid) < 0.5 * ts - tol
+    filled = int(np.count_nonzero(~near))
+    superseded = np.setdiff1d(np.arange(t.size), src)
+    if filled:
+        held = rows[src[~near]]
+        warnings.append(
+            f"{where}: resampled to sample_time = {ts:g} by zero-order hold: {filled} of {n} samples"
+            f" filled by holding {format_rows(np.unique(held))}"
+        )
+    if superseded.size:
+        warnings.append(
+            f"{where}: {superseded.size} rows share a sample with a later row and are not used"
+            f" ({format_rows(rows[superseded])})"
+        )
+    return data[src], rows[src], grid, warnings
