@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -81,7 +80,8 @@ def main() -> None:
         t = time.perf_counter()
         used_bytes = write_csv(csv, args.rows)
         print(
-            f"wrote {csv.stat().st_size / 1e6:.1f} MB ({args.rows} rows x 40 columns) in {time.perf_counter() - t:.1f} s"
+            f"wrote {csv.stat().st_size / 1e6:.1f} MB ({args.rows} rows x 40 columns)"
+            f" in {time.perf_counter() - t:.1f} s"
         )
         base, _, _ = peak_rss(
             [sys.executable, "-c", "import mpm_testbed.scenarios.recorded.diagnosis, mpm_testbed.identify"]
@@ -93,10 +93,12 @@ def main() -> None:
         mb = 1 / 2**20
         print(f"used columns: 7 x {args.rows} float64 = {used_bytes * mb:.1f} MiB")
         print(
-            f"peak RSS of mpm diagnose: {rss * mb:.1f} MiB = {rss / used_bytes:.1f}x the used columns (exit {rc}, {sec:.1f} s)"
+            f"peak RSS of mpm diagnose: {rss * mb:.1f} MiB = {rss / used_bytes:.1f}x the used columns"
+            f" (exit {rc}, {sec:.1f} s)"
         )
         print(
-            f"peak RSS of the imports alone: {base * mb:.1f} MiB; above it: {(rss - base) * mb:.1f} MiB = {(rss - base) / used_bytes:.1f}x"
+            f"peak RSS of the imports alone: {base * mb:.1f} MiB; above it:"
+            f" {(rss - base) * mb:.1f} MiB = {(rss - base) / used_bytes:.1f}x"
         )
         print(
             f"file size: {csv.stat().st_size * mb:.1f} MiB; peak = {rss / csv.stat().st_size:.2f}x the file"

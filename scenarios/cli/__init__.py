@@ -12,13 +12,93 @@ import argparse
 import errno
 import importlib
 import os
+import re
 import sys
 import traceback
 import warnings
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-__all__ = ["UsageError", "build_parser", "main"]
+__all__ = ["EXIT_MISMATCH", "UsageError", "ascii_fallback", "build_parser", "main"]
+
+# Exit codes: 0 done (and, with --fail-on-mismatch, nothing flagged), 1 failure, 2 user mistake,
+# 3 a channel flagged under --fail-on-mismatch, so a scheduled job can alert on it.
+EXIT_MISMATCH = 3
+
+# What the tables and messages print beyond ASCII, spelled in ASCII for a terminal or pipe that
+# cannot encode it (a C locale, PYTHONIOENCODING=ascii, a Windows code page).
+_ASCII = {
+    "→": "->",
+    "η": "eta",
+    "σ": "sigma",
+    "α": "alpha",
+    "β": "beta",
+    "λ": "lambda",
+    "τ": "tau",
+    "θ": "theta",
+    "Δ": "d",
+    "±": "+-",
+    "—": "--",
+    "–": "-",
+    "≥": ">=",
+    "≤": "<=",
+    "×": "x",
+    "’": "'",
+    "…": "...",
+}
+_PAD = re.compile(r"  +")
+
+
+def _spell_ascii(text: str) -> str:
+    """``text`` in ASCII.  A longer spelling eats as many blanks of the next run of padding on its
+    line (keeping one), so the columns of a table stay aligned."""
+    out = []
+    for line in text.split("\n"):
+        debt, parts, pos = 0, [], 0
+        for m in _PAD.finditer(line):
+            seg = line[pos : m.start()]
+            spelled = "".join(_ASCII.get(c, c) for c in seg)
+            debt += len(spelled) - len(seg)
+            eat = min(debt, len(m.group()) - 1)
+            debt -= eat
+            parts += [spelled, m.group()[eat:]]
+            pos = m.end()
+        parts.append("".join(_ASCII.get(c, c) for c in line[pos:]))
+        out.append("".join(parts))
+    return "\n".join(out)
+
+
+class _AsciiStream:
+    """A text stream that spells the characters of :data:`_ASCII` in ASCII before writing."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        out = _spell_ascii(text)
+        try:
+            return self._stream.write(out)
+        except UnicodeEncodeError:
+            enc = getattr(self._stream, "encoding", None) or "ascii"
+            return self._stream.write(out.encode(enc, errors="replace").decode(enc))
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def ascii_fallback(stream):
+    """``stream`` itself when its encoding can write the tables' symbols, else an ASCII-spelling wrapper."""
+    if stream is None or isinstance(stream, _AsciiStream):
+        return stream
+    enc = getattr(stream, "encoding", None)
+    if not enc:
+        return stream
+    try:
+        "→ησαβ±—".encode(enc)
+    except (UnicodeEncodeError, LookupError):
+        return _AsciiStream(stream)
+    return stream
+
 
 # Each has ``COMMANDS`` (the names it handles), ``add_parser(subparsers)`` and ``run(args) -> int``;
 # ``mpm --help`` lists them in this order.
@@ -123,12 +203,22 @@ def _numeric_failure(exc: Warning) -> str:
 def _main(argv: list[str] | None) -> int:
     for var in _BLAS_THREAD_VARS:
         os.environ.setdefault(var, "1")
+    streams = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = ascii_fallback(sys.stdout), ascii_fallback(sys.stderr)
+    try:
+        return _dispatch(argv)
+    finally:
+        sys.stdout, sys.stderr = streams
+
+
+def _dispatch(argv: list[str] | None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
         if args.command is None:
-            parser.print_help()
-            return 0
+            parser.print_usage(sys.stderr)
+            print("mpm: error: give a command (see mpm --help)", file=sys.stderr)
+            return 2
         from ..errors import FLOATING_POINT_WARNINGS
 
         with warnings.catch_warnings():

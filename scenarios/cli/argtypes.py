@@ -6,8 +6,10 @@ import argparse
 from collections.abc import Callable
 
 __all__ = [
+    "add_fail_on_mismatch",
     "add_method_and_seed",
     "fraction",
+    "mismatch_exit",
     "nonneg_int",
     "pos_int",
     "positive_number",
@@ -112,3 +114,18 @@ def add_method_and_seed(sp: argparse.ArgumentParser) -> None:
         "(default: the scenario's)",
     )
     sp.add_argument("--seed", type=nonneg_int, help="root seed (default: the scenario's)")
+
+
+def add_fail_on_mismatch(sp: argparse.ArgumentParser) -> None:
+    """``--fail-on-mismatch``: exit 3 when any channel is flagged (0 when none is)."""
+    sp.add_argument(
+        "--fail-on-mismatch",
+        action="store_true",
+        help="exit with code 3 when any channel is flagged (0: none; 2: a user mistake; 1: a failure)",
+    )
+
+
+def mismatch_exit(args, doc) -> int:
+    """The exit code of a finished run or diagnosis under ``--fail-on-mismatch``."""
+    flagged = any(c.get("mismatch") for c in doc["channels"].values())
+    return 3 if getattr(args, "fail_on_mismatch", False) and flagged else 0

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ScenarioError
+from .argtypes import add_fail_on_mismatch, mismatch_exit
 from .output import Output, add_output_arguments
 from .run import conclusions_line
 
@@ -42,6 +43,7 @@ def add_parser(subparsers) -> None:
     )
     add_output_arguments(p)
     p.add_argument("--plot", metavar="DIR", help="write figures into DIR")
+    add_fail_on_mismatch(p)
 
 
 def _warn(msg: str) -> None:
@@ -95,4 +97,4 @@ def run(args) -> int:
             reference="control model",
         )
     out.release()  # files first: a closed or full standard output must not cost the results
-    return 0
+    return mismatch_exit(args, doc)

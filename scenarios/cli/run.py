@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .argtypes import add_method_and_seed
+from .argtypes import add_fail_on_mismatch, add_method_and_seed, mismatch_exit
 from .output import Output, add_output_arguments
 
 __all__ = ["COMMANDS", "add_parser", "run"]
@@ -19,6 +19,7 @@ def add_parser(subparsers) -> None:
     add_method_and_seed(r)
     add_output_arguments(r)
     r.add_argument("--plot", metavar="DIR", help="write figures into DIR")
+    add_fail_on_mismatch(r)
 
 
 def run(args) -> int:
@@ -50,7 +51,7 @@ def run(args) -> int:
             d / "markov.png",
         )
     out.release()  # files first: a closed or full standard output must not cost the results
-    return 0
+    return mismatch_exit(args, doc)
 
 
 def conclusions_line(concl: dict[str, list[str]]) -> str:

@@ -157,6 +157,8 @@ class RecordedDiagnosis:
                     continue
                 verdict = self.diagnosis.channels[name]
                 v = verdict.as_dict()
+                if baseline is None:  # no noise floor measured: the levels I say nothing
+                    v.update(I_eta=None, I_alpha=None, I_beta=None)
                 chans[name] = {"input": m.input_names[j], "output": m.output_names[i], **v}
                 refit[name] = {
                     "flagged": bool(verdict.mismatch),

@@ -52,6 +52,8 @@ _ROWS = (
 
 
 def _cell(fmt: str, v) -> str:
+    if v is None:  # e.g. a significance level without a baseline to measure it against
+        return "n/a"
     if isinstance(v, bool):
         return "yes" if v else "no"
     try:
