@@ -102,7 +102,16 @@ def ascii_fallback(stream):
 
 # Each has ``COMMANDS`` (the names it handles), ``add_parser(subparsers)`` and ``run(args) -> int``;
 # ``mpm --help`` lists them in this order.
-_COMMAND_MODULES: tuple[str, ...] = ("run", "reproduce", "simulate", "diagnose", "montecarlo", "thresholds")
+_COMMAND_MODULES: tuple[str, ...] = (
+    "run",
+    "reproduce",
+    "simulate",
+    "diagnose",
+    "montecarlo",
+    "thresholds",
+    "catalog",
+    "init",
+)
 
 
 def _version() -> str:

@@ -51,6 +51,7 @@ def _warn(msg: str) -> None:
 
 
 def run(args) -> int:
+    from ..packaged import resolve_scenario
     from ..recorded.diagnosis import diagnose_recording
     from ..recorded.model_file import load_model_file
     from ..recorded.recording import load_recording
@@ -64,7 +65,7 @@ def run(args) -> int:
         if not have_matplotlib():
             raise ScenarioError("--plot needs matplotlib: pip install 'mpm-testbed[plot]'")
         check_output_dir(args.plot, "--plot")
-    mf = load_model_file(args.model).with_method(args.method)
+    mf = load_model_file(resolve_scenario(args.model)).with_method(args.method)
     rec = load_recording(args.data, mf)
     base = None if args.baseline is None else load_recording(args.baseline, mf)
     for r in (rec, base):

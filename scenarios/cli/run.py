@@ -15,7 +15,7 @@ COMMANDS = {"run"}
 
 def add_parser(subparsers) -> None:
     r = subparsers.add_parser("run", help="simulate, identify and diagnose one scenario")
-    r.add_argument("scenario", help="scenario TOML file")
+    r.add_argument("scenario", help="scenario TOML file, or the name of a packaged one (mpm list)")
     add_method_and_seed(r)
     add_output_arguments(r)
     r.add_argument("--plot", metavar="DIR", help="write figures into DIR")
@@ -23,6 +23,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    from ..packaged import resolve_scenario
     from ..report.files import check_output_dir
     from ..report.plots import plot_markov, plot_signals
     from ..report.tables import render
@@ -32,7 +33,7 @@ def run(args) -> int:
     out = Output(args)
     if args.plot:
         check_output_dir(args.plot, "--plot")
-    scn = load_scenario(args.scenario).with_overrides(seed=args.seed, method=args.method)
+    scn = load_scenario(resolve_scenario(args.scenario)).with_overrides(seed=args.seed, method=args.method)
     res = run_scenario(scn)
     doc = res.to_json()
     for w in doc["estimate_warnings"]:

@@ -14,18 +14,19 @@ COMMANDS = {"simulate"}
 
 def add_parser(subparsers) -> None:
     s = subparsers.add_parser("simulate", help="write a scenario's closed-loop record as CSV")
-    s.add_argument("scenario", help="scenario TOML file")
+    s.add_argument("scenario", help="scenario TOML file, or the name of a packaged one (mpm list)")
     s.add_argument("--out", metavar="CSV", required=True, help="output CSV file")
     s.add_argument("--seed", type=nonneg_int, help="root seed (default: the scenario's)")
 
 
 def run(args) -> int:
+    from ..packaged import resolve_scenario
     from ..report.files import atomic_write, check_output_file
     from ..run import simulate_record
     from ..schema import load_scenario
 
     check_output_file(args.out, "--out")
-    scn = load_scenario(args.scenario).with_overrides(seed=args.seed)
+    scn = load_scenario(resolve_scenario(args.scenario)).with_overrides(seed=args.seed)
     rec = simulate_record(scn)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")

@@ -25,7 +25,12 @@ __all__ = [
 
 def add_study_arguments(sp, out_default: str) -> None:
     """The arguments every Monte Carlo command shares: scenarios, runs, where and how to run."""
-    sp.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML file(s)")
+    sp.add_argument(
+        "scenarios",
+        nargs="+",
+        metavar="SCENARIO",
+        help="scenario TOML file(s), or names of packaged ones (mpm list)",
+    )
     sp.add_argument("--runs", type=pos_int, required=True, help="runs per scenario")
     ex = sp.add_mutually_exclusive_group()
     ex.add_argument(
@@ -75,7 +80,9 @@ def record_path(out: str, name: str, method: str, tag: str = "") -> Path:
 def cli_study(args, ex, path, *, mismatch=None, tag="", method=None):
     """Run (or resume) the study of one scenario file as the command-line arguments say."""
     from ..montecarlo.study import load_variant, run_study
+    from ..packaged import resolve_scenario
 
+    path = resolve_scenario(path)
     scn = load_variant(str(Path(path).resolve()), mismatch).with_overrides(
         seed=args.seed, method=method or args.method
     )

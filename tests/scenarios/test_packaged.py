@@ -1,0 +1,91 @@
+"""Packaged scenarios by name (`mpm run table3`), `mpm list` and the `mpm init` template."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from mpm_testbed.scenarios.cli import main
+from mpm_testbed.scenarios.cli.init import TEMPLATE
+from mpm_testbed.scenarios.errors import ScenarioError
+from mpm_testbed.scenarios.packaged import packaged_scenarios, resolve_scenario
+from mpm_testbed.scenarios.recorded.model_file import load_model_file
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_every_shipped_toml_is_listed_with_its_description(capsys):
+    shipped = sorted(p.stem for p in [*ROOT.glob("scenarios/*.toml"), *ROOT.glob("scenarios/paper/*.toml")])
+    assert sorted(s.name for s in packaged_scenarios()) == shipped
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for p in ROOT.glob("scenarios/paper/*.toml"):
+        desc = tomllib.loads(p.read_text())["description"]
+        assert f"{p.stem}" in out and desc in out
+
+
+@pytest.mark.parametrize("name", ["table3", "table3.toml", "paper/table3.toml"])
+def test_bare_names_resolve_to_the_packaged_file(name, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert resolve_scenario(name).resolve() == (ROOT / "scenarios/paper/table3.toml").resolve()
+
+
+def test_a_real_path_wins_over_a_packaged_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "table3").write_text("mine")
+    assert resolve_scenario("table3") == Path("table3")
+
+
+def test_unknown_name_lists_the_packaged_ones(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ScenarioError, match=r"nosuch: no such file, and no packaged scenario .*table3"):
+        resolve_scenario("nosuch")
+    assert main(["run", "nosuch"]) == 2
+
+
+def test_mpm_run_by_name_from_another_directory(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "table3"]) == 0
+    assert "conclusions: p12: time_constant" in capsys.readouterr().out
+
+
+def test_init_template_loads_as_written_and_after_filling_the_columns(tmp_path, capsys):
+    path = tmp_path / "model.toml"
+    assert main(["init", str(path)]) == 0
+    mf = load_model_file(path)
+    assert mf.name == "model" and mf.model.shape == (2, 2) and mf.columns.time == "time"
+    filled = (
+        path.read_text()
+        .replace('"u_R", "u_S"', '"FIC101.OUT", "TIC202.OUT"')
+        .replace('time = "time"', 'time = "Timestamp"')
+    )
+    path.write_text(filled)
+    mf = load_model_file(path)
+    assert mf.columns.inputs == ("FIC101.OUT", "TIC202.OUT") and mf.columns.time == "Timestamp"
+    # every optional key the template shows commented out is valid when switched on
+    on = (
+        filled.replace("# delimiter", "delimiter")
+        .replace("# decimal", "decimal")
+        .replace("# missing", "missing")
+    )
+    on = (
+        on.replace("# time_unit", "time_unit")
+        .replace("# resample", "resample")
+        .replace("# max_gap", "max_gap")
+    )
+    on = on.replace("# [limits]", "[limits]").replace("# u_min", "u_min").replace("# u_max", "u_max")
+    path.write_text(on)
+    mf = load_model_file(path)
+    assert mf.resample and mf.table_format.decimal == "," and mf.u_limits is not None
+    assert "{" not in TEMPLATE.format(name="x", stem="x").split("tolerance")[0]
+
+
+def test_init_refuses_to_overwrite(tmp_path, capsys):
+    path = tmp_path / "model.toml"
+    path.write_text("keep")
+    assert main(["init", str(path)]) == 2
+    assert path.read_text() == "keep"
+    assert "exists; pick another name or pass --force" in capsys.readouterr().err
+    assert main(["init", str(path), "--force"]) == 0 and path.read_text() != "keep"
