@@ -28,7 +28,10 @@ from typing import Any
 
 from ..errors import ScenarioError
 
-__all__ = ["atomic_write", "check_output_dir", "check_output_file", "write_json"]
+__all__ = ["SCHEMA_VERSION", "atomic_write", "check_output_dir", "check_output_file", "write_json"]
+
+# The layout of the JSON documents the tool writes; raised when a key changes meaning or goes away.
+SCHEMA_VERSION = 1
 
 _UMASK_LOCK = threading.Lock()
 
@@ -121,5 +124,12 @@ def atomic_write(path: str | Path, data: bytes | str) -> None:
 
 
 def write_json(path: str | Path, doc: dict[str, Any]) -> None:
-    """Write ``doc`` as indented JSON (NaN refused) through :func:`atomic_write`."""
-    atomic_write(path, json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    """Write ``doc`` as indented JSON (NaN refused) through :func:`atomic_write`.
+
+    ``tool_version`` (the installed package's) and ``schema_version`` (:data:`SCHEMA_VERSION`) lead
+    the document, so a file says which release and which layout produced it.
+    """
+    from mpm_testbed import __version__
+
+    stamped = {"tool_version": __version__, "schema_version": SCHEMA_VERSION, **doc}
+    atomic_write(path, json.dumps(stamped, indent=2, allow_nan=False) + "\n")

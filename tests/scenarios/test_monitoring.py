@@ -103,3 +103,14 @@ def test_pythonioencoding_ascii_error_line(tmp_path):
     )
     assert p.returncode == 2
     assert p.stderr.decode("ascii").strip().endswith("n->.csv: no such file")
+
+
+def test_every_json_file_names_tool_and_schema_version(table8_csv, tmp_path, capsys):
+    import mpm_testbed
+    from mpm_testbed.scenarios.report.files import SCHEMA_VERSION
+
+    out = tmp_path / "d.json"
+    assert main(["diagnose", "--data", str(table8_csv), "--model", str(MODEL), "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert list(doc)[:2] == ["tool_version", "schema_version"]
+    assert doc["tool_version"] == mpm_testbed.__version__ and doc["schema_version"] == SCHEMA_VERSION == 1

@@ -89,3 +89,42 @@ def test_init_refuses_to_overwrite(tmp_path, capsys):
     assert path.read_text() == "keep"
     assert "exists; pick another name or pass --force" in capsys.readouterr().err
     assert main(["init", str(path), "--force"]) == 0 and path.read_text() != "keep"
+
+
+@pytest.mark.slow
+def test_wheel_install_runs_a_packaged_scenario_from_another_directory(tmp_path):
+    """The wheel carries the scenario files: build it, install it alone and run `mpm run table3` elsewhere."""
+    import os
+    import subprocess
+    import sys
+
+    whl = tmp_path / "whl"
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "-q", "-w", str(whl)],
+        check=True,
+        capture_output=True,
+    )
+    (wheel,) = whl.glob("mpm_testbed-*.whl")
+    site = tmp_path / "site"
+    subprocess.run(
+        [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(site), str(wheel)],
+        check=True,
+        capture_output=True,
+    )
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    code = (
+        "import mpm_testbed, sys; from mpm_testbed.scenarios.cli import main;"
+        " print(mpm_testbed.__file__); sys.exit(main(sys.argv[1:]))"
+    )
+    p = subprocess.run(
+        [sys.executable, "-c", code, "run", "table3", "--json", "o.json"],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.splitlines()[0].startswith(str(site))  # the wheel's copy ran, not the source tree
+    assert "conclusions: p12: time_constant" in p.stdout and (work / "o.json").exists()
