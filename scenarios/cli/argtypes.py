@@ -7,6 +7,8 @@ from collections.abc import Callable
 
 __all__ = [
     "add_fail_on_mismatch",
+    "add_report",
+    "require_matplotlib",
     "add_method_and_seed",
     "fraction",
     "mismatch_exit",
@@ -129,3 +131,27 @@ def mismatch_exit(args, doc) -> int:
     """The exit code of a finished run or diagnosis under ``--fail-on-mismatch``."""
     flagged = any(c.get("mismatch") for c in doc["channels"].values())
     return 3 if getattr(args, "fail_on_mismatch", False) and flagged else 0
+
+
+def add_report(sp: argparse.ArgumentParser) -> None:
+    """``--report DIR``: a self-contained HTML report and the same in Markdown."""
+    sp.add_argument(
+        "--report",
+        metavar="DIR",
+        help="write DIR/report.html (self-contained, figures embedded) and DIR/report.md (needs matplotlib)",
+    )
+
+
+def require_matplotlib(args) -> None:
+    """Refuse ``--plot``/``--report`` before any work when matplotlib is missing or the
+    report directory cannot be written."""
+    from ..errors import ScenarioError
+    from ..report.plots import have_matplotlib
+
+    for flag in ("plot", "report"):
+        if getattr(args, flag, None) and not have_matplotlib():
+            raise ScenarioError(f"--{flag} needs matplotlib: pip install 'mpm-testbed[plot]'")
+    if getattr(args, "report", None):
+        from ..report.files import check_output_dir
+
+        check_output_dir(args.report, "--report")

@@ -14,8 +14,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ..errors import ScenarioError
-from .argtypes import add_fail_on_mismatch, mismatch_exit
+from .argtypes import add_fail_on_mismatch, add_report, mismatch_exit, require_matplotlib
 from .output import Output, add_output_arguments
 from .run import conclusions_line
 
@@ -43,6 +42,7 @@ def add_parser(subparsers) -> None:
     )
     add_output_arguments(p)
     p.add_argument("--plot", metavar="DIR", help="write figures into DIR")
+    add_report(p)
     add_fail_on_mismatch(p)
 
 
@@ -57,6 +57,7 @@ def run(args) -> int:
     from ..recorded.recording import load_recording
     from ..report.tables import render
 
+    require_matplotlib(args)
     out = Output(args)
     if args.plot:
         from ..report.files import check_output_dir
@@ -97,5 +98,10 @@ def run(args) -> int:
             Path(args.plot) / "markov.png",
             reference="control model",
         )
+    if args.report:
+        from ..report.build import recorded_report
+        from ..report.document import write_report
+
+        out.say(f"wrote {write_report(args.report, recorded_report(res, doc))}")
     out.release()  # files first: a closed or full standard output must not cost the results
     return mismatch_exit(args, doc)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .argtypes import positive_number, setting
+from .argtypes import add_report, positive_number, require_matplotlib, setting
 from .output import Output, add_output_arguments
 from .studies import (
     add_study_arguments,
@@ -37,6 +37,7 @@ def add_parser(subparsers) -> None:
         "--z", type=positive_number, default=2.0, help="margin of --save-golden in binomial s.d. (2)"
     )
     add_output_arguments(mc, "the summary (summary.json's document)")
+    add_report(mc)
 
 
 def run(args) -> int:
@@ -52,6 +53,7 @@ def _montecarlo(args) -> int:
     from ..report.files import check_output_dir, check_output_file, write_json
     from ..report.tables import csv_table, json_text
 
+    require_matplotlib(args)
     out = Output(args)
     csv_rows: list[dict] = []
     sig = Significance.from_dict(dict(args.significance))
@@ -59,7 +61,7 @@ def _montecarlo(args) -> int:
     check_output_dir(args.out, "--out")
     if args.save_golden:
         check_output_file(args.save_golden, "--save-golden")
-    rates, summary = {}, {}
+    rates, summary, texts = {}, {}, {}
     method = None
     with open_study_executor(args) as ex:
         for path in args.scenarios:
@@ -80,6 +82,7 @@ def _montecarlo(args) -> int:
             }
             if out.format in ("text", "long", "markdown"):
                 out.table("\n" + render_rates(st.scenario.name, r, st.method, out.format))
+            texts[st.scenario.name] = render_rates(st.scenario.name, r, st.method, "text")
             csv_rows += rates_csv_rows(st.scenario.name, r, st.method)
             out.say(f"({st.computed} runs computed in {st.elapsed:.1f} s; records {st.path})")
             report_errors(st, out.say)
@@ -90,6 +93,12 @@ def _montecarlo(args) -> int:
     elif out.format == "json":
         out.table(json_text(doc))
     out.json(doc)
+    if args.report:
+        from ..report.build import montecarlo_report
+        from ..report.document import write_report
+
+        settings = {"runs": args.runs, "significance": sig.as_dict(), "out": args.out}
+        out.say(f"wrote {write_report(args.report, montecarlo_report(summary, texts, settings))}")
     if args.save_golden:
         save_golden(args.save_golden, golden_doc(rates, method=method, z=args.z))
         out.say(f"wrote golden file {args.save_golden}")

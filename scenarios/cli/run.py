@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .argtypes import add_fail_on_mismatch, add_method_and_seed, mismatch_exit
+from .argtypes import add_fail_on_mismatch, add_method_and_seed, add_report, mismatch_exit, require_matplotlib
 from .output import Output, add_output_arguments
 
 __all__ = ["COMMANDS", "add_parser", "run"]
@@ -19,6 +19,7 @@ def add_parser(subparsers) -> None:
     add_method_and_seed(r)
     add_output_arguments(r)
     r.add_argument("--plot", metavar="DIR", help="write figures into DIR")
+    add_report(r)
     add_fail_on_mismatch(r)
 
 
@@ -30,6 +31,7 @@ def run(args) -> int:
     from ..run import run_scenario
     from ..schema import load_scenario
 
+    require_matplotlib(args)
     out = Output(args)
     if args.plot:
         check_output_dir(args.plot, "--plot")
@@ -51,6 +53,11 @@ def run(args) -> int:
             (scn.model.input_names, scn.model.output_names),
             d / "markov.png",
         )
+    if args.report:
+        from ..report.build import run_report
+        from ..report.document import write_report
+
+        out.say(f"wrote {write_report(args.report, run_report(res, doc))}")
     out.release()  # files first: a closed or full standard output must not cost the results
     return mismatch_exit(args, doc)
 

@@ -120,6 +120,8 @@ class RecordedDiagnosis:
         The baseline record's identified Markov parameters.
     estimate_warnings : tuple of str
         The estimator's warnings (the baseline's prefixed ``"baseline: "``).
+    h_stderr : (lags, outputs, inputs) ndarray or None
+        Standard errors of ``h``, when the estimator gives them.
     timings : dict of str to float
         Seconds spent identifying, diagnosing and refitting.
     """
@@ -140,6 +142,7 @@ class RecordedDiagnosis:
     h_baseline: np.ndarray | None
     estimate_warnings: tuple[str, ...]
     timings: dict[str, float]
+    h_stderr: np.ndarray | None = None
 
     def to_json(self) -> dict[str, Any]:
         """The JSON document: ``mpm run``'s keys plus ``data`` (rows used), ``refit`` and ``summary``."""
@@ -264,4 +267,5 @@ def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None
         h_baseline=None if b_est is None else b_est.h,
         estimate_warnings=warnings,
         timings=t,
+        h_stderr=est.stderr,
     )

@@ -316,14 +316,15 @@ def test_thresholds_command_prints_a_pasteable_table(tmp_path, capsys):
     scn_file.write_text(f'extends = "{Path(SMALL).resolve()}"\n{block}')
     scn = load_variant(str(scn_file))
     assert scn.thresholds == pytest.approx(doc["calibration"]["thresholds"], abs=1e-4)
+    stamp = {"tool_version", "schema_version"}  # every JSON file leads with these
     power = json.loads((out / "power.json").read_text())
-    assert set(power) == {"gain", "time_constant", "delay"} and power["delay"]["sizes"] == [1]
+    assert set(power) - stamp == {"gain", "time_constant", "delay"} and power["delay"]["sizes"] == [1]
     assert set(power["gain"]["power"]) == {"p11", "p12", "p21", "p22"}
     roc = json.loads((out / "roc.json").read_text())
     assert roc["positives"]["gain"] == {"gain": 0.2} and len(roc["mismatch"]["grid"]) == 50
     assert (out / "power.png").stat().st_size > 0 and (out / "roc.png").stat().st_size > 0
     limits = json.loads((out / "limits.json").read_text())
-    assert set(limits) == {"gain", "time_constant", "delay", "nominal_flag_rate", "bands"}
+    assert set(limits) - stamp == {"gain", "time_constant", "delay", "nominal_flag_rate", "bands"}
     assert "Detection limits: noise-floor bands at 0.25 false alarm" in text
     for c, rates in limits["nominal_flag_rate"].items():  # in-sample: the extremes sit on the bands
         assert rates["gain"] == 0 and rates["time_constant"] == 0 and rates["mismatch"] == 0, c
