@@ -137,7 +137,7 @@ def montecarlo_report(
         figs.append(
             Figure(
                 f"rates-{name}",
-                f"Rates of {name}: detection (blue) and false alarm (red) per channel",
+                f"Rate chart of {name}: detection (blue) and false alarm (red) per channel and verdict",
                 rates_png(r, name),
             )
         )

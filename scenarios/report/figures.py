@@ -128,9 +128,19 @@ def rates_png(rates: Mapping[str, Mapping[str, object]], title: str) -> bytes:
             colors.append("tab:blue" if cell["kind"] == "detection" else "tab:red")
     fig, ax = plt.subplots(figsize=(max(6, 0.45 * len(labels)), 3.4))
     ax.bar(range(len(labels)), np.nan_to_num(values), color=colors)
+    for x, v, c in zip(range(len(labels)), values, colors, strict=True):  # a 0 % bar is still read
+        ax.text(
+            x,
+            (0 if np.isnan(v) else v) + 0.02,
+            "n/a" if np.isnan(v) else f"{v:.0%}",
+            ha="center",
+            fontsize=6,
+            color=c,
+            rotation=90,
+        )
     ax.set_xticks(range(len(labels)), labels, rotation=70, fontsize=7)
-    ax.set_ylim(0, 1.02)
-    ax.set_ylabel("rate (blue: detection, red: false alarm)", fontsize=8)
-    ax.set_title(title, fontsize=10)
+    ax.set_ylim(0, 1.15)
+    ax.set_ylabel("rate")
+    ax.set_title(f"{title}: detection rate (blue), false-alarm rate (red)", fontsize=10)
     fig.tight_layout()
     return _png(fig)
