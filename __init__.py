@@ -21,4 +21,6 @@ try:
 except PackageNotFoundError:  # a source tree that was never installed
     __version__ = "0+unknown"
 
-__all__ = ["__version__"]
+from ._warnings import EstimateWarning, MPMWarning, RecordWarning
+
+__all__ = ["EstimateWarning", "MPMWarning", "RecordWarning", "__version__"]

@@ -212,10 +212,17 @@ def _numeric_failure(exc: Warning) -> str:
 def _main(argv: list[str] | None) -> int:
     for var in _BLAS_THREAD_VARS:
         os.environ.setdefault(var, "1")
+    import warnings
+
+    from mpm_testbed._warnings import MPMWarning
+
     streams = sys.stdout, sys.stderr
     sys.stdout, sys.stderr = ascii_fallback(sys.stdout), ascii_fallback(sys.stderr)
     try:
-        return _dispatch(argv)
+        with warnings.catch_warnings():
+            # the commands print these themselves as "mpm: warning:" lines, from the results
+            warnings.simplefilter("ignore", MPMWarning)
+            return _dispatch(argv)
     finally:
         sys.stdout, sys.stderr = streams
 

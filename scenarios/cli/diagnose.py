@@ -59,12 +59,9 @@ def run(args) -> int:
 
     require_matplotlib(args)
     out = Output(args)
-    if args.plot:
+    if args.plot:  # matplotlib is checked by require_matplotlib
         from ..report.files import check_output_dir
-        from ..report.plots import have_matplotlib
 
-        if not have_matplotlib():
-            raise ScenarioError("--plot needs matplotlib: pip install 'mpm-testbed[plot]'")
         check_output_dir(args.plot, "--plot")
     mf = load_model_file(resolve_scenario(args.model)).with_method(args.method)
     rec = load_recording(args.data, mf)

@@ -10,12 +10,14 @@ estimator bias shared by both records cancels.
 from __future__ import annotations
 
 import time
+import warnings as _warnings
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from mpm_testbed import diagnose, sim
+from mpm_testbed._warnings import EstimateWarning
 from mpm_testbed.diagnose.refit import FOPTDFit, refit_foptd
 
 from ..errors import ScenarioError
@@ -250,6 +252,8 @@ def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None
     dt, dt_se = _ratio_change(fit.time_constant, fit.time_constant_stderr, ref["tc"], ref["tc_se"])
     t["refit"] = time.perf_counter() - t0
     warnings = est.warnings + (() if b_est is None else tuple(f"baseline: {w}" for w in b_est.warnings))
+    for w in warnings:
+        _warnings.warn(w, EstimateWarning, stacklevel=2)
     return RecordedDiagnosis(
         model_file=mf,
         recording=rec,

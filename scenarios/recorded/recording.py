@@ -8,9 +8,12 @@ estimators take one contiguous record.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
+
+from mpm_testbed._warnings import RecordWarning
 
 from ..errors import ScenarioError
 from .model_file import TIME_UNITS, ModelFile
@@ -139,6 +142,8 @@ def load_recording(source, mf: ModelFile, *, lags: int | None = None) -> Recordi
         warn.append(f"{src}: using rows {rows[s]}-{rows[e - 1]}; {format_rows(rows[dropped])} not used")
     ni, no = len(cols.inputs), len(cols.outputs)
     sl = sig[s:e]
+    for w in warn:
+        warnings.warn(w, RecordWarning, stacklevel=2)
     return Recording(
         r=sl[:, :nr].copy(),
         u=sl[:, nr : nr + ni].copy(),

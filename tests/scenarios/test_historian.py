@@ -11,12 +11,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mpm_testbed import RecordWarning
 from mpm_testbed.scenarios.cli import main
 from mpm_testbed.scenarios.errors import ScenarioError
 from mpm_testbed.scenarios.recorded import load_recording, read_table
 from mpm_testbed.scenarios.recorded.model_file import model_file_from_dict
 from mpm_testbed.scenarios.recorded.recording import resample_zoh
 from mpm_testbed.scenarios.recorded.table import TableFormat
+
+
+def warned(*args, **kw):
+    """``load_recording`` of a record that is used only in part: it must say so as a RecordWarning."""
+    with pytest.warns(RecordWarning):
+        return load_recording(*args, **kw)
+
 
 ROOT = Path(__file__).resolve().parents[2]
 SIGNALS = ["r_yT", "r_yB", "u_R", "u_S", "y_yT", "y_yB"]
@@ -94,7 +102,7 @@ def test_all_empty_row_without_time_column_is_a_gap(tmp_path):
     tab = read_table(path)
     assert tab.values.shape == (600, 6) and np.isnan(tab.values[300]).all()
     assert tab.row_numbers[300] == 302
-    rec = load_recording(path, model_file(columns={"time": ""}))
+    rec = warned(path, model_file(columns={"time": ""}))
     assert rec.rows[1] < 302 or rec.rows[0] > 302  # never joined across the missing sample
     assert any("NaN or empty in row 302;" in w for w in rec.warnings)
 
@@ -123,7 +131,7 @@ def test_status_words_are_gaps_and_user_words_add_to_them(tmp_path):
     path = historian_csv(tmp_path / "a.csv", signals(600), minutes(600), cells=cells)
     with pytest.raises(ScenarioError, match=r"column 'y_yB': non-numeric value 'Frozen' in row 302"):
         load_recording(path, model_file({"time_unit": "min"}, HIST))
-    rec = load_recording(path, model_file({"time_unit": "min", "missing": ["Frozen"]}, HIST))
+    rec = warned(path, model_file({"time_unit": "min", "missing": ["Frozen"]}, HIST))
     assert any("column 'u_R': NaN or empty in row 104" in w for w in rec.warnings)
     assert rec.rows == (304, 601) or rec.rows[0] > 104
 
@@ -252,7 +260,7 @@ def test_irregular_record_is_refused_unless_resampled(tmp_path):
         ScenarioError, match=r"sample time not constant: step 1.33333 at rows 201-202.*resample = \"zoh\""
     ):
         load_recording(path, model_file({"time_unit": "min"}, HIST))
-    rec = load_recording(path, model_file({"time_unit": "min", "resample": "zoh"}, HIST))
+    rec = warned(path, model_file({"time_unit": "min", "resample": "zoh"}, HIST))
     assert rec.n_samples == 400
     assert any("1 of 400 samples filled by holding row 251" in w for w in rec.warnings)
 
@@ -271,7 +279,7 @@ def test_parquet_with_timestamps_text_tags_and_status_words(tmp_path):
     status[10] = "Bad Input"
     cols["y_yB"] = status
     pq.write_table(pa.table(cols), tmp_path / "a.parquet")
-    rec = load_recording(tmp_path / "a.parquet", model_file({"time_unit": "min"}, HIST))
+    rec = warned(tmp_path / "a.parquet", model_file({"time_unit": "min"}, HIST))
     assert any("column 'y_yB': NaN or empty in row 11" in w for w in rec.warnings)
     np.testing.assert_array_equal(rec.u, data[rec.rows[0] - 1 :, 2:4])
     status[12] = "1_0"
@@ -296,7 +304,7 @@ def test_pandas_dataframe_with_a_datetime_index(tmp_path):
     df["Tag"] = "FIC"
     df["y_yT"] = df["y_yT"].astype(object)
     df.iloc[5, df.columns.get_loc("y_yT")] = "No Data"
-    rec = load_recording(df, model_file({"time_unit": "min"}, HIST))
+    rec = warned(df, model_file({"time_unit": "min"}, HIST))
     assert rec.source == "<DataFrame>"
     assert any("column 'y_yT': NaN or empty in row 6" in w for w in rec.warnings)
     df2 = pd.DataFrame(data, columns=SIGNALS)
@@ -347,3 +355,28 @@ def test_table8_historian_export_with_a_two_hour_gap_is_refused(tmp_path, capsys
     err = [x for x in capsys.readouterr().err.splitlines() if not x.startswith("mpm: warning")]
     assert len(err) == 1
     assert "gap of 121 (= 121 samples) between rows 2199-2200 is longer than [data] max_gap = 5" in err[0]
+
+
+def test_record_warnings_are_warnings_of_the_package_class_and_printed_once_by_the_cli(tmp_path, capsys):
+    from mpm_testbed import EstimateWarning, MPMWarning
+
+    assert issubclass(RecordWarning, MPMWarning) and issubclass(EstimateWarning, MPMWarning)
+    assert issubclass(MPMWarning, UserWarning)
+    data = signals(600)
+    data[100, 4] = np.nan
+    path = historian_csv(tmp_path / "a.csv", data, minutes(600))
+    with pytest.warns(RecordWarning) as got:
+        rec = load_recording(path, model_file({"time_unit": "min"}, HIST))
+    assert [str(w.message) for w in got if issubclass(w.category, MPMWarning)] == list(rec.warnings)
+    assert "column 'y_yT': NaN or empty in row 102" in rec.warnings[0]
+    model = tmp_path / "m.toml"
+    model.write_text(
+        (ROOT / "scenarios/wood_berry_model.toml")
+        .read_text()
+        .replace('time = "time"', 'time = "Timestamp"')
+        .replace("lags = 80", "lags = 20")
+        .replace("max_quiet = 0 ", 'time_unit = "min"\nmax_quiet = 0 ')
+    )
+    main(["diagnose", "--data", str(path), "--model", str(model)])
+    err = capsys.readouterr().err
+    assert err.count("NaN or empty in row 102") == 1 and "RecordWarning" not in err

@@ -9,10 +9,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mpm_testbed import RecordWarning
 from mpm_testbed.scenarios.cli import main
 from mpm_testbed.scenarios.errors import ScenarioError
 from mpm_testbed.scenarios.recorded import informative_segments, load_recording, read_table
 from mpm_testbed.scenarios.recorded.model_file import ColumnMap, load_model_file, model_file_from_dict
+
+
+def warned(*args, **kw):
+    """``load_recording`` of a record that is used only in part: it must say so as a RecordWarning."""
+    with pytest.warns(RecordWarning):
+        return load_recording(*args, **kw)
+
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL_TOML = ROOT / "scenarios" / "wood_berry_model.toml"
@@ -82,7 +90,7 @@ def test_recording_uses_all_rows_of_an_active_record(tmp_path):
 
 def test_quiet_lead_in_is_trimmed_to_lags_before_the_first_change(tmp_path):
     data = record(600, quiet=[(0, 200)])
-    rec = load_recording(write(tmp_path / "a.csv", data), model_file())
+    rec = warned(write(tmp_path / "a.csv", data), model_file())
     first_change = int(np.flatnonzero(np.any(np.diff(data[:, 1:3], axis=0) != 0, axis=1))[0]) + 1
     assert first_change >= 200
     assert rec.rows == (first_change - 20 + 2, 601)
@@ -92,7 +100,7 @@ def test_quiet_lead_in_is_trimmed_to_lags_before_the_first_change(tmp_path):
 def test_max_quiet_splits_and_the_most_active_segment_wins(tmp_path):
     data = record(1000, dwell=10, quiet=[(300, 600)])
     mf = model_file(data={"max_quiet": 100})
-    rec = load_recording(write(tmp_path / "a.csv", data), mf)
+    rec = warned(write(tmp_path / "a.csv", data), mf)
     assert len(rec.segments) == 2
     first, second = rec.segments
     assert first[0] == 2 and first[1] < 300 + 2 + 20 and second[0] > 600 - 20
@@ -112,7 +120,7 @@ def test_informative_segments_splits_at_invalid_rows():
 def test_nan_gap_split_uses_the_larger_part_and_warns(tmp_path):
     data = record(600)
     data[100:103, 5] = np.nan
-    rec = load_recording(write(tmp_path / "a.csv", data), model_file())
+    rec = warned(write(tmp_path / "a.csv", data), model_file())
     assert rec.rows == (105, 601)
     assert any("column 'y_yT': NaN or empty in rows 102-104" in w for w in rec.warnings)
 
@@ -126,7 +134,7 @@ def test_nan_gap_refused(tmp_path):
 
 def test_no_time_column_is_a_warning(tmp_path):
     data = record(400)[:, 1:]
-    rec = load_recording(write(tmp_path / "a.csv", data, header=HEADER[1:]), model_file())
+    rec = warned(write(tmp_path / "a.csv", data, header=HEADER[1:]), model_file())
     assert rec.warnings == (f"{tmp_path / 'a.csv'}: no time column 'time'; sample time not checked",)
 
 
