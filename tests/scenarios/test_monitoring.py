@@ -114,3 +114,14 @@ def test_every_json_file_names_tool_and_schema_version(table8_csv, tmp_path, cap
     doc = json.loads(out.read_text())
     assert list(doc)[:2] == ["tool_version", "schema_version"]
     assert doc["tool_version"] == mpm_testbed.__version__ and doc["schema_version"] == SCHEMA_VERSION == 1
+
+
+def test_a_failure_that_is_not_a_user_mistake_exits_1(tmp_path):
+    """An estimator plug-in that crashes is a failure (1), not a user mistake (2) nor a finding (3)."""
+    (tmp_path / "boom_estimator.py").write_text(
+        "def estimate(r, u, y, **kw):\n    raise RuntimeError('estimator crashed')\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    argv = ["run", str(PAPER / "table3.toml"), "--method", "boom_estimator:estimate", "--fail-on-mismatch"]
+    p = subprocess.run([sys.executable, "-m", "mpm_testbed", *argv], capture_output=True, text=True, env=env)
+    assert p.returncode == 1 and "estimator crashed" in p.stderr
