@@ -28,7 +28,7 @@ from typing import Any
 
 from ..errors import ScenarioError
 
-__all__ = ["SCHEMA_VERSION", "atomic_write", "check_output_dir", "check_output_file", "write_json"]
+__all__ = ["SCHEMA_VERSION", "atomic_write", "check_output_dir", "check_output_file", "stamped", "write_json"]
 
 # The layout of the JSON documents the tool writes; raised when a key changes meaning or goes away.
 SCHEMA_VERSION = 1
@@ -123,13 +123,14 @@ def atomic_write(path: str | Path, data: bytes | str) -> None:
         raise
 
 
-def write_json(path: str | Path, doc: dict[str, Any]) -> None:
-    """Write ``doc`` as indented JSON (NaN refused) through :func:`atomic_write`.
-
-    ``tool_version`` (the installed package's) and ``schema_version`` (:data:`SCHEMA_VERSION`) lead
-    the document, so a file says which release and which layout produced it.
-    """
+def stamped(doc: dict[str, Any]) -> dict[str, Any]:
+    """``doc`` led by ``tool_version`` (the installed package's) and ``schema_version``
+    (:data:`SCHEMA_VERSION`), so a document says which release and which layout produced it."""
     from mpm_testbed import __version__
 
-    stamped = {"tool_version": __version__, "schema_version": SCHEMA_VERSION, **doc}
-    atomic_write(path, json.dumps(stamped, indent=2, allow_nan=False) + "\n")
+    return {"tool_version": __version__, "schema_version": SCHEMA_VERSION, **doc}
+
+
+def write_json(path: str | Path, doc: dict[str, Any]) -> None:
+    """Write ``doc`` :func:`stamped`, as indented JSON (NaN refused), through :func:`atomic_write`."""
+    atomic_write(path, json.dumps(stamped(doc), indent=2, allow_nan=False) + "\n")

@@ -282,8 +282,10 @@ def _csv_value(v: Any) -> Any:
 
 
 def json_text(doc: Mapping[str, Any]) -> str:
-    """``doc`` as the indented JSON that ``--json`` files hold (NaN refused)."""
-    return json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    """``doc`` as the indented JSON that ``--json`` files hold (NaN refused, versions stamped)."""
+    from .files import stamped
+
+    return json.dumps(stamped(dict(doc)), indent=2, allow_nan=False) + "\n"
 
 
 def _markdown_columns() -> tuple[Column, ...]:
