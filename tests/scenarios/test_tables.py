@@ -188,8 +188,12 @@ def test_csv_parses_back_to_the_document():
 
 
 def test_json_is_the_document():
+    from mpm_testbed import __version__
+    from mpm_testbed.scenarios.report.files import SCHEMA_VERSION
+
     doc = run_doc(4, 3)
-    assert json.loads(render(doc, "json")) == doc
+    got = json.loads(render(doc, "json"))
+    assert got == {"tool_version": __version__, "schema_version": SCHEMA_VERSION, **doc}
 
 
 def test_every_format_is_rendered_and_unknown_is_refused():
