@@ -211,8 +211,10 @@ def test_epoch_seconds_at_a_tenth_of_a_second_are_a_constant_step(tmp_path):
         + "\n".join(f"{t[k]:.1f}," + ",".join(repr(float(v)) for v in data[k]) for k in range(n))
         + "\n"
     )
-    model = {**WB_MODEL, "sample_time": 0.1}
-    mf = model_file_from_dict({"model": model, "identification": {"lags": 20}}, source="m.toml")
+    # the Wood-Berry model on a 0.1 s clock: every time scaled by 0.1 (the same channels in samples)
+    scaled = {k: (np.array(WB_MODEL[k]) * 0.1).tolist() for k in ("time_constant", "delay")}
+    model = {**WB_MODEL, **scaled, "sample_time": 0.1}
+    mf = model_file_from_dict({"model": model, "identification": {"lags": 40}}, source="m.toml")
     diffs = np.diff(np.array([float(f"{x:.1f}") for x in t]))
     assert np.ptp(diffs) > 1e-6 * 0.1  # the float rounding the old check tripped on
     rec = load_recording(path, mf)
