@@ -11,6 +11,7 @@ Plain arrays in, one result object out::
 
 from ._signatures import Signatures, signatures
 from ._significance import significance
+from .absent import AbsentChannel, ChannelStatus, absent_channels
 from .errors import DiagnoseError
 from .lag import first_nonzero_lag
 from .refit import FOPTDFit, foptd_markov, refit_foptd
@@ -33,6 +34,9 @@ __all__ = [
     "DelayVerdict",
     "TimeConstantVerdict",
     "GainVerdict",
+    "ChannelStatus",
+    "AbsentChannel",
+    "absent_channels",
     "DiagnoseError",
     "refit_foptd",
     "FOPTDFit",

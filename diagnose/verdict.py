@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 from types import MappingProxyType
 from typing import Any
@@ -15,12 +15,14 @@ from ._signatures import Signatures
 from ._significance import significance
 from ._statistics import beta_shape
 from ._validate import channel_name
+from .absent import AbsentChannel, ChannelStatus
 from .errors import DiagnoseError
 from .settings import Thresholds
 from .tolerance import Tolerance
 
 __all__ = [
     "ChannelVerdict",
+    "DETECTABLE_UNKNOWN",
     "DelayVerdict",
     "Diagnosis",
     "GainVerdict",
@@ -30,6 +32,8 @@ __all__ = [
 ]
 
 _PARAMETERS = ("gain", "time_constant", "delay")
+# The smallest change per parameter these data would reveal; None where no figure is computed.
+DETECTABLE_UNKNOWN: Mapping[str, float | None] = MappingProxyType(dict.fromkeys(_PARAMETERS))
 
 
 class DelayVerdict(StrEnum):
@@ -78,6 +82,11 @@ class ChannelVerdict:
         Significance levels against the baseline (Eq. 19).
     mismatch : bool
     delay, time_constant, gain : DelayVerdict, TimeConstantVerdict, GainVerdict
+    status : ChannelStatus
+        ``DIAGNOSED`` (the verdicts above hold) or ``INCONCLUSIVE``.
+    detectable : Mapping[str, float or None]
+        The smallest gain, time-constant and delay change these data would
+        reveal (None: not computed).
     """
 
     channel: str
@@ -94,13 +103,16 @@ class ChannelVerdict:
     delay: DelayVerdict
     time_constant: TimeConstantVerdict
     gain: GainVerdict
+    status: ChannelStatus = ChannelStatus.DIAGNOSED
+    detectable: Mapping[str, float | None] = field(default_factory=lambda: DETECTABLE_UNKNOWN)
 
     def as_dict(self) -> dict[str, Any]:
         """The JSON record (keys eta, sigma, alpha, beta, I_eta, I_alpha, I_beta, mismatch, delay,
-        time_constant, gain); the caller adds the input and output names."""
+        time_constant, gain, status, detectable); the caller adds the input and output names."""
         keys = ("eta", "sigma", "alpha", "beta", "I_eta", "I_alpha", "I_beta")
         out: dict[str, Any] = {k: getattr(self, k) for k in keys}
         out.update(mismatch=self.mismatch, delay=self.delay, time_constant=self.time_constant, gain=self.gain)
+        out.update(status=self.status, detectable=dict(self.detectable))
         return out
 
     def changed(self) -> list[str]:
@@ -122,11 +134,14 @@ class Diagnosis:
     channels : Mapping[str, ChannelVerdict]
         Keyed ``"p11"``, ``"p12"``, ... in row-major order.
     absent : tuple of str
-        Channels with h0 ≡ 0 (absent from the model): not diagnosed.
+        Channels with h0 ≡ 0 (absent from the model): no signatures, no Propositions 1-4.
     thresholds, tolerance
         The settings used.
     baseline_used : bool
         Whether a nominal baseline set the noise floor.
+    absent_channels : Mapping[str, AbsentChannel]
+        The test of each absent channel for a response in the data (see
+        :func:`absent_channels`); empty when it was not run.
     """
 
     channels: Mapping[str, ChannelVerdict]
@@ -134,23 +149,40 @@ class Diagnosis:
     thresholds: Thresholds
     tolerance: Tolerance
     baseline_used: bool
+    absent_channels: Mapping[str, AbsentChannel] = field(default_factory=lambda: MappingProxyType({}))
 
     @property
     def mismatched(self) -> tuple[str, ...]:
-        """Names of the channels found mismatched."""
-        return tuple(k for k, v in self.channels.items() if v.mismatch)
+        """Names of the channels found mismatched, appeared ones included."""
+        found = {k for k, v in self.channels.items() if v.mismatch} | set(self.appeared)
+        return tuple(k for k in sorted(found, key=_row_major))
+
+    @property
+    def appeared(self) -> tuple[str, ...]:
+        """Channels absent from the model whose identified response is significantly nonzero."""
+        return tuple(k for k, a in self.absent_channels.items() if a.status == ChannelStatus.APPEARED)
 
     def conclusions(self) -> dict[str, list[str]]:
         """Changed parameters per channel, the form of the paper's conclusions.
 
         E.g. ``{"p11": ["gain"], "p12": ["time_constant", "delay"]}``; an
         "undetermined" gain is not listed and channels with nothing flagged are omitted.
+        A channel that appeared lists ``["gain"]``: its gain moved away from the model's 0.
         """
-        return {k: v.changed() for k, v in self.channels.items() if v.changed()}
+        out = {k: v.changed() for k, v in self.channels.items() if v.changed()}
+        out.update({k: ["gain"] for k in self.appeared})
+        return {k: out[k] for k in sorted(out, key=_row_major)}
 
     def as_dict(self) -> dict[str, dict[str, Any]]:
         """``{channel: ChannelVerdict.as_dict()}``."""
         return {k: v.as_dict() for k, v in self.channels.items()}
+
+
+def _row_major(name: str) -> tuple[int, int]:
+    """Sort key of a channel name: ``p{i}{j}`` (both below 10) or ``p{i}_{j}`` (see ``channel_name``)."""
+    body = name[1:]
+    i, j = body.split("_") if "_" in body else (body[0], body[1:])
+    return int(i), int(j)
 
 
 def delay_verdict(shift: int, min_shift: int) -> DelayVerdict:
@@ -291,6 +323,7 @@ def diagnose(
     baseline: Signatures | None = None,
     tolerance: Tolerance,
     thresholds: Thresholds | None = None,
+    absent_tests: Mapping[str, AbsentChannel] | None = None,
 ) -> Diagnosis:
     """Which channels are mismatched and which FOPTD parameter changed.
 
@@ -331,6 +364,9 @@ def diagnose(
         Maintenance tolerances, e.g. :meth:`Tolerance.from_model`.
     thresholds : Thresholds, optional
         Noise-floor thresholds; default ``Thresholds()``.
+    absent_tests : Mapping[str, AbsentChannel], optional
+        The :func:`absent_channels` test of the channels the model lacks (its
+        keys must be exactly those channels); kept in ``Diagnosis.absent_channels``.
 
     Returns
     -------
@@ -357,10 +393,17 @@ def diagnose(
     nominal = _nominal(sig, baseline, thresholds)
     channels = _channel_verdicts(sig, nominal, tolerance, thresholds)
     absent = tuple(name for name, p in zip(sig.channels, sig.present.ravel(), strict=True) if not p)
+    tests = MappingProxyType({} if absent_tests is None else dict(absent_tests))
+    if tests and set(tests) != set(absent):
+        raise DiagnoseError(
+            f"absent_tests: covers {sorted(tests)}, but the channels absent from the model are"
+            f" {list(absent)}; compute it against the same h0"
+        )
     return Diagnosis(
         channels=MappingProxyType(channels),
         absent=absent,
         thresholds=thresholds,
         tolerance=tolerance,
         baseline_used=baseline is not None,
+        absent_channels=tests,
     )

@@ -3,9 +3,12 @@
 Random streams: a root seed ``s`` gives three independent streams,
 ``SeedSequence(s, spawn_key=(0,))`` for the setpoints, ``(1,)`` for the
 disturbance signal and ``(2,)`` for the measurement noise.  The nominal
-baseline of ``mpm run`` uses the same seed, so (as in the paper, where one
-Fig. 2 serves every table) baseline and monitored runs see the same setpoints,
-disturbance and noise and differ only by the mismatch.
+baseline of ``mpm run`` uses the same seed by default, so (as in the paper, where
+one Fig. 2 serves every table) baseline and monitored runs see the same
+setpoints, disturbance and noise and differ only by the mismatch; this flatters
+detection, and a nominal scenario then compares a record with itself.  A
+``baseline_seed`` gives an independent nominal record instead, as a baseline
+recorded at another time would be (and as every Monte Carlo run uses).
 """
 
 from __future__ import annotations
@@ -116,14 +119,33 @@ class RunResult:
     baseline_estimate: Any = None
     baseline_signatures: Any = None
     timings: dict[str, float] = field(default_factory=dict)
+    baseline_seed: Seed | None = None
+
+    def baseline_description(self) -> str:
+        """Which baseline the diagnosis used, in words (printed by ``mpm run`` and kept in its JSON)."""
+        if self.scenario.baseline == "model":
+            return "none: the control model's Markov parameters only (tolerances, no noise floor)"
+        b = self.baseline_seed
+        if b is None or (not isinstance(b, np.random.SeedSequence) and b == self.seed):
+            return (
+                "nominal plant on the same seed (same setpoints, disturbance and noise as the monitored"
+                " record: flatters detection; a nominal scenario compares a record with itself)"
+            )
+        if isinstance(b, np.random.SeedSequence):
+            return f"independent nominal record (seed {b.entropy}, spawn key {list(b.spawn_key)})"
+        return f"independent nominal record (seed {b})"
 
     def to_json(self) -> dict[str, Any]:
         """The documented JSON document (issue 5): scenario, seed, method, lags and per-channel results."""
         m = self.scenario.model
+        diag = self.diagnosis
         chans = {}
-        for name, verdict in self.diagnosis.channels.items():
+        for name in m.channels:
             i, j = m.channel_index(name)
-            chans[name] = {"input": m.input_names[j], "output": m.output_names[i], **verdict.as_dict()}
+            v = diag.channels.get(name) or diag.absent_channels.get(name)
+            if v is not None:  # an absent channel is missing only when no test was run
+                chans[name] = {"input": m.input_names[j], "output": m.output_names[i], **v.as_dict()}
+        b = self.baseline_seed
         return {
             "scenario": self.scenario.name,
             "seed": self.seed,
@@ -131,6 +153,8 @@ class RunResult:
             "lags": self.scenario.lags,
             "samples": self.scenario.samples,
             "baseline": self.scenario.baseline,
+            "baseline_seed": b if isinstance(b, int) else None,
+            "baseline_description": self.baseline_description(),
             "channels": chans,
             "conclusions": self.diagnosis.conclusions(),
             "controller": {k: v for k, v in self.record.controller_info.items() if _jsonable(v)},
@@ -183,15 +207,24 @@ def mapped_tolerance(model: sim.FOPTDModel, lags: int, tolerance: dict) -> diagn
 
 
 def diagnose_signatures(
-    model: sim.FOPTDModel, lags: int, sig, baseline_sig, *, tolerance: dict, thresholds: dict
+    model: sim.FOPTDModel,
+    lags: int,
+    sig,
+    baseline_sig,
+    *,
+    tolerance: dict,
+    thresholds: dict,
+    absent_tests=None,
 ) -> diagnose.Diagnosis:
     """Verdicts of ``sig`` (against ``baseline_sig`` or the thresholds), with the tolerances of a
-    ``[diagnosis]`` table mapped through ``model``; shared by ``mpm run`` and ``mpm diagnose``."""
+    ``[diagnosis]`` table mapped through ``model``; shared by ``mpm run`` and ``mpm diagnose``.
+    ``absent_tests`` (:func:`diagnose.absent_channels`) is kept in the diagnosis."""
     return diagnose.diagnose(
         sig,
         baseline=baseline_sig,
         tolerance=mapped_tolerance(model, lags, tolerance),
         thresholds=diagnose.Thresholds.from_dict(thresholds),
+        absent_tests=absent_tests,
     )
 
 
@@ -229,10 +262,11 @@ def run_scenario(
     t["identify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     sig = diagnose.signatures(est.h, h0, noise_level=noise_level(est))
-    b_rec = b_est = b_sig = None
+    absent = diagnose.absent_channels(est.h, h0, noise_level(est))
+    b_rec = b_est = b_sig = b_seed = None
     if scenario.baseline == "nominal":
+        b_seed = seed if baseline_seed is None else baseline_seed
         if baseline is None:
-            b_seed = seed if baseline_seed is None else baseline_seed
             b_rec = simulate_record(scenario, b_seed, plant=scenario.model)
             b_est = estimate_markov(scenario, b_rec, method)
         else:
@@ -245,6 +279,7 @@ def run_scenario(
         b_sig,
         tolerance=scenario.tolerance,
         thresholds=scenario.thresholds,
+        absent_tests=absent,
     )
     t["diagnose"] = time.perf_counter() - t0
     return RunResult(
@@ -260,4 +295,5 @@ def run_scenario(
         baseline_estimate=b_est,
         baseline_signatures=b_sig,
         timings=t,
+        baseline_seed=b_seed,
     )

@@ -10,6 +10,8 @@ A scenario file has these tables (all keys are checked; unknown keys are errors)
 
     [model]          # the control model P0
     sample_time, inputs, outputs, gain, time_constant, delay
+    [plant]          # or: a generated plant instead of [model] (see scenarios.generated)
+    generator = "random", seed, outputs, inputs, and sim.random_plant's options
     [disturbance]    # optional unmeasured disturbance block D and its signal
     inputs, gain, time_constant, delay, signal = {kind = ..., ...}
     [noise]          std = 0.032          (scalar or one per output)
@@ -45,6 +47,7 @@ _TOP = {
     "seed",
     "samples",
     "model",
+    "plant",
     "disturbance",
     "noise",
     "setpoints",
@@ -326,6 +329,10 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
     """Validate a parsed scenario document (see the module docstring for the schema)."""
     doc = check_keys(source, doc, _TOP)
     w = source
+    if "plant" in doc:  # a generated plant: its tables under the file's own
+        from .generated import expand_plant
+
+        doc = expand_plant(w, doc)
     name, desc = parse_name_and_description(w, doc, "scenario")
     seed = _seed(f"{w}: seed", doc.get("seed", 0))
     samples = doc.get("samples", 3000)

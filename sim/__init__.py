@@ -17,6 +17,7 @@ from ._closed_loop import ClosedLoopResult, Controller, LinearLaw, closed_loop
 from ._convert import from_control, to_control, to_dlti
 from .errors import ModelError, SignalError, SimError
 from .foptd import FOPTDModel
+from .generate import GeneratedPlant, random_plant
 from .models import wood_berry, wood_berry_disturbance
 from .names import ChannelNameError, channel_name, parse_channel
 from .plant import Plant, realise
@@ -52,6 +53,8 @@ __all__ = [
     "piecewise_constant",
     "prbs",
     "white",
+    "random_plant",
+    "GeneratedPlant",
     "wood_berry",
     "wood_berry_disturbance",
     "SimError",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .argtypes import add_method_and_seed
+from .argtypes import add_method_and_seed, nonneg_int
 from .output import Output, add_output_arguments
 
 __all__ = ["COMMANDS", "add_parser", "run"]
@@ -17,6 +17,13 @@ def add_parser(subparsers) -> None:
     r = subparsers.add_parser("run", help="simulate, identify and diagnose one scenario")
     r.add_argument("scenario", help="scenario TOML file")
     add_method_and_seed(r)
+    r.add_argument(
+        "--baseline-seed",
+        type=nonneg_int,
+        metavar="N",
+        help="seed of an independent nominal baseline record (default: the run's own seed, which"
+        " replays the same setpoints, disturbance and noise)",
+    )
     add_output_arguments(r)
     r.add_argument("--plot", metavar="DIR", help="write figures into DIR")
 
@@ -32,11 +39,12 @@ def run(args) -> int:
     if args.plot:
         check_output_dir(args.plot, "--plot")
     scn = load_scenario(args.scenario).with_overrides(seed=args.seed, method=args.method)
-    res = run_scenario(scn)
+    res = run_scenario(scn, baseline_seed=args.baseline_seed)
     doc = res.to_json()
     for w in doc["estimate_warnings"]:
         print(f"mpm: warning: {w}", file=sys.stderr)
     out.table(render(doc, out.format))
+    out.say(f"baseline: {doc['baseline_description']}")
     out.say(conclusions_line(doc["conclusions"]))
     out.json(doc)
     if args.plot:

@@ -25,6 +25,7 @@ if TYPE_CHECKING:
     from .rates import format_rates, study_rates, wilson_interval
     from .record import RecordError, RunRecord
     from .study import Study, load_variant, run_one, run_study, scenario_digest, strip_timings
+    from .suite import SuitePlant, load_suite, plant_summary
     from .thresholds import NominalCalibration, ThresholdSweep, calibrate_nominal, sweep_changes
     from .truth import Significance, expected_conclusions, expected_verdicts
 
@@ -35,6 +36,7 @@ __all__ = [
     "RunRecord",
     "Significance",
     "Study",
+    "SuitePlant",
     "ThresholdSweep",
     "calibrate",
     "calibrate_bands",
@@ -45,8 +47,10 @@ __all__ = [
     "flag_rates",
     "format_rates",
     "golden_doc",
+    "load_suite",
     "load_variant",
     "open_executor",
+    "plant_summary",
     "power_table",
     "read_golden",
     "roc_curves",
@@ -80,6 +84,9 @@ __getattr__, __dir__ = lazy_exports(
         "format_rates": ".rates",
         "study_rates": ".rates",
         "wilson_interval": ".rates",
+        "SuitePlant": ".suite",
+        "load_suite": ".suite",
+        "plant_summary": ".suite",
         "Calibration": ".calibration",
         "calibrate": ".calibration",
         "calibrate_bands": ".calibration",

@@ -111,6 +111,9 @@ class RunRecord:
         Per channel: η, σ, α, β of the run's nominal baseline (None without one).
     conclusions : dict or None
         Paper-style conclusions ``{channel: [changed parameters]}``.
+    absent : dict
+        Per channel the model lacks: its status (``absent`` | ``appeared``), identified gain and
+        standard error, the test statistic and its level; written only when the model lacks one.
     warnings : list of str
         The estimator's warnings (baseline ones prefixed ``baseline:``).
     timings : dict of str to float
@@ -128,6 +131,7 @@ class RunRecord:
     h0_peak: dict[str, float] | None = None
     baseline: dict[str, dict[str, float]] | None = None
     conclusions: dict[str, list[str]] | None = None
+    absent: dict[str, dict[str, Any]] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
 
@@ -155,6 +159,8 @@ class RunRecord:
                 conclusions=self.conclusions,
                 warnings=list(self.warnings),
             )
+            if self.absent:
+                doc["absent"] = self.absent
         if timings:
             doc["timings"] = dict(self.timings)
         return doc
@@ -217,6 +223,11 @@ class RunRecord:
             and all(isinstance(v, list) and all(isinstance(p, str) for p in v) for v in concl.values()),
             "conclusions must map channels to lists of parameter names",
         )
+        absent = doc.get("absent", {})
+        _need(
+            isinstance(absent, dict) and all(isinstance(v, dict) and "status" in v for v in absent.values()),
+            "absent must map channels to objects with a status",
+        )
         warns = doc["warnings"]
         _need(isinstance(warns, list) and all(isinstance(w, str) for w in warns), "warnings must be strings")
         return cls(
@@ -225,6 +236,7 @@ class RunRecord:
             h0_peak=peak,
             baseline=base,
             conclusions={k: list(v) for k, v in concl.items()},
+            absent=dict(absent),
             warnings=list(warns),
         )
 

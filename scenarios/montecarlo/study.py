@@ -177,6 +177,8 @@ def run_one(
                 else {n: {k: _num(getattr(base, k)[idx[n]]) for k in SIGNATURE_KEYS} for n in names}
             ),
             conclusions=diag.conclusions(),
+            # channels the model lacks: kept apart, so that every "channels" entry has signatures
+            absent={name: a.as_dict() for name, a in diag.absent_channels.items()},
             warnings=warns,
             timings=timings,
         )

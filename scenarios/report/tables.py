@@ -48,10 +48,13 @@ _ROWS = (
     ("delay", "delay", "{}"),
     ("time_constant", "time const.", "{}"),
     ("gain", "gain", "{}"),
+    ("status", "status", "{}"),
 )
 
 
 def _cell(fmt: str, v) -> str:
+    if v is None:  # a channel the model lacks has no signatures
+        return "-"
     if isinstance(v, bool):
         return "yes" if v else "no"
     try:
@@ -72,7 +75,7 @@ def format_table(doc: dict[str, Any], paper: dict[str, Any] | None = None, title
     w = max(14, *(len(s) for s in labels)) + 2
     lines = [" " * 13 + "".join(s.rjust(w) for s in labels)]
     for key, label, fmt in _ROWS:
-        lines.append(label.ljust(13) + "".join(_cell(fmt, chans[n][key]).rjust(w) for n in names))
+        lines.append(label.ljust(13) + "".join(_cell(fmt, chans[n].get(key)).rjust(w) for n in names))
         if paper is not None and key in ("eta", "sigma", "alpha", "beta"):
             vals = paper[key]
             pf = "{:d}" if key == "sigma" else ("{:.4f}" if key == "eta" else "{:+.4f}")
