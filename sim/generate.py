@@ -58,8 +58,8 @@ class GeneratedPlant:
     condition : float
         2-norm condition number of the gain matrix.
     prediction_horizon : int
-        An MPC prediction horizon covering the slowest channel (longest delay
-        plus 1.5 of the longest time constant, in samples).
+        An MPC prediction horizon covering the slowest channel: the largest
+        delay plus 1.5 time constants over the present channels, in samples (>= 10).
     lags : int
         Markov parameters that cover 3 time constants past the dead time of
         every channel (at least 80).
