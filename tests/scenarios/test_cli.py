@@ -26,11 +26,14 @@ CHANNEL_KEYS = {
     "delay": str,
     "time_constant": str,
     "gain": str,
+    "status": str,
+    "detectable": dict,
 }
 ALLOWED = {
     "delay": {"unchanged", "increased", "decreased"},
     "time_constant": {"unchanged", "changed"},
     "gain": {"unchanged", "increased", "decreased", "undetermined"},
+    "status": {"diagnosed"},
 }
 _NAMES = {"p11": ("R", "yT"), "p12": ("S", "yT"), "p21": ("R", "yB"), "p22": ("S", "yB")}
 
@@ -157,3 +160,24 @@ def test_reproduce_writes_every_artefact_and_matches_the_paper(tmp_path):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| 8 |" in (out / "report.md").read_text()
     assert not list(out.glob(".*.tmp"))  # no half-written files
+
+
+@pytest.mark.slow
+def test_run_says_which_baseline_it_used(tmp_path):
+    out = tmp_path / "same.json"
+    p = mpm("run", ROOT / "scenarios" / "wood_berry.toml", "--json", out)
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(out.read_text())
+    assert "baseline: nominal plant on the same seed" in p.stdout
+    assert doc["baseline_seed"] == doc["seed"] == 1 and "same seed" in doc["baseline_description"]
+    # the same record compared with itself: every level I is exactly 0
+    assert all(c[k] == 0 for c in doc["channels"].values() for k in ("I_eta", "I_alpha", "I_beta"))
+    out = tmp_path / "independent.json"
+    p = mpm("run", ROOT / "scenarios" / "wood_berry.toml", "--baseline-seed", "7", "--json", out)
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(out.read_text())
+    assert "baseline: independent nominal record (seed 7)" in p.stdout
+    assert doc["baseline_seed"] == 7 and doc["baseline_description"].startswith("independent")
+    assert any(c["I_eta"] != 0 for c in doc["channels"].values())
+    bad = mpm("run", ROOT / "scenarios" / "wood_berry.toml", "--baseline-seed", "-1")
+    assert bad.returncode == 2 and "--baseline-seed" in bad.stderr
