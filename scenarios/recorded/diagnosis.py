@@ -153,7 +153,15 @@ class RecordedDiagnosis:
         for i in range(m.shape[0]):
             for j in range(m.shape[1]):
                 name = sim.channel_name(i, j)
-                if name not in self.diagnosis.channels:  # absent from the model: not diagnosed
+                if name not in self.diagnosis.channels:  # absent from the model: tested for a response
+                    a = self.diagnosis.absent_channels.get(name)
+                    if a is not None:
+                        chans[name] = {"input": m.input_names[j], "output": m.output_names[i], **a.as_dict()}
+                        if a.status == "appeared":
+                            summary[name] = (
+                                f"{name} ({m.input_names[j]}→{m.output_names[i]}): appeared, a coupling the"
+                                f" model lacks: identified gain {a.gain:.4g} ± {a.gain_stderr:.2g}"
+                            )
                     continue
                 verdict = self.diagnosis.channels[name]
                 v = verdict.as_dict()
@@ -226,7 +234,10 @@ def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None
     h0 = m.markov(lags)
     sig = diagnose.signatures(est.h, h0, noise_level=est.stderr)
     b_sig = None if b_est is None else diagnose.signatures(b_est.h, h0, noise_level=b_est.stderr)
-    diag = diagnose_signatures(m, lags, sig, b_sig, tolerance=mf.tolerance, thresholds=mf.thresholds)
+    absent = diagnose.absent_channels(est.h, h0, est.stderr)
+    diag = diagnose_signatures(
+        m, lags, sig, b_sig, tolerance=mf.tolerance, thresholds=mf.thresholds, absent_tests=absent
+    )
     t["diagnose"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     fit = refit_foptd(est.h, sample_time=m.sample_time, stderr=est.stderr)
