@@ -122,7 +122,7 @@ def test_as_dict_has_exactly_the_json_keys(wb_tolerance):
     rec = d.channels["p12"].as_dict()
     assert list(rec) == [
         "eta", "sigma", "alpha", "beta", "I_eta", "I_alpha", "I_beta",
-        "mismatch", "delay", "time_constant", "gain",
+        "mismatch", "delay", "time_constant", "gain", "status", "detectable",
     ]  # fmt: skip
     assert rec["delay"] == "increased" and rec["time_constant"] == "changed" and rec["gain"] == "undetermined"
     assert type(rec["sigma"]) is int and type(rec["eta"]) is float and type(rec["mismatch"]) is bool
