@@ -124,13 +124,10 @@ class RunResult:
     def baseline_description(self) -> str:
         """Which baseline the diagnosis used, in words (printed by ``mpm run`` and kept in its JSON)."""
         if self.scenario.baseline == "model":
-            return "none: the control model's Markov parameters only (tolerances, no noise floor)"
+            return "none: the model's Markov parameters only (tolerances, no noise floor)"
         b = self.baseline_seed
         if b is None or (not isinstance(b, np.random.SeedSequence) and b == self.seed):
-            return (
-                "nominal plant on the same seed (same setpoints, disturbance and noise as the monitored"
-                " record: flatters detection; a nominal scenario compares a record with itself)"
-            )
+            return "nominal plant on the same seed (same setpoints, disturbance, noise: flatters detection)"
         if isinstance(b, np.random.SeedSequence):
             return f"independent nominal record (seed {b.entropy}, spawn key {list(b.spawn_key)})"
         return f"independent nominal record (seed {b})"

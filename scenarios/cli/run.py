@@ -44,8 +44,8 @@ def run(args) -> int:
     for w in doc["estimate_warnings"]:
         print(f"mpm: warning: {w}", file=sys.stderr)
     out.table(render(doc, out.format))
-    out.say(f"baseline: {doc['baseline_description']}")
     out.say(conclusions_line(doc["conclusions"]))
+    out.say(f"baseline: {doc['baseline_description']}")
     out.json(doc)
     if args.plot:
         d = Path(args.plot)
