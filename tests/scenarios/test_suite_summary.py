@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from mpm_testbed.scenarios.montecarlo import load_variant, plant_summary
+from mpm_testbed.scenarios.montecarlo import RunRecord, load_variant, plant_summary
 from mpm_testbed.scenarios.montecarlo.suite import run_flagged
 
 SUITE = Path(__file__).resolve().parents[2] / "scenarios" / "suite"
@@ -18,8 +18,19 @@ def _ch(**kw):
     return {**QUIET, "status": "diagnosed", **kw}
 
 
-def _rec(channels, absent=None, error=None, total=1.0):
-    return {"channels": channels, "absent": absent or {}, "error": error, "timings": {"total": total}}
+def _rec(channels, absent=None, error=None, total=1.0, k=0):
+    return RunRecord(
+        run=k,
+        root_seed=1,
+        spawn_key=[k],
+        baseline_spawn_key=[k, 1_000_000],
+        scenario="s",
+        method="kernel",
+        error=error,
+        channels=None if error else channels,
+        absent=absent or {},
+        timings={"total": total},
+    )
 
 
 def test_summary_counts_clean_runs_detections_and_false_alarms():
@@ -37,7 +48,7 @@ def test_summary_counts_clean_runs_detections_and_false_alarms():
         _rec(quiet, total=2.0),
         _rec({**quiet, "p21": _ch(mismatch=True, delay="increased")}, total=2.0),
         _rec(quiet, absent={"p99": {**QUIET, "status": "appeared", "mismatch": True}}, total=2.0),
-        {"channels": None, "error": "ValueError: x", "timings": {"total": 2.0}},
+        _rec(None, error="ValueError: x", total=2.0),
     ]
     mismatch = [
         _rec(right),
@@ -61,3 +72,10 @@ def test_summary_counts_clean_runs_detections_and_false_alarms():
 def test_run_flagged_sees_appeared_channels():
     assert not run_flagged(_rec({"p11": _ch()}, absent={"p12": {**QUIET, "status": "absent"}}))
     assert run_flagged(_rec({"p11": _ch()}, absent={"p12": {**QUIET, "status": "appeared"}}))
+
+
+def test_record_keeps_absent_channels_through_json():
+    rec = _rec({"p11": _ch()}, absent={"p12": {**QUIET, "status": "appeared", "identified_gain": 2.0}})
+    back = RunRecord.from_json(rec.to_json())
+    assert back == rec and back.absent["p12"]["status"] == "appeared"
+    assert "absent" not in _rec({"p11": _ch()}).to_json()  # plants the model lacks nothing of: as before
