@@ -75,7 +75,13 @@ def test_run_flagged_sees_appeared_channels():
 
 
 def test_record_keeps_absent_channels_through_json():
-    rec = _rec({"p11": _ch()}, absent={"p12": {**QUIET, "status": "appeared", "identified_gain": 2.0}})
+    sigs = {"eta": 0.1, "sigma": 0, "alpha": 0.0, "beta": 0.0, "I_eta": 0.0, "I_alpha": 0.0, "I_beta": 0.0}
+    full = {"p11": {**sigs, **_ch()}}
+    kw = dict(h0_peak={"p11": 1.0}, baseline=None, conclusions={})
+    rec = RunRecord(
+        **{**vars(_rec(full, absent={"p12": {**QUIET, "status": "appeared", "identified_gain": 2.0}})), **kw}
+    )
     back = RunRecord.from_json(rec.to_json())
     assert back == rec and back.absent["p12"]["status"] == "appeared"
-    assert "absent" not in _rec({"p11": _ch()}).to_json()  # plants the model lacks nothing of: as before
+    plain = RunRecord(**{**vars(_rec(full)), **kw})
+    assert "absent" not in plain.to_json()  # a model that lacks no channel: the record reads as before
