@@ -33,10 +33,11 @@ if TYPE_CHECKING:
     )
     from .run import RunResult, run_scenario, simulate_record
     from .schema import Scenario, SignalSpec, load_scenario, scenario_from_dict
-    from .tolerance import ToleranceSpec
+    from .tolerance import ParameterChange
 
 __all__ = [
     "ModelFile",
+    "ParameterChange",
     "RecordedDiagnosis",
     "Recording",
     "RunResult",
@@ -44,7 +45,6 @@ __all__ = [
     "ScenarioError",
     "SignalSpec",
     "Study",
-    "ToleranceSpec",
     "diagnose_recording",
     "load_model_file",
     "load_recording",
@@ -64,7 +64,7 @@ __getattr__, __dir__ = lazy_exports(
         "SignalSpec": ".schema",
         "load_scenario": ".schema",
         "scenario_from_dict": ".schema",
-        "ToleranceSpec": ".tolerance",
+        "ParameterChange": ".tolerance",
         "RunResult": ".run",
         "run_scenario": ".run",
         "simulate_record": ".run",

@@ -10,7 +10,6 @@ disturbance and noise and differ only by the mismatch.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -18,11 +17,11 @@ from typing import Any
 import numpy as np
 
 from mpm_testbed import diagnose, identify, sim
-from mpm_testbed.mpc import MPC, MPCSettings
+from mpm_testbed.mpc import MPC
 
 from .errors import ScenarioError
 from .schema import Scenario
-from .tolerance import ToleranceSpec
+from .tolerance import ParameterChange
 
 __all__ = [
     "RunResult",
@@ -60,7 +59,7 @@ def simulate_record(
     d = None
     if scenario.disturbance_model is not None:
         d = scenario.disturbance_signal.generate(n, scenario.disturbance_model.n_inputs, _rng(seed, 1))
-    ctrl = MPC(scenario.model, MPCSettings.from_dict(scenario.mpc))
+    ctrl = MPC(scenario.model, scenario.mpc)
     return sim.closed_loop(
         scenario.plant if plant is None else plant,
         ctrl,
@@ -83,7 +82,7 @@ def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
     The scenario's identification options apply only to its own method.  Raises ScenarioError
     when the estimator returns Markov parameters of the wrong shape.
     """
-    settings = MPCSettings.from_dict(scenario.mpc)
+    settings = scenario.mpc
     nu = scenario.model.n_inputs
     limits = (
         np.broadcast_to(np.asarray(settings.u_min, dtype=float), (nu,)),
@@ -148,14 +147,14 @@ def noise_level(est) -> np.ndarray | None:
     return None if se is None else np.asarray(se)
 
 
-# Tolerances mapped through a model, by value of (model, lags, [diagnosis] tolerance): a Monte
-# Carlo worker diagnoses every run of a scenario against the same ones (~1.5 ms each on Table 8).
+# Tolerances mapped through a model, by value of (model, lags, tolerance): a Monte Carlo worker
+# diagnoses every run of a scenario against the same ones, so each is mapped once per worker.
 _TOLERANCES: dict[tuple, diagnose.Tolerance] = {}
 _TOLERANCES_MAX = 64
 
 
-def mapped_tolerance(model: sim.FOPTDModel, lags: int, tolerance: dict) -> diagnose.Tolerance:
-    """The signature-space bounds of a ``[diagnosis] tolerance`` table mapped through ``model``.
+def mapped_tolerance(model: sim.FOPTDModel, lags: int, tolerance: ParameterChange) -> diagnose.Tolerance:
+    """The signature-space bounds of a maintenance ``tolerance`` mapped through ``model``.
 
     Cached per (model, lags, table) and read-only, since every run of a study shares them.
     """
@@ -166,13 +165,11 @@ def mapped_tolerance(model: sim.FOPTDModel, lags: int, tolerance: dict) -> diagn
         model.gain.shape,
         model.sample_time,
         lags,
-        json.dumps(tolerance, sort_keys=True, default=repr),
+        tolerance,
     )
     tol = _TOLERANCES.get(key)
     if tol is None:
-        spec = ToleranceSpec.from_dict(tolerance)
-        perturbed = spec.perturbed_markov(model, lags)
-        tol = diagnose.Tolerance.from_markov(model.markov(lags), delay=spec.delay, **perturbed)
+        tol = tolerance.tolerance(model, lags)
         for f in fields(tol):  # shared between runs: nobody may write its bounds
             if isinstance(bound := getattr(tol, f.name), np.ndarray):
                 bound.setflags(write=False)
@@ -183,15 +180,21 @@ def mapped_tolerance(model: sim.FOPTDModel, lags: int, tolerance: dict) -> diagn
 
 
 def diagnose_signatures(
-    model: sim.FOPTDModel, lags: int, sig, baseline_sig, *, tolerance: dict, thresholds: dict
+    model: sim.FOPTDModel,
+    lags: int,
+    sig: diagnose.Signatures,
+    baseline_sig: diagnose.Signatures | None,
+    *,
+    tolerance: ParameterChange,
+    thresholds: diagnose.Thresholds,
 ) -> diagnose.Diagnosis:
-    """Verdicts of ``sig`` (against ``baseline_sig`` or the thresholds), with the tolerances of a
-    ``[diagnosis]`` table mapped through ``model``; shared by ``mpm run`` and ``mpm diagnose``."""
+    """Verdicts of ``sig`` (against the noise floor of ``baseline_sig``, if given) with the
+    maintenance ``tolerance`` mapped through ``model``; shared by ``mpm run`` and ``mpm diagnose``."""
     return diagnose.diagnose(
         sig,
         baseline=baseline_sig,
         tolerance=mapped_tolerance(model, lags, tolerance),
-        thresholds=diagnose.Thresholds.from_dict(thresholds),
+        thresholds=thresholds,
     )
 
 

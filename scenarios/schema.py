@@ -26,15 +26,18 @@ A scenario file has these tables (all keys are checked; unknown keys are errors)
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mpm_testbed import sim
+from mpm_testbed import diagnose, sim
+from mpm_testbed.mpc import MPC, MPCSettings
 
+from .checks import Number, Numbers, Whole, check_table, no_bools, size_limit
 from .errors import ScenarioError
+from .tolerance import ParameterChange
 from .toml_io import check_keys, read_toml, show
 
 __all__ = ["Scenario", "SignalSpec", "load_scenario", "scenario_from_dict"]
@@ -55,17 +58,33 @@ _TOP = {
 }
 # the keys a [model] table may have (scenario and model files alike)
 MODEL_KEYS = {"sample_time", "inputs", "outputs", "gain", "time_constant", "delay"}
+_NUMERIC_MODEL_KEYS = ("sample_time", "gain", "time_constant", "delay")
 _DIST = {"inputs", "gain", "time_constant", "delay", "signal"}
 _PARAMS = ("gain", "time_constant", "delay", "delay_samples")
-_SIGNAL_KEYS = {
-    "random_steps": {"amplitude", "dwell"},
-    "piecewise": {"steps"},
-    "prbs": {"amplitude", "clock"},
-    "white": {"std"},
-    "given": {"values"},
-}
 _SETPOINT_KINDS = ("random_steps", "piecewise", "prbs")
 _DIST_KINDS = ("random_steps", "white", "given")
+
+
+def _dwell(where: str, value: Any) -> Any:
+    """``[min, max]`` whole samples with 1 <= min <= max."""
+    if not isinstance(value, list) or len(value) != 2:
+        raise ScenarioError(f"{where} = {show(value)}; give [min, max] whole samples with 1 <= min <= max")
+    lo, hi = (Whole(low=1, unit="of samples")(f"{where}[{k}]", v) for k, v in enumerate(value))
+    if lo > hi:
+        raise ScenarioError(f"{where} = {show(value)}; give [min, max] with min <= max")
+    return value
+
+
+_LEVEL = Numbers(Number(low=0.0))
+# the parameters of each signal kind, declared once (sim's generators check the shapes against the
+# channels when the scenario is loaded, see _signal)
+_SIGNALS: dict[str, dict[str, Any]] = {
+    "random_steps": {"amplitude": _LEVEL, "dwell": _dwell},
+    "piecewise": {"steps": no_bools},
+    "prbs": {"amplitude": _LEVEL, "clock": Whole(low=1, unit="of samples")},
+    "white": {"std": _LEVEL},
+    "given": {"values": no_bools},
+}
 
 
 @dataclass(frozen=True)
@@ -91,10 +110,10 @@ class SignalSpec:
             if out.ndim == 1:
                 out = out[:, None]
             if out.shape[0] < n_samples:
-                raise ScenarioError(f"signal values: {out.shape[0]} samples given, {n_samples} needed")
+                raise ScenarioError(f"values: {out.shape[0]} samples given, {n_samples} needed")
             out = out[:n_samples]
         if out.shape[1] != channels:
-            raise ScenarioError(f"signal: has {out.shape[1]} channels, expected {channels}")
+            raise ScenarioError(f"has {out.shape[1]} channels, expected {channels}")
         return out
 
 
@@ -111,6 +130,12 @@ class Scenario:
     mismatch : dict of str -> (outputs, inputs) ndarray
         The injected relative changes ``gain``, ``time_constant``, ``delay`` and
         the whole-sample ``delay_samples`` (the truth a Monte Carlo study scores against).
+    mpc : mpc.MPCSettings
+        The controller's settings (``[mpc]``).
+    thresholds : diagnose.Thresholds
+        The noise floor of the diagnosis (``[diagnosis] thresholds``).
+    tolerance : ParameterChange
+        The maintenance tolerance (``[diagnosis] tolerance``).
     """
 
     name: str
@@ -124,13 +149,13 @@ class Scenario:
     disturbance_signal: SignalSpec | None
     noise_std: np.ndarray
     setpoints: SignalSpec
-    mpc: dict[str, Any]
+    mpc: MPCSettings
     method: str
     lags: int
     identification_options: dict[str, Any]
     baseline: str
-    thresholds: dict[str, Any]
-    tolerance: dict[str, Any]
+    thresholds: diagnose.Thresholds = field(default_factory=diagnose.Thresholds)
+    tolerance: ParameterChange = field(default_factory=ParameterChange)
     source: str = "<dict>"
 
     @property
@@ -140,8 +165,6 @@ class Scenario:
 
     def with_overrides(self, *, seed: int | None = None, method: str | None = None) -> Scenario:
         """A copy with another seed and/or identification method (CLI flags)."""
-        from dataclasses import replace
-
         kw: dict[str, Any] = {}
         if seed is not None:
             kw["seed"] = _seed("--seed", seed)
@@ -152,6 +175,8 @@ class Scenario:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file (with its ``extends`` chain).
+
+    A file without its own ``name`` is named after itself (its stem), never after the file it extends.
 
     Raises
     ------
@@ -181,13 +206,30 @@ def parse_method(where: str, v) -> str:
     return v
 
 
+def state_count(delay_samples: np.ndarray, active: np.ndarray) -> float:
+    """States of the delay-line realisation (:func:`sim.plant.realise`), as a float (no overflow).
+
+    One shift register per input as long as its longest delay, plus one state per channel.
+    """
+    longest = np.where(active, delay_samples, 0.0).max(axis=0, initial=0.0)
+    return float(longest.sum() + active.sum())
+
+
+def _check_state_size(where: str, what: str, delay_samples: np.ndarray, active: np.ndarray) -> None:
+    n = state_count(delay_samples, active)
+    size_limit(where, f"the {what}'s state space ({n:.0f} states)", (n, n))
+
+
 def parse_model(where: str, t: dict, *, outputs=None, ts=None) -> sim.FOPTDModel:
     """The FOPTD model of a ``[model]``-like table, every error prefixed with ``where``."""
     for key in ("gain", "time_constant", "delay"):
         if key not in t:
             raise ScenarioError(f"{where}: missing required key {show(key)}")
+    for key in _NUMERIC_MODEL_KEYS:
+        if key in t:
+            no_bools(f"{where} {key}", t[key])
     try:
-        return sim.FOPTDModel(
+        model = sim.FOPTDModel(
             gain=t["gain"],
             time_constant=t["time_constant"],
             delay=t["delay"],
@@ -197,19 +239,39 @@ def parse_model(where: str, t: dict, *, outputs=None, ts=None) -> sim.FOPTDModel
         )
     except (sim.SimError, TypeError) as exc:
         raise ScenarioError(f"{where}: {exc}") from None
+    _check_state_size(f"{where} delay", "model", model.delay_samples, model.gain != 0)
+    return model
 
 
-def _signal(where: str, t, kinds) -> SignalSpec:
-    t = check_keys(where, t, {"kind"} | set().union(*(_SIGNAL_KEYS[k] for k in kinds)))
+def _signal(where: str, t, kinds, *, samples: int, channels: int) -> SignalSpec:
+    """A signal table checked as declared in ``_SIGNALS``, then generated once to check its shape."""
+    t = check_keys(where, t, {"kind"} | set().union(*(_SIGNALS[k] for k in kinds)))
     kind = t.pop("kind", None)
     if kind not in kinds:
         raise ScenarioError(f"{where}: kind = {show(kind)}; use one of {', '.join(kinds)}")
-    allowed = _SIGNAL_KEYS[kind]
-    check_keys(f"{where} (kind {show(kind)})", t, allowed)
-    for k in sorted(allowed):
+    declared = _SIGNALS[kind]
+    check_table(f"{where} (kind {show(kind)})", t, declared)
+    for k in sorted(declared):
         if k not in t:
             raise ScenarioError(f"{where}: kind {show(kind)} needs key {show(k)}")
-    return SignalSpec(kind, t)
+    spec = SignalSpec(kind, t)
+    try:  # a dry run on a throwaway stream: shapes and values fail now, not at simulation time
+        spec.generate(samples, channels, np.random.default_rng(0))
+    except sim.SimError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
+    except ScenarioError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
+    return spec
+
+
+def _mismatch_matrix(where: str, key: str, val, shape: tuple[int, int]) -> np.ndarray:
+    no_bools(f"{where} {key}", val)
+    try:
+        return np.broadcast_to(np.array(val, dtype=float), shape)
+    except (TypeError, ValueError, OverflowError):
+        raise ScenarioError(
+            f"{where}: {key} must be a number or a {shape[0]}x{shape[1]} matrix, got {show(val)}"
+        ) from None
 
 
 def _mismatch(where: str, t, model: sim.FOPTDModel) -> dict[str, np.ndarray]:
@@ -220,13 +282,7 @@ def _mismatch(where: str, t, model: sim.FOPTDModel) -> dict[str, np.ndarray]:
     named: dict[tuple[int, int], str] = {}
     for key, val in t.items():
         if key in _PARAMS:
-            try:
-                arr = np.broadcast_to(np.array(val, dtype=float), (ny, nu))
-            except (TypeError, ValueError, OverflowError):
-                raise ScenarioError(
-                    f"{where}: {key} must be a number or a {ny}x{nu} matrix, got {show(val)}"
-                ) from None
-            out[key] = out[key] + arr
+            out[key] = out[key] + _mismatch_matrix(where, key, val, (ny, nu))
             given[key][:] = True
             continue
         i, j = _channel_key(where, key, model)
@@ -257,6 +313,16 @@ def _channel_key(where: str, key: str, model: sim.FOPTDModel) -> tuple[int, int]
         ) from None
 
 
+def _plant(where: str, model: sim.FOPTDModel, mism: dict[str, np.ndarray]) -> sim.FOPTDModel:
+    # the largest delay the changes can make, checked before the plant is built with it
+    reach = model.delay_samples + np.abs(mism["delay_samples"]) + np.abs(mism["delay"]) * model.delay_samples
+    _check_state_size(f"{where} delay", "plant", reach, model.gain != 0)
+    try:
+        return model.perturbed(**mism)
+    except sim.SimError as exc:
+        raise ScenarioError(f"{where} {exc}") from None
+
+
 def parse_name_and_description(where: str, doc: dict[str, Any], default: str) -> tuple[str, str]:
     """The optional ``name`` (non-empty string) and ``description`` (string) of a document."""
     name = doc.get("name", default)
@@ -268,52 +334,52 @@ def parse_name_and_description(where: str, doc: dict[str, Any], default: str) ->
     return name, desc
 
 
-def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenario:
-    """Validate a parsed scenario document (see the module docstring for the schema)."""
-    doc = check_keys(source, doc, _TOP)
-    w = source
-    name, desc = parse_name_and_description(w, doc, "scenario")
-    seed = _seed(f"{w}: seed", doc.get("seed", 0))
-    samples = doc.get("samples", 3000)
-    if isinstance(samples, bool) or not isinstance(samples, int) or not 10 <= samples <= 10_000_000:
-        raise ScenarioError(f"{w}: samples = {show(samples)}; give a whole number from 10 to 10000000")
+def _disturbance(w: str, doc: dict, model: sim.FOPTDModel, samples: int):
+    if "disturbance" not in doc:
+        return None, None
+    dt = check_keys(f"{w}: [disturbance]", doc["disturbance"], _DIST)
+    dist_model = parse_model(f"{w}: [disturbance]", dt, outputs=model.output_names, ts=model.sample_time)
+    if "signal" not in dt:
+        raise ScenarioError(f"{w}: [disturbance] missing required key 'signal'")
+    signal = _signal(
+        f"{w}: [disturbance.signal]", dt["signal"], _DIST_KINDS, samples=samples, channels=dist_model.n_inputs
+    )
+    return dist_model, signal
 
-    if "model" not in doc:
-        raise ScenarioError(f"{w}: missing the [model] table")
-    mt = check_keys(f"{w}: [model]", doc["model"], MODEL_KEYS)
-    model = parse_model(f"{w}: [model]", mt)
 
-    mism = _mismatch(f"{w}: [mismatch]", doc.get("mismatch", {}), model)
+def _noise(w: str, doc: dict, n_outputs: int) -> np.ndarray:
+    nt = check_table(f"{w}: [noise]", doc.get("noise", {}), {"std": _LEVEL})
+    std = nt.get("std", np.zeros(()))
+    if std.ndim and std.shape not in ((1,), (n_outputs,)):
+        raise ScenarioError(f"{w}: [noise] std: give one number or {n_outputs} numbers, got {std.size}")
+    return np.broadcast_to(std, (n_outputs,)).copy()
+
+
+def _mpc_settings(w: str, doc: dict, model: sim.FOPTDModel) -> MPCSettings:
+    where = f"{w}: [mpc]"
+    keys = {f.name for f in fields(MPCSettings) if f.init}
+    table = check_keys(where, doc.get("mpc", {}), keys)
+    for k, v in table.items():
+        if k not in ("shortcut", "solver"):
+            no_bools(f"{where} {k}", v)
     try:
-        plant = model.perturbed(**mism)
-    except sim.SimError as exc:
-        raise ScenarioError(f"{w}: [mismatch] {exc}") from None
-
-    dist_model = dist_sig = None
-    if "disturbance" in doc:
-        dt = check_keys(f"{w}: [disturbance]", doc["disturbance"], _DIST)
-        dist_model = parse_model(f"{w}: [disturbance]", dt, outputs=model.output_names, ts=model.sample_time)
-        if "signal" not in dt:
-            raise ScenarioError(f"{w}: [disturbance] missing required key 'signal'")
-        dist_sig = _signal(f"{w}: [disturbance.signal]", dt["signal"], _DIST_KINDS)
-
-    nt = check_keys(f"{w}: [noise]", doc.get("noise", {}), {"std"})
+        settings = MPCSettings.from_dict(table)
+    except ValueError as exc:
+        raise ScenarioError(f"{where} {exc}") from None
+    ny, nu = model.shape
+    rows = float(settings.prediction_horizon) * ny
+    n = state_count(model.delay_samples, model.gain != 0)
+    what = f"prediction_horizon = {settings.prediction_horizon}"
+    size_limit(f"{where} prediction_horizon", f"{what} ({rows:.0f} predicted outputs)", (rows, rows))
+    size_limit(f"{where} prediction_horizon", what, (rows, n + 2 * ny + nu))
     try:
-        noise = np.broadcast_to(np.array(nt.get("std", 0.0), dtype=float), (model.n_outputs,)).copy()
-    except (TypeError, ValueError, OverflowError):
-        raise ScenarioError(
-            f"{w}: [noise] std must be a number or {model.n_outputs} numbers, got {show(nt.get('std'))}"
-        ) from None
-    if not np.all(np.isfinite(noise)) or np.any(noise < 0):
-        raise ScenarioError(f"{w}: [noise] std must be finite and >= 0, got {noise.tolist()}")
+        MPC(model, settings)
+    except ValueError as exc:
+        raise ScenarioError(f"{where} {exc}") from None
+    return settings
 
-    if "setpoints" not in doc:
-        raise ScenarioError(f"{w}: missing the [setpoints] table")
-    sp = _signal(f"{w}: [setpoints]", doc["setpoints"], _SETPOINT_KINDS)
 
-    mpc_t = check_keys(f"{w}: [mpc]", doc.get("mpc", {}), _mpc_keys())
-    _check_mpc(f"{w}: [mpc]", mpc_t, model)
-
+def _identification(w: str, doc: dict, samples: int) -> tuple[str, int, dict[str, Any]]:
     it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
     method = parse_method(f"{w}: [identification] method", it.get("method", "kernel"))
     lags = it.get("lags", 80)
@@ -323,15 +389,51 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
             f" give a whole number from 2 to samples/4 = {samples // 4}"
         )
     opts = check_keys(f"{w}: [identification] options", it.get("options", {}), AnyKeys())
+    return method, lags, opts
 
+
+def parse_diagnosis(where: str, table: dict[str, Any]) -> tuple[diagnose.Thresholds, ParameterChange]:
+    """The noise floor (``thresholds``) and the maintenance tolerance (``tolerance``) of a
+    ``[diagnosis]`` table, defaults for those not given; ScenarioError naming the key if invalid."""
+    thr = check_keys(f"{where} thresholds", table.get("thresholds", {}), AnyKeys())
+    try:
+        thresholds = diagnose.Thresholds.from_dict(thr)
+    except ValueError as exc:
+        raise ScenarioError(f"{where} thresholds: {exc}") from None
+    tolerance = ParameterChange.from_dict(table.get("tolerance", {}), where=f"{where} tolerance")
+    return thresholds, tolerance
+
+
+def _header(w: str, doc: dict) -> tuple[str, str, int, int]:
+    name, desc = parse_name_and_description(w, doc, "scenario")
+    seed = _seed(f"{w}: seed", doc.get("seed", 0))
+    samples = Whole(low=10, high=10_000_000)(f"{w}: samples", doc.get("samples", 3000))
+    for table in ("model", "setpoints"):
+        if table not in doc:
+            raise ScenarioError(f"{w}: missing the [{table}] table")
+    return name, desc, seed, samples
+
+
+def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenario:
+    """Validate a parsed scenario document (see the module docstring for the schema)."""
+    doc = check_keys(source, doc, _TOP)
+    w = source
+    name, desc, seed, samples = _header(w, doc)
+    model = parse_model(f"{w}: [model]", check_keys(f"{w}: [model]", doc["model"], MODEL_KEYS))
+    mism = _mismatch(f"{w}: [mismatch]", doc.get("mismatch", {}), model)
+    plant = _plant(f"{w}: [mismatch]", model, mism)
+    dist_model, dist_sig = _disturbance(w, doc, model, samples)
+    noise = _noise(w, doc, model.n_outputs)
+    sp = _signal(
+        f"{w}: [setpoints]", doc["setpoints"], _SETPOINT_KINDS, samples=samples, channels=model.n_outputs
+    )
+    mpc = _mpc_settings(w, doc, model)
+    method, lags, opts = _identification(w, doc, samples)
     dg = check_keys(f"{w}: [diagnosis]", doc.get("diagnosis", {}), {"baseline", "thresholds", "tolerance"})
     baseline = dg.get("baseline", "nominal")
     if baseline not in ("nominal", "model"):
         raise ScenarioError(f"{w}: [diagnosis] baseline = {show(baseline)}; use 'nominal' or 'model'")
-    thr = check_keys(f"{w}: [diagnosis] thresholds", dg.get("thresholds", {}), AnyKeys())
-    tol = check_keys(f"{w}: [diagnosis] tolerance", dg.get("tolerance", {}), AnyKeys())
-    check_diagnosis(f"{w}: [diagnosis]", thr, tol)
-
+    thresholds, tolerance = parse_diagnosis(f"{w}: [diagnosis]", dg)
     return Scenario(
         name=name,
         description=desc,
@@ -344,13 +446,13 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
         disturbance_signal=dist_sig,
         noise_std=noise,
         setpoints=sp,
-        mpc=mpc_t,
+        mpc=mpc,
         method=method,
         lags=lags,
         identification_options=opts,
         baseline=baseline,
-        thresholds=thr,
-        tolerance=tol,
+        thresholds=thresholds,
+        tolerance=tolerance,
         source=source,
     )
 
@@ -358,38 +460,5 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
 class AnyKeys(frozenset):
     """Key set that admits any key (checked later by the consuming settings object)."""
 
-    def __contains__(self, item) -> bool:  # type: ignore[override]
+    def __contains__(self, item) -> bool:
         return True
-
-
-def _mpc_keys() -> set[str]:
-    from dataclasses import fields
-
-    from mpm_testbed.mpc import MPCSettings
-
-    return {f.name for f in fields(MPCSettings) if f.init}
-
-
-def _check_mpc(where: str, table: dict, model: sim.FOPTDModel) -> None:
-    from mpm_testbed.mpc import MPC, MPCSettings
-
-    try:
-        MPC(model, MPCSettings.from_dict(table))
-    except ValueError as exc:
-        raise ScenarioError(f"{where} {exc}") from None
-
-
-def check_diagnosis(where: str, thresholds: dict, tolerance: dict) -> None:
-    """Validate a ``[diagnosis]`` table's ``thresholds`` and ``tolerance`` (ScenarioError if not)."""
-    from mpm_testbed.diagnose import Thresholds
-
-    from .tolerance import ToleranceSpec
-
-    try:
-        Thresholds.from_dict(thresholds)
-    except ValueError as exc:
-        raise ScenarioError(f"{where} thresholds: {exc}") from None
-    try:
-        ToleranceSpec.from_dict(tolerance)
-    except ValueError as exc:
-        raise ScenarioError(f"{where} tolerance: {exc}") from None

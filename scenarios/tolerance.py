@@ -1,75 +1,90 @@
-"""Maintenance tolerances, turned into η-, α- and β-space through the control model.
+"""Parameter changes: the one type for maintenance tolerances and Monte Carlo truth.
 
-A user states tolerances as parameter changes ("10 % gain, 20 % time constant,
-one sample of delay").  The diagnosis works on signatures, so each tolerance is
-mapped through the noise-free signatures of the control model perturbed by
-exactly that much, with the same lags (issue 5).  This needs the FOPTD model,
-hence it lives here and not in :mod:`diagnose`, which sees arrays only.
+A user states what matters as parameter changes ("10 % gain, 25 % time
+constant, one sample of delay").  The same three numbers serve twice: as the
+*tolerance* of a diagnosis (``[diagnosis] tolerance``, mapped into signature
+space by :meth:`diagnose.Tolerance.from_model`) and as the *truth* of a Monte
+Carlo study (which injected changes a run is expected to report, ``mpm
+montecarlo --truth``).  The defaults are those of
+:meth:`diagnose.Tolerance.from_model`, read from its signature, so they are
+stated in one place; the reasons for them are in its Notes.
 """
 
 from __future__ import annotations
 
+import inspect
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
-from mpm_testbed import sim
+from mpm_testbed import diagnose
 
-from .errors import ScenarioError
+from .checks import Number, Whole, check_table
 
-__all__ = ["ToleranceSpec"]
+__all__ = ["ParameterChange"]
+
+_DEFAULT = {
+    name: p.default
+    for name, p in inspect.signature(diagnose.Tolerance.from_model).parameters.items()
+    if name in ("gain", "time_constant", "delay")
+}
+
+# Declared once: a relative change in (0, 1) (the model perturbed by -change must stay a model) and a
+# whole number of samples.
+_CHECKS = {
+    "gain": Number(low=0.0, high=1.0, low_open=True, high_open=True, hint="0.1 = 10 %"),
+    "time_constant": Number(low=0.0, high=1.0, low_open=True, high_open=True, hint="0.1 = 10 %"),
+    "delay": Whole(low=1, unit="of samples"),
+}
 
 
 @dataclass(frozen=True)
-class ToleranceSpec:
-    """Smallest parameter changes worth maintenance action.
+class ParameterChange:
+    """The smallest change of each FOPTD parameter that matters.
 
     Parameters
     ----------
     gain : float
-        Relative gain change (default 0.10 = 10 %).
+        Relative gain change in (0, 1) (default 0.10 = 10 %).
     time_constant : float
-        Relative time-constant change (default 0.25 = 25 %; see the class notes).
+        Relative time-constant change in (0, 1) (default 0.25 = 25 %).
     delay : int
-        Whole samples of delay change (default 1: any change counts).
+        Whole samples of delay change, >= 1 (default 1: any change).
 
-    Notes
-    -----
-    The paper counts 20 % and 50 % gain changes, a 50 % time-constant change and
-    one sample of delay as significant, 2 % and 5 % changes as not.  The gain
-    tolerance sits at the geometric middle of 5 and 20 %.  The time-constant one
-    is set by the noise of the time-constant statistic (``beta_shape``), which is
-    weakest where the tables need it: with the default kernel estimator (3000
-    samples, Table 3, 200 runs) p21 under a 5 % change reads 0.0044 ± 0.0051 and
-    p12 under a 50 % change -0.113 ± 0.011.  At 25 % their bands (+0.028 and
-    -0.059) sit 4.7 and 5.1 standard deviations away; at 20 % 3.5 and 6.2, at
-    30 % 5.9 and 3.9.
+    Examples
+    --------
+    >>> from mpm_testbed import sim
+    >>> change = ParameterChange(gain=0.05)
+    >>> change.as_dict()
+    {'gain': 0.05, 'time_constant': 0.25, 'delay': 1}
+    >>> tol = change.tolerance(sim.wood_berry(), 80)  # bounds in signature space
+    >>> round(float(tol.alpha_hi[0, 0]), 6)
+    0.05
     """
 
-    gain: float = 0.10
-    time_constant: float = 0.25
-    delay: int = 1
+    gain: float = _DEFAULT["gain"]
+    time_constant: float = _DEFAULT["time_constant"]
+    delay: int = _DEFAULT["delay"]
 
     def __post_init__(self) -> None:
-        for name in ("gain", "time_constant"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 1:
-                raise ScenarioError(f"tolerance {name} = {v!r}; give a fraction between 0 and 1 (0.1 = 10 %)")
-        if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 1:
-            raise ScenarioError(f"tolerance delay = {self.delay!r}; give a whole number of samples >= 1")
+        for f in fields(self):
+            object.__setattr__(self, f.name, _CHECKS[f.name](f.name, getattr(self, f.name)))
 
     @classmethod
-    def from_dict(cls, table: dict[str, Any]) -> ToleranceSpec:
-        allowed = {f.name for f in fields(cls)}
-        for k in table:
-            if k not in allowed:
-                raise ScenarioError(f"unknown key {k!r}; allowed: {', '.join(sorted(allowed))}")
-        return cls(**table)
+    def from_dict(cls, table: Mapping[str, Any], *, where: str = "tolerance") -> ParameterChange:
+        """From ``{"gain": 0.1, ...}`` (missing keys take the defaults); errors start with ``where``."""
+        return cls(**check_table(where, table, _CHECKS))
 
-    def perturbed_markov(self, model: sim.FOPTDModel, lags: int) -> dict[str, Any]:
-        """Markov parameters of ``model`` perturbed by exactly each tolerance, ``(lags, outputs, inputs)``."""
-        return {
-            "gain_up": model.perturbed(gain=self.gain).markov(lags),
-            "gain_down": model.perturbed(gain=-self.gain).markov(lags),
-            "tc_up": model.perturbed(time_constant=self.time_constant).markov(lags),
-            "tc_down": model.perturbed(time_constant=-self.time_constant).markov(lags),
-        }
+    def as_dict(self) -> dict[str, float | int]:
+        """``{"gain": ..., "time_constant": ..., "delay": ...}``."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def replace(self, overrides: Mapping[str, Any], *, where: str = "tolerance") -> ParameterChange:
+        """A copy with some of the three values replaced (checked as :meth:`from_dict` checks)."""
+        return ParameterChange.from_dict({**self.as_dict(), **overrides}, where=where)
+
+    def tolerance(self, model: diagnose.PerturbableModel, lags: int) -> diagnose.Tolerance:
+        """These changes as signature-space bounds of ``model`` (:meth:`diagnose.Tolerance.from_model`)."""
+        return diagnose.Tolerance.from_model(
+            model, lags, gain=self.gain, time_constant=self.time_constant, delay=self.delay
+        )

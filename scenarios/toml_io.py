@@ -55,7 +55,10 @@ def deep_merge(base: Mapping[str, Any], child: Mapping[str, Any]) -> dict[str, A
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
-    """Parse ``path`` and resolve its ``extends = "base.toml"`` chain (relative to each file)."""
+    """Parse ``path`` and resolve its ``extends = "base.toml"`` chain (relative to each file).
+
+    Tables merge key by key, the extending file winning; ``name`` is never inherited.
+    """
     path = Path(path)
     chain: list[Path] = []
     doc = _parse(path)
@@ -75,8 +78,12 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         doc = _parse(base)
         docs.append(doc)
         here = base
+    # a file's name is its own: a file that extends another without a name of its own takes the
+    # caller's default (its file name), not its base's name
     for d in reversed(docs):
-        merged = deep_merge(merged, {k: v for k, v in d.items() if k != "extends"})
+        merged = deep_merge(merged, {k: v for k, v in d.items() if k != "extends" and k != "name"})
+    if "name" in docs[0]:
+        merged["name"] = docs[0]["name"]
     return merged
 
 

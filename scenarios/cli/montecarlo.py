@@ -24,12 +24,13 @@ def add_parser(subparsers) -> None:
     mc = subparsers.add_parser("montecarlo", help="detection and false-alarm rates over N noisy runs")
     add_study_arguments(mc, "mpm-montecarlo")
     mc.add_argument(
-        "--significance",
+        "--truth",
         type=setting,
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="smallest injected change that counts: gain=0.1, time_constant=0.2, delay=1 (the defaults)",
+        help="smallest injected change a run must report: gain=, time_constant=, delay="
+        " (default: the scenario's [diagnosis] tolerance)",
     )
     mc.add_argument("--check", metavar="GOLDEN.json", help="exit 1 if a rate fell below the golden file's")
     mc.add_argument("--save-golden", metavar="PATH", help="write a golden file of minimum rates")
@@ -46,13 +47,14 @@ def run(args) -> int:
 def _montecarlo(args) -> int:
     from ..montecarlo.golden import check_golden, golden_doc, read_golden, save_golden
     from ..montecarlo.rates import RATES_CSV_KEYS, rates_csv_rows, render_rates, study_rates
-    from ..montecarlo.truth import Significance, expected_verdicts
+    from ..montecarlo.truth import expected_verdicts
     from ..report.files import write_json
     from ..report.tables import csv_table, json_text
+    from ..tolerance import ParameterChange
 
     out = Output(args)
     csv_rows: list[dict] = []
-    sig = Significance.from_dict(dict(args.significance))
+    ParameterChange.from_dict(dict(args.truth), where="--truth")  # a bad flag fails before any run
     golden = read_golden(args.check) if args.check else None
     rates, summary = {}, {}
     method = None
@@ -60,13 +62,15 @@ def _montecarlo(args) -> int:
         for path in args.scenarios:
             st = cli_study(args, ex, path)
             method = st.method
-            r = study_rates(st.records, expected_verdicts(st.scenario, sig))
+            truth = st.scenario.tolerance.replace(dict(args.truth), where="--truth")
+            r = study_rates(st.records, expected_verdicts(st.scenario, truth))
             rates[st.scenario.name] = r
             timing = [x["timings"]["total"] for x in st.records if x["error"] is None]
             summary[st.scenario.name] = {
                 "scenario": st.scenario.name,
                 "method": st.method,
                 "root_seed": st.root_seed,
+                "truth": truth.as_dict(),
                 "records": str(st.path),
                 "computed": st.computed,
                 "elapsed": st.elapsed,
@@ -78,7 +82,7 @@ def _montecarlo(args) -> int:
             csv_rows += rates_csv_rows(st.scenario.name, r, st.method)
             out.say(f"({st.computed} runs computed in {st.elapsed:.1f} s; records {st.path})")
             report_errors(st, out.say)
-    doc = {"significance": sig.as_dict(), "studies": summary}
+    doc = {"studies": summary}
     write_json(Path(args.out) / "summary.json", doc)
     if out.format == "csv":
         out.table(csv_table(csv_rows, RATES_CSV_KEYS))

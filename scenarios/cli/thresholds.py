@@ -98,7 +98,7 @@ def _thresholds(args) -> int:
             f" time constant {rates['time_constant']:.1%}"
         )
     _print_power({k: v for k, v in limits.items() if k not in ("nominal_flag_rate", "bands")}, args.power)
-    doc = {"calibration": cal.as_dict(), "tolerance": spec.__dict__, "toml": cal.to_toml(origin)}
+    doc = {"calibration": cal.as_dict(), "tolerance": spec.as_dict(), "toml": cal.to_toml(origin)}
     write_json(out / "thresholds.json", doc)
     write_json(out / "power.json", power)
     write_json(out / "roc.json", roc)

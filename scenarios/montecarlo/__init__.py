@@ -25,12 +25,11 @@ if TYPE_CHECKING:
     from .rates import format_rates, study_rates, wilson_interval
     from .study import Study, load_variant, run_one, run_study, strip_timings
     from .thresholds import NominalCalibration, ThresholdSweep, calibrate_nominal, sweep_changes
-    from .truth import Significance, expected_conclusions, expected_verdicts
+    from .truth import expected_conclusions, expected_verdicts
 
 __all__ = [
     "Calibration",
     "NominalCalibration",
-    "Significance",
     "Study",
     "ThresholdSweep",
     "calibrate",
@@ -67,7 +66,6 @@ __getattr__, __dir__ = lazy_exports(
         "run_study": ".study",
         "strip_timings": ".study",
         "open_executor": ".executors",
-        "Significance": ".truth",
         "expected_conclusions": ".truth",
         "expected_verdicts": ".truth",
         "format_rates": ".rates",

@@ -40,7 +40,7 @@ from mpm_testbed import diagnose, sim
 
 from ..errors import ScenarioError
 from ..schema import Scenario
-from ..tolerance import ToleranceSpec
+from ..tolerance import ParameterChange
 from .truth import VERDICTS
 
 __all__ = [
@@ -62,13 +62,10 @@ _NULL = ("unchanged", False)
 _CAP = 0.999  # thresholds must be < 1
 
 
-def scenario_tolerance(scenario: Scenario, spec: ToleranceSpec | None = None) -> diagnose.Tolerance:
-    """The scenario's ``[diagnosis] tolerance`` (or ``spec``) mapped through its control model."""
-    spec = ToleranceSpec.from_dict(scenario.tolerance) if spec is None else spec
-    h0 = scenario.model.markov(scenario.lags)
-    return diagnose.Tolerance.from_markov(
-        h0, delay=spec.delay, **spec.perturbed_markov(scenario.model, scenario.lags)
-    )
+def scenario_tolerance(scenario: Scenario, change: ParameterChange | None = None) -> diagnose.Tolerance:
+    """The scenario's maintenance tolerance (or ``change``) mapped through its control model."""
+    change = scenario.tolerance if change is None else change
+    return change.tolerance(scenario.model, scenario.lags)
 
 
 def _signatures(per_channel: Mapping[str, Mapping[str, float]], peak: Mapping[str, float], shape):
@@ -105,7 +102,7 @@ def rediagnose(
 
 def scenario_thresholds(scenario: Scenario, **override: float) -> diagnose.Thresholds:
     """The scenario's ``[diagnosis] thresholds`` with some values replaced (its switches kept)."""
-    return replace(diagnose.Thresholds.from_dict(scenario.thresholds), **override)
+    return replace(scenario.thresholds, **override)
 
 
 def _statistics(records, scenario, tolerance) -> dict[str, dict[str, np.ndarray]]:
@@ -254,8 +251,7 @@ def calibrate_bands(
                 continue
             out[f"{key}_lo"][i, j] = min(float(np.quantile(v, q, method="lower")), -tiny)
             out[f"{key}_hi"][i, j] = max(float(np.quantile(v, 1 - q, method="higher")), tiny)
-    spec = ToleranceSpec.from_dict(scenario.tolerance)
-    return diagnose.Tolerance(eta=tiny, delay=spec.delay, **out)
+    return diagnose.Tolerance(eta=tiny, delay=scenario.tolerance.delay, **out)
 
 
 def flag_rates(

@@ -24,7 +24,7 @@ from typing import Any
 from mpm_testbed import diagnose
 
 from ..schema import Scenario
-from ..tolerance import ToleranceSpec
+from ..tolerance import ParameterChange
 from ..toml_io import read_toml
 from .calibration import (
     Calibration,
@@ -66,7 +66,7 @@ class NominalCalibration:
     ----------
     scenario : Scenario
         The first scenario's nominal variant (its model, lags and method are used throughout).
-    spec, tolerance : ToleranceSpec, diagnose.Tolerance
+    spec, tolerance : ParameterChange, diagnose.Tolerance
         The maintenance tolerance (the scenario's, overridden) and its signature-space bounds.
     calibration : Calibration
         Thresholds reaching ``false_alarm`` per channel.
@@ -76,7 +76,7 @@ class NominalCalibration:
     """
 
     scenario: Scenario
-    spec: ToleranceSpec
+    spec: ParameterChange
     tolerance: diagnose.Tolerance
     calibration: Calibration
     records: list[dict[str, Any]]
@@ -116,7 +116,7 @@ def calibrate_nominal(
     scn = first.scenario
     # calibrated under the tolerances the power curves use: a smaller tolerance lets more
     # nominal runs past it, and the thresholds must then be higher for the same rate
-    spec = ToleranceSpec.from_dict({**scn.tolerance, **dict(tolerance or {})})
+    spec = scn.tolerance.replace(dict(tolerance or {}), where="--tolerance")
     tol = scenario_tolerance(scn, spec)
     cal = calibrate(records, scn, false_alarm=false_alarm, tolerance=tol)
     return NominalCalibration(scn, spec, tol, cal, records, false_alarm)

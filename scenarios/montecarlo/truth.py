@@ -1,82 +1,46 @@
 """The injected truth of a scenario: which verdicts a Monte Carlo run should return.
 
-A scenario's ``[mismatch]`` table is the truth.  Whether a change is worth
-detecting is a setting, :class:`Significance`, equal by default to the
-maintenance tolerances of :class:`mpm_testbed.scenarios.tolerance.ToleranceSpec` (10 % gain,
-20 % time constant, one sample of delay).  With it the paper's tables read as
-the paper reads them: the 20 % and 50 % gain changes, the 50 % time-constant
-change and the +1-sample delay are significant, the 2 % and 5 % ones are not.
+A scenario's ``[mismatch]`` table is the truth.  Which injected changes a run
+must report is a :class:`~mpm_testbed.scenarios.tolerance.ParameterChange`
+(the ``--truth`` of ``mpm montecarlo``), by default the maintenance tolerance
+(10 % gain, 25 % time constant, one sample of delay).  With it the paper's
+tables read as the paper reads them: the 20 % and 50 % gain changes, the 50 %
+time-constant change and the +1-sample delay are beyond tolerance, the 2 % and
+5 % ones are not.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
-from typing import Any
 
 import numpy as np
 
 from mpm_testbed import sim
 from mpm_testbed.diagnose.verdict import delay_verdict
 
-from ..errors import ScenarioError
 from ..schema import Scenario
-from ..toml_io import check_keys
+from ..tolerance import ParameterChange
 
-__all__ = ["VERDICTS", "Significance", "expected_conclusions", "expected_verdicts"]
+__all__ = ["VERDICTS", "expected_conclusions", "expected_verdicts"]
 
 VERDICTS = ("mismatch", "delay", "time_constant", "gain")
 # A relative change this far beyond the setting still counts as at the setting (TOML 0.1 vs 0.1).
 _EPS = 1e-9
 
 
-@dataclass(frozen=True)
-class Significance:
-    """Smallest injected changes a study expects the diagnosis to report.
-
-    Parameters
-    ----------
-    gain : float
-        Relative gain change, > 0 (default 0.10: |Δk/k| >= 10 % is significant).
-    time_constant : float
-        Relative time-constant change, > 0 (default 0.20).
-    delay : int
-        Whole samples of delay change, >= 1 (default 1).
-    """
-
-    gain: float = 0.10
-    time_constant: float = 0.20
-    delay: int = 1
-
-    def __post_init__(self) -> None:
-        for name in ("gain", "time_constant"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 10:
-                raise ScenarioError(f"significance {name} = {v!r}; give a relative change > 0 (0.1 = 10 %)")
-            object.__setattr__(self, name, float(v))
-        if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 1:
-            raise ScenarioError(f"significance delay = {self.delay!r}; give a whole number of samples >= 1")
-
-    @classmethod
-    def from_dict(cls, table: Mapping[str, Any]) -> Significance:
-        """From ``{"gain": 0.1, ...}``; unknown keys raise :class:`ScenarioError`."""
-        return cls(**check_keys("significance", table, {f.name for f in fields(cls)}))
-
-    def as_dict(self) -> dict[str, float | int]:
-        return {"gain": self.gain, "time_constant": self.time_constant, "delay": self.delay}
-
-
 def expected_verdicts(
-    scenario: Scenario, significance: Significance | None = None
+    scenario: Scenario, truth: ParameterChange | None = None
 ) -> dict[str, dict[str, bool | str]]:
     """The verdicts a perfect diagnosis returns for ``scenario``, per channel.
 
-    * delay: "increased" / "decreased" when the whole-sample shift reaches ``significance.delay``;
-    * time_constant: "changed" when |Δτ/τ| >= ``significance.time_constant``;
+    * delay: "increased" / "decreased" when the whole-sample shift reaches ``truth.delay``;
+    * time_constant: "changed" when |Δτ/τ| >= ``truth.time_constant``;
     * gain: "undetermined" when the time constant changed (Proposition 4), else
-      "increased" / "decreased" when |Δk/k| >= ``significance.gain``, else "unchanged";
+      "increased" / "decreased" when |Δk/k| >= ``truth.gain``, else "unchanged";
     * mismatch: any of the three significant.  A channel with no significant
       change expects all "unchanged" and mismatch False.
+
+    ``truth`` defaults to :class:`ParameterChange` ``()``, the default maintenance tolerance.
 
     Returns
     -------
@@ -84,7 +48,7 @@ def expected_verdicts(
         ``{"p11": {"mismatch": bool, "delay": str, "time_constant": str, "gain": str}, ...}``
         for the channels present in the model (nonzero gain).
     """
-    s = Significance() if significance is None else significance
+    s = ParameterChange() if truth is None else truth
     ny, nu = scenario.model.shape
     dg, dtc = scenario.mismatch["gain"], scenario.mismatch["time_constant"]
     shift = scenario.delay_shift

@@ -25,17 +25,18 @@ from typing import Any
 
 import numpy as np
 
-from mpm_testbed import sim
+from mpm_testbed import diagnose, sim
 
 from ..errors import ScenarioError
 from ..schema import (
     MODEL_KEYS,
     AnyKeys,
-    check_diagnosis,
+    parse_diagnosis,
     parse_method,
     parse_model,
     parse_name_and_description,
 )
+from ..tolerance import ParameterChange
 from ..toml_io import check_keys, read_toml
 
 __all__ = ["ColumnMap", "ModelFile", "load_model_file", "model_file_from_dict"]
@@ -81,8 +82,8 @@ class ModelFile:
     method: str
     lags: int
     identification_options: dict[str, Any]
-    thresholds: dict[str, Any]
-    tolerance: dict[str, Any]
+    thresholds: diagnose.Thresholds
+    tolerance: ParameterChange
     columns: ColumnMap
     u_limits: tuple[np.ndarray, np.ndarray] | None
     nan_policy: str
@@ -172,9 +173,7 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
     opts = check_keys(f"{w}: [identification] options", it.get("options", {}), AnyKeys())
 
     dg = check_keys(f"{w}: [diagnosis]", doc.get("diagnosis", {}), {"thresholds", "tolerance"})
-    thr = check_keys(f"{w}: [diagnosis] thresholds", dg.get("thresholds", {}), AnyKeys())
-    tol = check_keys(f"{w}: [diagnosis] tolerance", dg.get("tolerance", {}), AnyKeys())
-    check_diagnosis(f"{w}: [diagnosis]", thr, tol)
+    thr, tol = parse_diagnosis(f"{w}: [diagnosis]", dg)
 
     ct = check_keys(f"{w}: [columns]", doc.get("columns", {}), _COLUMNS)
     cw = f"{w}: [columns]"

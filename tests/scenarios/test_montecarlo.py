@@ -189,19 +189,19 @@ def test_rediagnose_reproduces_the_records(serial):
 
 def test_tolerances_are_reused_only_for_the_same_model_lags_and_table():
     from mpm_testbed.scenarios.run import mapped_tolerance
-    from mpm_testbed.scenarios.tolerance import ToleranceSpec
+    from mpm_testbed.scenarios.tolerance import ParameterChange
 
     scn = load_variant(str(Path(SMALL).resolve()))
 
-    def fresh(model, lags, table):  # what diagnose_signatures computed before the cache
-        spec = ToleranceSpec.from_dict(table)
-        return diagnose.Tolerance.from_markov(
-            model.markov(lags), delay=spec.delay, **spec.perturbed_markov(model, lags)
+    def fresh(model, lags, change):  # what diagnose_signatures computed before the cache
+        return diagnose.Tolerance.from_model(
+            model, lags, gain=change.gain, time_constant=change.time_constant, delay=change.delay
         )
 
     slower = scn.model.perturbed(time_constant=0.5)
-    cases = [(scn.model, scn.lags, {}), (scn.model, scn.lags, {"gain": 0.2}), (slower, scn.lags, {})]
-    cases += [(scn.model, scn.lags + 5, {}), (scn.model, scn.lags, {})]  # the last one again: a hit
+    default, wider = ParameterChange(), ParameterChange(gain=0.2)
+    cases = [(scn.model, scn.lags, default), (scn.model, scn.lags, wider), (slower, scn.lags, default)]
+    cases += [(scn.model, scn.lags + 5, default), (scn.model, scn.lags, default)]  # the last: a hit
     got = [mapped_tolerance(m, lags, table) for m, lags, table in cases]
     assert got[4] is got[0]
     for (m, lags, table), tol in zip(cases, got, strict=True):
@@ -285,8 +285,9 @@ def test_study_errors(tmp_path):
     "argv, msg",
     [
         (["--runs", "0"], r"--runs: expected a whole number >= 1, got '0'"),
-        (["--runs", "2", "--significance", "gain"], r"expected KEY=VALUE \(e.g. gain=0.1\), got 'gain'"),
-        (["--runs", "2", "--significance", "tau=0.1"], r"significance: unknown key 'tau'"),
+        (["--runs", "2", "--truth", "gain"], r"expected KEY=VALUE \(e.g. gain=0.1\), got 'gain'"),
+        (["--runs", "2", "--truth", "tau=0.1"], r"--truth: unknown key 'tau'"),
+        (["--runs", "2", "--truth", "gain=1.5"], r"--truth gain = 1.5; give a finite number > 0 and < 1"),
         (["--runs", "2", "--check", "nope.json"], r"--check nope.json: no such file"),
         (["--runs", "2", "--workers", "1", "--scheduler", "tcp://x:1"], r"not allowed with argument"),
         (["--runs", "2", "--method", "nosuch"], r"unknown method 'nosuch'"),
@@ -312,7 +313,8 @@ def test_thresholds_command_prints_a_pasteable_table(tmp_path, capsys):
     scn_file = tmp_path / "calibrated.toml"
     scn_file.write_text(f'extends = "{Path(SMALL).resolve()}"\n{block}')
     scn = load_variant(str(scn_file))
-    assert scn.thresholds == pytest.approx(doc["calibration"]["thresholds"], abs=1e-4)
+    got = {k: getattr(scn.thresholds, k) for k in doc["calibration"]["thresholds"]}
+    assert got == pytest.approx(doc["calibration"]["thresholds"], abs=1e-4)
     power = json.loads((out / "power.json").read_text())
     assert set(power) == {"gain", "time_constant", "delay"} and power["delay"]["sizes"] == [1]
     assert set(power["gain"]["power"]) == {"p11", "p12", "p21", "p22"}

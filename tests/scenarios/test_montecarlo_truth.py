@@ -9,8 +9,9 @@ import pytest
 
 from mpm_testbed.scenarios.errors import ScenarioError
 from mpm_testbed.scenarios.montecarlo.rates import format_rates, study_rates, wilson_interval
-from mpm_testbed.scenarios.montecarlo.truth import Significance, expected_conclusions, expected_verdicts
+from mpm_testbed.scenarios.montecarlo.truth import expected_conclusions, expected_verdicts
 from mpm_testbed.scenarios.schema import load_scenario
+from mpm_testbed.scenarios.tolerance import ParameterChange
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = json.loads((Path(__file__).parents[1] / "data" / "paper_tables.json").read_text())
@@ -53,33 +54,56 @@ def test_truth_of_table8_channel_by_channel():
     }
 
 
-def test_significance_setting_moves_the_truth():
+def test_truth_setting_moves_the_truth():
     scn = load_scenario(ROOT / "scenarios" / "paper" / "table2.toml")
-    loose = expected_verdicts(scn, Significance(gain=0.05))
+    loose = expected_verdicts(scn, ParameterChange(gain=0.05))
     assert loose["p12"]["gain"] == "increased" and loose["p22"]["gain"] == "unchanged"
-    strict = expected_verdicts(scn, Significance(gain=0.3))
+    strict = expected_verdicts(scn, ParameterChange(gain=0.3))
     assert strict["p11"]["mismatch"] is False and strict["p21"]["gain"] == "increased"
+
+
+def test_default_truth_is_the_default_tolerance():
+    # one vocabulary: what a study expects reported is what the diagnosis tolerates by default
+    scn = load_scenario(ROOT / "scenarios" / "paper" / "table3.toml")
+    assert scn.tolerance == ParameterChange()
+    assert expected_verdicts(scn) == expected_verdicts(scn, scn.tolerance)
 
 
 @pytest.mark.parametrize(
     "kw, msg",
     [
-        ({"gain": 0}, r"significance gain = 0; give a relative change > 0"),
-        ({"time_constant": "x"}, r"significance time_constant = 'x'"),
-        ({"delay": 0}, r"significance delay = 0; give a whole number of samples >= 1"),
-        ({"delay": 1.5}, r"significance delay = 1.5"),
+        ({"gain": 0}, r"^gain = 0; give a finite number > 0 and < 1 \(0.1 = 10 %\)$"),
+        ({"gain": True}, r"^gain = true; give a number, not true/false$"),
+        ({"gain": 1.5}, r"^gain = 1.5; give a finite number > 0 and < 1"),
+        ({"time_constant": "x"}, r"^time_constant = 'x'; give a finite number"),
+        ({"time_constant": float("nan")}, r"^time_constant = nan; give a finite number"),
+        ({"delay": 0}, r"^delay = 0; give a whole number of samples >= 1$"),
+        ({"delay": 1.5}, r"^delay = 1.5; give a whole number of samples >= 1$"),
+        ({"delay": True}, r"^delay = true; give a whole number, not true/false$"),
     ],
+    ids=["gain-0", "gain-bool", "gain-big", "tc-str", "tc-nan", "delay-0", "delay-float", "delay-bool"],
 )
-def test_significance_errors(kw, msg):
+def test_parameter_change_errors(kw, msg):
     with pytest.raises(ScenarioError, match=msg):
-        Significance(**kw)
+        ParameterChange(**kw)
 
 
-def test_significance_unknown_key():
+def test_parameter_change_unknown_key_names_where():
     with pytest.raises(
-        ScenarioError, match=r"significance: unknown key 'tau'; allowed: delay, gain, time_constant"
+        ScenarioError, match=r"^--truth: unknown key 'tau'; allowed: delay, gain, time_constant$"
     ):
-        Significance.from_dict({"tau": 0.1})
+        ParameterChange.from_dict({"tau": 0.1}, where="--truth")
+    with pytest.raises(ScenarioError, match=r"^--truth gain = 2; give a finite number > 0 and < 1"):
+        ParameterChange().replace({"gain": 2}, where="--truth")
+
+
+def test_parameter_change_defaults_are_those_of_diagnose():
+    import inspect
+
+    from mpm_testbed import diagnose
+
+    params = inspect.signature(diagnose.Tolerance.from_model).parameters
+    assert ParameterChange().as_dict() == {k: params[k].default for k in ("gain", "time_constant", "delay")}
 
 
 def _rec(run, verdicts, error=None):

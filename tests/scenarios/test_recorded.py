@@ -214,7 +214,10 @@ def test_parquet_without_pyarrow_says_so(tmp_path, monkeypatch):
             r"\[data\] min_setpoint_changes = 0; give a whole number >= 1",
         ),
         ({"diagnosis": {"baseline": "nominal"}}, r"\[diagnosis\]: unknown key 'baseline'"),
-        ({"diagnosis": {"tolerance": {"gain": 2}}}, r"\[diagnosis\] tolerance: tolerance gain = 2"),
+        (
+            {"diagnosis": {"tolerance": {"gain": 2}}},
+            r"\[diagnosis\] tolerance gain = 2; give a finite number > 0 and < 1",
+        ),
         ({"identification": {"lags": 1}}, r"\[identification\] lags = 1; give a whole number from 2"),
         ({"identification": {"method": "magic"}}, r"\[identification\] method: unknown method 'magic'"),
         ({"model": {**WB_MODEL, "delay": [[1.5, 3], [7, 3]]}}, r"delay of p11 = 1.5 is not a whole number"),
