@@ -116,3 +116,34 @@ def test_the_cli_and_the_executors_import_without_numpy():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+# A function longer than this does more than one job (STYLE.md: functions of one job); the schema's
+# declarative tables are data, not functions, and do not count.
+MAX_FUNCTION_LINES = 80
+
+
+def long_functions(source: str, where: str, limit: int = MAX_FUNCTION_LINES) -> list[str]:
+    """``where:line name (n lines)`` for every function or method of ``source`` over ``limit`` lines."""
+    out = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            n = node.end_lineno - node.lineno + 1
+            if n > limit:
+                out.append(f"{where}:{node.lineno} {node.name} ({n} lines)")
+    return out
+
+
+def test_long_functions_are_found():
+    body = "\n".join(f"    x{k} = {k}" for k in range(81))
+    assert long_functions(f"def f():\n{body}\n", "m.py") == ["m.py:1 f (82 lines)"]
+    assert long_functions("class C:\n    def g(self):\n        return 1\n", "m.py") == []
+
+
+def test_no_function_in_scenarios_is_over_80_lines():
+    found = [
+        o
+        for p in sorted((ROOT / "scenarios").rglob("*.py"))
+        for o in long_functions(p.read_text(), str(p.relative_to(ROOT)))
+    ]
+    assert found == []

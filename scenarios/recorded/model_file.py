@@ -154,29 +154,10 @@ def _check_ints(source: str, where: str, v) -> None:
         )
 
 
-def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> ModelFile:
-    """Validate a parsed model-file document (see the module docstring)."""
-    w = source
-    doc = check_keys(w, doc, _TOP)
-    _check_ints(w, "", doc)
-    name, desc = parse_name_and_description(w, doc, "model")
-    if "model" not in doc:
-        raise ScenarioError(f"{w}: missing the [model] table")
-    model = parse_model(f"{w}: [model]", check_keys(f"{w}: [model]", doc["model"], MODEL_KEYS))
+def _column_map(cw: str, table, model: sim.FOPTDModel) -> ColumnMap:
+    """The ``[columns]`` table: defaults are what ``mpm simulate`` writes; no column used twice."""
+    ct = check_keys(cw, table, _COLUMNS)
     ny, nu = model.shape
-
-    it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
-    method = parse_method(f"{w}: [identification] method", it.get("method", "kernel"))
-    lags = it.get("lags", 80)
-    if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= 100_000:
-        raise ScenarioError(f"{w}: [identification] lags = {lags!r}; give a whole number from 2 to 100000")
-    opts = check_keys(f"{w}: [identification] options", it.get("options", {}), AnyKeys())
-
-    dg = check_keys(f"{w}: [diagnosis]", doc.get("diagnosis", {}), {"thresholds", "tolerance"})
-    thr, tol = parse_diagnosis(f"{w}: [diagnosis]", dg)
-
-    ct = check_keys(f"{w}: [columns]", doc.get("columns", {}), _COLUMNS)
-    cw = f"{w}: [columns]"
     time_col = ct.get("time", "time")
     if not isinstance(time_col, str):
         raise ScenarioError(f'{cw} time: expected a column name (or "" for none), got {time_col!r}')
@@ -197,17 +178,44 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
             if c in seen or c == cols.time:
                 raise ScenarioError(f"{cw}: column {c!r} is used twice ({seen.get(c, 'time')} and {role})")
             seen[c] = role
+    return cols
 
-    lt = check_keys(f"{w}: [limits]", doc.get("limits", {}), {"u_min", "u_max"})
-    limits = None
-    if lt:
-        lo = _limit(f"{w}: [limits] u_min", lt.get("u_min", -np.inf), nu)
-        hi = _limit(f"{w}: [limits] u_max", lt.get("u_max", np.inf), nu)
-        if np.any(lo > hi):
-            raise ScenarioError(
-                f"{w}: [limits] need u_min <= u_max per input, got {lo.tolist()}, {hi.tolist()}"
-            )
-        limits = (lo, hi)
+
+def _limits(where: str, table, nu: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The optional ``[limits]`` table as (u_min, u_max), or None when it is absent or empty."""
+    lt = check_keys(where, table, {"u_min", "u_max"})
+    if not lt:
+        return None
+    lo = _limit(f"{where} u_min", lt.get("u_min", -np.inf), nu)
+    hi = _limit(f"{where} u_max", lt.get("u_max", np.inf), nu)
+    if np.any(lo > hi):
+        raise ScenarioError(f"{where} need u_min <= u_max per input, got {lo.tolist()}, {hi.tolist()}")
+    return lo, hi
+
+
+def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> ModelFile:
+    """Validate a parsed model-file document (see the module docstring)."""
+    w = source
+    doc = check_keys(w, doc, _TOP)
+    _check_ints(w, "", doc)
+    name, desc = parse_name_and_description(w, doc, "model")
+    if "model" not in doc:
+        raise ScenarioError(f"{w}: missing the [model] table")
+    model = parse_model(f"{w}: [model]", check_keys(f"{w}: [model]", doc["model"], MODEL_KEYS))
+    nu = model.n_inputs
+
+    it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
+    method = parse_method(f"{w}: [identification] method", it.get("method", "kernel"))
+    lags = it.get("lags", 80)
+    if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= 100_000:
+        raise ScenarioError(f"{w}: [identification] lags = {lags!r}; give a whole number from 2 to 100000")
+    opts = check_keys(f"{w}: [identification] options", it.get("options", {}), AnyKeys())
+
+    dg = check_keys(f"{w}: [diagnosis]", doc.get("diagnosis", {}), {"thresholds", "tolerance"})
+    thr, tol = parse_diagnosis(f"{w}: [diagnosis]", dg)
+
+    cols = _column_map(f"{w}: [columns]", doc.get("columns", {}), model)
+    limits = _limits(f"{w}: [limits]", doc.get("limits", {}), nu)
 
     dt = check_keys(f"{w}: [data]", doc.get("data", {}), _DATA)
     nan = dt.get("nan", "split")
