@@ -58,7 +58,9 @@ def simulate_record(
     r = scenario.setpoints.generate(n, ny, _rng(seed, 0))
     d = None
     if scenario.disturbance_model is not None:
-        d = scenario.disturbance_signal.generate(n, scenario.disturbance_model.n_inputs, _rng(seed, 1))
+        signal = scenario.disturbance_signal
+        assert signal is not None  # a [disturbance] table always has its signal (schema)
+        d = signal.generate(n, scenario.disturbance_model.n_inputs, _rng(seed, 1))
     ctrl = MPC(scenario.model, scenario.mpc)
     return sim.closed_loop(
         scenario.plant if plant is None else plant,
@@ -104,7 +106,7 @@ class RunResult:
     """Everything one ``mpm run`` produces."""
 
     scenario: Scenario
-    seed: int
+    seed: Seed
     method: str
     h0: np.ndarray
     record: sim.ClosedLoopResult

@@ -19,7 +19,7 @@ from typing import Any
 
 from mpm_testbed import diagnose
 
-from .checks import Number, Whole, check_table
+from .checks import Check, Number, Whole, check_table
 
 __all__ = ["ParameterChange"]
 
@@ -31,7 +31,7 @@ _DEFAULT = {
 
 # Declared once: a relative change in (0, 1) (the model perturbed by -change must stay a model) and a
 # whole number of samples.
-_CHECKS = {
+_CHECKS: dict[str, Check] = {
     "gain": Number(low=0.0, high=1.0, low_open=True, high_open=True, hint="0.1 = 10 %"),
     "time_constant": Number(low=0.0, high=1.0, low_open=True, high_open=True, hint="0.1 = 10 %"),
     "delay": Whole(low=1, unit="of samples"),

@@ -57,7 +57,7 @@ def _montecarlo(args) -> int:
     ParameterChange.from_dict(dict(args.truth), where="--truth")  # a bad flag fails before any run
     golden = read_golden(args.check) if args.check else None
     rates, summary = {}, {}
-    method = None
+    method = ""
     with open_study_executor(args) as ex:
         for path in args.scenarios:
             st = cli_study(args, ex, path)

@@ -80,7 +80,9 @@ def _signatures(per_channel: Mapping[str, Mapping[str, float]], peak: Mapping[st
                 arrays[k][i, j] = per_channel[name][k]
             sigma[i, j] = per_channel[name]["sigma"]
             h0_peak[i, j] = peak[name]
-    return diagnose.Signatures(sigma=sigma, h0_peak=h0_peak, **arrays)
+    return diagnose.Signatures(
+        eta=arrays["eta"], sigma=sigma, alpha=arrays["alpha"], beta=arrays["beta"], h0_peak=h0_peak
+    )
 
 
 def rediagnose(
@@ -100,7 +102,7 @@ def rediagnose(
     return diagnose.diagnose(sig, baseline=base, tolerance=tolerance, thresholds=thresholds)
 
 
-def scenario_thresholds(scenario: Scenario, **override: float) -> diagnose.Thresholds:
+def scenario_thresholds(scenario: Scenario, **override: Any) -> diagnose.Thresholds:
     """The scenario's ``[diagnosis] thresholds`` with some values replaced (its switches kept)."""
     return replace(scenario.thresholds, **override)
 

@@ -32,7 +32,7 @@ __all__ = [
 _NULL = ("unchanged", False)
 
 
-def wilson_interval(successes: int, n: float, z: float = 2.0) -> tuple[float, float]:
+def wilson_interval(successes: float, n: float, z: float = 2.0) -> tuple[float, float]:
     """Wilson score interval of a binomial proportion (``n`` may be an effective, fractional count)."""
     if n <= 0:
         return 0.0, 1.0

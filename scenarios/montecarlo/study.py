@@ -321,7 +321,7 @@ def run_study(
             "source": path,
             "root_seed": root,
             "method": meth,
-            "mismatch": None if mismatch is None else json.loads(_variant_key(mismatch)),
+            "mismatch": None if mismatch is None else json.loads(json.dumps(mismatch, sort_keys=True)),
         }
         rf = RecordFile(out, header)
         if resume and rf.path.exists():
@@ -341,7 +341,8 @@ def run_study(
         if bar is not None:
             bar.close()
     records = [done[k] for k in sorted(done)]
-    return Study(scn, root, meth, records, len(todo), time.perf_counter() - t_start, rf and rf.path)
+    elapsed = time.perf_counter() - t_start
+    return Study(scn, root, meth, records, len(todo), elapsed, None if rf is None else rf.path)
 
 
 def _execute(executor, todo, path, root, method, mismatch):

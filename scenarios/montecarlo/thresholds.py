@@ -23,6 +23,7 @@ from typing import Any
 
 from mpm_testbed import diagnose
 
+from ..errors import ScenarioError
 from ..schema import Scenario
 from ..tolerance import ParameterChange
 from ..toml_io import read_toml
@@ -113,6 +114,8 @@ def calibrate_nominal(
         st = study(path, mismatch={}, tag="-nominal")
         first = first or st
         records += st.records
+    if first is None:
+        raise ScenarioError("calibrate_nominal: give at least one scenario file")
     scn = first.scenario
     # calibrated under the tolerances the power curves use: a smaller tolerance lets more
     # nominal runs past it, and the thresholds must then be higher for the same rate

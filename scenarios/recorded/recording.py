@@ -69,7 +69,8 @@ def load_recording(path: str | Path, mf: ModelFile, *, lags: int | None = None) 
     """
     lags = mf.lags if lags is None else lags
     tab = read_table(path)
-    src, cols, warn = tab.source, mf.columns, []
+    src, cols = tab.source, mf.columns
+    warn: list[str] = []
     used, time_col = _used_columns(tab, mf, warn)
     data = np.column_stack([tab.column(c) for c in used])
     rows = tab.row_numbers

@@ -34,7 +34,7 @@ def informative_segments(
     max_quiet : int
         Split where no setpoint moves for more than this many samples (0: never).
     """
-    out = []
+    out: list[tuple[int, int, np.ndarray]] = []
     idx = np.flatnonzero(valid)
     if idx.size == 0:
         return out
