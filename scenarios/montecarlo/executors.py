@@ -5,31 +5,29 @@ Any ``concurrent.futures.Executor`` works with :func:`mpm_testbed.scenarios.mont
 
 Why pin BLAS.  Each run is a chain of small least-squares problems; with
 OpenBLAS's default of one thread per core in every worker, K workers on K cores
-oversubscribe the machine and run many times slower (measured on Table 8 with
-the kernel estimator: 27 s per run against 2 s pinned, on 2 shared cores).  The
-variables must be in a worker's environment before it loads numpy, so the pool
-uses the "spawn" start method and the parent's environment holds
-``OMP_NUM_THREADS = OPENBLAS_NUM_THREADS = MKL_NUM_THREADS = 1`` while the pool
-lives (workers start lazily, on submission); the previous values come back when
-it closes.  Dask's nanny sets the same variables in its workers by default
-(``distributed.nanny.pre-spawn-environ``).
+oversubscribe the machine and run many times slower.  The variables must be in a
+worker's environment before it loads numpy, so the pool uses the "spawn" start
+method and the parent's environment holds ``OMP_NUM_THREADS =
+OPENBLAS_NUM_THREADS = MKL_NUM_THREADS = 1`` while the pool lives (workers start
+lazily, on submission); the previous values come back when it closes.  Dask's
+nanny sets the same variables in its workers by default
+(``distributed.nanny.pre-spawn-environ``).  In this process, where numpy may
+already be loaded, :func:`single_blas_thread_here` limits the loaded BLAS
+libraries through ``threadpoolctl``.
 
 Why set glibc's malloc thresholds.  A run allocates and frees numpy temporaries
-of a few MB (the whitened Gram and its Cholesky factor, ~1.7 MB each, at every
-evaluation of the marginal likelihood).  With glibc's default dynamic thresholds
-the heap top is trimmed and regrown, so fresh pages fault in again and again;
-with ``MALLOC_TRIM_THRESHOLD_ = 65536`` (Dask's nanny default) every such array
-is its own ``mmap``.  Workers this module starts get ``WORKER_MALLOC``
-(``mmap`` only above 32 MB, trim only above 64 MB free).  Measured on Table 8,
-15 runs in one worker, median per run: pool 0.21 s default, 0.17 s with
-``WORKER_MALLOC``, 0.26 s with Dask's 65536; a Dask worker 0.21 s with Dask's
-value, 0.18 s without it.  Glibc reads the variables when a process starts, so
-they are set like the BLAS ones; other C libraries ignore them.
+of a few MB (the whitened Gram and its Cholesky factor at every evaluation of
+the marginal likelihood).  With glibc's default dynamic thresholds the heap top
+is trimmed and regrown, so fresh pages fault in again and again; with
+``MALLOC_TRIM_THRESHOLD_ = 65536`` (Dask's nanny default) every such array is
+its own ``mmap``.  Workers this module starts get ``WORKER_MALLOC`` (``mmap``
+only above 32 MB, trim only above 64 MB free), which was faster than both (the
+figures are in CHANGELOG.md).  Glibc reads the variables when a process starts,
+so they are set like the BLAS ones; other C libraries ignore them.
 """
 
 from __future__ import annotations
 
-import ctypes
 import multiprocessing
 import os
 from collections.abc import Iterator
@@ -81,48 +79,20 @@ def worker_environ() -> AbstractContextManager[None]:
     return _environ({**dict.fromkeys(BLAS_VARIABLES, "1"), **WORKER_MALLOC})
 
 
-_OPENBLAS_NAMES = (("scipy_openblas", "64_"), ("openblas", "64_"), ("scipy_openblas", ""), ("openblas", ""))
-
-
-def _loaded_openblas() -> list[tuple[ctypes.CDLL, str]]:
-    """OpenBLAS libraries already mapped into this process (Linux), with their symbol prefix."""
-    try:
-        with open("/proc/self/maps", encoding="utf-8") as fh:
-            paths = {ln.split()[-1] for ln in fh if "openblas" in ln.lower() and ".so" in ln}
-    except OSError:
-        return []
-    out = []
-    for p in sorted(paths):
-        try:
-            lib = ctypes.CDLL(p)
-        except OSError:
-            continue
-        for pre, suf in _OPENBLAS_NAMES:
-            if hasattr(lib, f"{pre}_set_num_threads{suf}") and hasattr(lib, f"{pre}_get_num_threads{suf}"):
-                out.append((lib, f"{pre}_%s_num_threads{suf}"))
-                break
-    return out
-
-
 @contextmanager
 def single_blas_thread_here() -> Iterator[None]:
     """One BLAS thread in *this* process for the duration (runs without an executor).
 
-    Sets the variables (for libraries loaded later) and calls OpenBLAS's
-    ``set_num_threads`` on the ones already loaded, so an in-process study
-    computes bit for bit what a pinned worker computes (the thread count changes
-    the last bits of a least-squares solve).
+    Sets the variables (for libraries loaded later) and limits the BLAS libraries
+    already loaded (``threadpoolctl``: OpenBLAS, MKL, BLIS on any platform), so an
+    in-process study computes bit for bit what a pinned worker computes (the
+    thread count changes the last bits of a least-squares solve).  Both are
+    restored afterwards.
     """
-    libs = _loaded_openblas()
-    before = [int(getattr(lib, sym % "get")()) for lib, sym in libs]
-    with pinned_blas():
-        for lib, sym in libs:
-            getattr(lib, sym % "set")(1)
-        try:
-            yield
-        finally:
-            for (lib, sym), n in zip(libs, before, strict=True):
-                getattr(lib, sym % "set")(n)
+    from threadpoolctl import threadpool_limits
+
+    with pinned_blas(), threadpool_limits(limits=1, user_api="blas"):
+        yield
 
 
 # Dask settings for a LocalCluster.  A run is ~0.2 s of Python-heavy work holding the GIL; every
