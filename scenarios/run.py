@@ -119,7 +119,7 @@ class RunResult:
     timings: dict[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
-        """The documented JSON document (issue 5): scenario, seed, method, lags and per-channel results."""
+        """The documented JSON document (README): scenario, seed, method, lags and per-channel results."""
         m = self.scenario.model
         chans = {}
         for name, verdict in self.diagnosis.channels.items():

@@ -66,15 +66,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-# The regressions here are a few hundred columns wide: one BLAS thread is
-# fastest, and several threads per process on a small machine thrash (10x
-# slower measured on 2 cores).  Set before numpy loads; the user's setting wins.
-_BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+# The regressions here are a few hundred columns wide: one BLAS thread is fastest, and several
+# threads per process on a small machine thrash.  Set before numpy loads; the user's setting wins.
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``mpm``; returns the exit code."""
-    for var in _BLAS_THREAD_VARS:
+    from ..montecarlo.executors import BLAS_VARIABLES  # stdlib only: numpy is not loaded yet
+
+    for var in BLAS_VARIABLES:
         os.environ.setdefault(var, "1")
     parser = build_parser()
     try:

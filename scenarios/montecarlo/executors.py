@@ -95,21 +95,18 @@ def single_blas_thread_here() -> Iterator[None]:
         yield
 
 
-# Dask settings for a LocalCluster.  A run is ~0.2 s of Python-heavy work holding the GIL; every
-# wake-up of a worker's event loop (the 20 ms tick monitor, the 10 ms stack-sampling profiler, the
+# Dask settings for a LocalCluster.  A run is a fraction of a second of Python-heavy work holding the
+# GIL; every wake-up of a worker's event loop (the tick monitor, the stack-sampling profiler, the
 # memory and system monitors) has to take the GIL from it, and on a fully loaded machine the waking
-# thread waits for a core, so the compute stalls.  Measured, 80 runs of Table 8 on 2 cores, twice:
-# per-run time in the worker 0.305 / 0.273 s with Dask's defaults, 0.254 / 0.262 s with these
-# (profiler off alone: ~5 %), 0.235 s in the process pool.  The larger part of the remaining gap
-# was the nanny's malloc setting, replaced here by WORKER_MALLOC: with it, 200 runs take 19.9 s
-# through the LocalCluster against 19.6 s in the pool (benchmarks/montecarlo.py).
+# thread waits for a core, so the compute stalls.  The nanny's malloc setting is replaced by
+# WORKER_MALLOC (module doc).  Figures in CHANGELOG.md; benchmarks/montecarlo.py measures them.
 QUIET_DASK = {
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "1s",
     "distributed.admin.system-monitor.interval": "2s",
     "distributed.worker.memory.monitor-interval": "2s",
     "distributed.scheduler.work-stealing": False,
-    # the nanny's default MALLOC_TRIM_THRESHOLD_ = 65536 slows a run by ~20 % (module doc)
+    # the nanny's default MALLOC_TRIM_THRESHOLD_ = 65536 slows a run (module doc)
     **{f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in WORKER_MALLOC.items()},
 }
 
