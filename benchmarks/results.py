@@ -49,9 +49,11 @@ def _commit() -> str:
 def _machine() -> str:
     import numpy
 
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "unknown"
     return (
         f"{platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()},"
-        f" numpy {numpy.__version__}"
+        f" numpy {numpy.__version__}; load average at the start {load} (other work on the machine"
+        " slows every figure)"
     )
 
 

@@ -2,8 +2,9 @@
 
 Layout:
 
-- this package: the scenario schema (:mod:`.schema`, :mod:`.toml_io`, :mod:`.tolerance`,
-  :mod:`.errors`) and the run pipeline (:mod:`.run`);
+- this package: the scenario schema (:mod:`.schema`, its declared checks :mod:`.checks`,
+  :mod:`.toml_io`, :mod:`.errors`), the parameter change of tolerances and truth
+  (:mod:`.tolerance`) and the run pipeline (:mod:`.run`);
 - :mod:`.cli`: the ``mpm`` command line, one module per command;
 - :mod:`.montecarlo`: Monte Carlo studies, executors, ground truth, rates, calibration, golden files;
 - :mod:`.recorded`: model files, recorded tables, informative segments and their diagnosis;

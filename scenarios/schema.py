@@ -2,7 +2,7 @@
 
 A scenario file has these tables (all keys are checked; unknown keys are errors)::
 
-    name = "table2"                 # optional, defaults to the file stem
+    name = "table2"                 # optional, defaults to the file stem (never inherited)
     description = "..."             # optional
     extends = "../wood_berry.toml"  # optional base file, merged table by table
     seed = 1                        # root seed of every random stream
@@ -20,7 +20,11 @@ A scenario file has these tables (all keys are checked; unknown keys are errors)
                      (channels ``p12``, ``p10_3`` past 9, or tag names ``"R->yT"``)
     [mpc]            MPC settings (see mpc.MPCSettings)
     [identification] method = "kernel", lags = 80, options = {...}
-    [diagnosis]      baseline = "nominal" | "model", thresholds = {...}, tolerance = {...}
+    [diagnosis]      baseline = "nominal" | "model", thresholds = {...} (the noise floor,
+                     diagnose.Thresholds), tolerance = {...} (a ParameterChange)
+
+Every value is checked when the file loads, against the checks declared once per table
+(:mod:`.checks`); a scenario that loads simulates.
 """
 
 from __future__ import annotations

@@ -7,8 +7,8 @@ curves smooth in the change size):
 * each scenario's nominal variant (``[mismatch]`` emptied; variants that are
   the same file content are run once) - calibration (:func:`calibrate_nominal`);
 * the first scenario with every channel's gain, time constant or delay changed
-  by each size - power curves; the sizes at the significance settings (10 %
-  gain, 20 % time constant) are the positives of the ROC curves (:func:`sweep_changes`).
+  by each size - power curves; the smallest swept sizes at least twice the
+  tolerance are the positives of the ROC curves (:func:`sweep_changes`).
 
 The runs themselves come from a ``study(path, mismatch=..., tag=...)`` callable, so the
 caller decides where they execute and where their records are kept.
