@@ -27,6 +27,7 @@ import numpy as np
 
 from mpm_testbed import diagnose, sim
 
+from ..checks import Whole
 from ..errors import ScenarioError
 from ..schema import (
     MODEL_KEYS,
@@ -124,12 +125,6 @@ def _names(where: str, value, n: int | None) -> tuple[str, ...]:
     return tuple(value)
 
 
-def _int(where: str, v, low: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or v < low:
-        raise ScenarioError(f"{where} = {v!r}; give a whole number >= {low}")
-    return v
-
-
 def _limit(where: str, v, nu: int) -> np.ndarray:
     try:
         a = np.broadcast_to(np.array(v, dtype=float), (nu,)).copy()
@@ -221,8 +216,8 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
     nan = dt.get("nan", "split")
     if nan not in ("split", "refuse"):
         raise ScenarioError(f"{w}: [data] nan = {nan!r}; use 'split' or 'refuse'")
-    changes = _int(f"{w}: [data] min_setpoint_changes", dt.get("min_setpoint_changes", 5), 1)
-    quiet = _int(f"{w}: [data] max_quiet", dt.get("max_quiet", 0), 0)
+    changes = Whole(low=1)(f"{w}: [data] min_setpoint_changes", dt.get("min_setpoint_changes", 5))
+    quiet = Whole(low=0)(f"{w}: [data] max_quiet", dt.get("max_quiet", 0))
     if 0 < quiet < 2 * lags:
         raise ScenarioError(
             f"{w}: [data] max_quiet = {quiet} is shorter than 2 * lags = {2 * lags}; a step's response"

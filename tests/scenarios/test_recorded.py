@@ -213,6 +213,10 @@ def test_parquet_without_pyarrow_says_so(tmp_path, monkeypatch):
             {"data": {"min_setpoint_changes": 0}},
             r"\[data\] min_setpoint_changes = 0; give a whole number >= 1",
         ),
+        (
+            {"data": {"max_quiet": True}},
+            r"\[data\] max_quiet = true; give a whole number, not true/false$",
+        ),
         ({"diagnosis": {"baseline": "nominal"}}, r"\[diagnosis\]: unknown key 'baseline'"),
         (
             {"diagnosis": {"tolerance": {"gain": 2}}},
@@ -234,6 +238,7 @@ def test_parquet_without_pyarrow_says_so(tmp_path, monkeypatch):
         "nan-policy",
         "max-quiet",
         "min-changes",
+        "quiet-bool",
         "baseline-key",
         "tolerance",
         "lags",
