@@ -224,8 +224,12 @@ def _check_state_size(where: str, what: str, delay_samples: np.ndarray, active: 
     size_limit(where, f"the {what}'s state space ({n:.0f} states)", (n, n))
 
 
-def parse_model(where: str, t: dict, *, outputs=None, ts=None) -> sim.FOPTDModel:
-    """The FOPTD model of a ``[model]``-like table, every error prefixed with ``where``."""
+def parse_model(where: str, t: dict, *, outputs=None, ts=None, simulated: bool = True) -> sim.FOPTDModel:
+    """The FOPTD model of a ``[model]``-like table, every error prefixed with ``where``.
+
+    ``simulated``: the model will be realised as a state space (a scenario's), so delays whose
+    state matrix would not fit are refused; a model file's model only gives Markov parameters.
+    """
     for key in ("gain", "time_constant", "delay"):
         if key not in t:
             raise ScenarioError(f"{where}: missing required key {show(key)}")
@@ -243,7 +247,8 @@ def parse_model(where: str, t: dict, *, outputs=None, ts=None) -> sim.FOPTDModel
         )
     except (sim.SimError, TypeError) as exc:
         raise ScenarioError(f"{where}: {exc}") from None
-    _check_state_size(f"{where} delay", "model", model.delay_samples, model.gain != 0)
+    if simulated:
+        _check_state_size(f"{where} delay", "model", model.delay_samples, model.gain != 0)
     return model
 
 

@@ -196,7 +196,9 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
     name, desc = parse_name_and_description(w, doc, "model")
     if "model" not in doc:
         raise ScenarioError(f"{w}: missing the [model] table")
-    model = parse_model(f"{w}: [model]", check_keys(f"{w}: [model]", doc["model"], MODEL_KEYS))
+    model = parse_model(
+        f"{w}: [model]", check_keys(f"{w}: [model]", doc["model"], MODEL_KEYS), simulated=False
+    )
     nu = model.n_inputs
 
     it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
