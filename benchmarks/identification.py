@@ -7,9 +7,9 @@ default settings, 3000 samples, measurement noise 0.032, random-step setpoints
 
 Prints, per estimator, mean and max η0 per channel (Eq. 18:
 η = Σ|h - h0| / Σ|h0| against the true Markov parameters, 80 lags) and the
-seconds per estimate (mean and best).  Targets (issue 4): best estimator mean
+seconds per estimate (mean and best).  Targets: best estimator mean
 η0 <= 0.05 in every channel; <= 0.2 s for subspace and VARX, <= 1 s for the
-kernel method on the 2-core machine; issue 6 (Monte Carlo): ~0.04-0.06 s for
+kernel method on a 2-core machine; for Monte Carlo studies ~0.04-0.06 s for
 the default kernel (fir, DC).  The paper's single nominal run (Table 1):
 0.079, 0.075, 0.219, 0.128.
 

@@ -1,6 +1,6 @@
 """Speed of Monte Carlo studies: a local process pool, and the same runs through a Dask LocalCluster.
 
-Targets of issue 6: 1000 runs of Table 8 in <= 60 s with 2 local worker processes;
+Targets: 1000 runs of Table 8 in <= 60 s with 2 local worker processes;
 200 runs through a Dask ``LocalCluster`` give identical records with <= 20 % overhead
 over the process pool.  Prints what it measures; asserts nothing about time.
 
