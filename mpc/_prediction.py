@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpm_testbed.sim import FOPTDModel, realise
+from mpm_testbed.sim import Model, realise
 
 __all__ = ["Prediction", "prediction"]
 
@@ -51,7 +51,7 @@ class Prediction:
     su: np.ndarray
 
 
-def prediction(model: FOPTDModel, prediction_horizon: int, control_horizon: int) -> Prediction:
+def prediction(model: Model, prediction_horizon: int, control_horizon: int) -> Prediction:
     """Build the :class:`Prediction` of ``model`` for horizons P and M (M <= P)."""
     P, M = prediction_horizon, control_horizon
     ny, nu = model.shape
