@@ -222,7 +222,7 @@ def test_a_10x10_run_labels_every_channel_by_its_own_input_and_output():
     # the exact Markov parameters stand in for an estimate: this checks the labels, not identification
     h0, h = scn.model.markov(lags), scn.plant.markov(lags)
     sig = diagnose.signatures(h, h0)
-    diag = diagnose_signatures(scn.model, lags, sig, None, tolerance={}, thresholds={})
+    diag = diagnose_signatures(scn.model, lags, sig, None, tolerance=scn.tolerance, thresholds=scn.thresholds)
     record = SimpleNamespace(controller_info={})
     res = RunResult(scn, 1, "exact", h0, record, SimpleNamespace(warnings=()), sig, diag)
     out = res.to_json()
