@@ -1,0 +1,220 @@
+"""Benchmark: cost and accuracy of the default estimator on random FOPTD plants of growing size.
+
+Per plant size (outputs x inputs), one ``mpm run`` pipeline through the library
+(:func:`mpm_testbed.scenarios.run.run_scenario`: the monitored closed loop with a
++60 % time-constant change on channel p11, the nominal baseline loop, both
+estimates with the default ``kernel`` estimator, the diagnosis), 3000 samples,
+80 lags, MPC (move weight 0.05, inputs within ±5, moves within ±1: the
+defaults suit Wood-Berry's gains of 6-19, these gains of 1-2), measurement noise 0.03, random-step
+setpoints (amplitude 1, dwell 30-90).
+
+The random plant (:func:`random_plant`, seeded ``numpy.random.Generator``):
+time constants uniform in [5, 30] samples, delays whole in [0, 8] samples, the
+"diagonal" gain (input ``i mod inputs`` for output ``i``) uniform in [1, 2] with a
+random sign, the others uniform in [-0.6, 0.6] / sqrt(inputs) (diagonally
+dominant at every size, so the MPC stays well posed).
+
+Each size runs in a fresh subprocess, so its peak resident memory
+(``ru_maxrss``; tracemalloc misses BLAS workspaces) is its own.  Printed per size:
+wall and CPU seconds per estimate (mean of the two), wall and CPU seconds of the whole
+``mpm run`` (CPU time is what contention on a shared machine does not inflate), peak memory, mean
+η0 of the nominal estimate against the TRUE plant's Markov parameters over all
+channels and over the channels whose response is above the noise (steady-state
+|gain| at least 5x the noise std) and over the dominant channels, whether the +60 % time
+constant on p11 was found, how many other channels the diagnosis flags as
+mismatched (false alarms: only p11 changed), and which estimator route ran.  Last, the exponent
+``b`` of a least-squares fit ``CPU time per estimate ~ a n^b`` over the square
+sizes 4..20 (CPU time: the exponent should not depend on what else the machine runs).
+
+BLAS runs single-threaded (the 2-core machine is shared) unless
+OPENBLAS_NUM_THREADS / OMP_NUM_THREADS are set.
+
+    python benchmarks/scaling.py [--sizes 2 4 6 8 10 15 20 5x20] [--seed 1] [--method kernel]
+                                 [--route auto|coupled|per_output]
+
+A size is ``n`` (n x n) or ``INPUTSxOUTPUTS`` (``5x20``: 5 inputs, 20 outputs).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import resource  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+SAMPLES = 3000
+LAGS = 80
+NOISE = 0.03
+TC_CHANGE = 0.6
+# Move weight and bounds for gains of order 1 (the defaults suit Wood-Berry's gains of 6-19).
+MPC = {"move_weight": 0.05, "u_min": -5.0, "u_max": 5.0, "du_max": 1.0}
+# A channel is "above the noise" when its steady-state gain is at least this many noise std.
+LIVE_GAIN = 5.0
+DEFAULT_SIZES = ("2", "4", "6", "8", "10", "15", "20", "5x20")
+
+
+def random_plant(n_out: int, n_in: int, rng: np.random.Generator) -> dict:
+    """A random FOPTD model table (``[model]`` of a scenario): see the module doc."""
+    gain = rng.uniform(-0.6, 0.6, (n_out, n_in)) / np.sqrt(n_in)
+    for i in range(n_out):
+        gain[i, i % n_in] = rng.choice([-1.0, 1.0]) * rng.uniform(1.0, 2.0)
+    return {
+        "sample_time": 1.0,
+        "inputs": [f"u{j + 1}" for j in range(n_in)],
+        "outputs": [f"y{i + 1}" for i in range(n_out)],
+        "gain": gain.round(4).tolist(),
+        "time_constant": rng.uniform(5.0, 30.0, (n_out, n_in)).round(2).tolist(),
+        "delay": rng.integers(0, 9, (n_out, n_in)).astype(float).tolist(),
+    }
+
+
+def scenario_doc(n_out: int, n_in: int, seed: int, method: str, options: dict | None = None) -> dict:
+    """The scenario of one size: random plant, +60 % time constant on p11, nominal baseline."""
+    tc = np.zeros((n_out, n_in))
+    tc[0, 0] = TC_CHANGE
+    return {
+        "name": f"scaling_{n_in}x{n_out}",
+        "seed": seed,
+        "samples": SAMPLES,
+        "model": random_plant(n_out, n_in, np.random.default_rng([seed, n_out, n_in])),
+        "noise": {"std": NOISE},
+        "setpoints": {"kind": "random_steps", "amplitude": 1.0, "dwell": [30, 90]},
+        "mpc": dict(MPC),
+        "identification": {"method": method, "lags": LAGS, "options": dict(options or {})},
+        "diagnosis": {"baseline": "nominal"},
+        "mismatch": {"time_constant": tc.tolist()},
+    }
+
+
+def eta0(h: np.ndarray, h0: np.ndarray) -> np.ndarray:
+    """Eq. (18) per channel: ``Σ_k |h_k - h0_k| / Σ_k |h0_k|``, shape (outputs, inputs)."""
+    return np.abs(h - h0).sum(axis=0) / np.abs(h0).sum(axis=0)
+
+
+def child(n_out: int, n_in: int, seed: int, method: str, options: dict) -> dict:
+    """One size, in this process: the numbers of one line of the table."""
+    from mpm_testbed import identify
+    from mpm_testbed.scenarios.run import run_scenario
+    from mpm_testbed.scenarios.schema import scenario_from_dict
+
+    sc = scenario_from_dict(scenario_doc(n_out, n_in, seed, method, options))
+    est_cpu = []
+    estimate = identify.estimate
+
+    def timed(*args, **kw):  # the pipeline calls identify.estimate once per record
+        c = _cpu()
+        out = estimate(*args, **kw)
+        est_cpu.append(_cpu() - c)
+        return out
+
+    identify.estimate = timed
+    t0, c0 = time.perf_counter(), _cpu()
+    res = run_scenario(sc)
+    total, cpu = time.perf_counter() - t0, _cpu() - c0
+    identify.estimate = estimate
+    h0 = sc.model.markov(LAGS)
+    e = eta0(np.asarray(res.baseline_estimate.h), h0)
+    live = np.abs(sc.model.gain) >= LIVE_GAIN * NOISE
+    dominant = np.zeros(e.shape, dtype=bool)
+    dominant[np.arange(n_out), np.arange(n_out) % n_in] = True
+    p11 = res.diagnosis.channels["p11"]
+    # channels other than p11 flagged as mismatched (names ambiguous past 9 are counted once)
+    false_flags = sum(v.mismatch for name, v in res.diagnosis.channels.items() if name != "p11")
+    info = res.estimate.info
+    return {
+        "size": f"{n_in}x{n_out}",
+        "n_out": n_out,
+        "n_in": n_in,
+        "estimate_s": 0.5 * (res.estimate.elapsed + res.baseline_estimate.elapsed),
+        "estimate_cpu_s": float(np.mean(est_cpu)),
+        "run_s": total,
+        "run_cpu_s": cpu,
+        "maxrss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+        "eta0_all": float(e.mean()),
+        "eta0_live": float(e[live].mean()),
+        "eta0_dominant": float(e[dominant].mean()),
+        "live": int(live.sum()),
+        "tc_found": p11.time_constant == "changed",
+        "false_flags": int(false_flags),
+        "route": info.get("route", "coupled") if res.estimate.method == "kernel" else res.estimate.method,
+    }
+
+
+def _cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _parse_size(s: str) -> tuple[int, int]:
+    if "x" in s:
+        n_in, n_out = (int(v) for v in s.split("x"))
+    else:
+        n_in = n_out = int(s)
+    return n_out, n_in
+
+
+def fitted_exponent(rows: list[dict]) -> float | None:
+    """``b`` of ``time ~ a n^b`` (least squares in logs) over the square sizes 4 <= n <= 20."""
+    pts = [
+        (r["n_out"], r["estimate_cpu_s"]) for r in rows if r["n_out"] == r["n_in"] and 4 <= r["n_out"] <= 20
+    ]
+    if len(pts) < 2:
+        return None
+    n, t = np.log(np.array(pts, dtype=float)).T
+    return float(np.polyfit(n, t, 1)[0])
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", nargs="+", default=list(DEFAULT_SIZES))
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--method", default="kernel")
+    p.add_argument(
+        "--route", choices=("auto", "coupled", "per_output"), help="kernel's stage-2 route (default: auto)"
+    )
+    p.add_argument("--child", nargs=2, type=int, metavar=("OUTPUTS", "INPUTS"), help=argparse.SUPPRESS)
+    a = p.parse_args(argv)
+    if a.child:
+        print(
+            json.dumps(child(a.child[0], a.child[1], a.seed, a.method, {"route": a.route} if a.route else {}))
+        )
+        return
+    print(
+        f"{'plant':>6} {'route':>10} {'s/estimate':>10} {'CPU s/est':>9} {'run s':>7} {'run CPU s':>9}"
+        f" {'peak GB':>7} {'eta0 all':>8} {'above noise':>11} {'dominant':>8} {'+60% T p11':>10}"
+        f" {'other flagged':>13}"
+    )
+    rows = []
+    for s in a.sizes:
+        n_out, n_in = _parse_size(s)
+        cmd = [sys.executable, __file__, "--child", str(n_out), str(n_in), "--seed", str(a.seed)]
+        cmd += ["--method", a.method] + (["--route", a.route] if a.route else [])
+        out = subprocess.run(cmd, capture_output=True, text=True)
+        if out.returncode != 0:
+            print(f"{s:>6} failed: {out.stderr.strip().splitlines()[-1] if out.stderr else out.returncode}")
+            continue
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        rows.append(r)
+        print(
+            f"{r['size']:>6} {r['route']:>10} {r['estimate_s']:10.2f} {r['estimate_cpu_s']:9.2f}"
+            f" {r['run_s']:7.1f} {r['run_cpu_s']:9.1f} {r['maxrss_gb']:7.2f} {r['eta0_all']:8.3f}"
+            f" {r['eta0_live']:11.3f} {r['eta0_dominant']:8.3f} {'found' if r['tc_found'] else 'missed':>10}"
+            f" {r['false_flags']:13d}",
+            flush=True,
+        )
+    b = fitted_exponent(rows)
+    if b is not None:
+        print(f"fitted exponent of CPU s/estimate vs n over the square sizes 4..20: {b:.2f}")
+
+
+if __name__ == "__main__":
+    main()
