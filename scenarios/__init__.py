@@ -2,8 +2,9 @@
 
 Layout:
 
-- this package: the scenario schema (:mod:`.schema`, :mod:`.toml_io`, :mod:`.tolerance`,
-  :mod:`.errors`) and the run pipeline (:mod:`.run`);
+- this package: the scenario schema (:mod:`.schema`, its declared checks :mod:`.checks`,
+  :mod:`.toml_io`, :mod:`.errors`), the parameter change of tolerances and truth
+  (:mod:`.tolerance`) and the run pipeline (:mod:`.run`);
 - :mod:`.cli`: the ``mpm`` command line, one module per command;
 - :mod:`.montecarlo`: Monte Carlo studies, executors, ground truth, rates, calibration, golden files;
 - :mod:`.recorded`: model files, recorded tables, informative segments and their diagnosis;
@@ -33,10 +34,11 @@ if TYPE_CHECKING:
     )
     from .run import RunResult, run_scenario, simulate_record
     from .schema import Scenario, SignalSpec, load_scenario, scenario_from_dict
-    from .tolerance import ToleranceSpec
+    from .tolerance import ParameterChange
 
 __all__ = [
     "ModelFile",
+    "ParameterChange",
     "RecordedDiagnosis",
     "Recording",
     "RunResult",
@@ -44,7 +46,6 @@ __all__ = [
     "ScenarioError",
     "SignalSpec",
     "Study",
-    "ToleranceSpec",
     "diagnose_recording",
     "load_model_file",
     "load_recording",
@@ -64,7 +65,7 @@ __getattr__, __dir__ = lazy_exports(
         "SignalSpec": ".schema",
         "load_scenario": ".schema",
         "scenario_from_dict": ".schema",
-        "ToleranceSpec": ".tolerance",
+        "ParameterChange": ".tolerance",
         "RunResult": ".run",
         "run_scenario": ".run",
         "simulate_record": ".run",

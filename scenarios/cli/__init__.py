@@ -159,10 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-# The regressions here are a few hundred columns wide: one BLAS thread is
-# fastest, and several threads per process on a small machine thrash (10x
-# slower measured on 2 cores).  Set before numpy loads; the user's setting wins.
-_BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+# The regressions here are a few hundred columns wide: one BLAS thread is fastest, and several
+# threads per process on a small machine thrash.  Set before numpy loads; the user's setting wins.
 
 
 # Exit codes: 0 done, 1 a check failed (reproduction, golden file), 2 a user mistake, 130 interrupted,
@@ -210,7 +208,9 @@ def _numeric_failure(exc: Warning) -> str:
 
 
 def _main(argv: list[str] | None) -> int:
-    for var in _BLAS_THREAD_VARS:
+    from ..montecarlo.executors import BLAS_VARIABLES  # stdlib only: numpy is not loaded yet
+
+    for var in BLAS_VARIABLES:
         os.environ.setdefault(var, "1")
     import warnings
 

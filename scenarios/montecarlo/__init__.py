@@ -27,14 +27,13 @@ if TYPE_CHECKING:
     from .study import Study, load_variant, run_one, run_study, scenario_digest, strip_timings
     from .suite import SuitePlant, load_suite, plant_summary
     from .thresholds import NominalCalibration, ThresholdSweep, calibrate_nominal, sweep_changes
-    from .truth import Significance, expected_conclusions, expected_verdicts
+    from .truth import expected_conclusions, expected_verdicts
 
 __all__ = [
     "Calibration",
     "NominalCalibration",
     "RecordError",
     "RunRecord",
-    "Significance",
     "Study",
     "SuitePlant",
     "ThresholdSweep",
@@ -78,7 +77,6 @@ __getattr__, __dir__ = lazy_exports(
         "RunRecord": ".record",
         "RecordError": ".record",
         "open_executor": ".executors",
-        "Significance": ".truth",
         "expected_conclusions": ".truth",
         "expected_verdicts": ".truth",
         "format_rates": ".rates",

@@ -98,7 +98,7 @@ def load_variant(path: str | Path, mismatch: Mapping[str, Any] | None = None) ->
     doc = read_toml(path)
     doc.setdefault("name", Path(path).stem)
     if mismatch is not None:
-        doc["mismatch"] = json.loads(_variant_key(mismatch))
+        doc["mismatch"] = json.loads(json.dumps(mismatch, sort_keys=True))
     key = (str(path), json.dumps(doc, sort_keys=True, default=repr))
     scn = _VALIDATED.get(key)
     if scn is None:
@@ -233,11 +233,6 @@ def _model(m) -> dict[str, Any] | None:
 
 def _resolved_parts(scn: Scenario) -> dict[str, Any]:
     """What a run of ``scn`` depends on, part by part, with every default filled in."""
-    from mpm_testbed import diagnose
-    from mpm_testbed.mpc import MPCSettings
-
-    from ..tolerance import ToleranceSpec
-
     sig = scn.disturbance_signal
     return {
         "seed": scn.seed,
@@ -250,7 +245,7 @@ def _resolved_parts(scn: Scenario) -> dict[str, Any]:
         },
         "noise": _canon(scn.noise_std),
         "setpoints": {"kind": scn.setpoints.kind, **_canon(scn.setpoints.params)},
-        "mpc": _canon(MPCSettings.from_dict(scn.mpc)),
+        "mpc": _canon(scn.mpc),
         "identification": {
             "method": scn.method,
             "lags": scn.lags,
@@ -258,8 +253,8 @@ def _resolved_parts(scn: Scenario) -> dict[str, Any]:
         },
         "diagnosis": {
             "baseline": scn.baseline,
-            "thresholds": _canon(diagnose.Thresholds.from_dict(scn.thresholds)),
-            "tolerance": _canon(ToleranceSpec.from_dict(scn.tolerance)),
+            "thresholds": _canon(scn.thresholds),
+            "tolerance": _canon(scn.tolerance),
         },
     }
 
@@ -312,7 +307,7 @@ def _header(scn: Scenario, path: str, mismatch: Mapping[str, Any] | None) -> dic
         "source": path,
         "root_seed": scn.seed,
         "method": scn.method,
-        "mismatch": None if mismatch is None else json.loads(_variant_key(mismatch)),
+        "mismatch": None if mismatch is None else json.loads(json.dumps(mismatch, sort_keys=True)),
         "version": tool_version(),
         "digest": scenario_digest(scn),
     }
@@ -532,7 +527,8 @@ def run_study(
         if bar is not None:
             bar.close()
     records = [done[k] for k in sorted(done)]
-    return Study(scn, root, meth, records, len(todo), time.perf_counter() - t_start, rf and rf.path)
+    elapsed = time.perf_counter() - t_start
+    return Study(scn, root, meth, records, len(todo), elapsed, None if rf is None else rf.path)
 
 
 def _execute(executor, todo, path, root, method, mismatch):

@@ -7,8 +7,8 @@ curves smooth in the change size):
 * each scenario's nominal variant (``[mismatch]`` emptied; variants that are
   the same file content are run once) - calibration (:func:`calibrate_nominal`);
 * the first scenario with every channel's gain, time constant or delay changed
-  by each size - power curves; the sizes at the significance settings (10 %
-  gain, 20 % time constant) are the positives of the ROC curves (:func:`sweep_changes`).
+  by each size - power curves; the smallest swept sizes at least twice the
+  tolerance are the positives of the ROC curves (:func:`sweep_changes`).
 
 The runs themselves come from a ``study(path, mismatch=..., tag=...)`` callable, so the
 caller decides where they execute and where their records are kept.
@@ -25,7 +25,7 @@ from mpm_testbed import diagnose
 
 from ..errors import ScenarioError
 from ..schema import Scenario
-from ..tolerance import ToleranceSpec
+from ..tolerance import ParameterChange
 from ..toml_io import read_toml
 from .calibration import (
     Calibration,
@@ -79,7 +79,7 @@ class NominalCalibration:
     ----------
     scenario : Scenario
         The first scenario's nominal variant (its model, lags and method are used throughout).
-    spec, tolerance : ToleranceSpec, diagnose.Tolerance
+    spec, tolerance : ParameterChange, diagnose.Tolerance
         The maintenance tolerance (the scenario's, overridden) and its signature-space bounds.
     calibration : Calibration
         Thresholds reaching ``false_alarm`` per channel.
@@ -89,7 +89,7 @@ class NominalCalibration:
     """
 
     scenario: Scenario
-    spec: ToleranceSpec
+    spec: ParameterChange
     tolerance: diagnose.Tolerance
     calibration: Calibration
     records: list[RunRecord]
@@ -126,10 +126,12 @@ def calibrate_nominal(
         st = _measured(study(path, mismatch={}, tag="-nominal"), "nominal")
         first = first or st
         records += st.records
+    if first is None:
+        raise ScenarioError("calibrate_nominal: give at least one scenario file")
     scn = first.scenario
     # calibrated under the tolerances the power curves use: a smaller tolerance lets more
     # nominal runs past it, and the thresholds must then be higher for the same rate
-    spec = ToleranceSpec.from_dict({**scn.tolerance, **dict(tolerance or {})})
+    spec = scn.tolerance.replace(dict(tolerance or {}), where="--tolerance")
     tol = scenario_tolerance(scn, spec)
     cal = calibrate(records, scn, false_alarm=false_alarm, tolerance=tol)
     return NominalCalibration(scn, spec, tol, cal, records, false_alarm)

@@ -31,18 +31,20 @@ from typing import Any
 
 import numpy as np
 
-from mpm_testbed import sim
+from mpm_testbed import diagnose, sim
 
+from ..checks import Whole
 from ..errors import ScenarioError
 from ..schema import (
     MODEL_KEYS,
     AnyKeys,
-    check_diagnosis,
     check_response_within_lags,
+    parse_diagnosis,
     parse_method,
     parse_model,
     parse_name_and_description,
 )
+from ..tolerance import ParameterChange
 from ..toml_io import check_keys, read_toml
 from .table import TableFormat
 
@@ -109,8 +111,8 @@ class ModelFile:
     method: str
     lags: int
     identification_options: dict[str, Any]
-    thresholds: dict[str, Any]
-    tolerance: dict[str, Any]
+    thresholds: diagnose.Thresholds
+    tolerance: ParameterChange
     columns: ColumnMap
     u_limits: tuple[np.ndarray, np.ndarray] | None
     nan_policy: str
@@ -155,12 +157,6 @@ def _names(where: str, value, n: int | None) -> tuple[str, ...]:
     return tuple(value)
 
 
-def _int(where: str, v, low: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or v < low:
-        raise ScenarioError(f"{where} = {v!r}; give a whole number >= {low}")
-    return v
-
-
 def _limit(where: str, v, nu: int) -> np.ndarray:
     try:
         a = np.broadcast_to(np.array(v, dtype=float), (nu,)).copy()
@@ -185,32 +181,10 @@ def _check_ints(source: str, where: str, v) -> None:
         )
 
 
-def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> ModelFile:
-    """Validate a parsed model-file document (see the module docstring)."""
-    w = source
-    doc = check_keys(w, doc, _TOP)
-    _check_ints(w, "", doc)
-    name, desc = parse_name_and_description(w, doc, "model")
-    if "model" not in doc:
-        raise ScenarioError(f"{w}: missing the [model] table")
-    model = parse_model(f"{w}: [model]", check_keys(f"{w}: [model]", doc["model"], MODEL_KEYS))
+def _column_map(cw: str, table, model: sim.FOPTDModel) -> ColumnMap:
+    """The ``[columns]`` table: defaults are what ``mpm simulate`` writes; no column used twice."""
+    ct = check_keys(cw, table, _COLUMNS)
     ny, nu = model.shape
-
-    it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
-    method = parse_method(f"{w}: [identification] method", it.get("method", "kernel"))
-    lags = it.get("lags", 80)
-    if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= 100_000:
-        raise ScenarioError(f"{w}: [identification] lags = {lags!r}; give a whole number from 2 to 100000")
-    opts = check_keys(f"{w}: [identification] options", it.get("options", {}), AnyKeys())
-    check_response_within_lags(f"{w}: [model]", model, lags, "model")
-
-    dg = check_keys(f"{w}: [diagnosis]", doc.get("diagnosis", {}), {"thresholds", "tolerance"})
-    thr = check_keys(f"{w}: [diagnosis] thresholds", dg.get("thresholds", {}), AnyKeys())
-    tol = check_keys(f"{w}: [diagnosis] tolerance", dg.get("tolerance", {}), AnyKeys())
-    check_diagnosis(f"{w}: [diagnosis]", thr, tol)
-
-    ct = check_keys(f"{w}: [columns]", doc.get("columns", {}), _COLUMNS)
-    cw = f"{w}: [columns]"
     time_col = ct.get("time", "time")
     if not isinstance(time_col, str):
         raise ScenarioError(f'{cw} time: expected a column name (or "" for none), got {time_col!r}')
@@ -231,24 +205,54 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
             if c in seen or c == cols.time:
                 raise ScenarioError(f"{cw}: column {c!r} is used twice ({seen.get(c, 'time')} and {role})")
             seen[c] = role
+    return cols
 
-    lt = check_keys(f"{w}: [limits]", doc.get("limits", {}), {"u_min", "u_max"})
-    limits = None
-    if lt:
-        lo = _limit(f"{w}: [limits] u_min", lt.get("u_min", -np.inf), nu)
-        hi = _limit(f"{w}: [limits] u_max", lt.get("u_max", np.inf), nu)
-        if np.any(lo > hi):
-            raise ScenarioError(
-                f"{w}: [limits] need u_min <= u_max per input, got {lo.tolist()}, {hi.tolist()}"
-            )
-        limits = (lo, hi)
+
+def _limits(where: str, table, nu: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The optional ``[limits]`` table as (u_min, u_max), or None when it is absent or empty."""
+    lt = check_keys(where, table, {"u_min", "u_max"})
+    if not lt:
+        return None
+    lo = _limit(f"{where} u_min", lt.get("u_min", -np.inf), nu)
+    hi = _limit(f"{where} u_max", lt.get("u_max", np.inf), nu)
+    if np.any(lo > hi):
+        raise ScenarioError(f"{where} need u_min <= u_max per input, got {lo.tolist()}, {hi.tolist()}")
+    return lo, hi
+
+
+def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> ModelFile:
+    """Validate a parsed model-file document (see the module docstring)."""
+    w = source
+    doc = check_keys(w, doc, _TOP)
+    _check_ints(w, "", doc)
+    name, desc = parse_name_and_description(w, doc, "model")
+    if "model" not in doc:
+        raise ScenarioError(f"{w}: missing the [model] table")
+    model = parse_model(
+        f"{w}: [model]", check_keys(f"{w}: [model]", doc["model"], MODEL_KEYS), simulated=False
+    )
+    nu = model.n_inputs
+
+    it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
+    method = parse_method(f"{w}: [identification] method", it.get("method", "kernel"))
+    lags = it.get("lags", 80)
+    if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= 100_000:
+        raise ScenarioError(f"{w}: [identification] lags = {lags!r}; give a whole number from 2 to 100000")
+    opts = check_keys(f"{w}: [identification] options", it.get("options", {}), AnyKeys())
+    check_response_within_lags(f"{w}: [model]", model, lags, "model")
+
+    dg = check_keys(f"{w}: [diagnosis]", doc.get("diagnosis", {}), {"thresholds", "tolerance"})
+    thr, tol = parse_diagnosis(f"{w}: [diagnosis]", dg)
+
+    cols = _column_map(f"{w}: [columns]", doc.get("columns", {}), model)
+    limits = _limits(f"{w}: [limits]", doc.get("limits", {}), nu)
 
     dt = check_keys(f"{w}: [data]", doc.get("data", {}), _DATA)
     nan = dt.get("nan", "split")
     if nan not in ("split", "refuse"):
         raise ScenarioError(f"{w}: [data] nan = {nan!r}; use 'split' or 'refuse'")
-    changes = _int(f"{w}: [data] min_setpoint_changes", dt.get("min_setpoint_changes", 5), 1)
-    quiet = _int(f"{w}: [data] max_quiet", dt.get("max_quiet", 0), 0)
+    changes = Whole(low=1)(f"{w}: [data] min_setpoint_changes", dt.get("min_setpoint_changes", 5))
+    quiet = Whole(low=0)(f"{w}: [data] max_quiet", dt.get("max_quiet", 0))
     if 0 < quiet < 2 * lags:
         raise ScenarioError(
             f"{w}: [data] max_quiet = {quiet} is shorter than 2 * lags = {2 * lags}; a step's response"
@@ -298,5 +302,5 @@ def _record_format(w: str, dt: dict[str, Any]) -> tuple[TableFormat, str | None,
     how = dt.get("resample", "none")
     if how not in ("none", "zoh"):
         raise ScenarioError(f"{w}: [data] resample = {how!r}; use 'none' or 'zoh' (zero-order hold)")
-    gap = _int(f"{w}: [data] max_gap", dt.get("max_gap", 5), 1)
+    gap = Whole(low=1)(f"{w}: [data] max_gap", dt.get("max_gap", 5))
     return fmt, unit, how == "zoh", gap

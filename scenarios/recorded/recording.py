@@ -73,68 +73,17 @@ def load_recording(source, mf: ModelFile, *, lags: int | None = None) -> Recordi
     """
     lags = mf.lags if lags is None else lags
     cols = mf.columns
-    tab = read_table(source, cols.all, time=cols.time, fmt=mf.table_format)
-    src, warn = tab.source, []
-    time_col = cols.time if tab.time is not None else None
-    if cols.time is not None and time_col is None:
-        warn.append(f"{src}: no time column {cols.time!r}; sample time not checked")
-    data, rows = tab.values, tab.row_numbers
-    ts = mf.model.sample_time
-    t = None if time_col is None else _model_time(tab, mf, time_col)
-    if t is not None and mf.resample:
-        data, rows, t, w = resample_zoh(
-            data, rows, t, ts, max_gap=mf.max_gap, where=f"{src}: column {time_col!r}"
-        )
-        warn += [f"{src}: {x}" for x in w]
-    used = [*cols.all, *([time_col] if time_col else [])]
-    if t is not None:
-        data = np.column_stack([data, t])
+    data, rows, t, used, time_col, src, warn = _read(source, mf)
     nan = np.isnan(data)
-    if nan.any():
-        c = int(np.flatnonzero(nan.any(axis=0))[0])
-        where = f"column {used[c]!r}: NaN or empty in {format_rows(rows[nan[:, c]])}"
-        if mf.nan_policy == "refuse":
-            raise ScenarioError(
-                f'{src}: {where}; fill the gaps, or set [data] nan = "split" in the model file'
-            )
-        bad = nan.any(axis=1)
-        warn.append(f"{src}: {where}; {format_rows(rows[bad])} skipped, the record is split at the gaps")
+    _gaps(src, used, nan, rows, mf.nan_policy, warn)
     valid = ~nan.any(axis=1)
     if t is not None:
-        _check_sample_time(f"{src}: column {time_col!r}", t, valid, rows, ts, mf.resample)
+        _check_sample_time(f"{src}: column {time_col!r}", t, valid, rows, mf.model.sample_time, mf.resample)
     sig = data[:, : len(cols.all)]
-    for c, name in enumerate(cols.all):
-        x = sig[valid, c]
-        if x.size and np.ptp(x) == 0:
-            raise ScenarioError(
-                f"{src}: column {name!r} is constant ({x[0]:g}) over {format_rows(rows[valid])};"
-                " a constant signal"
-                " carries no information (check the column map or pick an active period)"
-            )
+    _check_not_constant(src, cols.all, sig, valid, rows)
     nr = len(cols.setpoints)
     segs = informative_segments(sig[:, :nr], valid, lags=lags, max_quiet=mf.max_quiet)
-    need_n, need_c = 2 * lags + 2, mf.min_setpoint_changes
-    ok = [s for s in segs if s[1] - s[0] >= need_n and np.all(s[2] >= need_c)]
-    if not ok:
-        if not segs:
-            c = int(np.argmax(nan.sum(axis=0)))
-            raise ScenarioError(f"{src}: every row has a gap (column {used[c]!r} is NaN or empty throughout)")
-        longest = max(segs, key=lambda s: s[1] - s[0])
-        s, e, c = longest
-        span = f"rows {rows[s]}-{rows[e - 1]}"
-        if e - s < need_n:
-            raise ScenarioError(
-                f"{src}: too few samples: the longest informative segment ({span}) has {e - s},"
-                f" lags = {lags} needs at least {need_n}; give a longer record or fewer lags"
-            )
-        j = int(np.argmin(c))
-        raise ScenarioError(
-            f"{src}: insufficient excitation: column {cols.setpoints[j]!r} changes {int(c[j])} times"
-            f" in {span}; at least {need_c} needed (a record with more setpoint moves,"
-            " or lower [data] min_setpoint_changes)"
-        )
-    best = max(ok, key=lambda s: (int(np.sum(s[2])), s[1] - s[0]))
-    s, e, _ = best
+    s, e = _best_segment(src, segs, mf, lags, rows, used, nan)
     dropped = np.ones(len(rows), dtype=bool)
     dropped[s:e] = False
     dropped &= valid
@@ -155,6 +104,39 @@ def load_recording(source, mf: ModelFile, *, lags: int | None = None) -> Recordi
         n_rows=len(rows),
         source=src,
     )
+
+
+def _read(source, mf: ModelFile):
+    """The used columns (the time column last, in the model's unit), their rows, and the warnings so far."""
+    cols = mf.columns
+    tab = read_table(source, cols.all, time=cols.time, fmt=mf.table_format)
+    src, warn = tab.source, []
+    time_col = cols.time if tab.time is not None else None
+    if cols.time is not None and time_col is None:
+        warn.append(f"{src}: no time column {cols.time!r}; sample time not checked")
+    data, rows = tab.values, tab.row_numbers
+    t = None if time_col is None else _model_time(tab, mf, time_col)
+    if t is not None and mf.resample:
+        data, rows, t, w = resample_zoh(
+            data, rows, t, mf.model.sample_time, max_gap=mf.max_gap, where=f"{src}: column {time_col!r}"
+        )
+        warn += [f"{src}: {x}" for x in w]
+    used = [*cols.all, *([time_col] if time_col else [])]
+    if t is not None:
+        data = np.column_stack([data, t])
+    return data, rows, t, used, time_col, src, warn
+
+
+def _gaps(src: str, used: list[str], nan: np.ndarray, rows: np.ndarray, policy: str, warn: list[str]) -> None:
+    """Refuse NaN gaps, or warn that the record is split at them (``[data] nan``)."""
+    if not nan.any():
+        return
+    c = int(np.flatnonzero(nan.any(axis=0))[0])
+    where = f"column {used[c]!r}: NaN or empty in {format_rows(rows[nan[:, c]])}"
+    if policy == "refuse":
+        raise ScenarioError(f'{src}: {where}; fill the gaps, or set [data] nan = "split" in the model file')
+    bad = nan.any(axis=1)
+    warn.append(f"{src}: {where}; {format_rows(rows[bad])} skipped, the record is split at the gaps")
 
 
 def _model_time(tab: Table, mf: ModelFile, name: str) -> np.ndarray:
@@ -274,3 +256,41 @@ def resample_zoh(
             f" ({format_rows(rows[superseded])})"
         )
     return data[src], rows[src], grid, warnings
+
+
+def _check_not_constant(
+    src: str, names: tuple[str, ...], sig: np.ndarray, valid: np.ndarray, rows: np.ndarray
+) -> None:
+    for c, name in enumerate(names):
+        x = sig[valid, c]
+        if x.size and np.ptp(x) == 0:
+            raise ScenarioError(
+                f"{src}: column {name!r} is constant ({x[0]:g}) over {format_rows(rows[valid])};"
+                " a constant signal"
+                " carries no information (check the column map or pick an active period)"
+            )
+
+
+def _best_segment(src, segs, mf: ModelFile, lags: int, rows, used, nan) -> tuple[int, int]:
+    """The segment long and active enough with the most setpoint changes; else why none is."""
+    need_n, need_c = 2 * lags + 2, mf.min_setpoint_changes
+    ok = [s for s in segs if s[1] - s[0] >= need_n and np.all(s[2] >= need_c)]
+    if ok:
+        best = max(ok, key=lambda s: (int(np.sum(s[2])), s[1] - s[0]))
+        return best[0], best[1]
+    if not segs:
+        c = int(np.argmax(nan.sum(axis=0)))
+        raise ScenarioError(f"{src}: every row has a gap (column {used[c]!r} is NaN or empty throughout)")
+    s, e, c = max(segs, key=lambda s: s[1] - s[0])
+    span = f"rows {rows[s]}-{rows[e - 1]}"
+    if e - s < need_n:
+        raise ScenarioError(
+            f"{src}: too few samples: the longest informative segment ({span}) has {e - s},"
+            f" lags = {lags} needs at least {need_n}; give a longer record or fewer lags"
+        )
+    j = int(np.argmin(c))
+    raise ScenarioError(
+        f"{src}: insufficient excitation: column {mf.columns.setpoints[j]!r} changes {int(c[j])} times"
+        f" in {span}; at least {need_c} needed (a record with more setpoint moves,"
+        " or lower [data] min_setpoint_changes)"
+    )

@@ -32,7 +32,7 @@ def test_plant_table_builds_the_generators_plant_and_excitation():
     np.testing.assert_array_equal(scn.disturbance_model.gain, p.disturbance.gain)
     assert scn.setpoints.params["amplitude"] == p.setpoint_amplitude.tolist()
     assert scn.noise_std.tolist() == [p.noise_std] * 3
-    assert scn.mpc["prediction_horizon"] == p.prediction_horizon and scn.lags == p.lags
+    assert scn.mpc.prediction_horizon == p.prediction_horizon and scn.lags == p.lags
 
 
 def test_file_tables_override_the_generated_keys():

@@ -18,6 +18,7 @@ from mpm_testbed.scenarios import run as run_mod
 from mpm_testbed.scenarios.montecarlo import study as study_mod
 from mpm_testbed.scenarios.montecarlo.executors import open_executor
 from mpm_testbed.scenarios.montecarlo.study import load_variant, run_one
+from mpm_testbed.scenarios.tolerance import ParameterChange
 
 SMALL = str((Path(__file__).parents[1] / "data" / "mc_small.toml").resolve())
 
@@ -43,8 +44,9 @@ def test_mapped_tolerance_cache_is_bounded():
     model = load_variant(SMALL).model
     run_mod._TOLERANCES.clear()
     for k in range(run_mod._TOLERANCES_MAX + 10):
-        tol = run_mod.mapped_tolerance(model, 10, {"gain": 0.01 * (k + 1)})
-        assert tol is run_mod.mapped_tolerance(model, 10, {"gain": 0.01 * (k + 1)})
+        change = ParameterChange.from_dict({"gain": 0.01 * (k + 1)})
+        tol = run_mod.mapped_tolerance(model, 10, change)
+        assert tol is run_mod.mapped_tolerance(model, 10, ParameterChange.from_dict({"gain": 0.01 * (k + 1)}))
         assert len(run_mod._TOLERANCES) <= run_mod._TOLERANCES_MAX
 
 
