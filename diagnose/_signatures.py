@@ -14,6 +14,9 @@ from .settings import LagRule
 
 __all__ = ["Signatures", "signatures"]
 
+# relative spread below which an aligned h0 window counts as flat (rounding of a constant)
+_FLAT = 1e-9
+
 
 @dataclass(frozen=True, eq=False, init=False)
 class Signatures:
@@ -191,6 +194,12 @@ def signatures(
             )
         x = h0a[l0 - 1 : l0 - 1 + width, i, j]
         y = ha[l1 - 1 : l1 - 1 + width, i, j]
+        if np.ptp(x) <= _FLAT * np.abs(x).max():
+            # a flat window (an integrator's h0 = K Ts after the delay) is collinear with the
+            # intercept: the fit cannot split a change between α and β, so β = 0 and α takes it
+            alpha[i, j] = float(x @ y / (x @ x)) - 1.0
+            beta[i, j] = 0.0
+            continue
         coef = np.linalg.lstsq(np.column_stack([x, np.ones(width)]), y, rcond=None)[0]
         alpha[i, j] = coef[0] - 1.0
         beta[i, j] = coef[1]

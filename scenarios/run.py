@@ -150,7 +150,7 @@ def noise_level(est) -> np.ndarray | None:
 
 # Tolerances mapped through a model, by value of (model, lags, [diagnosis] tolerance): a Monte
 # Carlo worker diagnoses every run of a scenario against the same ones (~1.5 ms each on Table 8).
-_TOLERANCES: dict[tuple, diagnose.Tolerance] = {}
+_TOLERANCES: dict[tuple, tuple[diagnose.Tolerance, Any]] = {}
 _TOLERANCES_MAX = 64
 
 
@@ -159,26 +159,21 @@ def mapped_tolerance(model: sim.FOPTDModel, lags: int, tolerance: dict) -> diagn
 
     Cached per (model, lags, table) and read-only, since every run of a study shares them.
     """
-    key = (
-        model.gain.tobytes(),
-        model.time_constant.tobytes(),
-        model.delay.tobytes(),
-        model.gain.shape,
-        model.sample_time,
-        lags,
-        json.dumps(tolerance, sort_keys=True, default=repr),
-    )
-    tol = _TOLERANCES.get(key)
+    if isinstance(model, sim.FOPTDModel):
+        ident: tuple = (model.gain.tobytes(), model.time_constant.tobytes(), model.delay.tobytes())
+        ident += (model.gain.shape, model.sample_time)
+    else:  # channel objects hold arrays: key on the object, kept alive by the cache entry
+        ident = ("object", id(model))
+    key = (*ident, lags, json.dumps(tolerance, sort_keys=True, default=repr))
+    tol = _TOLERANCES.get(key, (None, None))[0]
     if tol is None:
-        spec = ToleranceSpec.from_dict(tolerance)
-        perturbed = spec.perturbed_markov(model, lags)
-        tol = diagnose.Tolerance.from_markov(model.markov(lags), delay=spec.delay, **perturbed)
+        tol = ToleranceSpec.from_dict(tolerance).mapped(model, lags)
         for f in fields(tol):  # shared between runs: nobody may write its bounds
             if isinstance(bound := getattr(tol, f.name), np.ndarray):
                 bound.setflags(write=False)
         if len(_TOLERANCES) >= _TOLERANCES_MAX:
             _TOLERANCES.clear()
-        _TOLERANCES[key] = tol
+        _TOLERANCES[key] = (tol, model)
     return tol
 
 

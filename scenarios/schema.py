@@ -54,9 +54,11 @@ _TOP = {
     "diagnosis",
 }
 # the keys a [model] table may have (scenario and model files alike)
-MODEL_KEYS = {"sample_time", "inputs", "outputs", "gain", "time_constant", "delay"}
+MODEL_KEYS = {"kind", "sample_time", "inputs", "outputs", "gain", "time_constant", "delay", "channels", "file"}
 _DIST = {"inputs", "gain", "time_constant", "delay", "signal"}
 _PARAMS = ("gain", "time_constant", "delay", "delay_samples")
+# further relative changes a [mismatch] may give channels of other types (sim.ChannelModel.perturbed)
+_SHAPE_PARAMS = ("time_constant2", "lead", "natural_frequency", "damping")
 _SIGNAL_KEYS = {
     "random_steps": {"amplitude", "dwell"},
     "piecewise": {"steps"},
@@ -106,9 +108,9 @@ class Scenario:
 
     Attributes
     ----------
-    model : sim.FOPTDModel
+    model : sim.FOPTDModel or sim.ChannelModel
         The control model P0 (what the MPC and the diagnosis use).
-    plant : sim.FOPTDModel
+    plant : sim.FOPTDModel or sim.ChannelModel
         The true plant P = P0 perturbed by ``mismatch``.
     mismatch : dict of str -> (outputs, inputs) ndarray
         The injected relative changes ``gain``, ``time_constant``, ``delay`` and
@@ -119,8 +121,8 @@ class Scenario:
     description: str
     seed: int
     samples: int
-    model: sim.FOPTDModel
-    plant: sim.FOPTDModel
+    model: sim.FOPTDModel | sim.ChannelModel
+    plant: sim.FOPTDModel | sim.ChannelModel
     mismatch: dict[str, np.ndarray]
     disturbance_model: sim.FOPTDModel | None
     disturbance_signal: SignalSpec | None
@@ -183,8 +185,19 @@ def parse_method(where: str, v) -> str:
     return v
 
 
-def parse_model(where: str, t: dict, *, outputs=None, ts=None) -> sim.FOPTDModel:
-    """The FOPTD model of a ``[model]``-like table, every error prefixed with ``where``."""
+def parse_model(where: str, t: dict, *, outputs=None, ts=None) -> sim.FOPTDModel | sim.ChannelModel:
+    """The model of a ``[model]``-like table, every error prefixed with ``where``.
+
+    ``kind = "foptd"`` (default): an FOPTD matrix; "transfer_function" / "step_response":
+    a :class:`sim.ChannelModel` (see :mod:`scenarios.model_table`).
+    """
+    if t.get("kind", "foptd") != "foptd":
+        from .model_table import parse_channel_model
+
+        return parse_channel_model(where, t)
+    for key in ("channels", "file"):
+        if key in t:
+            raise ScenarioError(f"{where}: {key!r} needs kind = 'transfer_function' or 'step_response'")
     for key in ("gain", "time_constant", "delay"):
         if key not in t:
             raise ScenarioError(f"{where}: missing required key {show(key)}")
@@ -247,6 +260,13 @@ def check_response_within_lags(where: str, model: sim.FOPTDModel, lags: int, wha
     nothing there: it would be read as a lost gain, or vanish from the results.
     """
     h = model.markov(lags)
+    if not isinstance(model, sim.FOPTDModel):
+        for i, j in zip(*np.nonzero(model.active & ~np.any(h, axis=0)), strict=True):
+            raise ScenarioError(
+                f"{where}: the {what}'s response of {sim.channel_name(i, j)} starts after"
+                f" {model.delay_samples[i, j]} samples, not within lags = {lags}; raise [identification] lags"
+            )
+        return
     for i, j in zip(*np.nonzero(model.gain), strict=True):
         if np.any(h[:, i, j]):
             continue
@@ -266,14 +286,15 @@ def check_response_within_lags(where: str, model: sim.FOPTDModel, lags: int, wha
         )
 
 
-def _mismatch(where: str, t, model: sim.FOPTDModel) -> dict[str, np.ndarray]:
+def _mismatch(where: str, t, model: sim.FOPTDModel | sim.ChannelModel) -> dict[str, np.ndarray]:
     ny, nu = model.shape
+    params = _PARAMS if isinstance(model, sim.FOPTDModel) else _PARAMS + _SHAPE_PARAMS
     t = check_keys(where, t, AnyKeys())  # each key is a parameter or names a channel
-    out = {p: np.zeros((ny, nu)) for p in _PARAMS}
-    given = {p: np.zeros((ny, nu), dtype=bool) for p in _PARAMS}
+    out = {p: np.zeros((ny, nu)) for p in params}
+    given = {p: np.zeros((ny, nu), dtype=bool) for p in params}
     named: dict[tuple[int, int], str] = {}
     for key, val in t.items():
-        if key in _PARAMS:
+        if key in params:
             try:
                 arr = np.broadcast_to(np.array(val, dtype=float), (ny, nu))
             except (TypeError, ValueError, OverflowError):
@@ -287,17 +308,18 @@ def _mismatch(where: str, t, model: sim.FOPTDModel) -> dict[str, np.ndarray]:
         if (i, j) in named:
             raise ScenarioError(f"{where}: keys {show(named[i, j])} and {show(key)} name the same channel")
         named[i, j] = key
-        ch = check_keys(f"{where}.{key}", val, set(_PARAMS))
+        ch = check_keys(f"{where}.{key}", val, set(params))
         for p, v in ch.items():
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ScenarioError(f"{where}.{key}: {p} must be a number, got {show(v)}")
             if given[p][i, j]:
                 raise ScenarioError(f"{where}: {p} of {key} given twice (matrix and channel table)")
             out[p][i, j] = float(v)
-    for p in _PARAMS:
+    for p in params:
         if not np.all(np.isfinite(out[p])):
             raise ScenarioError(f"{where}: {p} must be finite")
-    return out
+    # only the shape changes given: FOPTD-style truth and records keep their four keys
+    return {p: v for p, v in out.items() if p in _PARAMS or given[p].any() or np.any(v)}
 
 
 def _channel_key(where: str, key: str, model: sim.FOPTDModel) -> tuple[int, int]:

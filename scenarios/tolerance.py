@@ -12,11 +12,30 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any
 
-from mpm_testbed import sim
+import numpy as np
+
+from mpm_testbed import diagnose, sim
 
 from .errors import ScenarioError
 
 __all__ = ["ToleranceSpec"]
+
+
+def _channel_perturbed(model: sim.ChannelModel, spec: ToleranceSpec, lags: int) -> dict[str, Any]:
+    kinds = model.kinds
+    has_tc = np.vectorize(lambda k: k in sim.CHANNEL_KINDS and "time_constant" in sim.CHANNEL_KINDS[k].parameters)(
+        np.where(kinds == "", "lti", kinds)
+    )
+    under = kinds == "underdamped"
+    out = {
+        "gain_up": model.perturbed(gain=spec.gain).markov(lags),
+        "gain_down": model.perturbed(gain=-spec.gain).markov(lags),
+    }
+    for name, t in (("tc_up", spec.time_constant), ("tc_down", -spec.time_constant)):
+        out[name] = model.perturbed(
+            time_constant=np.where(has_tc, t, 0.0), natural_frequency=np.where(under, 1 / (1 + t) - 1, 0.0)
+        ).markov(lags)
+    return out
 
 
 @dataclass(frozen=True)
@@ -65,11 +84,48 @@ class ToleranceSpec:
                 raise ScenarioError(f"unknown key {k!r}; allowed: {', '.join(sorted(allowed))}")
         return cls(**table)
 
-    def perturbed_markov(self, model: sim.FOPTDModel, lags: int) -> dict[str, Any]:
-        """Markov parameters of ``model`` perturbed by exactly each tolerance, ``(lags, outputs, inputs)``."""
+    def perturbed_markov(self, model: sim.FOPTDModel | sim.ChannelModel, lags: int) -> dict[str, Any]:
+        """Markov parameters of ``model`` perturbed by exactly each tolerance, ``(lags, outputs, inputs)``.
+
+        On a :class:`sim.ChannelModel` the time-constant tolerance changes each channel's
+        ``time_constant`` (an underdamped channel's time scale ``1/natural_frequency``); a
+        channel with neither (an integrator) keeps its response, see :meth:`mapped`.
+        """
+        if isinstance(model, sim.ChannelModel):
+            return _channel_perturbed(model, self, lags)
         return {
             "gain_up": model.perturbed(gain=self.gain).markov(lags),
             "gain_down": model.perturbed(gain=-self.gain).markov(lags),
             "tc_up": model.perturbed(time_constant=self.time_constant).markov(lags),
             "tc_down": model.perturbed(time_constant=-self.time_constant).markov(lags),
         }
+
+    def mapped(self, model: sim.FOPTDModel | sim.ChannelModel, lags: int) -> diagnose.Tolerance:
+        """The tolerances in signature space through ``model`` (:meth:`diagnose.Tolerance.from_markov`).
+
+        A channel whose response the time-constant tolerance cannot change (an
+        integrator ``K/s``, whose shape has no parameter) gets no time-constant
+        bound: its β test never fires.
+        """
+        h0 = model.markov(lags)
+        pert = self.perturbed_markov(model, lags)
+        same = np.all(pert["tc_up"] == h0, axis=0) & np.all(pert["tc_down"] == h0, axis=0)
+        if not np.any(same & np.any(h0 != 0, axis=0)):
+            return diagnose.Tolerance.from_markov(h0, delay=self.delay, **pert)
+        # those channels' bounds come from the gain perturbations alone; the others from a
+        # model whose shape-less channels are stood in for by a first-order response
+        k = np.arange(lags, dtype=float)[:, None, None]
+        stand = np.where(k >= 1, 0.9**k, 0.0)
+        fake = {n: np.where(same, stand * f, v) for (n, v), f in zip(pert.items(), (1.1, 0.9, 0.8, 1.2), strict=True)}
+        fake["tc_up"] = np.where(same, np.where(k >= 1, 0.92**k, 0.0), pert["tc_up"])
+        fake["tc_down"] = np.where(same, np.where(k >= 1, 0.88**k, 0.0), pert["tc_down"])
+        tol = diagnose.Tolerance.from_markov(np.where(same, stand, h0), delay=self.delay, **fake)
+        up, down = (diagnose.signatures(pert[n], h0) for n in ("gain_up", "gain_down"))
+        return diagnose.Tolerance(
+            eta=np.where(same, np.fmin(up.eta, down.eta), tol.eta),
+            alpha_hi=np.where(same, np.abs(up.alpha), tol.alpha_hi),
+            alpha_lo=np.where(same, -np.abs(down.alpha), tol.alpha_lo),
+            beta_hi=np.where(same, np.inf, tol.beta_hi),
+            beta_lo=np.where(same, -np.inf, tol.beta_lo),
+            delay=tol.delay,
+        )

@@ -40,6 +40,10 @@ def _parse(path: Path) -> dict[str, Any]:
         raise ScenarioError(f"{path}: invalid TOML: {exc}") from None
     if not doc:
         raise ScenarioError(f"{path}: empty scenario file")
+    model = doc.get("model")
+    if isinstance(model, dict) and isinstance(model.get("file"), str) and model["file"]:
+        # a step-response file is named relative to the TOML file that names it (extends included)
+        model["file"] = str(path.parent / model["file"])
     return doc
 
 
