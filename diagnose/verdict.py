@@ -9,7 +9,7 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ._signatures import Signatures
 from ._significance import significance
@@ -29,7 +29,7 @@ __all__ = [
     "diagnose",
 ]
 
-_PARAMETERS = ("gain", "time_constant", "delay")
+_PARAMETERS = ("gain", "time_constant", "dynamics", "delay")
 
 
 class DelayVerdict(StrEnum):
@@ -45,6 +45,7 @@ class TimeConstantVerdict(StrEnum):
 
     UNCHANGED = "unchanged"
     CHANGED = "changed"
+    DYNAMICS = "dynamics changed"  # a shape change of a channel that has no single time constant
 
 
 class GainVerdict(StrEnum):
@@ -108,6 +109,7 @@ class ChannelVerdict:
         flags = {
             "gain": self.gain in (GainVerdict.INCREASED, GainVerdict.DECREASED),
             "time_constant": self.time_constant == TimeConstantVerdict.CHANGED,
+            "dynamics": self.time_constant == TimeConstantVerdict.DYNAMICS,
             "delay": self.delay != DelayVerdict.UNCHANGED,
         }
         return [p for p in _PARAMETERS if flags[p]]
@@ -238,7 +240,7 @@ def _parameter_verdicts(
 
 
 def _channel_verdicts(
-    sig: Signatures, nominal: _Nominal, tolerance: Tolerance, thresholds: Thresholds
+    sig: Signatures, nominal: _Nominal, tolerance: Tolerance, thresholds: Thresholds, dynamics, dc_change
 ) -> dict[str, ChannelVerdict]:
     """Every present channel's :class:`ChannelVerdict`, in row-major order."""
     present = sig.present
@@ -262,6 +264,10 @@ def _channel_verdicts(
         tc_beyond = bool(i_beta[i, j] > thresholds.beta and outside)
         gain_up = bool(i_alpha[i, j] > thresholds.alpha and a > tol["alpha_hi"][i, j])
         gain_down = bool(i_alpha[i, j] > thresholds.alpha and a < tol["alpha_lo"][i, j])
+        if (gain_up or gain_down) and abs(a - dc_change[i, j]) > max(
+            tol["alpha_hi"][i, j], -tol["alpha_lo"][i, j]
+        ):
+            tc_beyond = True  # α disagrees with the DC gain: the shape changed, not the gain
         mismatch, tc, gain = _parameter_verdicts(
             delay, bool(eta_sig), tc_beyond, gain_up, gain_down, thresholds.attribution
         )
@@ -279,7 +285,7 @@ def _channel_verdicts(
             I_beta=float(i_beta[i, j]),
             mismatch=mismatch,
             delay=delay,
-            time_constant=tc,
+            time_constant=TimeConstantVerdict.DYNAMICS if tc == "changed" and dynamics[i, j] else tc,
             gain=gain,
         )
     return channels
@@ -291,6 +297,8 @@ def diagnose(
     baseline: Signatures | None = None,
     tolerance: Tolerance,
     thresholds: Thresholds | None = None,
+    dynamics: ArrayLike | None = None,
+    dc_change: ArrayLike | None = None,
 ) -> Diagnosis:
     """Which channels are mismatched and which FOPTD parameter changed.
 
@@ -331,6 +339,16 @@ def diagnose(
         Maintenance tolerances, e.g. :meth:`Tolerance.from_model`.
     thresholds : Thresholds, optional
         Noise-floor thresholds; default ``Thresholds()``.
+    dynamics : (outputs, inputs) array_like of bool, optional
+        Channels whose structure has no single time constant the β test reads (a
+        lead-lag or inverse response, an underdamped or non-parametric channel):
+        their shape change is "dynamics changed" instead of a time-constant change.
+    dc_change : (outputs, inputs) array_like, optional
+        The DC-gain change ``Σh / Σh0 - 1`` over the same lags.  A pure gain change
+        moves α and it alike; where a gain verdict's α change differs from it by
+        more than the gain tolerance, the channel's shape changed (a moved zero
+        reads as a gain change in the aligned fit) and it is reported as such.
+        NaN entries skip the check.
 
     Returns
     -------
@@ -355,7 +373,16 @@ def diagnose(
     thresholds = Thresholds() if thresholds is None else thresholds
     _check_arguments(sig, baseline, tolerance, thresholds)
     nominal = _nominal(sig, baseline, thresholds)
-    channels = _channel_verdicts(sig, nominal, tolerance, thresholds)
+    none = np.zeros(sig.shape)
+    dyn = (
+        none.astype(bool)
+        if dynamics is None
+        else np.broadcast_to(np.asarray(dynamics, dtype=bool), sig.shape)
+    )
+    dc = (
+        none + np.nan if dc_change is None else np.broadcast_to(np.asarray(dc_change, dtype=float), sig.shape)
+    )
+    channels = _channel_verdicts(sig, nominal, tolerance, thresholds, dyn, dc)
     absent = tuple(name for name, p in zip(sig.channels, sig.present.ravel(), strict=True) if not p)
     return Diagnosis(
         channels=MappingProxyType(channels),

@@ -90,7 +90,14 @@ def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
         np.broadcast_to(np.asarray(settings.u_max, dtype=float), (nu,)),
     )
     opts = scenario.identification_options if method == scenario.method else {}
-    est = identify.estimate(method, rec.r, rec.u, rec.y, lags=scenario.lags, u_limits=limits, **opts)
+    ramps = integrating_outputs(scenario.model)
+    y = rec.y
+    if ramps.size:
+        y = rec.y.copy()
+        y[:, ramps] = np.diff(rec.y[:, ramps], axis=0, prepend=rec.y[:1, ramps])
+    est = identify.estimate(method, rec.r, rec.u, y, lags=scenario.lags, u_limits=limits, **opts)
+    if ramps.size:
+        est = integrated(est, ramps)
     h = np.asarray(est.h)
     if h.shape != (scenario.lags, scenario.model.n_outputs, nu):
         raise ScenarioError(
@@ -98,6 +105,33 @@ def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
             f" expected {(scenario.lags, scenario.model.n_outputs, nu)}"
         )
     return est
+
+
+def integrating_outputs(model) -> np.ndarray:
+    """Indices of the outputs with an integrating channel in ``model`` (none for an FOPTD matrix)."""
+    if not isinstance(model, sim.ChannelModel):
+        return np.zeros(0, dtype=int)
+    return np.flatnonzero(np.any(model.integrating & model.active, axis=1))
+
+
+def integrated(est, outputs: np.ndarray):
+    """The estimate of Markov parameters of ``y`` from one of ``Δy_k = y_k - y_{k-1}`` on ``outputs``.
+
+    An integrating channel's impulse response never decays, so N lags of it are a truncation
+    that biases every estimator; its differenced response ``h_k - h_{k-1}`` is a pulse, and
+    ``h_k = Σ_{m<=k} g_m`` recovers exactly N lags.  The standard errors add in quadrature
+    (the coefficients' errors treated as independent: a floor, as everywhere else).
+    """
+    from dataclasses import replace
+
+    h = np.array(est.h)
+    h[:, outputs, :] = np.cumsum(h[:, outputs, :], axis=0)
+    se = None
+    if est.stderr is not None:
+        se = np.array(est.stderr)
+        se[:, outputs, :] = np.sqrt(np.cumsum(se[:, outputs, :] ** 2, axis=0))
+    info = {**est.info, "differenced_outputs": [int(i) for i in outputs]}
+    return replace(est, h=h, stderr=se, info=info)
 
 
 @dataclass(frozen=True, eq=False)
@@ -177,16 +211,40 @@ def mapped_tolerance(model: sim.FOPTDModel, lags: int, tolerance: dict) -> diagn
     return tol
 
 
+# channel kinds without a single time constant: a shape change there is "dynamics changed"
+DYNAMICS_KINDS = ("lead_lag", "underdamped", "lti", "step_response")
+
+
+def structure_hints(model, h: np.ndarray | None) -> dict[str, Any]:
+    """``dynamics`` and ``dc_change`` for :func:`diagnose.diagnose` from ``model``'s channel types.
+
+    None for an FOPTD matrix (its verdicts are the paper's); for a :class:`sim.ChannelModel` the
+    channels of :data:`DYNAMICS_KINDS` and, when the estimate ``h`` is given, its DC-gain change.
+    """
+    if not isinstance(model, sim.ChannelModel):
+        return {}
+    out: dict[str, Any] = {"dynamics": np.isin(model.kinds, DYNAMICS_KINDS)}
+    if h is not None:
+        s0 = model.markov(h.shape[0]).sum(axis=0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out["dc_change"] = np.where(s0 != 0, np.asarray(h).sum(axis=0) / s0 - 1.0, np.nan)
+    return out
+
+
 def diagnose_signatures(
-    model: sim.FOPTDModel, lags: int, sig, baseline_sig, *, tolerance: dict, thresholds: dict
+    model: sim.FOPTDModel, lags: int, sig, baseline_sig, *, tolerance: dict, thresholds: dict, h=None
 ) -> diagnose.Diagnosis:
     """Verdicts of ``sig`` (against ``baseline_sig`` or the thresholds), with the tolerances of a
-    ``[diagnosis]`` table mapped through ``model``; shared by ``mpm run`` and ``mpm diagnose``."""
+    ``[diagnosis]`` table mapped through ``model``; shared by ``mpm run`` and ``mpm diagnose``.
+
+    ``h``, the estimate ``sig`` came from, lets a model of other channel types check α against
+    the DC gain (see :func:`structure_hints`)."""
     return diagnose.diagnose(
         sig,
         baseline=baseline_sig,
         tolerance=mapped_tolerance(model, lags, tolerance),
         thresholds=diagnose.Thresholds.from_dict(thresholds),
+        **structure_hints(model, h),
     )
 
 
@@ -240,6 +298,7 @@ def run_scenario(
         b_sig,
         tolerance=scenario.tolerance,
         thresholds=scenario.thresholds,
+        h=est.h,
     )
     t["diagnose"] = time.perf_counter() - t0
     return RunResult(

@@ -18,8 +18,10 @@ import numpy as np
 
 from mpm_testbed import sim
 from mpm_testbed.diagnose.verdict import delay_verdict
+from mpm_testbed.sim import ChannelModel
 
 from ..errors import ScenarioError
+from ..run import DYNAMICS_KINDS
 from ..schema import Scenario
 from ..toml_io import check_keys
 
@@ -28,6 +30,7 @@ __all__ = ["VERDICTS", "Significance", "expected_conclusions", "expected_verdict
 VERDICTS = ("mismatch", "delay", "time_constant", "gain")
 # A relative change this far beyond the setting still counts as at the setting (TOML 0.1 vs 0.1).
 _EPS = 1e-9
+_NOT_SHAPE = ("gain", "delay", "delay_samples")
 
 
 @dataclass(frozen=True)
@@ -85,23 +88,33 @@ def expected_verdicts(
         for the channels present in the model (nonzero gain).
     """
     s = Significance() if significance is None else significance
-    ny, nu = scenario.model.shape
-    dg, dtc = scenario.mismatch["gain"], scenario.mismatch["time_constant"]
+    model = scenario.model
+    ny, nu = model.shape
+    dg = scenario.mismatch["gain"]
     shift = scenario.delay_shift
-    gain0 = np.asarray(scenario.model.gain, dtype=float)
+    if isinstance(model, ChannelModel):
+        present, dynamics = model.active, np.isin(model.kinds, DYNAMICS_KINDS)
+    else:
+        present, dynamics = np.asarray(model.gain, dtype=float) != 0, np.zeros((ny, nu), dtype=bool)
+    # every time-like or shape parameter counts against the time-constant significance
+    shape = np.max([np.abs(v) for k, v in scenario.mismatch.items() if k not in _NOT_SHAPE], axis=0)
     out: dict[str, dict[str, bool | str]] = {}
     for i in range(ny):
         for j in range(nu):
-            if gain0[i, j] == 0:
+            if not present[i, j]:
                 continue
             delay = delay_verdict(shift[i, j], s.delay)
-            tc = "changed" if abs(dtc[i, j]) >= s.time_constant - _EPS else "unchanged"
+            tc = "unchanged"
+            if shape[i, j] >= s.time_constant - _EPS:
+                # a channel without a single time constant (lead-lag, underdamped, non-parametric)
+                # changes its dynamics, which the time-constant verdict cannot name
+                tc = "dynamics changed" if dynamics[i, j] else "changed"
             gain = "unchanged"
-            if tc == "changed":
+            if tc != "unchanged":
                 gain = "undetermined"
             elif abs(dg[i, j]) >= s.gain - _EPS:
                 gain = "increased" if dg[i, j] > 0 else "decreased"
-            mismatch = bool(delay != "unchanged" or tc == "changed" or abs(dg[i, j]) >= s.gain - _EPS)
+            mismatch = bool(delay != "unchanged" or tc != "unchanged" or abs(dg[i, j]) >= s.gain - _EPS)
             if not mismatch:
                 gain = "unchanged"
             out[sim.channel_name(i, j)] = dict(mismatch=mismatch, delay=delay, time_constant=tc, gain=gain)
@@ -117,6 +130,7 @@ def expected_conclusions(expected: Mapping[str, Mapping[str, bool | str]]) -> di
             for p, on in (
                 ("gain", v["gain"] in ("increased", "decreased")),
                 ("time_constant", v["time_constant"] == "changed"),
+                ("dynamics", v["time_constant"] == "dynamics changed"),
                 ("delay", v["delay"] != "unchanged"),
             )
             if on
