@@ -40,7 +40,7 @@ __all__ = ["MODEL_KINDS", "CHANNEL_TYPES", "parse_channel_model", "read_step_res
 
 MODEL_KINDS = ("foptd", "transfer_function", "step_response")
 # channel kinds a file may name (sim.LTI has no file form; "tf" stands for it)
-CHANNEL_TYPES = tuple(k for k in sim.CHANNEL_KINDS if k not in ("lti", "step_response")) + ("tf",)
+CHANNEL_TYPES = (*(k for k in sim.CHANNEL_KINDS if k not in ("lti", "step_response")), "tf")
 # keys of a [model] table of kind transfer_function / step_response
 TF_KEYS = {"kind", "sample_time", "inputs", "outputs", "channels"}
 STEP_KEYS = {"kind", "sample_time", "inputs", "outputs", "file"}
@@ -216,7 +216,8 @@ def read_step_response(path: str | Path, outputs: list[str], inputs: list[str]) 
             )
         ij = names[name]
         if ij in found:
-            raise ScenarioError(f"{path}: channel p{ij[0] + 1}{ij[1] + 1} given twice ({found[ij][0]!r}, {name!r})")
+            ch = f"p{ij[0] + 1}{ij[1] + 1}"
+            raise ScenarioError(f"{path}: channel {ch} given twice ({found[ij][0]!r}, {name!r})")
         found[ij] = (name, values)
     if len(found) != ny * nu:
         missing = [f"p{i + 1}{j + 1}" for i in range(ny) for j in range(nu) if (i, j) not in found]
@@ -276,6 +277,8 @@ def _npz_columns(path: Path) -> dict[str, np.ndarray]:
     out = {}
     for k, v in cols.items():
         if v.ndim != 1 or v.dtype.kind not in "iuf":
-            raise ScenarioError(f"{path}: array {k!r} must be 1-D numbers (one per coefficient), got {v.shape}")
+            raise ScenarioError(
+                f"{path}: array {k!r} must be 1-D numbers (one per coefficient), not {v.shape}"
+            )
         out[k] = v.astype(float)
     return out

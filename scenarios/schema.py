@@ -54,7 +54,8 @@ _TOP = {
     "diagnosis",
 }
 # the keys a [model] table may have (scenario and model files alike)
-MODEL_KEYS = {"kind", "sample_time", "inputs", "outputs", "gain", "time_constant", "delay", "channels", "file"}
+MODEL_KEYS = {"kind", "sample_time", "inputs", "outputs", "gain", "time_constant", "delay"}
+MODEL_KEYS |= {"channels", "file"}  # kind = "transfer_function" / "step_response"
 _DIST = {"inputs", "gain", "time_constant", "delay", "signal"}
 _PARAMS = ("gain", "time_constant", "delay", "delay_samples")
 # further relative changes a [mismatch] may give channels of other types (sim.ChannelModel.perturbed)

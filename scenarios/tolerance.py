@@ -23,8 +23,8 @@ __all__ = ["ToleranceSpec"]
 
 def _channel_perturbed(model: sim.ChannelModel, spec: ToleranceSpec, lags: int) -> dict[str, Any]:
     kinds = model.kinds
-    has_tc = np.vectorize(lambda k: k in sim.CHANNEL_KINDS and "time_constant" in sim.CHANNEL_KINDS[k].parameters)(
-        np.where(kinds == "", "lti", kinds)
+    has_tc = np.array(
+        [[k != "" and "time_constant" in sim.CHANNEL_KINDS[k].parameters for k in row] for row in kinds]
     )
     under = kinds == "underdamped"
     out = {
@@ -116,9 +116,12 @@ class ToleranceSpec:
         # model whose shape-less channels are stood in for by a first-order response
         k = np.arange(lags, dtype=float)[:, None, None]
         stand = np.where(k >= 1, 0.9**k, 0.0)
-        fake = {n: np.where(same, stand * f, v) for (n, v), f in zip(pert.items(), (1.1, 0.9, 0.8, 1.2), strict=True)}
-        fake["tc_up"] = np.where(same, np.where(k >= 1, 0.92**k, 0.0), pert["tc_up"])
-        fake["tc_down"] = np.where(same, np.where(k >= 1, 0.88**k, 0.0), pert["tc_down"])
+        fake = {
+            "gain_up": np.where(same, 1.1 * stand, pert["gain_up"]),
+            "gain_down": np.where(same, 0.9 * stand, pert["gain_down"]),
+            "tc_up": np.where(same, np.where(k >= 1, 0.92**k, 0.0), pert["tc_up"]),
+            "tc_down": np.where(same, np.where(k >= 1, 0.88**k, 0.0), pert["tc_down"]),
+        }
         tol = diagnose.Tolerance.from_markov(np.where(same, stand, h0), delay=self.delay, **fake)
         up, down = (diagnose.signatures(pert[n], h0) for n in ("gain_up", "gain_down"))
         return diagnose.Tolerance(

@@ -233,9 +233,7 @@ def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None
     h0 = m.markov(lags)
     sig = diagnose.signatures(est.h, h0, noise_level=est.stderr)
     b_sig = None if b_est is None else diagnose.signatures(b_est.h, h0, noise_level=b_est.stderr)
-    diag = diagnose_signatures(
-        m, lags, sig, b_sig, tolerance=mf.tolerance, thresholds=mf.thresholds, h=est.h
-    )
+    diag = diagnose_signatures(m, lags, sig, b_sig, tolerance=mf.tolerance, thresholds=mf.thresholds, h=est.h)
     t["diagnose"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     fit = refit_foptd(est.h, sample_time=m.sample_time, stderr=est.stderr)
