@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import csv
+import io
+import os
+import tempfile
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -145,6 +150,146 @@ class MarkovEstimate:
 
         A, B, C = self.fir()
         return dlti(A, B, C, np.zeros(self.h.shape[1:]), dt=_dt(sample_time))
+
+    # ---------------------------------------------------------------- files
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write ``h``, ``stderr`` and the signal names to ``path``: ``.npz``, ``.csv`` or ``.mat``.
+
+        * ``.npz``: arrays ``h`` ``(lags, outputs, inputs)``, ``stderr`` (same shape; absent when the
+          method gives none), ``inputs``, ``outputs`` (names) and ``method``;
+        * ``.csv``: one row per lag ``k = 1..N``: columns ``lag``, ``pIJ`` (``h[k-1, I-1, J-1]``) for
+          every channel in row-major order, then ``pIJ_stderr`` when there are standard errors
+          (the layout of the step-response model files, with impulse instead of step coefficients);
+        * ``.mat`` (MATLAB, ``scipy.io.savemat``): ``h``, ``stderr`` as above, ``inputs``, ``outputs``
+          as cell arrays of names, ``method``.
+
+        The file is written whole or not at all (a temporary file renamed into place).
+
+        Raises
+        ------
+        IdentifyError
+            Another suffix, or the file cannot be written.
+        """
+        path = Path(path)
+        suffix = path.suffix.lower()
+        writers = {".npz": self._npz_bytes, ".csv": self._csv_bytes, ".mat": self._mat_bytes}
+        if suffix not in writers:
+            raise IdentifyError(f"{path}: unknown format {suffix or '(no suffix)'!r}; use .npz, .csv or .mat")
+        data = writers[suffix]()
+        try:
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        except OSError as exc:
+            raise IdentifyError(f"{path}: cannot write ({exc.strerror})") from None
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            os.replace(tmp, path)
+        except OSError as exc:
+            Path(tmp).unlink(missing_ok=True)
+            raise IdentifyError(f"{path}: cannot write ({exc.strerror})") from None
+        return path
+
+    def _channel_names(self) -> list[str]:
+        _, ny, nu = self.h.shape
+        return [f"p{i + 1}{j + 1}" for i in range(ny) for j in range(nu)]
+
+    def _npz_bytes(self) -> bytes:
+        arrays = {"h": self.h, "inputs": np.array(self.input_names), "outputs": np.array(self.output_names)}
+        arrays["method"] = np.array(self.method)
+        if self.stderr is not None:
+            arrays["stderr"] = self.stderr
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        return buf.getvalue()
+
+    def _csv_bytes(self) -> bytes:
+        n = self.h.shape[0]
+        names = self._channel_names()
+        cols = [self.h.reshape(n, -1)]
+        header = ["lag", *names]
+        if self.stderr is not None:
+            cols.append(self.stderr.reshape(n, -1))
+            header += [f"{c}_stderr" for c in names]
+        table = np.hstack(cols)
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(header)
+        for k in range(n):
+            w.writerow([k + 1, *(repr(float(v)) for v in table[k])])
+        return buf.getvalue().encode()
+
+    def _mat_bytes(self) -> bytes:
+        from scipy.io import savemat
+
+        doc: dict[str, Any] = {
+            "h": self.h,
+            "inputs": np.array(self.input_names, dtype=object),
+            "outputs": np.array(self.output_names, dtype=object),
+            "method": self.method,
+        }
+        if self.stderr is not None:
+            doc["stderr"] = self.stderr
+        buf = io.BytesIO()
+        savemat(buf, doc)
+        return buf.getvalue()
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> MarkovEstimate:
+        """Read what :meth:`save` wrote (``.npz``, ``.csv`` or ``.mat``); settings are not stored.
+
+        Raises
+        ------
+        IdentifyError
+            Unknown suffix, unreadable file or missing arrays.
+        """
+        path = Path(path)
+        suffix = path.suffix.lower()
+        try:
+            if suffix == ".npz":
+                with np.load(path, allow_pickle=False) as z:
+                    d = {k: z[k] for k in z.files}
+                h, se = d["h"], d.get("stderr")
+                ins, outs, method = d["inputs"].tolist(), d["outputs"].tolist(), str(d["method"])
+            elif suffix == ".mat":
+                from scipy.io import loadmat
+
+                d = loadmat(path, squeeze_me=False)
+                h = np.asarray(d["h"], float).reshape(-1, *np.shape(d["h"])[1:])
+                se = d.get("stderr")
+                ins = [str(np.squeeze(x)) for x in np.ravel(d["inputs"])]
+                outs = [str(np.squeeze(x)) for x in np.ravel(d["outputs"])]
+                method = str(np.squeeze(d["method"]))
+            elif suffix == ".csv":
+                h, se = _read_csv(path)
+                ins = outs = ()
+                method = "file"
+            else:
+                raise IdentifyError(f"{path}: unknown format {suffix!r}; use .npz, .csv or .mat")
+        except (OSError, KeyError, ValueError) as exc:
+            raise IdentifyError(f"{path}: cannot read a saved estimate ({exc})") from None
+        return cls(
+            h=h,
+            stderr=se,
+            method=method,
+            settings={"source": str(path)},
+            n_samples=0,
+            elapsed=0.0,
+            input_names=tuple(ins),
+            output_names=tuple(outs),
+        )
+
+
+def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    header, body = rows[0], np.array(rows[1:], dtype=float)
+    names = [c for c in header[1:] if not c.endswith("_stderr")]
+    ny = max(int(c[1]) for c in names)
+    nu = max(int(c[2]) for c in names)
+    n = body.shape[0]
+    h = body[:, 1 : 1 + len(names)].reshape(n, ny, nu)
+    se = body[:, 1 + len(names) :].reshape(n, ny, nu) if len(header) > 1 + len(names) else None
+    return h, se
 
 
 def _dt(sample_time) -> float | bool:

@@ -21,21 +21,45 @@ from .errors import ScenarioError
 __all__ = ["ToleranceSpec"]
 
 
-def _channel_perturbed(model: sim.ChannelModel, spec: ToleranceSpec, lags: int) -> dict[str, Any]:
-    kinds = model.kinds
-    has_tc = np.array(
-        [[k != "" and "time_constant" in sim.CHANNEL_KINDS[k].parameters for k in row] for row in kinds]
+def _has(model: sim.ChannelModel, parameter: str) -> np.ndarray:
+    """``(outputs, inputs)`` bool: present channels whose type has ``parameter``."""
+    return np.array(
+        [[k != "" and parameter in sim.CHANNEL_KINDS[k].parameters for k in r] for r in model.kinds]
     )
-    under = kinds == "underdamped"
+
+
+def _channel_perturbed(model: sim.ChannelModel, spec: ToleranceSpec, lags: int) -> dict[str, Any]:
+    """As :meth:`ToleranceSpec.perturbed_markov`, per channel type.
+
+    A channel with two time constants changes each by the tolerance in turn and keeps, per
+    direction, the one that moves its time-constant statistic least: the least change that
+    matters, as the η bound takes the least η.
+    """
+    has_t2 = _has(model, "time_constant2")
+    t2 = np.array([[getattr(c, "time_constant2", 0.0) if c else 0.0 for c in r] for r in model.entries]) > 0
+    t2 &= has_t2
+    h0 = model.markov(lags)
     out = {
         "gain_up": model.perturbed(gain=spec.gain).markov(lags),
         "gain_down": model.perturbed(gain=-spec.gain).markov(lags),
     }
     for name, t in (("tc_up", spec.time_constant), ("tc_down", -spec.time_constant)):
-        out[name] = model.perturbed(
-            time_constant=np.where(has_tc, t, 0.0), natural_frequency=np.where(under, 1 / (1 + t) - 1, 0.0)
+        first = model.perturbed(
+            time_constant=np.where(_has(model, "time_constant"), t, 0.0),
+            natural_frequency=np.where(model.kinds == "underdamped", 1 / (1 + t) - 1, 0.0),
         ).markov(lags)
+        if np.any(t2):
+            second = model.perturbed(time_constant2=np.where(t2, t, 0.0)).markov(lags)
+            s1, s2 = (np.abs(_shape_statistic(h, h0)) for h in (first, second))
+            first = np.where(t2 & (s2 < s1), second, first)
+        out[name] = first
     return out
+
+
+def _shape_statistic(h: np.ndarray, h0: np.ndarray) -> np.ndarray:
+    sg = diagnose.signatures(h, h0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.nan_to_num(sg.beta / (1 + sg.alpha) / np.where(sg.h0_peak > 0, sg.h0_peak, 1.0))
 
 
 @dataclass(frozen=True)
