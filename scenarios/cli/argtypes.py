@@ -155,3 +155,26 @@ def require_matplotlib(args) -> None:
         from ..report.files import check_output_dir
 
         check_output_dir(args.report, "--report")
+
+
+MARKOV_SUFFIXES = (".npz", ".csv", ".mat")
+
+
+def check_markov_path(path: str) -> None:
+    """Refuse a ``--save-markov`` file name before any work is done (a one-line error)."""
+    from pathlib import Path
+
+    from ..errors import ScenarioError
+
+    if Path(path).suffix.lower() not in MARKOV_SUFFIXES:
+        raise ScenarioError(f"--save-markov {path}: the file must end in .npz, .csv or .mat")
+
+
+def save_markov(estimate, path: str) -> None:
+    """``estimate.save(path)`` with its errors as the CLI's one-line errors."""
+    from ..errors import ScenarioError
+
+    try:
+        estimate.save(path)
+    except ValueError as exc:
+        raise ScenarioError(f"--save-markov {exc}") from None

@@ -14,7 +14,15 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .argtypes import add_fail_on_mismatch, add_report, mismatch_exit, require_matplotlib
+from ..errors import ScenarioError
+from .argtypes import (
+    add_fail_on_mismatch,
+    add_report,
+    check_markov_path,
+    mismatch_exit,
+    require_matplotlib,
+    save_markov,
+)
 from .output import Output, add_output_arguments
 from .run import conclusions_line
 
@@ -44,6 +52,16 @@ def add_parser(subparsers) -> None:
     p.add_argument("--plot", metavar="DIR", help="write figures into DIR")
     add_report(p)
     add_fail_on_mismatch(p)
+    p.add_argument(
+        "--save-markov",
+        metavar="FILE",
+        help="write the identified Markov parameters and standard errors (.npz, .csv or .mat)",
+    )
+    p.add_argument(
+        "--save-model",
+        metavar="FILE.toml",
+        help="write the FOPTD refit as a model file that --model accepts",
+    )
 
 
 def _warn(msg: str) -> None:
@@ -64,6 +82,10 @@ def run(args) -> int:
 
         check_output_dir(args.plot, "--plot")
     mf = load_model_file(resolve_scenario(args.model)).with_method(args.method)
+    if args.save_markov:
+        check_markov_path(args.save_markov)
+    if args.save_model and not args.save_model.lower().endswith(".toml"):
+        raise ScenarioError(f"--save-model {args.save_model}: a model file ends in .toml")
     rec = load_recording(args.data, mf)
     base = None if args.baseline is None else load_recording(args.baseline, mf)
     for r in (rec, base):
@@ -82,6 +104,12 @@ def run(args) -> int:
     for line in doc["summary"].values():
         out.say(line)
     out.json(doc)
+    if args.save_markov:
+        save_markov(res.estimate(), args.save_markov)
+    if args.save_model:
+        from ..recorded.refit_model import write_refit_model
+
+        write_refit_model(args.save_model, mf, res.fit)
     if args.plot:
         from ..report.plots import plot_markov
 

@@ -5,7 +5,15 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .argtypes import add_fail_on_mismatch, add_method_and_seed, add_report, mismatch_exit, require_matplotlib
+from .argtypes import (
+    add_fail_on_mismatch,
+    add_method_and_seed,
+    add_report,
+    check_markov_path,
+    mismatch_exit,
+    require_matplotlib,
+    save_markov,
+)
 from .output import Output, add_output_arguments
 
 __all__ = ["COMMANDS", "add_parser", "run"]
@@ -21,6 +29,11 @@ def add_parser(subparsers) -> None:
     r.add_argument("--plot", metavar="DIR", help="write figures into DIR")
     add_report(r)
     add_fail_on_mismatch(r)
+    r.add_argument(
+        "--save-markov",
+        metavar="FILE",
+        help="write the identified Markov parameters and standard errors (.npz, .csv or .mat)",
+    )
 
 
 def run(args) -> int:
@@ -36,6 +49,8 @@ def run(args) -> int:
     if args.plot:
         check_output_dir(args.plot, "--plot")
     scn = load_scenario(resolve_scenario(args.scenario)).with_overrides(seed=args.seed, method=args.method)
+    if args.save_markov:
+        check_markov_path(args.save_markov)
     res = run_scenario(scn)
     doc = res.to_json()
     for w in doc["estimate_warnings"]:
@@ -43,6 +58,8 @@ def run(args) -> int:
     out.table(render(doc, out.format))
     out.say(conclusions_line(doc["conclusions"]))
     out.json(doc)
+    if args.save_markov:
+        save_markov(res.estimate, args.save_markov)
     if args.plot:
         d = Path(args.plot)
         plot_signals(res.record, d / "signals.png")

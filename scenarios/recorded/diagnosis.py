@@ -39,15 +39,22 @@ class _Est:
 def _estimate(mf: ModelFile, rec: Recording) -> _Est:
     from mpm_testbed.identify.errors import IdentifyError
 
-    from ..run import resolve_method
+    from ..run import integrated, integrating_outputs, resolve_method
 
     fn = resolve_method(mf.method)
     kw: dict[str, Any] = {"lags": mf.lags, "u_limits": mf.u_limits, **mf.identification_options}
     if rec.measured is not None:
         kw["measured"] = rec.measured
     where = f"{rec.source}: rows {rec.rows[0]}-{rec.rows[1]}"
+    ramps = integrating_outputs(mf.model)
+    y = rec.y
+    if ramps.size:  # as in a scenario run: an integrating output is identified on Δy
+        y = np.array(rec.y, dtype=float)
+        y[:, ramps] = np.diff(y[:, ramps], axis=0, prepend=y[:1, ramps])
     try:
-        est = fn(rec.r, rec.u, rec.y, **kw)
+        est = fn(rec.r, rec.u, y, **kw)
+        if ramps.size:
+            est = integrated(est, ramps)
     except IdentifyError as exc:
         raise ScenarioError(f"{where}: {str(exc).splitlines()[0]}") from None
     ny, nu = mf.model.shape
@@ -126,6 +133,9 @@ class RecordedDiagnosis:
         Standard errors of ``h``, when the estimator gives them.
     timings : dict of str to float
         Seconds spent identifying, diagnosing and refitting.
+    model_foptd : dict of str to (outputs, inputs) ndarray
+        ``gain``, ``time_constant``, ``delay`` (samples) of the model: its own for an FOPTD matrix,
+        the FOPTD refit of its Markov parameters (the best first-order description) otherwise.
     """
 
     model_file: ModelFile
@@ -145,6 +155,23 @@ class RecordedDiagnosis:
     estimate_warnings: tuple[str, ...]
     timings: dict[str, float]
     h_stderr: np.ndarray | None = None
+    model_foptd: dict[str, np.ndarray] | None = None
+
+    def estimate(self):
+        """The identified Markov parameters as an :class:`identify.MarkovEstimate` (for ``save``)."""
+        from mpm_testbed.identify import MarkovEstimate
+
+        m = self.model_file.model
+        return MarkovEstimate(
+            h=self.h,
+            stderr=self.h_stderr,
+            method=self.model_file.method,
+            settings={"lags": self.model_file.lags, "source": self.recording.source},
+            n_samples=int(self.recording.rows[1] - self.recording.rows[0] + 1),
+            elapsed=float(self.timings.get("identify", 0.0)),
+            input_names=tuple(m.input_names),
+            output_names=tuple(m.output_names),
+        )
 
     def to_json(self) -> dict[str, Any]:
         """The JSON document: ``mpm run``'s keys plus ``data`` (rows used), ``refit`` and ``summary``."""
@@ -181,9 +208,9 @@ class RecordedDiagnosis:
                     "time_constant_change_stderr": num(self.time_constant_change_stderr[i, j]),
                     "delay_change": int(self.delay_change[i, j]),
                     "model": {
-                        "gain": float(m.gain[i, j]),
-                        "time_constant": float(m.time_constant[i, j]),
-                        "delay": int(m.delay_samples[i, j]),
+                        "gain": float(self.model_foptd["gain"][i, j]),
+                        "time_constant": float(self.model_foptd["time_constant"][i, j]),
+                        "delay": int(self.model_foptd["delay"][i, j]),
                     },
                 }
                 if verdict.mismatch:
@@ -237,8 +264,14 @@ def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None
     t["diagnose"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     fit = refit_foptd(est.h, sample_time=m.sample_time, stderr=est.stderr)
+    if isinstance(m, sim.FOPTDModel):
+        own = {"gain": m.gain, "time_constant": m.time_constant, "delay": m.delay_samples}
+    else:  # another structure: its changes are read against the model's own best FOPTD
+        mfit = refit_foptd(h0, sample_time=m.sample_time)
+        own = {"gain": mfit.gain, "time_constant": mfit.time_constant, "delay": mfit.delay}
     if b_est is None:
-        ref = {"gain": m.gain, "gain_se": 0.0, "tc": m.time_constant, "tc_se": 0.0, "delay": m.delay_samples}
+        ref = {"gain": own["gain"], "gain_se": 0.0, "tc": own["time_constant"], "tc_se": 0.0}
+        ref["delay"] = own["delay"]
     else:
         bf = refit_foptd(b_est.h, sample_time=m.sample_time, stderr=b_est.stderr)
         ref = {
@@ -272,4 +305,5 @@ def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None
         estimate_warnings=warnings,
         timings=t,
         h_stderr=est.stderr,
+        model_foptd=own,
     )
