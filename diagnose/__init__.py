@@ -12,8 +12,9 @@ Plain arrays in, one result object out::
 from ._signatures import Signatures, signatures
 from ._significance import significance
 from .errors import DiagnoseError
-from .lag import first_nonzero_lag
+from .lag import first_nonzero_lag, shift_by_fit
 from .refit import FOPTDFit, foptd_markov, refit_foptd
+from .refit_structure import StructureFit, refit_structure
 from .settings import LagRule, Thresholds
 from .tolerance import PerturbableModel, Tolerance
 from .verdict import ChannelVerdict, DelayVerdict, Diagnosis, GainVerdict, TimeConstantVerdict, diagnose
@@ -23,6 +24,7 @@ __all__ = [
     "Signatures",
     "significance",
     "first_nonzero_lag",
+    "shift_by_fit",
     "LagRule",
     "Thresholds",
     "Tolerance",
@@ -37,4 +39,6 @@ __all__ = [
     "refit_foptd",
     "FOPTDFit",
     "foptd_markov",
+    "refit_structure",
+    "StructureFit",
 ]

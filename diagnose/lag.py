@@ -9,7 +9,7 @@ from ._validate import channel_name, markov_array
 from .errors import DiagnoseError
 from .settings import LagRule
 
-__all__ = ["first_nonzero_lag"]
+__all__ = ["first_nonzero_lag", "shift_by_fit"]
 
 
 def first_nonzero_lag(
@@ -69,3 +69,46 @@ def first_nonzero_lag(
     hit = (a >= level) & (a > 0)
     lam = np.argmax(hit, axis=0) + 1
     return np.where(hit.any(axis=0), lam, 0).astype(int)
+
+
+def shift_by_fit(h: ArrayLike, h0: ArrayLike, *, max_shift: int) -> NDArray[np.int_]:
+    """Delay shift of each channel of ``h`` against ``h0`` by least squares over the whole response.
+
+    The shift ``s`` in ``-max_shift .. max_shift`` minimising ``Σ_k (h_k - c h0_{k-s})²`` with
+    the best scale ``c``.  For a channel whose response rises smoothly (second order and up)
+    the first lag crossing a fraction of the peak sits on the slope, where noise moves it by a
+    sample or more; the whole response pins the shift down.  For an FOPTD channel the
+    first-nonzero-lag rule of :func:`first_nonzero_lag` is exact and is the paper's.
+
+    Parameters
+    ----------
+    h, h0 : (lags, outputs, inputs) array_like
+    max_shift : int
+        Largest shift tried, >= 0.
+
+    Returns
+    -------
+    (outputs, inputs) ndarray of int
+        0 for channels with h0 ≡ 0.
+    """
+    h0a = markov_array("h0", h0)
+    ha = markov_array("h", h, h0a.shape)
+    if isinstance(max_shift, bool) or not isinstance(max_shift, int | np.integer) or max_shift < 0:
+        raise DiagnoseError(f"max_shift = {max_shift!r}; give a whole number of samples >= 0")
+    n = h0a.shape[0]
+    shifts = range(-int(max_shift), int(max_shift) + 1)
+    out = np.zeros(h0a.shape[1:], dtype=int)
+    for i, j in np.argwhere(np.any(h0a != 0, axis=0)):
+        y, x = ha[:, i, j], h0a[:, i, j]
+        best = np.inf
+        for sh in shifts:
+            xs = np.zeros(n)
+            if sh >= 0:
+                xs[sh:] = x[: n - sh]
+            else:
+                xs[: n + sh] = x[-sh:]
+            xx = xs @ xs
+            rss = y @ y - (xs @ y) ** 2 / xx if xx > 0 else np.inf
+            if rss < best - 1e-15 * (y @ y):
+                best, out[i, j] = rss, sh
+    return out

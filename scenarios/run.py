@@ -231,6 +231,31 @@ def structure_hints(model, h: np.ndarray | None) -> dict[str, Any]:
     return out
 
 
+def model_signatures(model, h, h0, stderr) -> diagnose.Signatures:
+    """:func:`diagnose.signatures` of ``h`` against ``h0``; on a :class:`sim.ChannelModel` the delay
+    shift σ of every channel that is not FOPTD comes from :func:`diagnose.shift_by_fit` (its
+    first lag above half the peak is on a slope there, where noise moves it)."""
+    sig = diagnose.signatures(h, h0, noise_level=stderr)
+    if not isinstance(model, sim.ChannelModel):
+        return sig
+    smooth = model.active & (model.kinds != "foptd")
+    if not np.any(smooth):
+        return sig
+    shift = diagnose.shift_by_fit(h, h0, max_shift=max(1, h0.shape[0] // 8))
+    sigma = np.where(smooth, shift, sig.sigma)
+    return diagnose.Signatures(
+        eta=sig.eta,
+        sigma=sigma,
+        alpha=sig.alpha,
+        beta=sig.beta,
+        h0_peak=sig.h0_peak,
+        lam=sig.lam0 + sigma,
+        lam0=sig.lam0,
+        lags=sig.lags,
+        lag_rule=sig.lag_rule,
+    )
+
+
 def diagnose_signatures(
     model: sim.FOPTDModel, lags: int, sig, baseline_sig, *, tolerance: dict, thresholds: dict, h=None
 ) -> diagnose.Diagnosis:
@@ -281,7 +306,7 @@ def run_scenario(
     est = estimate_markov(scenario, rec, method)
     t["identify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    sig = diagnose.signatures(est.h, h0, noise_level=noise_level(est))
+    sig = model_signatures(scenario.model, est.h, h0, noise_level(est))
     b_rec = b_est = b_sig = None
     if scenario.baseline == "nominal":
         if baseline is None:
@@ -290,7 +315,7 @@ def run_scenario(
             b_est = estimate_markov(scenario, b_rec, method)
         else:
             b_rec, b_est = baseline
-        b_sig = diagnose.signatures(b_est.h, h0, noise_level=noise_level(b_est))
+        b_sig = model_signatures(scenario.model, b_est.h, h0, noise_level(b_est))
     diag = diagnose_signatures(
         scenario.model,
         scenario.lags,

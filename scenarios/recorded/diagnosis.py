@@ -249,7 +249,7 @@ def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None
     ScenarioError
         The estimator refused the record, or returned Markov parameters of the wrong shape.
     """
-    from ..run import diagnose_signatures
+    from ..run import diagnose_signatures, model_signatures
 
     m, lags, t = mf.model, mf.lags, {}
     t0 = time.perf_counter()
@@ -258,8 +258,8 @@ def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None
     t["identify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     h0 = m.markov(lags)
-    sig = diagnose.signatures(est.h, h0, noise_level=est.stderr)
-    b_sig = None if b_est is None else diagnose.signatures(b_est.h, h0, noise_level=b_est.stderr)
+    sig = model_signatures(m, est.h, h0, est.stderr)
+    b_sig = None if b_est is None else model_signatures(m, b_est.h, h0, b_est.stderr)
     diag = diagnose_signatures(m, lags, sig, b_sig, tolerance=mf.tolerance, thresholds=mf.thresholds, h=est.h)
     t["diagnose"] = time.perf_counter() - t0
     t0 = time.perf_counter()
