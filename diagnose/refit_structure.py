@@ -134,7 +134,9 @@ def refit_structure(
         raise DiagnoseError(f"h: {n} lags cannot fit {x.size} parameters")
     lo = np.full(x.size, -np.inf) if lower is None else np.asarray(lower, dtype=float)
     hi = np.full(x.size, np.inf) if upper is None else np.asarray(upper, dtype=float)
-    x = np.clip(x, np.where(np.isfinite(lo), lo + 1e-9 * (1 + np.abs(lo)), lo), hi)
+    inside = lo.copy()
+    inside[np.isfinite(lo)] += 1e-9 * (1 + np.abs(lo[np.isfinite(lo)]))
+    x = np.clip(x, inside, hi)
     w = np.ones(n) if stderr is None else 1.0 / np.asarray(stderr, dtype=float).reshape(-1)
     if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
         raise DiagnoseError("stderr: expected (lags,) values > 0 matching h")

@@ -26,6 +26,7 @@ import csv
 import io
 import math
 import re
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -117,7 +118,7 @@ def _channel(where: str, spec) -> Any:
     if kind == "tf":
         return _tf_channel(where, check_keys(where, spec, {"kind", "num", "den", "delay"}))
     cls = sim.CHANNEL_KINDS[kind]
-    allowed = {"kind", "delay", *(f for f in cls.__dataclass_fields__)}  # type: ignore[attr-defined]
+    allowed = {"kind", "delay", *(f.name for f in fields(cls))}
     check_keys(where, spec, allowed)
     for k, v in spec.items():
         if k != "kind" and (isinstance(v, bool) or not isinstance(v, int | float)):

@@ -88,13 +88,22 @@ def summary_line(label: str, verdict: dict, refit: dict) -> str:
     s = verdict["sigma"]
     if verdict["delay"] != "unchanged":
         parts.append(f"delay {s:+d} sample{'s' if abs(s) != 1 else ''}")
-    if verdict["time_constant"] == "changed":
-        parts.append("time constant changed")
+    if verdict["time_constant"] != "unchanged":
+        parts.append("time constant changed" if verdict["time_constant"] == "changed" else "dynamics changed")
     if verdict["gain"] != "unchanged":
         parts.append(f"gain {verdict['gain']}")
     if not parts:
         parts.append("mismatch, no single parameter isolated")
     d = refit["delay_change"]
+    if isinstance(refit.get("structure"), dict):  # refitted in its own structure: its parameters
+        st = refit["structure"]
+        ch = st["change"]
+        pars = [n for n in st["fit"] if not n.endswith("_stderr") and n != "delay"]
+        d = ch["delay"]
+        changes = ", ".join(f"{n.replace('_', ' ')} {_pct(ch[n], ch[f'{n}_stderr'])}" for n in pars)
+        plural = "s" if abs(d) != 1 else ""
+        how = f"{st['kind']} refit vs {refit['reference']}: {changes}, delay {d:+d} sample{plural}"
+        return f"{label}: {'; '.join(parts)} — {how}"
     how = (
         f"refit vs {refit['reference']}: gain {_pct(refit['gain_change'], refit['gain_change_stderr'])},"
         f" time constant {_pct(refit['time_constant_change'], refit['time_constant_change_stderr'])},"
@@ -136,6 +145,9 @@ class RecordedDiagnosis:
     model_foptd : dict of str to (outputs, inputs) ndarray
         ``gain``, ``time_constant``, ``delay`` (samples) of the model: its own for an FOPTD matrix,
         the FOPTD refit of its Markov parameters (the best first-order description) otherwise.
+    structure_refit : dict
+        Per channel of a parametric non-FOPTD type: its refit in its own structure (parameters,
+        standard errors, delay) and the relative changes (see :mod:`scenarios.recorded.structure`).
     """
 
     model_file: ModelFile
@@ -156,6 +168,7 @@ class RecordedDiagnosis:
     timings: dict[str, float]
     h_stderr: np.ndarray | None = None
     model_foptd: dict[str, np.ndarray] | None = None
+    structure_refit: dict[str, dict[str, Any]] | None = None
 
     def estimate(self):
         """The identified Markov parameters as an :class:`identify.MarkovEstimate` (for ``save``)."""
@@ -213,6 +226,8 @@ class RecordedDiagnosis:
                         "delay": int(self.model_foptd["delay"][i, j]),
                     },
                 }
+                if self.structure_refit and name in self.structure_refit:
+                    refit[name]["structure"] = self.structure_refit[name]
                 if verdict.mismatch:
                     r = {k: (np.nan if v is None else v) for k, v in refit[name].items()}
                     summary[name] = summary_line(f"{name} ({m.input_names[j]}→{m.output_names[i]})", v, r)
@@ -283,6 +298,12 @@ def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None
         }
     dk, dk_se = _ratio_change(fit.gain, fit.gain_stderr, ref["gain"], ref["gain_se"])
     dt, dt_se = _ratio_change(fit.time_constant, fit.time_constant_stderr, ref["tc"], ref["tc_se"])
+    structure: dict[str, Any] = {}
+    if isinstance(m, sim.ChannelModel):
+        from .structure import structure_refits
+
+        b_struct = None if b_est is None else structure_refits(m, b_est.h, b_est.stderr)
+        structure = structure_refits(m, est.h, est.stderr, b_struct)
     t["refit"] = time.perf_counter() - t0
     warnings = est.warnings + (() if b_est is None else tuple(f"baseline: {w}" for w in b_est.warnings))
     for w in warnings:
@@ -306,4 +327,5 @@ def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None
         timings=t,
         h_stderr=est.stderr,
         model_foptd=own,
+        structure_refit=structure,
     )
