@@ -137,9 +137,10 @@ def refit_structure(
     inside = lo.copy()
     inside[np.isfinite(lo)] += 1e-9 * (1 + np.abs(lo[np.isfinite(lo)]))
     x = np.clip(x, inside, hi)
-    w = np.ones(n) if stderr is None else 1.0 / np.asarray(stderr, dtype=float).reshape(-1)
-    if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
-        raise DiagnoseError("stderr: expected (lags,) values > 0 matching h")
+    se = np.ones(n) if stderr is None else np.asarray(stderr, dtype=float).reshape(-1)
+    if se.shape != (n,) or not np.all(np.isfinite(se)) or np.any(se <= 0):
+        raise DiagnoseError("stderr: expected (lags,) finite values > 0 matching h")
+    w = 1.0 / se
     delays = [int(d) for d in delays]
     if not delays:
         raise DiagnoseError("delays: give at least one whole-sample delay to try")
@@ -153,7 +154,7 @@ def refit_structure(
                 return np.full(n, 1e150)
             return r if np.all(np.isfinite(r)) else np.full(n, 1e150)
 
-        sol = least_squares(resid, x, bounds=(lo, hi), x_scale="jac", xtol=1e-12, ftol=1e-12)
+        sol = least_squares(resid, x, bounds=(lo, hi), x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14)
         rss = float(2 * sol.cost)
         if best is None or rss < best[0]:
             best = (rss, d, sol)
