@@ -74,10 +74,14 @@ def first_nonzero_lag(
 def shift_by_fit(h: ArrayLike, h0: ArrayLike, *, max_shift: int) -> NDArray[np.int_]:
     """Delay shift of each channel of ``h`` against ``h0`` by least squares over the whole response.
 
-    The shift ``s`` in ``-max_shift .. max_shift`` minimising ``Σ_k (h_k - c h0_{k-s})²`` with
-    the best scale ``c``.  For a channel whose response rises smoothly (second order and up)
-    the first lag crossing a fraction of the peak sits on the slope, where noise moves it by a
-    sample or more; the whole response pins the shift down.  For an FOPTD channel the
+    The shift ``s`` in ``-max_shift .. max_shift`` minimising ``Σ_k (h_k - c g_k - e t_k g'_k)²``
+    with ``g_k = h0_{k-s}``, ``t_k`` the lags since ``g`` starts and the best scale ``c`` and
+    stretch ``e``: the stretch term takes up a slower or faster response (a time-constant
+    change, to first order), so that it is not read as a delay.
+
+    For a channel whose response rises smoothly (second order and up) the first lag crossing
+    a fraction of the peak sits on the slope, where noise moves it by a sample or more; the
+    whole response pins the shift down.  For an FOPTD channel the
     first-nonzero-lag rule of :func:`first_nonzero_lag` is exact and is the paper's.
 
     Parameters
@@ -100,6 +104,7 @@ def shift_by_fit(h: ArrayLike, h0: ArrayLike, *, max_shift: int) -> NDArray[np.i
     out = np.zeros(h0a.shape[1:], dtype=int)
     for i, j in np.argwhere(np.any(h0a != 0, axis=0)):
         y, x = ha[:, i, j], h0a[:, i, j]
+        k0 = int(np.flatnonzero(x)[0])
         best = np.inf
         for sh in shifts:
             xs = np.zeros(n)
@@ -107,8 +112,14 @@ def shift_by_fit(h: ArrayLike, h0: ArrayLike, *, max_shift: int) -> NDArray[np.i
                 xs[sh:] = x[: n - sh]
             else:
                 xs[: n + sh] = x[-sh:]
-            xx = xs @ xs
-            rss = y @ y - (xs @ y) ** 2 / xx if xx > 0 else np.inf
-            if rss < best - 1e-15 * (y @ y):
+            if not np.any(xs):
+                continue
+            # the response stretched in time about its start: a time-constant change, not a shift
+            stretch = (np.arange(n) - (k0 + sh)).clip(0) * np.gradient(xs)
+            basis = np.column_stack([xs, stretch])
+            coef = np.linalg.lstsq(basis, y, rcond=None)[0]
+            r = y - basis @ coef
+            rss = float(r @ r)
+            if rss < best - 1e-12 * (y @ y):
                 best, out[i, j] = rss, sh
     return out

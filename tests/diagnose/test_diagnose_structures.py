@@ -110,3 +110,9 @@ def test_refit_structure_errors():
         diagnose.refit_structure(
             np.ones(10), lambda p, d, n: np.ones(n), [1.0], names=("a",), stderr=np.zeros(10)
         )
+
+
+def test_shift_by_fit_reads_a_slower_second_lag_as_no_shift():
+    h0 = soptd_markov(1.0, 8.0, 3.0, 4, N)
+    h = soptd_markov(1.0, 8.0, 4.5, 4, N)  # second time constant +50 %: the rise is slower
+    assert diagnose.shift_by_fit(h[:, None, None], h0[:, None, None], max_shift=5)[0, 0] == 0
