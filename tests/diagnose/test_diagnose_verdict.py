@@ -494,4 +494,4 @@ def test_verdicts_are_str_enums_and_serialise_as_their_strings(wb_tolerance):
             assert enum(r[key]) is getattr(d.channels[c], key)
     assert {m.value for m in GainVerdict} == {"unchanged", "increased", "decreased", "undetermined"}
     assert {m.value for m in DelayVerdict} == {"unchanged", "increased", "decreased"}
-    assert {m.value for m in TimeConstantVerdict} == {"unchanged", "changed"}
+    assert {m.value for m in TimeConstantVerdict} == {"unchanged", "changed", "dynamics changed"}
