@@ -13,8 +13,9 @@ from ._signatures import Signatures, signatures
 from ._significance import significance
 from .absent import AbsentChannel, ChannelStatus, absent_channels
 from .errors import DiagnoseError
-from .lag import first_nonzero_lag
+from .lag import first_nonzero_lag, shift_by_fit
 from .refit import FOPTDFit, foptd_markov, refit_foptd
+from .refit_structure import StructureFit, refit_structure
 from .settings import LagRule, Thresholds
 from .tolerance import PerturbableModel, Tolerance
 from .verdict import ChannelVerdict, DelayVerdict, Diagnosis, GainVerdict, TimeConstantVerdict, diagnose
@@ -24,6 +25,7 @@ __all__ = [
     "Signatures",
     "significance",
     "first_nonzero_lag",
+    "shift_by_fit",
     "LagRule",
     "Thresholds",
     "Tolerance",
@@ -41,4 +43,6 @@ __all__ = [
     "refit_foptd",
     "FOPTDFit",
     "foptd_markov",
+    "refit_structure",
+    "StructureFit",
 ]

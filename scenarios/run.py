@@ -94,7 +94,14 @@ def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
         np.broadcast_to(np.asarray(settings.u_max, dtype=float), (nu,)),
     )
     opts = scenario.identification_options if method == scenario.method else {}
-    est = identify.estimate(method, rec.r, rec.u, rec.y, lags=scenario.lags, u_limits=limits, **opts)
+    ramps = integrating_outputs(scenario.model)
+    y = rec.y
+    if ramps.size:
+        y = rec.y.copy()
+        y[:, ramps] = np.diff(rec.y[:, ramps], axis=0, prepend=rec.y[:1, ramps])
+    est = identify.estimate(method, rec.r, rec.u, y, lags=scenario.lags, u_limits=limits, **opts)
+    if ramps.size:
+        est = integrated(est, ramps)
     h = np.asarray(est.h)
     if h.shape != (scenario.lags, scenario.model.n_outputs, nu):
         raise ScenarioError(
@@ -102,6 +109,33 @@ def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
             f" expected {(scenario.lags, scenario.model.n_outputs, nu)}"
         )
     return est
+
+
+def integrating_outputs(model) -> np.ndarray:
+    """Indices of the outputs with an integrating channel in ``model`` (none for an FOPTD matrix)."""
+    if not isinstance(model, sim.ChannelModel):
+        return np.zeros(0, dtype=int)
+    return np.flatnonzero(np.any(model.integrating & model.active, axis=1))
+
+
+def integrated(est, outputs: np.ndarray):
+    """The estimate of Markov parameters of ``y`` from one of ``Δy_k = y_k - y_{k-1}`` on ``outputs``.
+
+    An integrating channel's impulse response never decays, so N lags of it are a truncation
+    that biases every estimator; its differenced response ``h_k - h_{k-1}`` is a pulse, and
+    ``h_k = Σ_{m<=k} g_m`` recovers exactly N lags.  The standard errors add in quadrature
+    (the coefficients' errors treated as independent: a floor, as everywhere else).
+    """
+    from dataclasses import replace
+
+    h = np.array(est.h)
+    h[:, outputs, :] = np.cumsum(h[:, outputs, :], axis=0)
+    se = None
+    if est.stderr is not None:
+        se = np.array(est.stderr)
+        se[:, outputs, :] = np.sqrt(np.cumsum(se[:, outputs, :] ** 2, axis=0))
+    info = {**est.info, "differenced_outputs": [int(i) for i in outputs]}
+    return replace(est, h=h, stderr=se, info=info)
 
 
 @dataclass(frozen=True, eq=False)
@@ -172,7 +206,7 @@ def noise_level(est) -> np.ndarray | None:
 
 # Tolerances mapped through a model, by value of (model, lags, tolerance): a Monte Carlo worker
 # diagnoses every run of a scenario against the same ones, so each is mapped once per worker.
-_TOLERANCES: dict[tuple, diagnose.Tolerance] = {}
+_TOLERANCES: dict[tuple, tuple[diagnose.Tolerance, Any]] = {}
 _TOLERANCES_MAX = 64
 
 
@@ -181,16 +215,13 @@ def mapped_tolerance(model: sim.FOPTDModel, lags: int, tolerance: ParameterChang
 
     Cached per (model, lags, table) and read-only, since every run of a study shares them.
     """
-    key = (
-        model.gain.tobytes(),
-        model.time_constant.tobytes(),
-        model.delay.tobytes(),
-        model.gain.shape,
-        model.sample_time,
-        lags,
-        tolerance,
-    )
-    tol = _TOLERANCES.get(key)
+    if isinstance(model, sim.FOPTDModel):
+        ident: tuple = (model.gain.tobytes(), model.time_constant.tobytes(), model.delay.tobytes())
+        ident += (model.gain.shape, model.sample_time)
+    else:  # channel objects hold arrays: key on the object, kept alive by the cache entry
+        ident = ("object", id(model))
+    key = (*ident, lags, tolerance)
+    tol = _TOLERANCES.get(key, (None, None))[0]
     if tol is None:
         tol = tolerance.tolerance(model, lags)
         for f in fields(tol):  # shared between runs: nobody may write its bounds
@@ -198,12 +229,57 @@ def mapped_tolerance(model: sim.FOPTDModel, lags: int, tolerance: ParameterChang
                 bound.setflags(write=False)
         if len(_TOLERANCES) >= _TOLERANCES_MAX:
             _TOLERANCES.clear()
-        _TOLERANCES[key] = tol
+        _TOLERANCES[key] = (tol, model)
     return tol
 
 
+# channel kinds without a single time constant: a shape change there is "dynamics changed"
+DYNAMICS_KINDS = ("lead_lag", "underdamped", "lti", "step_response")
+
+
+def structure_hints(model, h: np.ndarray | None) -> dict[str, Any]:
+    """``dynamics`` and ``dc_change`` for :func:`diagnose.diagnose` from ``model``'s channel types.
+
+    None for an FOPTD matrix (its verdicts are the paper's); for a :class:`sim.ChannelModel` the
+    channels of :data:`DYNAMICS_KINDS` and, when the estimate ``h`` is given, its DC-gain change.
+    """
+    if not isinstance(model, sim.ChannelModel):
+        return {}
+    out: dict[str, Any] = {"dynamics": np.isin(model.kinds, DYNAMICS_KINDS)}
+    if h is not None:
+        s0 = model.markov(h.shape[0]).sum(axis=0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out["dc_change"] = np.where(s0 != 0, np.asarray(h).sum(axis=0) / s0 - 1.0, np.nan)
+    return out
+
+
+def model_signatures(model, h, h0, stderr) -> diagnose.Signatures:
+    """:func:`diagnose.signatures` of ``h`` against ``h0``; on a :class:`sim.ChannelModel` the delay
+    shift σ of every channel that is not FOPTD comes from :func:`diagnose.shift_by_fit` (its
+    first lag above half the peak is on a slope there, where noise moves it)."""
+    sig = diagnose.signatures(h, h0, noise_level=stderr)
+    if not isinstance(model, sim.ChannelModel):
+        return sig
+    smooth = model.active & (model.kinds != "foptd")
+    if not np.any(smooth):
+        return sig
+    shift = diagnose.shift_by_fit(h, h0, max_shift=max(1, h0.shape[0] // 8))
+    sigma = np.where(smooth, shift, sig.sigma)
+    return diagnose.Signatures(
+        eta=sig.eta,
+        sigma=sigma,
+        alpha=sig.alpha,
+        beta=sig.beta,
+        h0_peak=sig.h0_peak,
+        lam=sig.lam0 + sigma,
+        lam0=sig.lam0,
+        lags=sig.lags,
+        lag_rule=sig.lag_rule,
+    )
+
+
 def diagnose_signatures(
-    model: sim.FOPTDModel,
+    model: sim.FOPTDModel | sim.ChannelModel,
     lags: int,
     sig: diagnose.Signatures,
     baseline_sig: diagnose.Signatures | None,
@@ -211,16 +287,21 @@ def diagnose_signatures(
     tolerance: ParameterChange,
     thresholds: diagnose.Thresholds,
     absent_tests=None,
+    h=None,
 ) -> diagnose.Diagnosis:
     """Verdicts of ``sig`` (against the noise floor of ``baseline_sig``, if given) with the
     maintenance ``tolerance`` mapped through ``model``; shared by ``mpm run`` and ``mpm diagnose``.
-    ``absent_tests`` (:func:`diagnose.absent_channels`) is kept in the diagnosis."""
+
+    ``absent_tests`` (:func:`diagnose.absent_channels`) is kept in the diagnosis; ``h``, the
+    estimate ``sig`` came from, lets a model of other channel types check α against the DC gain
+    (see :func:`structure_hints`)."""
     return diagnose.diagnose(
         sig,
         baseline=baseline_sig,
         tolerance=mapped_tolerance(model, lags, tolerance),
         thresholds=thresholds,
         absent_tests=absent_tests,
+        **structure_hints(model, h),
     )
 
 
@@ -257,7 +338,7 @@ def run_scenario(
     est = estimate_markov(scenario, rec, method)
     t["identify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    sig = diagnose.signatures(est.h, h0, noise_level=noise_level(est))
+    sig = model_signatures(scenario.model, est.h, h0, noise_level(est))
     absent = diagnose.absent_channels(est.h, h0, noise_level(est))
     b_rec = b_est = b_sig = b_seed = None
     if scenario.baseline == "nominal":
@@ -267,7 +348,7 @@ def run_scenario(
             b_est = estimate_markov(scenario, b_rec, method)
         else:
             b_rec, b_est = baseline
-        b_sig = diagnose.signatures(b_est.h, h0, noise_level=noise_level(b_est))
+        b_sig = model_signatures(scenario.model, b_est.h, h0, noise_level(b_est))
     diag = diagnose_signatures(
         scenario.model,
         scenario.lags,
@@ -276,6 +357,7 @@ def run_scenario(
         tolerance=scenario.tolerance,
         thresholds=scenario.thresholds,
         absent_tests=absent,
+        h=est.h,
     )
     t["diagnose"] = time.perf_counter() - t0
     return RunResult(

@@ -64,10 +64,13 @@ _TOP = {
     "diagnosis",
 }
 # the keys a [model] table may have (scenario and model files alike)
-MODEL_KEYS = {"sample_time", "inputs", "outputs", "gain", "time_constant", "delay"}
+MODEL_KEYS = {"kind", "sample_time", "inputs", "outputs", "gain", "time_constant", "delay"}
+MODEL_KEYS |= {"channels", "file"}  # kind = "transfer_function" / "step_response"
 _NUMERIC_MODEL_KEYS = ("sample_time", "gain", "time_constant", "delay")
 _DIST = {"inputs", "gain", "time_constant", "delay", "signal"}
 _PARAMS = ("gain", "time_constant", "delay", "delay_samples")
+# further relative changes a [mismatch] may give channels of other types (sim.ChannelModel.perturbed)
+_SHAPE_PARAMS = ("time_constant2", "lead", "natural_frequency", "damping")
 _SETPOINT_KINDS = ("random_steps", "piecewise", "prbs")
 _DIST_KINDS = ("random_steps", "white", "given")
 # Larger magnitudes are typos, and squaring them in a regression overflows (the CSV reader's rule too).
@@ -132,9 +135,9 @@ class Scenario:
 
     Attributes
     ----------
-    model : sim.FOPTDModel
+    model : sim.FOPTDModel or sim.ChannelModel
         The control model P0 (what the MPC and the diagnosis use).
-    plant : sim.FOPTDModel
+    plant : sim.FOPTDModel or sim.ChannelModel
         The true plant P = P0 perturbed by ``mismatch``.
     mismatch : dict of str -> (outputs, inputs) ndarray
         The injected relative changes ``gain``, ``time_constant``, ``delay`` and
@@ -151,8 +154,8 @@ class Scenario:
     description: str
     seed: int
     samples: int
-    model: sim.FOPTDModel
-    plant: sim.FOPTDModel
+    model: sim.FOPTDModel | sim.ChannelModel
+    plant: sim.FOPTDModel | sim.ChannelModel
     mismatch: dict[str, np.ndarray]
     disturbance_model: sim.FOPTDModel | None
     disturbance_signal: SignalSpec | None
@@ -224,17 +227,33 @@ def state_count(delay_samples: np.ndarray, active: np.ndarray) -> float:
     return float(longest.sum() + active.sum())
 
 
+def _active(model: sim.FOPTDModel | sim.ChannelModel) -> np.ndarray:
+    """``(outputs, inputs)`` bool: the channels the model has."""
+    return model.gain != 0 if isinstance(model, sim.FOPTDModel) else model.active
+
+
 def _check_state_size(where: str, what: str, delay_samples: np.ndarray, active: np.ndarray) -> None:
     n = state_count(delay_samples, active)
     size_limit(where, f"the {what}'s state space ({n:.0f} states)", (n, n))
 
 
-def parse_model(where: str, t: dict, *, outputs=None, ts=None, simulated: bool = True) -> sim.FOPTDModel:
-    """The FOPTD model of a ``[model]``-like table, every error prefixed with ``where``.
+def parse_model(
+    where: str, t: dict, *, outputs=None, ts=None, simulated: bool = True
+) -> sim.FOPTDModel | sim.ChannelModel:
+    """The model of a ``[model]``-like table, every error prefixed with ``where``.
 
-    ``simulated``: the model will be realised as a state space (a scenario's), so delays whose
-    state matrix would not fit are refused; a model file's model only gives Markov parameters.
+    ``kind = "foptd"`` (default): an FOPTD matrix; "transfer_function" / "step_response":
+    a :class:`sim.ChannelModel` (see :mod:`scenarios.model_table`).  ``simulated``: the model
+    will be realised as a state space (a scenario's), so FOPTD delays whose state matrix would
+    not fit are refused; a model file's model only gives Markov parameters.
     """
+    if t.get("kind", "foptd") != "foptd":
+        from .model_table import parse_channel_model
+
+        return parse_channel_model(where, t)
+    for key in ("channels", "file"):
+        if key in t:
+            raise ScenarioError(f"{where}: {key!r} needs kind = 'transfer_function' or 'step_response'")
     for key in ("gain", "time_constant", "delay"):
         if key not in t:
             raise ScenarioError(f"{where}: missing required key {show(key)}")
@@ -321,6 +340,13 @@ def check_response_within_lags(where: str, model: sim.FOPTDModel, lags: int, wha
     nothing there: it would be read as a lost gain, or vanish from the results.
     """
     h = model.markov(lags)
+    if not isinstance(model, sim.FOPTDModel):
+        for i, j in zip(*np.nonzero(model.active & ~np.any(h, axis=0)), strict=True):
+            raise ScenarioError(
+                f"{where}: the {what}'s response of {sim.channel_name(i, j)} starts after"
+                f" {model.delay_samples[i, j]} samples, not within lags = {lags}; raise [identification] lags"
+            )
+        return
     for i, j in zip(*np.nonzero(model.gain), strict=True):
         if np.any(h[:, i, j]):
             continue
@@ -339,14 +365,15 @@ def check_response_within_lags(where: str, model: sim.FOPTDModel, lags: int, wha
         )
 
 
-def _mismatch(where: str, t, model: sim.FOPTDModel) -> dict[str, np.ndarray]:
+def _mismatch(where: str, t, model: sim.FOPTDModel | sim.ChannelModel) -> dict[str, np.ndarray]:
     ny, nu = model.shape
+    params = _PARAMS if isinstance(model, sim.FOPTDModel) else _PARAMS + _SHAPE_PARAMS
     t = check_keys(where, t, AnyKeys())  # each key is a parameter or names a channel
-    out = {p: np.zeros((ny, nu)) for p in _PARAMS}
-    given = {p: np.zeros((ny, nu), dtype=bool) for p in _PARAMS}
+    out = {p: np.zeros((ny, nu)) for p in params}
+    given = {p: np.zeros((ny, nu), dtype=bool) for p in params}
     named: dict[tuple[int, int], str] = {}
     for key, val in t.items():
-        if key in _PARAMS:
+        if key in params:
             out[key] = out[key] + _mismatch_matrix(where, key, val, (ny, nu))
             given[key][:] = True
             continue
@@ -354,17 +381,18 @@ def _mismatch(where: str, t, model: sim.FOPTDModel) -> dict[str, np.ndarray]:
         if (i, j) in named:
             raise ScenarioError(f"{where}: keys {show(named[i, j])} and {show(key)} name the same channel")
         named[i, j] = key
-        ch = check_keys(f"{where}.{key}", val, set(_PARAMS))
+        ch = check_keys(f"{where}.{key}", val, set(params))
         for p, v in ch.items():
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ScenarioError(f"{where}.{key}: {p} must be a number, got {show(v)}")
             if given[p][i, j]:
                 raise ScenarioError(f"{where}: {p} of {key} given twice (matrix and channel table)")
             out[p][i, j] = float(v)
-    for p in _PARAMS:
+    for p in params:
         if not np.all(np.isfinite(out[p])):
             raise ScenarioError(f"{where}: {p} must be finite")
-    return out
+    # only the shape changes given: FOPTD-style truth and records keep their four keys
+    return {p: v for p, v in out.items() if p in _PARAMS or given[p].any() or np.any(v)}
 
 
 def _channel_key(where: str, key: str, model: sim.FOPTDModel) -> tuple[int, int]:
@@ -381,7 +409,7 @@ def _channel_key(where: str, key: str, model: sim.FOPTDModel) -> tuple[int, int]
 def _plant(where: str, model: sim.FOPTDModel, mism: dict[str, np.ndarray]) -> sim.FOPTDModel:
     # the largest delay the changes can make, checked before the plant is built with it
     reach = model.delay_samples + np.abs(mism["delay_samples"]) + np.abs(mism["delay"]) * model.delay_samples
-    _check_state_size(f"{where} delay", "plant", reach, model.gain != 0)
+    _check_state_size(f"{where} delay", "plant", reach, _active(model))
     try:
         return model.perturbed(**mism)
     except sim.SimError as exc:
@@ -438,7 +466,7 @@ def _mpc_settings(w: str, doc: dict, model: sim.FOPTDModel) -> MPCSettings:
         raise ScenarioError(f"{where} {exc}") from None
     ny, nu = model.shape
     rows = float(settings.prediction_horizon) * ny
-    n = state_count(model.delay_samples, model.gain != 0)
+    n = state_count(model.delay_samples, _active(model))
     what = f"prediction_horizon = {settings.prediction_horizon}"
     size_limit(f"{where} prediction_horizon", f"{what} ({rows:.0f} predicted outputs)", (rows, rows))
     size_limit(f"{where} prediction_horizon", what, (rows, n + 2 * ny + nu))

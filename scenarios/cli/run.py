@@ -9,9 +9,11 @@ from .argtypes import (
     add_fail_on_mismatch,
     add_method_and_seed,
     add_report,
+    check_markov_path,
     mismatch_exit,
     nonneg_int,
     require_matplotlib,
+    save_markov,
 )
 from .output import Output, add_output_arguments
 
@@ -35,6 +37,11 @@ def add_parser(subparsers) -> None:
     r.add_argument("--plot", metavar="DIR", help="write figures into DIR")
     add_report(r)
     add_fail_on_mismatch(r)
+    r.add_argument(
+        "--save-markov",
+        metavar="FILE",
+        help="write the identified Markov parameters and standard errors (.npz, .csv or .mat)",
+    )
 
 
 def run(args) -> int:
@@ -50,6 +57,8 @@ def run(args) -> int:
     if args.plot:
         check_output_dir(args.plot, "--plot")
     scn = load_scenario(resolve_scenario(args.scenario)).with_overrides(seed=args.seed, method=args.method)
+    if args.save_markov:
+        check_markov_path(args.save_markov)
     res = run_scenario(scn, baseline_seed=args.baseline_seed)
     doc = res.to_json()
     for w in doc["estimate_warnings"]:
@@ -58,6 +67,8 @@ def run(args) -> int:
     out.say(conclusions_line(doc["conclusions"]))
     out.say(f"baseline: {doc['baseline_description']}")
     out.json(doc)
+    if args.save_markov:
+        save_markov(res.estimate, args.save_markov)
     if args.plot:
         d = Path(args.plot)
         plot_signals(res.record, d / "signals.png")

@@ -39,15 +39,22 @@ class _Est:
 def _estimate(mf: ModelFile, rec: Recording) -> _Est:
     from mpm_testbed.identify.errors import IdentifyError
 
-    from ..run import resolve_method
+    from ..run import integrated, integrating_outputs, resolve_method
 
     fn = resolve_method(mf.method)
     kw: dict[str, Any] = {"lags": mf.lags, "u_limits": mf.u_limits, **mf.identification_options}
     if rec.measured is not None:
         kw["measured"] = rec.measured
     where = f"{rec.source}: rows {rec.rows[0]}-{rec.rows[1]}"
+    ramps = integrating_outputs(mf.model)
+    y = rec.y
+    if ramps.size:  # as in a scenario run: an integrating output is identified on Δy
+        y = np.array(rec.y, dtype=float)
+        y[:, ramps] = np.diff(y[:, ramps], axis=0, prepend=y[:1, ramps])
     try:
-        est = fn(rec.r, rec.u, rec.y, **kw)
+        est = fn(rec.r, rec.u, y, **kw)
+        if ramps.size:
+            est = integrated(est, ramps)
     except IdentifyError as exc:
         raise ScenarioError(f"{where}: {str(exc).splitlines()[0]}") from None
     ny, nu = mf.model.shape
@@ -81,13 +88,22 @@ def summary_line(label: str, verdict: dict, refit: dict) -> str:
     s = verdict["sigma"]
     if verdict["delay"] != "unchanged":
         parts.append(f"delay {s:+d} sample{'s' if abs(s) != 1 else ''}")
-    if verdict["time_constant"] == "changed":
-        parts.append("time constant changed")
+    if verdict["time_constant"] != "unchanged":
+        parts.append("time constant changed" if verdict["time_constant"] == "changed" else "dynamics changed")
     if verdict["gain"] != "unchanged":
         parts.append(f"gain {verdict['gain']}")
     if not parts:
         parts.append("mismatch, no single parameter isolated")
     d = refit["delay_change"]
+    if isinstance(refit.get("structure"), dict):  # refitted in its own structure: its parameters
+        st = refit["structure"]
+        ch = st["change"]
+        pars = [n for n in st["fit"] if not n.endswith("_stderr") and n != "delay"]
+        d = ch["delay"]
+        changes = ", ".join(f"{n.replace('_', ' ')} {_pct(ch[n], ch[f'{n}_stderr'])}" for n in pars)
+        plural = "s" if abs(d) != 1 else ""
+        how = f"{st['kind']} refit vs {refit['reference']}: {changes}, delay {d:+d} sample{plural}"
+        return f"{label}: {'; '.join(parts)} — {how}"
     how = (
         f"refit vs {refit['reference']}: gain {_pct(refit['gain_change'], refit['gain_change_stderr'])},"
         f" time constant {_pct(refit['time_constant_change'], refit['time_constant_change_stderr'])},"
@@ -126,6 +142,12 @@ class RecordedDiagnosis:
         Standard errors of ``h``, when the estimator gives them.
     timings : dict of str to float
         Seconds spent identifying, diagnosing and refitting.
+    model_foptd : dict of str to (outputs, inputs) ndarray
+        ``gain``, ``time_constant``, ``delay`` (samples) of the model: its own for an FOPTD matrix,
+        the FOPTD refit of its Markov parameters (the best first-order description) otherwise.
+    structure_refit : dict
+        Per channel of a parametric non-FOPTD type: its refit in its own structure (parameters,
+        standard errors, delay) and the relative changes (see :mod:`scenarios.recorded.structure`).
     """
 
     model_file: ModelFile
@@ -145,6 +167,24 @@ class RecordedDiagnosis:
     estimate_warnings: tuple[str, ...]
     timings: dict[str, float]
     h_stderr: np.ndarray | None = None
+    model_foptd: dict[str, np.ndarray] | None = None
+    structure_refit: dict[str, dict[str, Any]] | None = None
+
+    def estimate(self):
+        """The identified Markov parameters as an :class:`identify.MarkovEstimate` (for ``save``)."""
+        from mpm_testbed.identify import MarkovEstimate
+
+        m = self.model_file.model
+        return MarkovEstimate(
+            h=self.h,
+            stderr=self.h_stderr,
+            method=self.model_file.method,
+            settings={"lags": self.model_file.lags, "source": self.recording.source},
+            n_samples=int(self.recording.rows[1] - self.recording.rows[0] + 1),
+            elapsed=float(self.timings.get("identify", 0.0)),
+            input_names=tuple(m.input_names),
+            output_names=tuple(m.output_names),
+        )
 
     def to_json(self) -> dict[str, Any]:
         """The JSON document: ``mpm run``'s keys plus ``data`` (rows used), ``refit`` and ``summary``."""
@@ -189,11 +229,13 @@ class RecordedDiagnosis:
                     "time_constant_change_stderr": num(self.time_constant_change_stderr[i, j]),
                     "delay_change": int(self.delay_change[i, j]),
                     "model": {
-                        "gain": float(m.gain[i, j]),
-                        "time_constant": float(m.time_constant[i, j]),
-                        "delay": int(m.delay_samples[i, j]),
+                        "gain": float(self.model_foptd["gain"][i, j]),
+                        "time_constant": float(self.model_foptd["time_constant"][i, j]),
+                        "delay": int(self.model_foptd["delay"][i, j]),
                     },
                 }
+                if self.structure_refit and name in self.structure_refit:
+                    refit[name]["structure"] = self.structure_refit[name]
                 if verdict.mismatch:
                     r = {k: (np.nan if v is None else v) for k, v in refit[name].items()}
                     summary[name] = summary_line(f"{name} ({m.input_names[j]}→{m.output_names[i]})", v, r)
@@ -230,7 +272,7 @@ def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None
     ScenarioError
         The estimator refused the record, or returned Markov parameters of the wrong shape.
     """
-    from ..run import diagnose_signatures
+    from ..run import diagnose_signatures, model_signatures
 
     m, lags, t = mf.model, mf.lags, {}
     t0 = time.perf_counter()
@@ -239,17 +281,23 @@ def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None
     t["identify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     h0 = m.markov(lags)
-    sig = diagnose.signatures(est.h, h0, noise_level=est.stderr)
-    b_sig = None if b_est is None else diagnose.signatures(b_est.h, h0, noise_level=b_est.stderr)
+    sig = model_signatures(m, est.h, h0, est.stderr)
+    b_sig = None if b_est is None else model_signatures(m, b_est.h, h0, b_est.stderr)
     absent = diagnose.absent_channels(est.h, h0, est.stderr)
     diag = diagnose_signatures(
-        m, lags, sig, b_sig, tolerance=mf.tolerance, thresholds=mf.thresholds, absent_tests=absent
+        m, lags, sig, b_sig, tolerance=mf.tolerance, thresholds=mf.thresholds, absent_tests=absent, h=est.h
     )
     t["diagnose"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     fit = refit_foptd(est.h, sample_time=m.sample_time, stderr=est.stderr)
+    if isinstance(m, sim.FOPTDModel):
+        own = {"gain": m.gain, "time_constant": m.time_constant, "delay": m.delay_samples}
+    else:  # another structure: its changes are read against the model's own best FOPTD
+        mfit = refit_foptd(h0, sample_time=m.sample_time)
+        own = {"gain": mfit.gain, "time_constant": mfit.time_constant, "delay": mfit.delay}
     if b_est is None:
-        ref = {"gain": m.gain, "gain_se": 0.0, "tc": m.time_constant, "tc_se": 0.0, "delay": m.delay_samples}
+        ref = {"gain": own["gain"], "gain_se": 0.0, "tc": own["time_constant"], "tc_se": 0.0}
+        ref["delay"] = own["delay"]
     else:
         bf = refit_foptd(b_est.h, sample_time=m.sample_time, stderr=b_est.stderr)
         ref = {
@@ -261,6 +309,12 @@ def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None
         }
     dk, dk_se = _ratio_change(fit.gain, fit.gain_stderr, ref["gain"], ref["gain_se"])
     dt, dt_se = _ratio_change(fit.time_constant, fit.time_constant_stderr, ref["tc"], ref["tc_se"])
+    structure: dict[str, Any] = {}
+    if isinstance(m, sim.ChannelModel):
+        from .structure import structure_refits
+
+        b_struct = None if b_est is None else structure_refits(m, b_est.h, b_est.stderr)
+        structure = structure_refits(m, est.h, est.stderr, b_struct)
     t["refit"] = time.perf_counter() - t0
     warnings = est.warnings + (() if b_est is None else tuple(f"baseline: {w}" for w in b_est.warnings))
     for w in warnings:
@@ -283,4 +337,6 @@ def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None
         estimate_warnings=warnings,
         timings=t,
         h_stderr=est.stderr,
+        model_foptd=own,
+        structure_refit=structure,
     )
