@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._channel_model import Model, as_model
-from ._fused import copy_split
+from ._fused import Split, copy_split
 from ._validate import as_signal, per_channel
 from .errors import SignalError
 from .plant import realise
@@ -296,22 +296,46 @@ def _law(controller) -> LinearLaw | None:
     return law
 
 
-def _linear_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.ndarray):
-    """``(u, y)`` records of the fused controller-plant recursion (see the module docstring).
+@dataclass(frozen=True)
+class _Recursion:
+    """The fused controller-plant recursion of one :class:`LinearLaw` on one plant.
 
-    Row ``k`` of the work array is ``[y_off_k, r_k, 1, c_k, x_k, u_{k-1}]``;
-    sample ``k`` writes everything after the exogenous part of row ``k + 1``
-    with a single product of ``fused`` and the first ``n_in`` entries of row ``k``.
+    Row ``k`` of the work array is ``[y_off_k, r_k, 1, c_k, x_k, u_{k-1}]`` (then scratch columns
+    when ``split`` is set); ``fused`` maps its first ``n_in`` entries to ``[c_{k+1}, x_{k+1}, u_k]``.
+
+    Attributes
+    ----------
+    fused : (n_state + states + inputs, n_in) ndarray
+    slack : (n_in, slacks + 1) ndarray
+        The law's slack rows, transposed, then the divergence guard column.
+    margin : float
+        A slack at or below ``-margin`` is safely inactive.
+    split : Split or None
+        The dense-rows-plus-copies form of ``fused`` for long delay lines (see :mod:`sim._fused`).
+    ne, nc, n_in, nu : int
+        Exogenous columns ``2 outputs + 1``, controller states, inputs to ``fused``, inputs.
     """
+
+    fused: np.ndarray
+    slack: np.ndarray
+    margin: float
+    split: Split | None
+    ne: int
+    nc: int
+    n_in: int
+    nu: int
+
+
+def _fuse(law: LinearLaw, abc, ny: int) -> _Recursion:
+    """The :class:`_Recursion` of ``law`` closed around the plant ``abc = (A, B, C)``."""
     A, B, C = abc
-    (n, ny), ns, nu = r_seen.shape, A.shape[0], B.shape[1]
+    ns, nu = A.shape[0], B.shape[1]
     nc, L = law.n_state, law.matrix
     if L.shape[1] != nc + 2 * ny + 1 or L.shape[0] < nc + nu:
         raise SignalError(
             f"controller: linear_law() matrix has shape {L.shape}; expected ({nc} + {nu} + slacks,"
             f" {nc + 2 * ny + 1}) for n_state = {nc}, {nu} inputs and {ny} outputs"
         )
-    c0 = _linear_state(controller, nc)
     ly, lr, l1, lc = L[:, nc : nc + ny], L[:, nc + ny : nc + 2 * ny], L[:, -1:], L[:, :nc]
     ne = 2 * ny + 1
     n_in = ne + nc + ns
@@ -327,24 +351,74 @@ def _linear_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.
     slack = np.hstack([law_rows[nc + nu :].T, guard])
     margin = _MARGIN * max(1.0, float(np.abs(l1[nc + nu :]).max(initial=0.0)))
     split = copy_split(fused, n_in + nu, slack)  # long delay lines: dense rows plus copies (sim._fused)
-    n_scratch = 0 if split is None else split.rows.shape[0]
+    return _Recursion(fused, slack, margin, split, ne, nc, n_in, nu)
 
-    work = np.zeros((n + 1, n_in + nu + n_scratch))
+
+def _work(rec: _Recursion, r_seen: np.ndarray, y_off: np.ndarray, c0: np.ndarray) -> np.ndarray:
+    """The ``(samples + 1, columns)`` work array with its exogenous part and ``c_0`` filled in."""
+    n, ny = r_seen.shape
+    n_scratch = 0 if rec.split is None else rec.split.rows.shape[0]
+    work = np.zeros((n + 1, rec.n_in + rec.nu + n_scratch))
     work[:n, :ny] = y_off
     work[:n, ny : 2 * ny] = r_seen
     work[:n, 2 * ny] = 1.0
-    work[0, ne : ne + nc] = c0
+    work[0, rec.ne : rec.ne + rec.nc] = c0
+    return work
+
+
+def _moves(r_seen: np.ndarray) -> tuple[list[bool], list[int]]:
+    """Per sample: whether the setpoint moves there, and the first move after it (or ``samples``).
+
+    Python lists, since the loop reads them once per block.
+    """
+    n = r_seen.shape[0]
+    moves = np.zeros(n, dtype=bool)
+    moves[1:] = np.any(r_seen[1:] != r_seen[:-1], axis=1)
+    next_move = np.r_[np.flatnonzero(moves), n][np.cumsum(moves)]
+    return moves.tolist(), next_move.tolist()
+
+
+def _handover(controller, rec: _Recursion, work, j: int, steps: int, abc, y_off, r_seen, caller_err):
+    """Run sample ``j`` through ``controller.step`` and write row ``j + 1``; the ``y_j`` it was shown.
+
+    The controller's state is first synced to the fused one (``steps`` samples since the last sync).
+    """
+    A, B, C = abc
+    ne, nc, n_in, nu = rec.ne, rec.nc, rec.n_in, rec.nu
+    controller.linear_sync(work[j, ne : ne + nc].copy(), steps)
+    xj = work[j, ne + nc : n_in]
+    yj = C @ xj + y_off[j]
+    shown = yj.copy()  # recorded before the controller sees (and might mutate) it
+    with np.errstate(**caller_err):
+        uj = controller.step(yj, r_seen[j])
+    if type(uj) is not np.ndarray or uj.shape != (nu,):
+        uj = _input(uj, nu, j)
+    work[j + 1, ne : ne + nc] = _linear_state(controller, nc)
+    work[j + 1, ne + nc : n_in] = A @ xj + B @ uj
+    work[j + 1, n_in : n_in + nu] = uj
+    return shown
+
+
+def _linear_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.ndarray):
+    """``(u, y)`` records of the fused controller-plant recursion (see the module docstring).
+
+    Sample ``k`` writes everything after the exogenous part of row ``k + 1`` of the work array
+    (see :class:`_Recursion`) with a single product of ``fused`` and the first ``n_in`` entries of
+    row ``k``; blocks of samples are then checked at once and handed over where a slack may bind.
+    """
+    n, C = r_seen.shape[0], abc[2]
+    rec = _fuse(law, abc, r_seen.shape[1])
+    ne, nc, n_in, nu, split, slack, margin = (
+        rec.ne, rec.nc, rec.n_in, rec.nu, rec.split, rec.slack, rec.margin
+    )  # fmt: skip
+    work = _work(rec, r_seen, y_off, _linear_state(controller, nc))
     rows_in, rows_out = work[:n, :n_in], work[1:, ne : n_in + nu]
     # Constrained samples cluster where the setpoint moves: such a sample is checked on its own,
     # so a handover there wastes no fused steps; elsewhere blocks grow after a handover.
-    moves = np.zeros(n, dtype=bool)
-    moves[1:] = np.any(r_seen[1:] != r_seen[:-1], axis=1)
-    next_move = np.r_[np.flatnonzero(moves), n][np.cumsum(moves)]  # first move after each sample
-    move_at, next_at = moves.tolist(), next_move.tolist()  # Python scalars: read once per block
+    move_at, next_at = _moves(r_seen)
     handed = {}  # sample -> the y the controller was shown
     caller_err = np.geterr()
-    # the bound method skips np.dot's __array_function__ dispatch on every sample (the same BLAS call)
-    step, fdot, ndarray, u_shape = controller.step, fused.dot, np.ndarray, (nu,)
+    fdot = rec.fused.dot  # the bound method skips np.dot's __array_function__ dispatch per sample
     if split is not None:
         ddot, gather, scratch = split.rows.dot, split.gather, work[:n, n_in + nu :]
         factors, slack_mix = work[:n, n_in + nu + split.n_dense :], split.slack
@@ -367,17 +441,7 @@ def _linear_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.
                 k = k1
                 continue
             j = k + int(np.argmin(checks.max(axis=1) <= -margin))
-            controller.linear_sync(work[j, ne : ne + nc].copy(), j - synced)
-            xj = work[j, ne + nc : n_in]
-            yj = C @ xj + y_off[j]
-            handed[j] = yj.copy()  # recorded before the controller sees (and might mutate) it
-            with np.errstate(**caller_err):
-                uj = step(yj, r_seen[j])
-            if type(uj) is not ndarray or uj.shape != u_shape:
-                uj = _input(uj, nu, j)
-            work[j + 1, ne : ne + nc] = _linear_state(controller, nc)
-            work[j + 1, ne + nc : n_in] = A @ xj + B @ uj
-            work[j + 1, n_in : n_in + nu] = uj
+            handed[j] = _handover(controller, rec, work, j, j - synced, abc, y_off, r_seen, caller_err)
             k = synced = j + 1
             block = _AFTER_HANDOVER
     controller.linear_sync(work[n, ne : ne + nc].copy(), n - synced)
