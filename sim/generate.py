@@ -221,19 +221,67 @@ def random_plant(
     """
     ny, nu = _side("outputs", outputs), _side("inputs", inputs)
     g = as_generator(rng)
-    snr_lo, snr_hi = _range("snr", snr, low=1.0, positive=False)
+    s = _settings(
+        snr, weak_share, weak_snr, absent_share, time_constant, delay, condition, noise_std, input_scale,
+        sample_time, max_tries,
+    )  # fmt: skip
+    n_absent, n_weak = _counts(ny, nu, s.weak_share, s.absent_share)
+    for _ in range(s.tries):
+        plant = _draw(g, ny, nu, n_absent, n_weak, s.snr, s.weak_snr, s.time_constant)
+        if plant is None:
+            continue
+        absent, weak, tc, k, c = _condition_gains(g, *plant, s.condition, s.noise / s.scale, s.ts)
+        if k is None:
+            continue
+        d_lo, d_hi = s.delay
+        dl = g.integers(d_lo, d_hi + 1, size=(ny, nu)) * s.ts
+        return _excite(g, k, tc, dl, s.ts, absent, weak, c, s.noise, s.scale, s.time_constant, s.delay)
+    raise ModelError(
+        f"condition = {show(list(s.condition))}: no {ny}x{nu} plant in {s.tries} draws reached it;"
+        " widen the range or lower absent_share"
+    )
+
+
+@dataclass(frozen=True)
+class _Settings:
+    """The checked arguments of :func:`random_plant` (ranges as ``(low, high)`` floats)."""
+
+    snr: tuple[float, float]
+    weak_snr: tuple[float, float]
+    time_constant: tuple[float, float]
+    delay: tuple[int, int]
+    condition: tuple[float, float]
+    weak_share: float
+    absent_share: float
+    noise: float
+    scale: float
+    ts: float
+    tries: int
+
+
+def _settings(
+    snr, weak_share, weak_snr, absent_share, time_constant, delay, condition, noise_std, input_scale,
+    sample_time, max_tries,
+) -> _Settings:  # fmt: skip
+    """:func:`random_plant`'s keyword arguments checked, or a :class:`ModelError` naming the first bad one."""
+    snr_r = _range("snr", snr, low=1.0, positive=False)
     wk_lo, wk_hi = _range("weak_snr", weak_snr, low=0.0)
     if wk_hi > 1.0:
         raise ModelError(f"weak_snr = {show(list(weak_snr))}; a weak channel has snr <= 1, give high <= 1")
-    t_lo, t_hi = _range("time_constant", time_constant, low=0.0)
+    t_r = _range("time_constant", time_constant, low=0.0)
     d_lo, d_hi = _range("delay", delay, low=0.0, positive=False)
     if d_lo != int(d_lo) or d_hi != int(d_hi):
         raise ModelError(f"delay = {show(list(delay))}; give whole samples")
-    c_lo, c_hi = _range("condition", condition, low=1.0, positive=False)
+    c_r = _range("condition", condition, low=1.0, positive=False)
     ws, ab = _share("weak_share", weak_share), _share("absent_share", absent_share)
     noise, scale = _positive("noise_std", noise_std), _positive("input_scale", input_scale)
     ts = _positive("sample_time", sample_time)
     tries = int(_positive("max_tries", max_tries))
+    return _Settings(snr_r, (wk_lo, wk_hi), t_r, (int(d_lo), int(d_hi)), c_r, ws, ab, noise, scale, ts, tries)
+
+
+def _counts(ny: int, nu: int, ws: float, ab: float) -> tuple[int, int]:
+    """Numbers of absent and weak channels, or a :class:`ModelError` if too few strong ones remain."""
     n = ny * nu
     n_absent, n_weak = round(ab * n), round(ws * n)
     if n - n_absent - n_weak < max(ny, nu):
@@ -242,19 +290,7 @@ def random_plant(
             f" in a {ny}x{nu} plant; every row and column needs one, so at least {max(ny, nu)}:"
             " lower the shares"
         )
-    for _ in range(tries):
-        plant = _draw(g, ny, nu, n_absent, n_weak, (snr_lo, snr_hi), (wk_lo, wk_hi), (t_lo, t_hi))
-        if plant is None:
-            continue
-        absent, weak, tc, k, c = _condition_gains(g, *plant, (c_lo, c_hi), noise / scale, ts)
-        if k is None:
-            continue
-        dl = g.integers(int(d_lo), int(d_hi) + 1, size=(ny, nu)) * ts
-        return _excite(g, k, tc, dl, ts, absent, weak, c, noise, scale, (t_lo, t_hi), (int(d_lo), int(d_hi)))
-    raise ModelError(
-        f"condition = {show([c_lo, c_hi])}: no {ny}x{nu} plant in {tries} draws reached it;"
-        " widen the range or lower absent_share"
-    )
+    return n_absent, n_weak
 
 
 def _draw(g, ny, nu, n_absent, n_weak, snr, weak_snr, tc_range):
