@@ -45,7 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 from mpm_testbed.sim import LinearLaw, Model
 
 from ._model import active_channels, control_model, integrating_outputs
-from ._prediction import prediction
+from ._prediction import Prediction, prediction
 from ._solvers import SOLVED, make_backend
 from .errors import MPCSettingsError, SignalError
 from .settings import MPCSettings
@@ -105,55 +105,19 @@ class MPC:
 
         pr = prediction(model, P, M)
         self.prediction = pr
-        n = pr.A.shape[0]
-        ramp = integrating_outputs(model)  # outputs with a ramp disturbance model
-        nb = 2 * ramp.size  # b_prev and the slope g per ramp output
-        self._ny, self._nu, self._n = ny, nu, n
-        # z = [r, y, x, u_prev, b_prev, g, 1]; x, u_prev, b_prev, g are contiguous: one slice updates all.
-        self._ir = slice(0, ny)
-        self._iy = slice(ny, 2 * ny)
-        self._ix = slice(2 * ny, 2 * ny + n)
-        self._iu = slice(2 * ny + n, 2 * ny + n + nu)
-        self._ib = slice(2 * ny + n + nu, 2 * ny + n + nu + nb)
-        self._ixu = slice(2 * ny, 2 * ny + n + nu + nb)
-        nz = 2 * ny + n + nu + nb + 1
-
-        # Tracking error e = r - free response - bias, as a map of z.
-        E = np.zeros((P * ny, nz))
-        E[:, self._ir] = np.tile(np.eye(ny), (P, 1))
-        E[:, self._iy] = -np.tile(np.eye(ny), (P, 1))
-        E[:, self._ix] = -(pr.phi - np.tile(pr.C, (P, 1)))
-        E[:, self._iu] = -pr.gamma
-        self._ramp = ramp
-        self._ramp_map = _ramp_rows(E, pr.C, ramp, settings.ramp_filter, self._ix, self._ib.start)
-        sq = np.sqrt(np.tile(qw, P))
-        sr = np.sqrt(np.tile(rw, M))
-        # DMC law (Su'Q Su + R)^-1 Su'Q by least squares on [Q^½ Su; R^½], not the normal equations.
-        stacked = np.vstack([sq[:, None] * pr.su, np.diag(sr)])
-        rhs = np.vstack([np.diag(sq), np.zeros((M * nu, P * ny))])
-        gain = np.linalg.lstsq(stacked, rhs, rcond=None)[0]  # (M nu, P ny)
-        G = gain @ E  # unconstrained ΔU as a map of z
-        self._dmc_gain = gain
-        self._move_map = G
+        self._ramp = integrating_outputs(model)  # outputs with a ramp disturbance model
+        nz = self._set_layout(ny, nu, pr.A.shape[0], 2 * self._ramp.size)
+        E = self._error_map(pr, P, nz)
+        self._ramp_map = _ramp_rows(E, pr.C, self._ramp, settings.ramp_filter, self._ix, self._ib.start)
+        stacked, self._dmc_gain = _dmc_law(pr.su, qw, rw, P, M)
+        self._move_map = self._dmc_gain @ E  # unconstrained ΔU as a map of z
 
         # Cumulative inputs U_l = u_prev + Σ_{i<=l} Δu_i over the control horizon.
         tri = np.kron(np.tril(np.ones((M, M))), np.eye(nu))
         tile_u = np.tile(np.eye(nu), (M, 1))
         lo_rate, hi_rate = np.tile(-self._du_max, M), np.tile(self._du_max, M)
         lo_lev, hi_lev = np.tile(self._u_min, M), np.tile(self._u_max, M)
-
-        g0 = G[:nu]
-        Fx = pr.B @ g0
-        Fx[:, self._ix] += pr.A
-        Fx[:, self._iu] += pr.B
-        Fu = g0.copy()
-        Fu[:, self._iu] += np.eye(nu)
-        U = tri @ G
-        U[:, self._iu] += tile_u
-        slack = _slack_rows(((G, hi_rate, 1), (G, lo_rate, -1), (U, hi_lev, 1), (U, lo_lev, -1)))
-        self._H = np.vstack([Fx, Fu, self._ramp_map, slack])
-        self._n_state = n + nu + nb
-        self._has_bounds = slack.shape[0] > 0
+        self._set_linear_rows(pr, tri, tile_u, (lo_rate, hi_rate, lo_lev, hi_lev))
         self._shortcut = settings.shortcut
 
         self._set_up_qp(
@@ -168,6 +132,51 @@ class MPC:
         self._z = np.zeros(nz)
         self._yshape = (ny,)
         self.reset()
+
+    def _set_layout(self, ny: int, nu: int, n: int, nb: int) -> int:
+        """Set the slices of ``z = [r, y, x, u_prev, b_prev, g, 1]``; return its length.
+
+        ``nb`` counts ``b_prev`` and the slope ``g`` of each ramp output.  ``x, u_prev, b_prev, g``
+        are contiguous, so one slice updates all of them.
+        """
+        self._ny, self._nu, self._n = ny, nu, n
+        self._ir = slice(0, ny)
+        self._iy = slice(ny, 2 * ny)
+        self._ix = slice(2 * ny, 2 * ny + n)
+        self._iu = slice(2 * ny + n, 2 * ny + n + nu)
+        self._ib = slice(2 * ny + n + nu, 2 * ny + n + nu + nb)
+        self._ixu = slice(2 * ny, 2 * ny + n + nu + nb)
+        return 2 * ny + n + nu + nb + 1
+
+    def _error_map(self, pr: Prediction, P: int, nz: int) -> NDArray[np.float64]:
+        """``(P outputs, len(z))``: the tracking error r - free response - bias as a map of ``z``."""
+        ny = self._ny
+        E = np.zeros((P * ny, nz))
+        E[:, self._ir] = np.tile(np.eye(ny), (P, 1))
+        E[:, self._iy] = -np.tile(np.eye(ny), (P, 1))
+        E[:, self._ix] = -(pr.phi - np.tile(pr.C, (P, 1)))
+        E[:, self._iu] = -pr.gamma
+        return E
+
+    def _set_linear_rows(self, pr: Prediction, tri, tile_u, bounds) -> None:
+        """Set the unconstrained law's rows ``_H``: next state, next input, ramp rows, then slacks.
+
+        ``bounds = (lo_rate, hi_rate, lo_lev, hi_lev)``, each ``(M inputs,)``.
+        """
+        lo_rate, hi_rate, lo_lev, hi_lev = bounds
+        G, nu = self._move_map, self._nu
+        g0 = G[:nu]
+        Fx = pr.B @ g0
+        Fx[:, self._ix] += pr.A
+        Fx[:, self._iu] += pr.B
+        Fu = g0.copy()
+        Fu[:, self._iu] += np.eye(nu)
+        U = tri @ G
+        U[:, self._iu] += tile_u
+        slack = _slack_rows(((G, hi_rate, 1), (G, lo_rate, -1), (U, hi_lev, 1), (U, lo_lev, -1)))
+        self._H = np.vstack([Fx, Fu, self._ramp_map, slack])
+        self._n_state = self._n + nu + (self._ib.stop - self._ib.start)
+        self._has_bounds = slack.shape[0] > 0
 
     def _set_up_qp(
         self,
@@ -329,6 +338,20 @@ class MPC:
         if not np.all(np.isfinite(a)):
             raise SignalError(f"{name} = {a.tolist()}; every entry must be finite")
         return a
+
+
+def _dmc_law(su, qw, rw, P: int, M: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The stacked least-squares matrix ``[Q^½ Su; R^½]`` and the DMC gain ``(M inputs, P outputs)``.
+
+    The gain ``(Su'Q Su + R)^-1 Su'Q`` comes by least squares on the stacked matrix, not from the
+    normal equations.
+    """
+    sq = np.sqrt(np.tile(qw, P))
+    sr = np.sqrt(np.tile(rw, M))
+    stacked = np.vstack([sq[:, None] * su, np.diag(sr)])
+    rhs = np.vstack([np.diag(sq), np.zeros((M * rw.size, P * qw.size))])
+    gain = np.linalg.lstsq(stacked, rhs, rcond=None)[0]
+    return stacked, gain
 
 
 def _slack_rows(
