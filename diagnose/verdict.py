@@ -1,4 +1,29 @@
-"""Verdicts per channel by Propositions 1-4, with the practical thresholds of Section 4.3."""
+"""Verdicts per channel by Propositions 1-4, with the practical thresholds of Section 4.3.
+
+A signature is *significant* when it is beyond the nominal noise floor
+(its level I against the baseline exceeds the threshold, Eq. 19 in absolute
+form) **and** beyond the maintenance tolerance (Section 4.3):
+
+* mismatch (Proposition 1): η significant (``I^η > thresholds.eta`` and
+  η > ``tolerance.eta``) and - with ``thresholds.attribution`` (default) -
+  the gain or time-constant test below beyond its tolerance, or a delay
+  change;
+* delay (Proposition 2): "increased" / "decreased" when
+  ``σ - σ0 >= tolerance.delay`` / ``<= -tolerance.delay`` (σ0 of the
+  baseline corrects a systematic onset offset of the estimator; it is 0
+  in the paper);
+* time constant (Proposition 3): "changed" when ``I^β > thresholds.beta`` and
+  the β change lies outside [``beta_lo``, ``beta_hi``];
+* gain (Proposition 4): "undetermined" when the time constant changed, else
+  "increased" / "decreased" when ``I^α > thresholds.alpha`` and the α change
+  is above ``alpha_hi`` / below ``alpha_lo``, else "unchanged".
+
+A channel without a mismatch verdict reports all three parameters
+"unchanged".  The β change is that of β / ((1 + α) max|h0|), β relative to
+the channel's fitted size, so that a gain change does not read as a
+time-constant change.  The significance levels I always use the raw
+values, as the paper does.
+"""
 
 from __future__ import annotations
 
@@ -327,29 +352,8 @@ def diagnose(
 ) -> Diagnosis:
     """Which channels are mismatched and which FOPTD parameter changed.
 
-    A signature is *significant* when it is beyond the nominal noise floor
-    (its level I against the baseline exceeds the threshold, Eq. 19 in absolute
-    form) **and** beyond the maintenance tolerance (Section 4.3):
-
-    * mismatch (Proposition 1): η significant (``I^η > thresholds.eta`` and
-      η > ``tolerance.eta``) and - with ``thresholds.attribution`` (default) -
-      the gain or time-constant test below beyond its tolerance, or a delay
-      change;
-    * delay (Proposition 2): "increased" / "decreased" when
-      ``σ - σ0 >= tolerance.delay`` / ``<= -tolerance.delay`` (σ0 of the
-      baseline corrects a systematic onset offset of the estimator; it is 0
-      in the paper);
-    * time constant (Proposition 3): "changed" when ``I^β > thresholds.beta`` and
-      the β change lies outside [``beta_lo``, ``beta_hi``];
-    * gain (Proposition 4): "undetermined" when the time constant changed, else
-      "increased" / "decreased" when ``I^α > thresholds.alpha`` and the α change
-      is above ``alpha_hi`` / below ``alpha_lo``, else "unchanged".
-
-    A channel without a mismatch verdict reports all three parameters
-    "unchanged".  The β change is that of β / ((1 + α) max|h0|), β relative to
-    the channel's fitted size, so that a gain change does not read as a
-    time-constant change.  The significance levels I always use the raw
-    values, as the paper does.
+    The rules (Propositions 1-4 with the tolerances of Section 4.3) are set out in the
+    module docstring of :mod:`diagnose.verdict`.
 
     Parameters
     ----------
@@ -393,12 +397,7 @@ def diagnose(
     nominal = _nominal(sig, baseline, thresholds)
     channels = _channel_verdicts(sig, nominal, tolerance, thresholds)
     absent = tuple(name for name, p in zip(sig.channels, sig.present.ravel(), strict=True) if not p)
-    tests = MappingProxyType({} if absent_tests is None else dict(absent_tests))
-    if tests and set(tests) != set(absent):
-        raise DiagnoseError(
-            f"absent_tests: covers {sorted(tests)}, but the channels absent from the model are"
-            f" {list(absent)}; compute it against the same h0"
-        )
+    tests = _absent_tests(absent_tests, absent)
     return Diagnosis(
         channels=MappingProxyType(channels),
         absent=absent,
@@ -407,3 +406,14 @@ def diagnose(
         baseline_used=baseline is not None,
         absent_channels=tests,
     )
+
+
+def _absent_tests(absent_tests: Mapping[str, AbsentChannel] | None, absent: tuple[str, ...]):
+    """``absent_tests`` as a read-only mapping, or a :class:`DiagnoseError` unless it covers ``absent``."""
+    tests = MappingProxyType({} if absent_tests is None else dict(absent_tests))
+    if tests and set(tests) != set(absent):
+        raise DiagnoseError(
+            f"absent_tests: covers {sorted(tests)}, but the channels absent from the model are"
+            f" {list(absent)}; compute it against the same h0"
+        )
+    return tests
