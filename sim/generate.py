@@ -8,6 +8,18 @@ matrix from well- to ill-conditioned.  It also returns the setpoint amplitudes,
 an unmeasured disturbance and the MPC horizon that keep the closed loop
 excited and inside the default input bounds, so that a generated plant is a
 complete test case.
+
+Each channel's size is set by its per-sample signal-to-noise ratio
+``snr = max_k |h_k| * input_scale / noise_std`` (``max_k |h_k| = |K| (1 -
+e^{-Ts/T})``, the first Markov coefficient): strong channels draw it
+log-uniformly in ``snr``, weak ones in ``weak_snr`` (below 1: one sample of
+the channel's response is smaller than the noise), absent ones have gain 0.
+Gain signs are random.  Time constants are log-uniform in ``time_constant``
+and delays uniform whole samples in ``delay``, independently per channel.
+The strong gains are then pulled toward the gain matrix's rank-one part
+until its condition number is nearest a target drawn log-uniformly in
+``condition`` (the draw is repeated until it lands inside the range and
+every strong channel keeps ``snr >= 1``).
 """
 
 from __future__ import annotations
@@ -169,17 +181,7 @@ def random_plant(
 ) -> GeneratedPlant:
     """A random MIMO FOPTD plant with its excitation, reproducible from ``rng``.
 
-    Each channel's size is set by its per-sample signal-to-noise ratio
-    ``snr = max_k |h_k| * input_scale / noise_std`` (``max_k |h_k| = |K| (1 -
-    e^{-Ts/T})``, the first Markov coefficient): strong channels draw it
-    log-uniformly in ``snr``, weak ones in ``weak_snr`` (below 1: one sample of
-    the channel's response is smaller than the noise), absent ones have gain 0.
-    Gain signs are random.  Time constants are log-uniform in ``time_constant``
-    and delays uniform whole samples in ``delay``, independently per channel.
-    The strong gains are then pulled toward the gain matrix's rank-one part
-    until its condition number is nearest a target drawn log-uniformly in
-    ``condition`` (the draw is repeated until it lands inside the range and
-    every strong channel keeps ``snr >= 1``).
+    How channels, gains and the condition number are drawn: see the :mod:`sim.generate` docstring.
 
     Parameters
     ----------
@@ -233,8 +235,7 @@ def random_plant(
         absent, weak, tc, k, c = _condition_gains(g, *plant, s.condition, s.noise / s.scale, s.ts)
         if k is None:
             continue
-        d_lo, d_hi = s.delay
-        dl = g.integers(d_lo, d_hi + 1, size=(ny, nu)) * s.ts
+        dl = g.integers(s.delay[0], s.delay[1] + 1, size=(ny, nu)) * s.ts
         return _excite(g, k, tc, dl, s.ts, absent, weak, c, s.noise, s.scale, s.time_constant, s.delay)
     raise ModelError(
         f"condition = {show(list(s.condition))}: no {ny}x{nu} plant in {s.tries} draws reached it;"
