@@ -13,8 +13,9 @@ from ._channels import (
     StepResponse,
     Underdamped,
 )
-from ._closed_loop import ClosedLoopResult, Controller, LinearLaw, closed_loop
+from ._closed_loop import ClosedLoopResult, Controller, closed_loop
 from ._convert import from_control, to_control, to_dlti
+from ._fused_loop import LinearLaw
 from .errors import ModelError, SignalError, SimError
 from .foptd import FOPTDModel
 from .generate import GeneratedPlant, random_plant
