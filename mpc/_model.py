@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from mpm_testbed.sim import FOPTDModel, Model, ModelError, from_control
-from mpm_testbed.sim._channel_model import active_channels, integrating_channels
+from mpm_testbed.sim._model import active_channels, integrating_channels
 
 from .errors import MPCSettingsError
 

@@ -1,6 +1,6 @@
 """Discrete-time MIMO plants of FOPTD or mixed channel types, excitation signals and the closed loop."""
 
-from ._channel_model import ChannelModel, Model, from_markov
+from ._channel_model import ChannelModel, from_markov
 from ._channels import (
     CHANNEL_KINDS,
     FOPTD,
@@ -16,6 +16,7 @@ from ._channels import (
 from ._closed_loop import ClosedLoopResult, Controller, closed_loop
 from ._convert import from_control, to_control, to_dlti
 from ._fused_loop import LinearLaw
+from ._model import Model
 from .errors import ModelError, SignalError, SimError
 from .foptd import FOPTDModel
 from .generate import GeneratedPlant, random_plant

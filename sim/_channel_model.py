@@ -1,16 +1,15 @@
-"""A MIMO model whose channels may each be of a different type, and the one protocol every model meets.
+"""A MIMO model whose channels may each be of a different type.
 
 :class:`ChannelModel` holds an ``(outputs, inputs)`` matrix of channel objects
 (:mod:`sim.channels`) and offers everything the rest of the project uses from
-:class:`sim.FOPTDModel`; :class:`Model` is that shared interface, so the
-plant, the closed loop and the MPC take either.
+:class:`sim.FOPTDModel`: it meets the :class:`Model` protocol of :mod:`sim._model`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 
@@ -20,7 +19,6 @@ from ._validate import as_signal, show
 from .errors import ModelError
 from .foptd import (
     DELAY_SNAP_SAMPLES,
-    FOPTDModel,
     lag_count,
     relative_change,
     sample_time_value,
@@ -28,66 +26,7 @@ from .foptd import (
 )
 from .names import channel_name, parse_channel
 
-__all__ = ["Model", "ChannelModel", "from_markov", "as_model", "active_channels", "integrating_channels"]
-
-
-@runtime_checkable
-class Model(Protocol):
-    """What the plant, the closed loop and the MPC need from a model matrix.
-
-    Met by :class:`sim.FOPTDModel` and :class:`ChannelModel`.  ``y[k]``
-    depends on ``u[0..k-1]`` only; arrays are shaped as in the README.  Both
-    classes also have ``perturbed(...)``, whose parameters depend on the channel
-    types, so it is not part of the protocol.
-    """
-
-    @property
-    def sample_time(self) -> float: ...
-    @property
-    def input_names(self) -> tuple[str, ...]: ...
-    @property
-    def output_names(self) -> tuple[str, ...]: ...
-    @property
-    def shape(self) -> tuple[int, int]: ...
-    @property
-    def n_inputs(self) -> int: ...
-    @property
-    def n_outputs(self) -> int: ...
-    @property
-    def channels(self) -> list[str]: ...
-    @property
-    def delay_samples(self) -> np.ndarray: ...
-    @property
-    def steady_state_gain(self) -> np.ndarray: ...
-    def markov(self, lags: int) -> np.ndarray: ...
-    def step_response(self, lags: int) -> np.ndarray: ...
-    def simulate(self, u) -> np.ndarray: ...
-    def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
-
-
-def as_model(name: str, model: Any, error: type[Exception] = ModelError) -> Model:
-    """``model`` if it meets :class:`Model`, else ``error`` naming the argument and the fix."""
-    if isinstance(model, FOPTDModel | ChannelModel) or isinstance(model, Model):
-        return model
-    hint = "; convert it with sim.from_control" if type(model).__module__.startswith("control") else ""
-    raise error(f"{name}: expected an FOPTDModel, got {type(model).__name__} (or a sim.ChannelModel){hint}")
-
-
-def active_channels(model: Model) -> np.ndarray:
-    """``(outputs, inputs)`` bool: which channels are present (nonzero)."""
-    if isinstance(model, FOPTDModel):
-        return model.gain != 0
-    if isinstance(model, ChannelModel):
-        return model.active
-    h = model.markov(int(np.max(model.delay_samples, initial=0)) + 2)
-    return np.any(h != 0, axis=0)
-
-
-def integrating_channels(model: Model) -> np.ndarray:
-    """``(outputs, inputs)`` bool: channels whose step response grows without bound."""
-    if isinstance(model, ChannelModel):
-        return model.integrating
-    return ~np.isfinite(np.asarray(model.steady_state_gain, dtype=float))
+__all__ = ["ChannelModel", "from_markov"]
 
 
 @dataclass(frozen=True, eq=False, init=False)

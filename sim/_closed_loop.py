@@ -27,8 +27,8 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._channel_model import Model, as_model
 from ._fused_loop import LinearLaw, as_input, fused_loop
+from ._model import Model, as_model
 from ._validate import as_signal, per_channel
 from .errors import SignalError
 from .plant import realise

@@ -12,9 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from ._channel_model import ChannelModel, Model, as_model
+from ._channel_model import ChannelModel
 from ._channels import LTI
 from ._discrete import tf_to_ss
+from ._model import Model, as_model
 from ._validate import show
 from .errors import ModelError
 from .names import channel_name

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._channel_model import Model, as_model
+from ._model import Model, as_model
 from ._validate import as_signal, as_vector
 from .errors import ModelError, SignalError
 from .foptd import FOPTDModel
