@@ -158,6 +158,8 @@ def refit_structure(
         rss = float(2 * sol.cost)
         if best is None or rss < best[0]:
             best = (rss, d, sol)
+    if best is None:
+        raise DiagnoseError("no candidate delay to fit: give at least one delay")
     rss, d, sol = best
     dof = max(n - x.size, 1)
     scale = max(1.0, rss / dof) if stderr is not None else rss / dof

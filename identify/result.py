@@ -199,7 +199,7 @@ class MarkovEstimate:
         if self.stderr is not None:
             arrays["stderr"] = self.stderr
         buf = io.BytesIO()
-        np.savez(buf, **arrays)
+        np.savez(buf, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds like allow_pickle
         return buf.getvalue()
 
     def _csv_bytes(self) -> bytes:

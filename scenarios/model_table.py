@@ -28,7 +28,7 @@ import math
 import re
 from dataclasses import fields
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -104,7 +104,7 @@ def _tf_model(where: str, t: dict) -> sim.ChannelModel:
 
 
 class _AnyChannel(frozenset):
-    def __contains__(self, item) -> bool:  # type: ignore[override]
+    def __contains__(self, item) -> bool:
         return True
 
 
@@ -118,7 +118,7 @@ def _channel(where: str, spec) -> Any:
     if kind == "tf":
         return _tf_channel(where, check_keys(where, spec, {"kind", "num", "den", "delay"}))
     cls = sim.CHANNEL_KINDS[kind]
-    allowed = {"kind", "delay", *(f.name for f in fields(cls))}
+    allowed = {"kind", "delay", *(f.name for f in fields(cast(Any, cls)))}
     check_keys(where, spec, allowed)
     for k, v in spec.items():
         if k != "kind" and (isinstance(v, bool) or not isinstance(v, int | float)):

@@ -50,7 +50,7 @@ def _rng(seed: Seed, stream: int) -> np.random.Generator:
 
 
 def simulate_record(
-    scenario: Scenario, seed: Seed | None = None, *, plant: sim.FOPTDModel | None = None
+    scenario: Scenario, seed: Seed | None = None, *, plant: sim.FOPTDModel | sim.ChannelModel | None = None
 ) -> sim.ClosedLoopResult:
     """The closed-loop record of ``scenario`` (its plant, or ``plant``) under MPC on the control model.
 
@@ -210,7 +210,9 @@ _TOLERANCES: dict[tuple, tuple[diagnose.Tolerance, Any]] = {}
 _TOLERANCES_MAX = 64
 
 
-def mapped_tolerance(model: sim.FOPTDModel, lags: int, tolerance: ParameterChange) -> diagnose.Tolerance:
+def mapped_tolerance(
+    model: sim.FOPTDModel | sim.ChannelModel, lags: int, tolerance: ParameterChange
+) -> diagnose.Tolerance:
     """The signature-space bounds of a maintenance ``tolerance`` mapped through ``model``.
 
     Cached per (model, lags, table) and read-only, since every run of a study shares them.

@@ -331,7 +331,9 @@ def _given_values(where: str, v) -> list:
     return arr.tolist()
 
 
-def check_response_within_lags(where: str, model: sim.FOPTDModel, lags: int, what: str) -> None:
+def check_response_within_lags(
+    where: str, model: sim.FOPTDModel | sim.ChannelModel, lags: int, what: str
+) -> None:
     """Refuse a channel whose response falls outside the ``lags`` Markov parameters altogether.
 
     The diagnosis compares the first ``lags`` Markov parameters of each channel with the
@@ -395,7 +397,7 @@ def _mismatch(where: str, t, model: sim.FOPTDModel | sim.ChannelModel) -> dict[s
     return {p: v for p, v in out.items() if p in _PARAMS or given[p].any() or np.any(v)}
 
 
-def _channel_key(where: str, key: str, model: sim.FOPTDModel) -> tuple[int, int]:
+def _channel_key(where: str, key: str, model: sim.FOPTDModel | sim.ChannelModel) -> tuple[int, int]:
     """The channel a ``[mismatch]`` key names (``p12``, ``p10_3`` or ``"R->yT"``), or a ScenarioError."""
     try:
         return model.channel_index(key)
@@ -406,7 +408,9 @@ def _channel_key(where: str, key: str, model: sim.FOPTDModel) -> tuple[int, int]
         ) from None
 
 
-def _plant(where: str, model: sim.FOPTDModel, mism: dict[str, np.ndarray]) -> sim.FOPTDModel:
+def _plant(
+    where: str, model: sim.FOPTDModel | sim.ChannelModel, mism: dict[str, np.ndarray]
+) -> sim.FOPTDModel | sim.ChannelModel:
     # the largest delay the changes can make, checked before the plant is built with it
     reach = model.delay_samples + np.abs(mism["delay_samples"]) + np.abs(mism["delay"]) * model.delay_samples
     _check_state_size(f"{where} delay", "plant", reach, _active(model))
@@ -427,7 +431,7 @@ def parse_name_and_description(where: str, doc: dict[str, Any], default: str) ->
     return name, desc
 
 
-def _disturbance(w: str, doc: dict, model: sim.FOPTDModel, samples: int):
+def _disturbance(w: str, doc: dict, model: sim.FOPTDModel | sim.ChannelModel, samples: int):
     if "disturbance" not in doc:
         return None, None
     dt = check_keys(f"{w}: [disturbance]", doc["disturbance"], _DIST)
@@ -453,7 +457,7 @@ def _noise(w: str, doc: dict, n_outputs: int) -> np.ndarray:
     return np.broadcast_to(std, (n_outputs,)).copy()
 
 
-def _mpc_settings(w: str, doc: dict, model: sim.FOPTDModel) -> MPCSettings:
+def _mpc_settings(w: str, doc: dict, model: sim.FOPTDModel | sim.ChannelModel) -> MPCSettings:
     where = f"{w}: [mpc]"
     keys = {f.name for f in fields(MPCSettings) if f.init}
     table = check_keys(where, doc.get("mpc", {}), keys)

@@ -232,7 +232,9 @@ def random_plant(
         plant = _draw(g, ny, nu, n_absent, n_weak, s.snr, s.weak_snr, s.time_constant)
         if plant is None:
             continue
-        absent, weak, tc, k, c = _condition_gains(g, *plant, s.condition, s.noise / s.scale, s.ts)
+        absent, weak, tc, k, c = _condition_gains(
+            g, plant[0], plant[1], plant[2], plant[3], s.condition, s.noise / s.scale, s.ts
+        )
         if k is None:
             continue
         dl = g.integers(s.delay[0], s.delay[1] + 1, size=(ny, nu)) * s.ts
@@ -297,8 +299,9 @@ def _counts(ny: int, nu: int, ws: float, ab: float) -> tuple[int, int]:
 def _draw(g, ny, nu, n_absent, n_weak, snr, weak_snr, tc_range):
     """Masks, time constants and the strong/weak per-sample sizes of one draw."""
     absent, weak = _masks(g, ny, nu, n_absent, n_weak)
-    tc = _loguniform(g, *tc_range, size=(ny, nu))
-    level = np.where(weak, _loguniform(g, *weak_snr, size=(ny, nu)), _loguniform(g, *snr, size=(ny, nu)))
+    tc = _loguniform(g, tc_range[0], tc_range[1], size=(ny, nu))
+    weak_level = _loguniform(g, weak_snr[0], weak_snr[1], size=(ny, nu))
+    level = np.where(weak, weak_level, _loguniform(g, snr[0], snr[1], size=(ny, nu)))
     level = np.where(absent, 0.0, level)
     sign = g.choice([-1.0, 1.0], size=(ny, nu))
     return absent, weak, tc, sign * level
@@ -338,7 +341,7 @@ def _excite(g, k, tc, dl, ts, absent, weak, cond, noise, scale, tc_range, d_rang
     d_gain = g.choice([-1.0, 1.0], size=(ny, 1)) * 0.3 * amp[:, None] / d_amp
     dist = FOPTDModel(
         d_gain,
-        _loguniform(g, *tc_range, size=(ny, 1)),
+        _loguniform(g, tc_range[0], tc_range[1], size=(ny, 1)),
         g.integers(d_range[0], d_range[1] + 1, size=(ny, 1)) * ts,
         sample_time=ts,
         input_names=("d1",),

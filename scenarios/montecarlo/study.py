@@ -229,7 +229,7 @@ def _model(m) -> dict[str, Any] | None:
         return None
     if not hasattr(m, "gain"):  # a sim.ChannelModel: every channel's type and parameters
         chans = [[None if c is None else {"kind": c.kind, **_canon(c)} for c in row] for row in m.entries]
-        keys = ("sample_time", "input_names", "output_names")
+        keys: tuple[str, ...] = ("sample_time", "input_names", "output_names")
         return {"channels": chans, **{k: _canon(getattr(m, k)) for k in keys}}
     keys = ("gain", "time_constant", "delay", "sample_time", "input_names", "output_names")
     return {k: _canon(getattr(m, k)) for k in keys}

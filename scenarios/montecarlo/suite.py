@@ -87,7 +87,7 @@ def _flags(ch: Mapping[str, Any]) -> bool:
     return any(ch.get(v) not in _NULL for v in VERDICTS) or ch.get("status") == "appeared"
 
 
-def _cost(records: Sequence[Mapping[str, Any]]) -> float:
+def _cost(records: Sequence[Any]) -> float:  # RunRecords
     t = [r.timings["total"] for r in records if "total" in r.timings]
     return sum(t) / len(t) if t else float("nan")
 

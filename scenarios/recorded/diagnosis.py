@@ -228,7 +228,9 @@ class RecordedDiagnosis:
                     "time_constant_change": num(self.time_constant_change[i, j]),
                     "time_constant_change_stderr": num(self.time_constant_change_stderr[i, j]),
                     "delay_change": int(self.delay_change[i, j]),
-                    "model": {
+                    "model": None
+                    if self.model_foptd is None
+                    else {
                         "gain": float(self.model_foptd["gain"][i, j]),
                         "time_constant": float(self.model_foptd["time_constant"][i, j]),
                         "delay": int(self.model_foptd["delay"][i, j]),

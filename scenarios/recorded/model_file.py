@@ -107,7 +107,7 @@ class ModelFile:
 
     name: str
     description: str
-    model: sim.FOPTDModel
+    model: sim.FOPTDModel | sim.ChannelModel
     method: str
     lags: int
     identification_options: dict[str, Any]
@@ -181,7 +181,7 @@ def _check_ints(source: str, where: str, v) -> None:
         )
 
 
-def _column_map(cw: str, table, model: sim.FOPTDModel) -> ColumnMap:
+def _column_map(cw: str, table, model: sim.FOPTDModel | sim.ChannelModel) -> ColumnMap:
     """The ``[columns]`` table: defaults are what ``mpm simulate`` writes; no column used twice."""
     ct = check_keys(cw, table, _COLUMNS)
     ny, nu = model.shape

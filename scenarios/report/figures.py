@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 from collections.abc import Mapping, Sequence
+from typing import Any, cast
 
 import numpy as np
 
@@ -118,9 +119,11 @@ def signals_png(
 def rates_png(rates: Mapping[str, Mapping[str, object]], title: str) -> bytes:
     """A bar per channel and verdict of a Monte Carlo study: detection or false-alarm rate."""
     plt = pyplot()
-    chans = rates["channels"]
-    labels, values, colors = [], [], []
-    for c, verdicts in chans.items():  # type: ignore[union-attr]
+    chans = cast(Mapping[str, Mapping[str, Mapping[str, Any]]], rates["channels"])
+    labels: list[str] = []
+    values: list[float] = []
+    colors: list[str] = []
+    for c, verdicts in chans.items():
         for v, cell in verdicts.items():
             rate = cell.get("rate")
             labels.append(f"{c} {v}")
@@ -128,14 +131,14 @@ def rates_png(rates: Mapping[str, Mapping[str, object]], title: str) -> bytes:
             colors.append("tab:blue" if cell["kind"] == "detection" else "tab:red")
     fig, ax = plt.subplots(figsize=(max(6, 0.45 * len(labels)), 3.4))
     ax.bar(range(len(labels)), np.nan_to_num(values), color=colors)
-    for x, v, c in zip(range(len(labels)), values, colors, strict=True):  # a 0 % bar is still read
+    for x, val, color in zip(range(len(labels)), values, colors, strict=True):  # a 0 % bar is still read
         ax.text(
             x,
-            (0 if np.isnan(v) else v) + 0.02,
-            "n/a" if np.isnan(v) else f"{v:.0%}",
+            (0 if np.isnan(val) else val) + 0.02,
+            "n/a" if np.isnan(val) else f"{val:.0%}",
             ha="center",
             fontsize=6,
-            color=c,
+            color=color,
             rotation=90,
         )
     ax.set_xticks(range(len(labels)), labels, rotation=70, fontsize=7)
