@@ -131,6 +131,16 @@ class Signatures:
         return [channel_name(i, j) for i in range(self.shape[0]) for j in range(self.shape[1])]
 
 
+def _aligned_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """α, β of the least-squares fit ``y = (α+1) x + β`` over two aligned windows (Section 4.2)."""
+    if np.ptp(x) <= _FLAT * np.abs(x).max():
+        # a flat window (an integrator's h0 = K Ts after the delay) is collinear with the
+        # intercept: the fit cannot split a change between α and β, so β = 0 and α takes it
+        return float(x @ y / (x @ x)) - 1.0, 0.0
+    coef = np.linalg.lstsq(np.column_stack([x, np.ones(x.size)]), y, rcond=None)[0]
+    return float(coef[0]) - 1.0, float(coef[1])
+
+
 def signatures(
     h: ArrayLike, h0: ArrayLike, *, noise_level: ArrayLike | None = None, lag_rule: LagRule | None = None
 ) -> Signatures:
@@ -194,15 +204,7 @@ def signatures(
             )
         x = h0a[l0 - 1 : l0 - 1 + width, i, j]
         y = ha[l1 - 1 : l1 - 1 + width, i, j]
-        if np.ptp(x) <= _FLAT * np.abs(x).max():
-            # a flat window (an integrator's h0 = K Ts after the delay) is collinear with the
-            # intercept: the fit cannot split a change between α and β, so β = 0 and α takes it
-            alpha[i, j] = float(x @ y / (x @ x)) - 1.0
-            beta[i, j] = 0.0
-            continue
-        coef = np.linalg.lstsq(np.column_stack([x, np.ones(width)]), y, rcond=None)[0]
-        alpha[i, j] = coef[0] - 1.0
-        beta[i, j] = coef[1]
+        alpha[i, j], beta[i, j] = _aligned_fit(x, y)
     return Signatures(
         eta=eta,
         sigma=lam - lam0,

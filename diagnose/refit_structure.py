@@ -122,6 +122,21 @@ def refit_structure(
     >>> fit.values.round(6).tolist(), fit.delay
     ([2.0, 5.0], 3)
     """
+    y, x, lo, hi, w, name_tuple = _checked(h, x0, names, lower, upper, stderr)
+    n = y.size
+    delays = [int(d) for d in delays]
+    if not delays:
+        raise DiagnoseError("delays: give at least one whole-sample delay to try")
+    rss, d, sol = min((_fit_at(markov, y, w, x, lo, hi, d) for d in delays), key=lambda t: t[0])
+    dof = max(n - x.size, 1)
+    scale = max(1.0, rss / dof) if stderr is not None else rss / dof
+    cov = np.linalg.pinv(sol.jac.T @ sol.jac) * scale
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return StructureFit(names=name_tuple, values=sol.x.copy(), stderr=se, delay=d, residual=rss)
+
+
+def _checked(h, x0, names, lower, upper, stderr):
+    """The data, start, bounds and weights of :func:`refit_structure`, checked; the start moved inside."""
     y = np.asarray(h, dtype=float).reshape(-1)
     n = y.size
     x = np.asarray(x0, dtype=float).reshape(-1)
@@ -140,29 +155,19 @@ def refit_structure(
     se = np.ones(n) if stderr is None else np.asarray(stderr, dtype=float).reshape(-1)
     if se.shape != (n,) or not np.all(np.isfinite(se)) or np.any(se <= 0):
         raise DiagnoseError("stderr: expected (lags,) finite values > 0 matching h")
-    w = 1.0 / se
-    delays = [int(d) for d in delays]
-    if not delays:
-        raise DiagnoseError("delays: give at least one whole-sample delay to try")
-    best = None
-    for d in delays:
+    return y, x, lo, hi, 1.0 / se, names
 
-        def resid(p, d=d):
-            try:
-                r = w * (markov(p, d, n) - y)
-            except ValueError:
-                return np.full(n, 1e150)
-            return r if np.all(np.isfinite(r)) else np.full(n, 1e150)
 
-        sol = least_squares(resid, x, bounds=(lo, hi), x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14)
-        rss = float(2 * sol.cost)
-        if best is None or rss < best[0]:
-            best = (rss, d, sol)
-    if best is None:
-        raise DiagnoseError("no candidate delay to fit: give at least one delay")
-    rss, d, sol = best
-    dof = max(n - x.size, 1)
-    scale = max(1.0, rss / dof) if stderr is not None else rss / dof
-    cov = np.linalg.pinv(sol.jac.T @ sol.jac) * scale
-    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    return StructureFit(names=names, values=sol.x.copy(), stderr=se, delay=d, residual=rss)
+def _fit_at(markov: MarkovFn, y, w, x, lo, hi, d: int):
+    """``(rss, d, solution)`` of the weighted least-squares fit at whole-sample delay ``d``."""
+    n = y.size
+
+    def resid(p):
+        try:
+            r = w * (markov(p, d, n) - y)
+        except ValueError:
+            return np.full(n, 1e150)
+        return r if np.all(np.isfinite(r)) else np.full(n, 1e150)
+
+    sol = least_squares(resid, x, bounds=(lo, hi), x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14)
+    return float(2 * sol.cost), d, sol

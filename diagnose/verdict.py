@@ -415,15 +415,7 @@ def diagnose(
     thresholds = Thresholds() if thresholds is None else thresholds
     _check_arguments(sig, baseline, tolerance, thresholds)
     nominal = _nominal(sig, baseline, thresholds)
-    none = np.zeros(sig.shape)
-    dyn = (
-        none.astype(bool)
-        if dynamics is None
-        else np.broadcast_to(np.asarray(dynamics, dtype=bool), sig.shape)
-    )
-    dc = (
-        none + np.nan if dc_change is None else np.broadcast_to(np.asarray(dc_change, dtype=float), sig.shape)
-    )
+    dyn, dc = _structure(sig.shape, dynamics, dc_change)
     channels = _channel_verdicts(sig, nominal, tolerance, thresholds, dyn, dc)
     absent = tuple(name for name, p in zip(sig.channels, sig.present.ravel(), strict=True) if not p)
     tests = _absent_tests(absent_tests, absent)
@@ -435,6 +427,23 @@ def diagnose(
         baseline_used=baseline is not None,
         absent_channels=tests,
     )
+
+
+def _structure(
+    shape: tuple[int, int], dynamics: ArrayLike | None, dc_change: ArrayLike | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """``dynamics`` as a bool matrix (default none) and ``dc_change`` as floats (default NaN: no check)."""
+    dyn = (
+        np.zeros(shape, dtype=bool)
+        if dynamics is None
+        else np.broadcast_to(np.asarray(dynamics, dtype=bool), shape)
+    )
+    dc = (
+        np.full(shape, np.nan)
+        if dc_change is None
+        else np.broadcast_to(np.asarray(dc_change, dtype=float), shape)
+    )
+    return dyn, dc
 
 
 def _absent_tests(absent_tests: Mapping[str, AbsentChannel] | None, absent: tuple[str, ...]):

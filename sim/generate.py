@@ -232,9 +232,7 @@ def random_plant(
         plant = _draw(g, ny, nu, n_absent, n_weak, s.snr, s.weak_snr, s.time_constant)
         if plant is None:
             continue
-        absent, weak, tc, k, c = _condition_gains(
-            g, plant[0], plant[1], plant[2], plant[3], s.condition, s.noise / s.scale, s.ts
-        )
+        absent, weak, tc, k, c = _condition_gains(g, plant, s.condition, s.noise / s.scale, s.ts)
         if k is None:
             continue
         dl = g.integers(s.delay[0], s.delay[1] + 1, size=(ny, nu)) * s.ts
@@ -307,8 +305,10 @@ def _draw(g, ny, nu, n_absent, n_weak, snr, weak_snr, tc_range):
     return absent, weak, tc, sign * level
 
 
-def _condition_gains(g, absent, weak, tc, signed_snr, cond_range, per_snr, ts):
-    """Gains from the per-sample sizes, conditioned into ``cond_range``; ``k`` None if this draw fails."""
+def _condition_gains(g, draw, cond_range, per_snr, ts):
+    """Gains from the per-sample sizes of ``draw`` (:func:`_draw`), conditioned into ``cond_range``;
+    ``k`` None if this draw fails."""
+    absent, weak, tc, signed_snr = draw
     first = 1.0 - np.exp(-ts / tc)  # first Markov coefficient of a unit-gain channel
     k = signed_snr * per_snr / first
     strong = ~weak & ~absent
