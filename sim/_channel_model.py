@@ -24,13 +24,13 @@ from .foptd import (
     sample_time_value,
     signal_names,
 )
-from .names import channel_name, parse_channel
+from .names import NamedChannels, channel_name
 
 __all__ = ["ChannelModel", "from_markov"]
 
 
 @dataclass(frozen=True, eq=False, init=False)
-class ChannelModel:
+class ChannelModel(NamedChannels):
     """A MIMO model matrix of channels of any type from :mod:`sim.channels`.
 
     Parameters
@@ -121,19 +121,6 @@ class ChannelModel:
     @property
     def n_inputs(self) -> int:
         return self.shape[1]
-
-    @property
-    def channels(self) -> list[str]:
-        """Channel names (:func:`~mpm_testbed.sim.channel_name`) in row-major order."""
-        return [channel_name(i, j) for i in range(self.n_outputs) for j in range(self.n_inputs)]
-
-    def channel_index(self, name: str) -> tuple[int, int]:
-        """The 0-based ``(output, input)`` of a channel named ``p12``, ``p10_3`` or ``"R->yT"``.
-
-        Raises :class:`~mpm_testbed.sim.ChannelNameError` (a ``ValueError``) naming the valid
-        range when ``name`` is no channel of this model; see :func:`~mpm_testbed.sim.parse_channel`.
-        """
-        return parse_channel(name, self.shape, self.input_names, self.output_names)
 
     def channel(self, i: int, j: int) -> Channel | None:
         """The channel object from 0-based input ``j`` to output ``i`` (None when absent)."""

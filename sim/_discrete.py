@@ -112,6 +112,26 @@ def zoh(a, b, c, d: float, ts: float, delay: int) -> Discrete:
     return Discrete(delay=delay, a=ad, b=bd, c=c, taps=taps)
 
 
+def input_registers(reg_len: list[int], channel_states: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``A``, ``B`` of the per-input delay registers, with room for ``channel_states`` more states.
+
+    Input ``j``'s register holds its last ``reg_len[j]`` values (``u_{k-1-p}`` at position ``p``),
+    registers first in input order; ``reg_start[j]`` is where input ``j``'s begins and
+    ``reg_start[-1]`` where the channels' states begin.
+    """
+    reg_start = np.concatenate([[0], np.cumsum(reg_len)]).astype(int)
+    n = int(reg_start[-1]) + channel_states
+    A = np.zeros((n, n))
+    B = np.zeros((n, len(reg_len)))
+    for j, length in enumerate(reg_len):
+        s = reg_start[j]
+        if length:
+            B[s, j] = 1.0
+            for m in range(1, length):
+                A[s + m, s + m - 1] = 1.0
+    return A, B, reg_start
+
+
 def realise_channels(grid, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(A, B, C)`` of a matrix of :class:`Discrete` channels (``None`` = absent), D = 0.
 
@@ -132,19 +152,10 @@ def realise_channels(grid, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarr
     reg_len = [
         max((grid[i][j].register_length() for i in range(ny) if grid[i][j]), default=0) for j in range(nu)
     ]
-    reg_start = np.concatenate([[0], np.cumsum(reg_len)]).astype(int)
-    n_reg = int(reg_start[-1])
     chans = [(i, j) for i in range(ny) for j in range(nu) if grid[i][j] is not None]
-    n = n_reg + sum(grid[i][j].n_states for i, j in chans)
-    A = np.zeros((n, n))
-    B = np.zeros((n, nu))
+    A, B, reg_start = input_registers(reg_len, sum(grid[i][j].n_states for i, j in chans))
+    n, n_reg = A.shape[0], int(reg_start[-1])
     C = np.zeros((ny, n))
-    for j in range(nu):
-        s = reg_start[j]
-        if reg_len[j]:
-            B[s, j] = 1.0
-            for m in range(1, reg_len[j]):
-                A[s + m, s + m - 1] = 1.0
     row = n_reg
     for i, j in chans:
         ch = grid[i][j]

@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._validate import show
 from .errors import ModelError
-from .names import channel_name, parse_channel
+from .names import NamedChannels, channel_name
 
 __all__ = ["FOPTDModel"]
 
@@ -73,7 +73,7 @@ def signal_names(name: str, value: Sequence[str] | None, n: int, default: str) -
 
 
 @dataclass(frozen=True, eq=False, init=False)
-class FOPTDModel:
+class FOPTDModel(NamedChannels):
     """A MIMO matrix of first-order-plus-time-delay channels.
 
     Parameters
@@ -168,19 +168,6 @@ class FOPTDModel:
     def shape(self) -> tuple[int, int]:
         """``(outputs, inputs)``."""
         return self.gain.shape
-
-    @property
-    def channels(self) -> list[str]:
-        """Channel names (:func:`~mpm_testbed.sim.channel_name`) in row-major order (output-major)."""
-        return [channel_name(i, j) for i in range(self.n_outputs) for j in range(self.n_inputs)]
-
-    def channel_index(self, name: str) -> tuple[int, int]:
-        """The 0-based ``(output, input)`` of a channel named ``p12``, ``p10_3`` or ``"R->yT"``.
-
-        Raises :class:`~mpm_testbed.sim.ChannelNameError` (a ``ValueError``) naming the valid
-        range when ``name`` is no channel of this model; see :func:`~mpm_testbed.sim.parse_channel`.
-        """
-        return parse_channel(name, self.shape, self.input_names, self.output_names)
 
     def channel_label(self, i: int, j: int) -> str:
         """Human label such as ``"p12 (S -> yT)"``."""

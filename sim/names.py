@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
+from typing import Protocol
 
 from .errors import SimError
 
@@ -175,3 +176,30 @@ def _valid(
 def _tags(names: Sequence[str]) -> str:
     shown = ", ".join(repr(n) for n in list(names)[:6])
     return f"[{shown}{', ...' if len(names) > 6 else ''}]"
+
+
+class _Named(Protocol):
+    @property
+    def shape(self) -> tuple[int, int]: ...
+    @property
+    def input_names(self) -> tuple[str, ...]: ...
+    @property
+    def output_names(self) -> tuple[str, ...]: ...
+
+
+class NamedChannels:
+    """Channel names of a model with ``shape``, ``input_names`` and ``output_names`` (a mixin)."""
+
+    @property
+    def channels(self: _Named) -> list[str]:
+        """Channel names (:func:`~mpm_testbed.sim.channel_name`) in row-major order (output-major)."""
+        ny, nu = self.shape
+        return [channel_name(i, j) for i in range(ny) for j in range(nu)]
+
+    def channel_index(self: _Named, name: str) -> tuple[int, int]:
+        """The 0-based ``(output, input)`` of a channel named ``p12``, ``p10_3`` or ``"R->yT"``.
+
+        Raises :class:`~mpm_testbed.sim.ChannelNameError` (a ``ValueError``) naming the valid
+        range when ``name`` is no channel of this model; see :func:`~mpm_testbed.sim.parse_channel`.
+        """
+        return parse_channel(name, self.shape, self.input_names, self.output_names)

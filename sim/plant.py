@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._discrete import input_registers
 from ._model import Model, as_model
 from ._validate import as_signal, as_vector
 from .errors import ModelError, SignalError
@@ -45,19 +46,10 @@ def realise(model: Model) -> tuple[NDArray[np.float64], NDArray[np.float64], NDA
     active = model.gain != 0
     ds = model.delay_samples
     reg_len = [int(ds[active[:, j], j].max(initial=0)) for j in range(nu)]
-    reg_start = np.concatenate([[0], np.cumsum(reg_len)]).astype(int)
-    n_reg = int(reg_start[-1])
     chans = [(i, j) for i in range(ny) for j in range(nu) if active[i, j]]
-    n = n_reg + len(chans)
-    A = np.zeros((n, n))
-    B = np.zeros((n, nu))
+    A, B, reg_start = input_registers(reg_len, len(chans))
+    n, n_reg = A.shape[0], int(reg_start[-1])
     C = np.zeros((ny, n))
-    for j in range(nu):
-        s = reg_start[j]
-        if reg_len[j]:
-            B[s, j] = 1.0
-            for m in range(1, reg_len[j]):
-                A[s + m, s + m - 1] = 1.0
     a = model.pole
     for c, (i, j) in enumerate(chans):
         row = n_reg + c
