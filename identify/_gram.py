@@ -14,13 +14,23 @@ import numpy as np
 from scipy.fft import irfft, next_fast_len, rfft
 from scipy.linalg import LinAlgError, cholesky, qr, solve_triangular
 
-__all__ = ["GRAM_TOL", "lag_gram", "gram_parts", "qr_parts"]
+from .hankel import past
+
+__all__ = ["GRAM_TOL", "BLOCK_ENTRIES", "lag_gram", "gram_parts", "qr_parts", "qr_parts_blocked"]
 
 # The Gram route computes the residual outside the regressors as y'y - z'z; it is
 # used only while that cancellation costs less than this relative accuracy
 # (~ eps cond(R)² z'z / residual), else - noise-free data, near-collinear
 # regressors - the explicit regressor is QR-factored as before.
 GRAM_TOL = 1e-8
+# The blocked routes (``blocked=True``, :func:`qr_parts_blocked`) hold one block of
+# about this many regressor entries at a time, whatever the record length.
+BLOCK_ENTRIES = 1_000_000
+
+
+def block_rows(width: int) -> int:
+    """Rows per block of a ``width``-column regressor so one block holds about ``BLOCK_ENTRIES`` entries."""
+    return max(BLOCK_ENTRIES // max(width, 1), 1)
 
 
 def qr_parts(X: np.ndarray, Y: np.ndarray):
@@ -43,7 +53,61 @@ def qr_parts(X: np.ndarray, Y: np.ndarray):
     return R, Z, np.einsum("ti,ti->i", E, E)
 
 
-def lag_gram(s: np.ndarray, lags: int, start: int, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def qr_parts_blocked(blocks, n: int):
+    """``(R, Z, E'E)`` of :func:`qr_parts` from row blocks of ``X`` and ``Y``, never the whole ``X``.
+
+    The triangular factor of ``[X | Y]`` is updated one block of rows at a time
+    (the QR of the previous factor stacked on the next block): its leading
+    ``n x n`` block is ``R``, the block beside it ``Z = Q'Y`` and the trailing
+    block ``T`` has ``T'T = E'E``.  Memory is one block plus the factor; the
+    result equals the QR of the stacked rows up to rounding (and the signs of
+    ``R``'s rows, which no caller depends on).
+
+    Parameters
+    ----------
+    blocks : iterable of ((rows_b, n) ndarray, (rows_b, p) ndarray)
+        The row blocks of ``X`` and ``Y``, in any order (the factor does not depend on it).
+    n : int
+        Columns of ``X``.
+
+    Returns
+    -------
+    R : (n, n) ndarray
+    Z : (n, p) ndarray
+    EE : (p, p) ndarray
+        The full residual cross-product (not only its diagonal).
+    """
+    acc = None
+    for X, Y in blocks:
+        M = np.hstack([X, Y])
+        if acc is not None:
+            M = np.vstack([acc, M])
+        acc = qr(M, mode="r", check_finite=False)[0][: min(M.shape)]
+    T = acc[n:, n:]
+    return acc[:n, :n], acc[:n, n:], T.T @ T
+
+
+def _corr_blocked(s: np.ndarray, lags: int, start: int, y: np.ndarray) -> np.ndarray:
+    """The first block row and ``H'y`` of :func:`lag_gram` by direct sums over blocks of rows.
+
+    ``corr[k-1, a, j] = Σ_i Σ_t s_i[t-k, a] partner_i[t, j]`` with the same
+    partners as the FFT route; one block of the lagged regressor at a time.
+    """
+    q, n, m = s.shape
+    p = y.shape[2]
+    corr = np.zeros((lags * m, m + p))
+    step = block_rows(lags * m)
+    for a in range(start, n, step):
+        b = min(a + step, n)
+        for i in range(q):
+            H = past(s[i], lags, a, b)
+            corr += H.T @ np.hstack([s[i, a - 1 : b - 1], y[i, a - start : b - start]])
+    return corr.reshape(lags, m, m + p)
+
+
+def lag_gram(
+    s: np.ndarray, lags: int, start: int, y: np.ndarray, blocked: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """``H'H`` and ``H'y`` for the lagged regressor ``H = past(s, lags, start, samples)``, without ``H``.
 
     ``C[k, l] = Σ_{t=start}^{n-1} s[t-k] s[t-l]`` obeys
@@ -61,6 +125,10 @@ def lag_gram(s: np.ndarray, lags: int, start: int, y: np.ndarray) -> tuple[np.nd
         First row ``t`` of ``H`` (``start >= lags``).
     y : (samples - start, p) or (q, samples - start, p) ndarray
         Targets on the rows ``t = start .. samples-1`` (one set per signal of the stack).
+    blocked : bool
+        Sum the first block row and ``H'y`` directly over blocks of rows instead of
+        by FFT: memory independent of the record length (the FFT route holds
+        ``samples x m x (m + p)`` spectra), equal up to rounding.
 
     Returns
     -------
@@ -71,13 +139,17 @@ def lag_gram(s: np.ndarray, lags: int, start: int, y: np.ndarray) -> tuple[np.nd
     if s.ndim == 2:
         s, y = s[None], y[None]
     q, n, m = s.shape
-    size = next_fast_len(n + lags, real=True)
-    # correlation partners on the rows t >= start: s[t-1] (the first block row), then y[t]
-    partner = np.zeros((q, n, m + y.shape[2]))
-    partner[:, start:, :m] = s[:, start - 1 : n - 1]
-    partner[:, start:, m:] = y
-    spec = np.einsum("qfa,qfj->faj", np.conj(rfft(s, size, axis=1)), rfft(partner, size, axis=1))
-    corr = irfft(spec, size, axis=0)[1 : lags + 1]  # corr[k-1, a, j] = Σ_i Σ_t s_i[t-k, a] partner_i[t, j]
+    if blocked:
+        corr = _corr_blocked(s, lags, start, y)
+    else:
+        size = next_fast_len(n + lags, real=True)
+        # correlation partners on the rows t >= start: s[t-1] (the first block row), then y[t]
+        partner = np.zeros((q, n, m + y.shape[2]))
+        partner[:, start:, :m] = s[:, start - 1 : n - 1]
+        partner[:, start:, m:] = y
+        spec = np.einsum("qfa,qfj->faj", np.conj(rfft(s, size, axis=1)), rfft(partner, size, axis=1))
+        # corr[k-1, a, j] = Σ_i Σ_t s_i[t-k, a] partner_i[t, j]
+        corr = irfft(spec, size, axis=0)[1 : lags + 1]
     first = corr[:, :, :m]  # C[k, 1][a, b]
     C = np.empty((lags, m, lags, m))
     C[:, :, 0, :] = first

@@ -75,7 +75,7 @@ from . import predictor
 from ._blocks import BlockProblem, block_search, cols, earlier_starts, runs, take
 from ._common import Run, whole
 from ._decoupled import ZERO_START, output_problem, plugin_noise, tune_output
-from ._gram import gram_parts, lag_gram, qr_parts
+from ._gram import block_rows, gram_parts, lag_gram, qr_parts, qr_parts_blocked
 from ._tc import KERNELS, Marginal, fit_hyper
 from ._triangular import inv_upper
 from .checks import check_rank
@@ -124,6 +124,19 @@ SE1_MAX_ENTRIES = 4_000_000
 # route="auto": the coupled stage 2 while it has at most this many parameters
 # (outputs x inputs x fir_lags), the per-output stage 2 beyond (see the module doc).
 COUPLED_MAX = 1200
+# Records longer than this many samples take the blocked routes: Gram matrices,
+# QR fallbacks and filtered outputs accumulated over blocks of rows, so the extra
+# memory is O(samples x channels) instead of O(samples x regressors).  Shorter
+# records keep the FFT lag Gram and the one-piece QR (same results to rounding).
+LONG_RECORD = 20_000
+
+
+def _past_blocks(x: np.ndarray, lags: int, start: int, stop: int, Y: np.ndarray):
+    """Row blocks ``(past(x, lags, a, b), Y[a - start : b - start])`` covering ``start .. stop-1``."""
+    step = block_rows(lags * x.shape[1])
+    for a in range(start, stop, step):
+        b = min(a + step, stop)
+        yield past(x, lags, a, b), Y[a - start : b - start]
 
 
 def _order(y: np.ndarray, u: np.ndarray, cap: int) -> int:
@@ -135,9 +148,14 @@ def _order(y: np.ndarray, u: np.ndarray, cap: int) -> int:
     """
     w = y.shape[1] + u.shape[1]
     Y = y[cap:]
-    gram = gram_parts(*lag_gram(np.hstack([y, u]), cap, cap, Y), Y.T @ Y)
+    blocked = y.shape[0] > LONG_RECORD
+    x = np.hstack([y, u])
+    gram = gram_parts(*lag_gram(x, cap, cap, Y, blocked), Y.T @ Y)
     if gram is None:
-        return fit_orders(y, u, cap, "bic")[0]
+        if not blocked:
+            return fit_orders(y, u, cap, "bic")[0]
+        _, Z, perp = qr_parts_blocked(_past_blocks(x, cap, cap, y.shape[0], Y), cap * w)
+        return select_order(Z, perp, Y.shape[0], w, cap, "bic", scale=float(np.sum(Y * Y)))[0]
     _, Z, perp = gram
     return select_order(Z, perp, Y.shape[0], w, cap, "bic")[0]
 
@@ -217,27 +235,45 @@ def _stage1(rec, order, max_order, n_fir, shift, lead, search, se_lags=None) -> 
             f" at least {t0 + nu * N + 1} needed"
         )
     Y = rec.y[t0:]
-    Phi = past(np.hstack([rec.y, rec.u]), n, t0, rec.n)
-    parts1 = gram_parts(*lag_gram(np.hstack([rec.y, rec.u]), n, t0, Y), Y.T @ Y)
-    if parts1 is None:
+    x = np.hstack([rec.y, rec.u])
+    blocked = rec.n > LONG_RECORD
+    # the lagged regressor itself only for short records (long ones: blocks of it, see LONG_RECORD)
+    Phi = None if blocked else past(x, n, t0, rec.n)
+    parts1 = gram_parts(*lag_gram(x, n, t0, Y, blocked), Y.T @ Y)
+    if parts1 is None and blocked:
+        R1, Z1, EE1 = qr_parts_blocked(_past_blocks(x, n, t0, rec.n, Y), n * w)
+    elif parts1 is None:
         R1, Z1, _ = qr_parts(Phi, Y)
     else:
         R1, Z1, EE1 = parts1
     check_rank("kernel", R1, f"order-{n} VARX regressor matrix")
     theta1 = solve_triangular(R1, Z1, check_finite=False)
-    if parts1 is None:
+    if parts1 is None and not blocked:
         E1 = Y - Phi @ theta1
         EE1 = E1.T @ E1
     Sigma = EE1 / max(rows - n * w, 1)
     A, B1 = predictor.split(theta1, ny, nu)
     # filtered outputs yF_i = y_i - Σ_j A_j[i,:] y_{t-j}
-    yF = rec.y[t0:] - Phi[:, : n * w].reshape(rows, n, w)[:, :, :ny].reshape(rows, n * ny) @ np.concatenate(
-        [A[j].T for j in range(n)]
-    )
+    Acat = np.concatenate([A[j].T for j in range(n)])
+    if blocked:
+        yF = _filtered_blocked(x, n, t0, Y, ny, Acat)
+    else:
+        yF = Y - Phi.reshape(rows, n, w)[:, :, :ny].reshape(rows, n * ny) @ Acat
     h1 = predictor.markov(A, B1, N)
     se1 = _stage1_stderr(A, B1, h1, R1, Sigma, se_lags)
     skip, lo = _starts(h1, se1, shift, lead, search)
     return Stage1(n, t0, rows, A, Sigma, yF, h1, se1, skip, lo)
+
+
+def _filtered_blocked(x, n, t0, Y, ny, Acat) -> np.ndarray:
+    """``Y - [y_{t-1} .. y_{t-n}] Acat`` on the rows ``t0 ..``, one block of lagged outputs at a time."""
+    rows = Y.shape[0]
+    yF = np.empty_like(Y)
+    step = block_rows(n * ny)
+    for a in range(0, rows, step):
+        b = min(a + step, rows)
+        yF[a:b] = Y[a:b] - past(x[:, :ny], n, t0 + a, t0 + b) @ Acat
+    return yF
 
 
 def _stage1_stderr(A, B1, h1, R1, Sigma, se_lags=None) -> np.ndarray:
@@ -338,18 +374,22 @@ def _coupled_problem(rec, s1: Stage1, N: int):
     t0, rows, lo = s1.t0, s1.rows, s1.lo
     Lw = cholesky(s1.Sigma, lower=True, check_finite=False)
     W = solve_triangular(Lw, np.eye(ny), lower=True, check_finite=False)
-    # filtered inputs v[i, a, b] = (δ_ia - Σ_j A_j[i, a] q^-j) u_b
-    V = np.empty((ny, rec.n, ny, nu))  # equation i, sample, channel (a, b)
-    for i in range(ny):
-        for a in range(ny):
-            poly = np.concatenate([[1.0 if i == a else 0.0], -s1.A[:, i, a]])
-            V[i, :, a] = lfilter(poly, [1.0], rec.u, axis=0)  # (samples, nu); v[t] uses u[t-n..t]
+    blocked = rec.n > LONG_RECORD
     offs = np.concatenate([[0], np.cumsum(N - lo)[:-1]])
     n_kept = int(np.sum(N - lo))
-    Vw = np.einsum("ij,jtp->itp", W, V.reshape(ny, rec.n, nb))
+    if blocked:
+        V, Vw = None, _whitened_inputs(rec, s1.A, W)
+    else:
+        # filtered inputs v[i, a, b] = (δ_ia - Σ_j A_j[i, a] q^-j) u_b
+        V = np.empty((ny, rec.n, ny, nu))  # equation i, sample, channel (a, b)
+        for i in range(ny):
+            for a in range(ny):
+                poly = np.concatenate([[1.0 if i == a else 0.0], -s1.A[:, i, a]])
+                V[i, :, a] = lfilter(poly, [1.0], rec.u, axis=0)  # (samples, nu); v[t] uses u[t-n..t]
+        Vw = np.einsum("ij,jtp->itp", W, V.reshape(ny, rec.n, nb))
     Yw = s1.yF @ W.T
     # the equations stacked: one lag Gram of the ny signal sets, lag-major (k, channel) -> channel-major
-    Gl, bl = lag_gram(Vw, N, t0, Yw.T[:, :, None])
+    Gl, bl = lag_gram(Vw, N, t0, Yw.T[:, :, None], blocked)
     # (lag k, channel) -> the kept lags lo..N-1 of each channel, one block copy per channel pair
     Gl4, bl2 = Gl.reshape(N, nb, N, nb), bl.reshape(N, nb)
     Gk = np.empty((n_kept, n_kept))
@@ -359,8 +399,17 @@ def _coupled_problem(rec, s1: Stage1, N: int):
             Gk[ra, offs[b] : offs[b] + N - lo[b]] = Gl4[lo[a] :, a, lo[b] :, b]
     bk = np.concatenate([bl2[lo[a] :, a] for a in range(nb)])
     gram = gram_parts(Gk, bk[:, None], np.array([[np.sum(Yw * Yw)]]))
-    if gram is None:
-        keep_lo = np.concatenate([ch * N + np.arange(lo[ch], N) for ch in range(nb)])
+    keep_lo = np.concatenate([ch * N + np.arange(lo[ch], N) for ch in range(nb)])
+    if gram is None and blocked:
+        # the whitened regressor of equation i is the lagged Vw[i] (W mixes equations, not times)
+        def blocks():
+            for i in range(ny):
+                for P, Yb in _past_blocks(Vw[i], N, t0, rec.n, Yw[:, i : i + 1]):
+                    yield P.reshape(-1, N, nb).transpose(0, 2, 1).reshape(-1, nb * N)[:, keep_lo], Yb
+
+        R, Z, EE = qr_parts_blocked(blocks(), n_kept)
+        Gk, bk, perp = R.T @ R, R.T @ Z[:, 0], np.diag(EE)
+    elif gram is None:
         Psi = np.zeros((ny, rows, nb, N))  # equation i, row t, parameter (a, b, k)
         for k in range(1, N + 1):
             Psi[:, :, :, k - 1] = V[:, t0 - k : rec.n - k].reshape(ny, rows, nb)
@@ -371,6 +420,24 @@ def _coupled_problem(rec, s1: Stage1, N: int):
         R, Z, perp = gram[0], gram[1], np.diag(gram[2])
     cond = check_rank("kernel", R, f"whitened lag-{N} regressor matrix")
     return Gk, bk, float(Z[:, 0] @ Z[:, 0]), float(perp[0]), ny * rows, offs, cond
+
+
+def _whitened_inputs(rec, A: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """``Vw[i] = Σ_j W[i, j] V[j]`` (equation, sample, channel) without holding every ``V[j]`` at once.
+
+    ``V[j][:, (a, b)] = (δ_ja - Σ_k A_k[j, a] q^-k) u_b``: the inputs filtered for
+    equation ``j``; the whitening ``W`` mixes equations, sample by sample.
+    """
+    ny, nu = rec.ny, rec.nu
+    Vw = np.zeros((ny, rec.n, ny * nu))
+    Vj = np.empty((rec.n, ny, nu))
+    for j in range(ny):
+        for a in range(ny):
+            poly = np.concatenate([[1.0 if j == a else 0.0], -A[:, j, a]])
+            Vj[:, a] = lfilter(poly, [1.0], rec.u, axis=0)
+        for i in range(ny):
+            Vw[i] += W[i, j] * Vj.reshape(rec.n, ny * nu)
+    return Vw
 
 
 def _coupled(rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool) -> Posterior:
