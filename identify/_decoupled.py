@@ -50,7 +50,7 @@ from scipy.linalg.lapack import dpotrf
 from scipy.signal import lfilter
 
 from ._blocks import earlier_starts, take
-from ._gram import gram_parts, lag_gram, qr_parts
+from ._gram import gram_parts, is_long, lag_gram, past_blocks, qr_parts, qr_parts_blocked
 from ._tc import Marginal, fit_hyper
 from ._triangular import inv_upper
 from .checks import check_rank
@@ -141,7 +141,8 @@ def output_problem(y, u, A, Sigma, vhat, i, t0, n_fir, lo) -> OutputProblem:
             target -= lfilter(np.concatenate([[0.0], A[:, i, a]]), [1.0], vhat[:, a])
     scale = 1.0 / np.sqrt(Sigma[i, i])
     v, target = v * scale, target[t0:] * scale
-    Gl, bl = lag_gram(v, n_fir, t0, target[:, None])
+    blocked = is_long(n)
+    Gl, bl = lag_gram(v, n_fir, t0, target[:, None], blocked)
     offs = np.concatenate([[0], np.cumsum(n_fir - lo)[:-1]]).astype(int)
     Gl4 = Gl.reshape(n_fir, nu, n_fir, nu)
     m = int(np.sum(n_fir - lo))
@@ -153,7 +154,13 @@ def output_problem(y, u, A, Sigma, vhat, i, t0, n_fir, lo) -> OutputProblem:
             ]
     g = np.concatenate([bl.reshape(n_fir, nu)[lo[a] :, a] for a in range(nu)])
     parts = gram_parts(G, g[:, None], np.array([[target @ target]]))
-    if parts is None:  # inexact Gram route (noise-free data): QR of the explicit regressor
+    if parts is None and blocked:  # the same QR, one block of rows of the regressor at a time
+        # column offs[b] + k - lo[b] is v[t - k - 1, b]: lag-major column k nu + b of past(v, n_fir, ...)
+        keep = np.concatenate([np.arange(lo[b], n_fir) * nu + b for b in range(nu)])
+        blocks = ((P[:, keep], Yb) for P, Yb in past_blocks(v, n_fir, t0, n, target[:, None]))
+        R, Z, EE = qr_parts_blocked(blocks, m)
+        G, g, perp = R.T @ R, R.T @ Z[:, 0], float(EE[0, 0])
+    elif parts is None:  # inexact Gram route (noise-free data): QR of the explicit regressor
         X = np.empty((n - t0, m))
         for b in range(nu):
             for k in range(lo[b], n_fir):

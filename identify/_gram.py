@@ -16,7 +16,18 @@ from scipy.linalg import LinAlgError, cholesky, qr, solve_triangular
 
 from .hankel import past
 
-__all__ = ["GRAM_TOL", "BLOCK_ENTRIES", "lag_gram", "gram_parts", "qr_parts", "qr_parts_blocked"]
+__all__ = [
+    "GRAM_TOL",
+    "BLOCK_ENTRIES",
+    "LONG_RECORD",
+    "is_long",
+    "block_rows",
+    "past_blocks",
+    "lag_gram",
+    "gram_parts",
+    "qr_parts",
+    "qr_parts_blocked",
+]
 
 # The Gram route computes the residual outside the regressors as y'y - z'z; it is
 # used only while that cancellation costs less than this relative accuracy
@@ -26,6 +37,16 @@ GRAM_TOL = 1e-8
 # The blocked routes (``blocked=True``, :func:`qr_parts_blocked`) hold one block of
 # about this many regressor entries at a time, whatever the record length.
 BLOCK_ENTRIES = 1_000_000
+# Records longer than this many samples take the blocked routes: Gram matrices,
+# QR fallbacks and filtered signals accumulated over blocks of rows, so the extra
+# memory is O(samples x channels) instead of O(samples x regressors).  Shorter
+# records keep the FFT lag Gram and the one-piece QR (the same results up to rounding).
+LONG_RECORD = 20_000
+
+
+def is_long(samples: int) -> bool:
+    """True where a record of ``samples`` takes the blocked routes (``LONG_RECORD``)."""
+    return samples > LONG_RECORD
 
 
 def block_rows(width: int) -> int:
@@ -51,6 +72,14 @@ def qr_parts(X: np.ndarray, Y: np.ndarray):
     Z = Q.T @ Y
     E = Y - Q @ Z
     return R, Z, np.einsum("ti,ti->i", E, E)
+
+
+def past_blocks(x: np.ndarray, lags: int, start: int, stop: int, Y: np.ndarray):
+    """Row blocks ``(past(x, lags, a, b), Y[a - start : b - start])`` covering rows ``start .. stop-1``."""
+    step = block_rows(lags * x.shape[1])
+    for a in range(start, stop, step):
+        b = min(a + step, stop)
+        yield past(x, lags, a, b), Y[a - start : b - start]
 
 
 def qr_parts_blocked(blocks, n: int):

@@ -59,7 +59,13 @@ filtered signals, so its Gram follows from lag cross-products
 (:func:`identify._gram.lag_gram`), and the VARX order search and stage 1 use
 Gram matrices the same way.  Where the Gram route's ``y'y - z'z`` would lose
 more than ``identify._gram.GRAM_TOL`` (noise-free data, near-collinear inputs)
-the explicit matrices are QR-factored instead.  The hyperparameter search
+the explicit matrices are QR-factored instead.  Records longer than
+``identify._gram.LONG_RECORD`` samples never hold a lagged matrix at all: the lag
+Gram's first block row is summed directly over blocks of rows, the QR fallbacks
+update the triangular factor of ``[X | y]`` block by block, and the stage-1
+filtered outputs are built block by block, so the extra memory is a few
+``(samples, channels)`` arrays whatever the record length (the results equal the
+in-memory route's up to rounding).  The hyperparameter search
 starts from the stage-1 Markov estimate (:func:`_start`) with ``σ²`` profiled out.
 """
 
@@ -75,7 +81,7 @@ from . import predictor
 from ._blocks import BlockProblem, block_search, cols, earlier_starts, runs, take
 from ._common import Run, whole
 from ._decoupled import ZERO_START, output_problem, plugin_noise, tune_output
-from ._gram import block_rows, gram_parts, lag_gram, qr_parts, qr_parts_blocked
+from ._gram import block_rows, gram_parts, is_long, lag_gram, past_blocks, qr_parts, qr_parts_blocked
 from ._tc import KERNELS, Marginal, fit_hyper
 from ._triangular import inv_upper
 from .checks import check_rank
@@ -124,19 +130,6 @@ SE1_MAX_ENTRIES = 4_000_000
 # route="auto": the coupled stage 2 while it has at most this many parameters
 # (outputs x inputs x fir_lags), the per-output stage 2 beyond (see the module doc).
 COUPLED_MAX = 1200
-# Records longer than this many samples take the blocked routes: Gram matrices,
-# QR fallbacks and filtered outputs accumulated over blocks of rows, so the extra
-# memory is O(samples x channels) instead of O(samples x regressors).  Shorter
-# records keep the FFT lag Gram and the one-piece QR (same results to rounding).
-LONG_RECORD = 20_000
-
-
-def _past_blocks(x: np.ndarray, lags: int, start: int, stop: int, Y: np.ndarray):
-    """Row blocks ``(past(x, lags, a, b), Y[a - start : b - start])`` covering ``start .. stop-1``."""
-    step = block_rows(lags * x.shape[1])
-    for a in range(start, stop, step):
-        b = min(a + step, stop)
-        yield past(x, lags, a, b), Y[a - start : b - start]
 
 
 def _order(y: np.ndarray, u: np.ndarray, cap: int) -> int:
@@ -148,13 +141,13 @@ def _order(y: np.ndarray, u: np.ndarray, cap: int) -> int:
     """
     w = y.shape[1] + u.shape[1]
     Y = y[cap:]
-    blocked = y.shape[0] > LONG_RECORD
+    blocked = is_long(y.shape[0])
     x = np.hstack([y, u])
     gram = gram_parts(*lag_gram(x, cap, cap, Y, blocked), Y.T @ Y)
     if gram is None:
         if not blocked:
             return fit_orders(y, u, cap, "bic")[0]
-        _, Z, perp = qr_parts_blocked(_past_blocks(x, cap, cap, y.shape[0], Y), cap * w)
+        _, Z, perp = qr_parts_blocked(past_blocks(x, cap, cap, y.shape[0], Y), cap * w)
         return select_order(Z, perp, Y.shape[0], w, cap, "bic", scale=float(np.sum(Y * Y)))[0]
     _, Z, perp = gram
     return select_order(Z, perp, Y.shape[0], w, cap, "bic")[0]
@@ -236,12 +229,12 @@ def _stage1(rec, order, max_order, n_fir, shift, lead, search, se_lags=None) -> 
         )
     Y = rec.y[t0:]
     x = np.hstack([rec.y, rec.u])
-    blocked = rec.n > LONG_RECORD
-    # the lagged regressor itself only for short records (long ones: blocks of it, see LONG_RECORD)
+    blocked = is_long(rec.n)
+    # the lagged regressor itself only for short records (long ones: blocks, see _gram.LONG_RECORD)
     Phi = None if blocked else past(x, n, t0, rec.n)
     parts1 = gram_parts(*lag_gram(x, n, t0, Y, blocked), Y.T @ Y)
     if parts1 is None and blocked:
-        R1, Z1, EE1 = qr_parts_blocked(_past_blocks(x, n, t0, rec.n, Y), n * w)
+        R1, Z1, EE1 = qr_parts_blocked(past_blocks(x, n, t0, rec.n, Y), n * w)
     elif parts1 is None:
         R1, Z1, _ = qr_parts(Phi, Y)
     else:
@@ -374,7 +367,7 @@ def _coupled_problem(rec, s1: Stage1, N: int):
     t0, rows, lo = s1.t0, s1.rows, s1.lo
     Lw = cholesky(s1.Sigma, lower=True, check_finite=False)
     W = solve_triangular(Lw, np.eye(ny), lower=True, check_finite=False)
-    blocked = rec.n > LONG_RECORD
+    blocked = is_long(rec.n)
     offs = np.concatenate([[0], np.cumsum(N - lo)[:-1]])
     n_kept = int(np.sum(N - lo))
     if blocked:
@@ -404,7 +397,7 @@ def _coupled_problem(rec, s1: Stage1, N: int):
         # the whitened regressor of equation i is the lagged Vw[i] (W mixes equations, not times)
         def blocks():
             for i in range(ny):
-                for P, Yb in _past_blocks(Vw[i], N, t0, rec.n, Yw[:, i : i + 1]):
+                for P, Yb in past_blocks(Vw[i], N, t0, rec.n, Yw[:, i : i + 1]):
                     yield P.reshape(-1, N, nb).transpose(0, 2, 1).reshape(-1, nb * N)[:, keep_lo], Yb
 
         R, Z, EE = qr_parts_blocked(blocks(), n_kept)

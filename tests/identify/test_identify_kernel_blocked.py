@@ -1,6 +1,6 @@
 """The blocked routes of ``kernel`` (long records) against the in-memory ones and explicit matrices.
 
-Records longer than ``identify.kernel.LONG_RECORD`` samples never form a lagged
+Records longer than ``identify._gram.LONG_RECORD`` samples never form a lagged
 regressor: the lag Gram's first block row, the QR fallbacks and the stage-1
 filtered outputs are accumulated over blocks of rows.  Here the threshold is set
 to 0 and the block size made small and odd so that a short record crosses many
@@ -107,9 +107,21 @@ def _stage1_spy(monkeypatch) -> list:
     return seen
 
 
+def _output_spy(monkeypatch) -> list:
+    seen, build = [], kmod.output_problem
+
+    def spy(*a, **k):
+        seen.append(build(*a, **k))
+        return seen[-1]
+
+    monkeypatch.setattr(kmod, "output_problem", spy)
+    return seen
+
+
+@pytest.mark.parametrize("route", ["coupled", "per_output"])
 @pytest.mark.parametrize("qr_fallback", [False, True], ids=["gram", "qr fallback"])
-def test_blocked_and_in_memory_routes_agree(qr_fallback, monkeypatch):
-    """Order, stage 1 and the stage-2 problem to 1e-10; h to the search's own tolerance.
+def test_blocked_and_in_memory_routes_agree(qr_fallback, route, monkeypatch):
+    """Order, stage 1 and the stage-2 problems to 1e-10; h to the search's own tolerance.
 
     ``qr_fallback``: GRAM_TOL < 0 sends the order search, stage 1 and stage 2 down
     the (blocked or one-piece) QR route.
@@ -118,23 +130,33 @@ def test_blocked_and_in_memory_routes_agree(qr_fallback, monkeypatch):
     lags = 20
     if qr_fallback:
         monkeypatch.setattr(gram, "GRAM_TOL", -1.0)
-    seen, s1 = _spy(monkeypatch), _stage1_spy(monkeypatch)
-    ref = identify.kernel(r, u, y, lags=lags)
-    monkeypatch.setattr(kmod, "LONG_RECORD", 0)
+    seen, s1, outs = _spy(monkeypatch), _stage1_spy(monkeypatch), _output_spy(monkeypatch)
+    ref = identify.kernel(r, u, y, lags=lags, route=route)
+    monkeypatch.setattr(gram, "LONG_RECORD", 0)
     monkeypatch.setattr(gram, "BLOCK_ENTRIES", 1234)  # blocks of 7 .. 617 rows (1234 // columns)
-    blk = identify.kernel(r, u, y, lags=lags)
-    assert len(seen) == 2 and len(s1) == 2
+    blk = identify.kernel(r, u, y, lags=lags, route=route)
+    assert len(s1) == 2
     a, b = s1
     assert a.order == b.order and a.t0 == b.t0
     for name in ("A", "Sigma", "yF", "h1", "se1"):
         _close(getattr(b, name), getattr(a, name), 1e-10)
     np.testing.assert_array_equal(b.skip, a.skip)
-    (p, q) = seen
-    assert p.sizes == q.sizes
-    _close(q.RtR, p.RtR, 1e-10)
-    _close(q.Pty, p.Pty, 1e-10)
-    assert q.yty == pytest.approx(p.yty, rel=1e-10)
-    assert q.zres == pytest.approx(p.zres, rel=1e-8)
+    if route == "coupled":
+        assert len(seen) == 2 and not outs
+        (p, q) = seen
+        assert p.sizes == q.sizes
+        _close(q.RtR, p.RtR, 1e-10)
+        _close(q.Pty, p.Pty, 1e-10)
+        assert q.yty == pytest.approx(p.yty, rel=1e-10)
+        assert q.zres == pytest.approx(p.zres, rel=1e-8)
+    else:
+        assert len(outs) == 2 * y.shape[1] and not seen
+        for p, q in zip(outs[: y.shape[1]], outs[y.shape[1] :], strict=True):
+            _close(q.G, p.G, 1e-10)
+            _close(q.g, p.g, 1e-10)
+            assert q.zz == pytest.approx(p.zz, rel=1e-10)
+            assert q.perp == pytest.approx(p.perp, rel=1e-8)
+            assert q.n_eq == p.n_eq
     # end to end only to L-BFGS-B's loose stopping point (rounding-level inputs move it)
     _close(blk.h, ref.h, 1e-4)
 
@@ -145,7 +167,7 @@ def test_long_records_take_the_blocked_route(monkeypatch):
     calls = []
     real = kmod.past
     monkeypatch.setattr(kmod, "past", lambda x, lags, a, b: calls.append(b - a) or real(x, lags, a, b))
-    monkeypatch.setattr(kmod, "LONG_RECORD", 0)
+    monkeypatch.setattr(gram, "LONG_RECORD", 0)
     monkeypatch.setattr(gram, "BLOCK_ENTRIES", 500)  # <= 250 rows per block of 2 or more columns
     identify.kernel(r, u, y, lags=20)
     assert calls and max(calls) <= 250
