@@ -36,7 +36,7 @@ __all__ = [
 GRAM_TOL = 1e-8
 # The blocked routes (``blocked=True``, :func:`qr_parts_blocked`) hold one block of
 # about this many regressor entries at a time, whatever the record length.
-BLOCK_ENTRIES = 1_000_000
+BLOCK_ENTRIES = 262_144
 # Records longer than this many samples take the blocked routes: Gram matrices,
 # QR fallbacks and filtered signals accumulated over blocks of rows, so the extra
 # memory is O(samples x channels) instead of O(samples x regressors).  Shorter

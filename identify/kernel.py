@@ -422,15 +422,14 @@ def _whitened_inputs(rec, A: np.ndarray, W: np.ndarray) -> np.ndarray:
     equation ``j``; the whitening ``W`` mixes equations, sample by sample.
     """
     ny, nu = rec.ny, rec.nu
-    Vw = np.zeros((ny, rec.n, ny * nu))
-    Vj = np.empty((rec.n, ny, nu))
+    Vw = np.zeros((ny, rec.n, ny, nu))
     for j in range(ny):
         for a in range(ny):
             poly = np.concatenate([[1.0 if j == a else 0.0], -A[:, j, a]])
-            Vj[:, a] = lfilter(poly, [1.0], rec.u, axis=0)
-        for i in range(ny):
-            Vw[i] += W[i, j] * Vj.reshape(rec.n, ny * nu)
-    return Vw
+            f = lfilter(poly, [1.0], rec.u, axis=0)  # (samples, nu): one (samples, inputs) temporary
+            for i in range(ny):
+                Vw[i, :, a] += W[i, j] * f
+    return Vw.reshape(ny, rec.n, ny * nu)
 
 
 def _coupled(rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool) -> Posterior:
