@@ -133,10 +133,12 @@ class Signatures:
 
 def _aligned_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     """α, β of the least-squares fit ``y = (α+1) x + β`` over two aligned windows (Section 4.2)."""
-    if np.ptp(x) <= _FLAT * np.abs(x).max():
+    xx = float(x @ x)
+    if xx > 0 and np.ptp(x) <= _FLAT * np.abs(x).max():
         # a flat window (an integrator's h0 = K Ts after the delay) is collinear with the
         # intercept: the fit cannot split a change between α and β, so β = 0 and α takes it
-        return float(x @ y / (x @ x)) - 1.0, 0.0
+        # (x @ x underflows to 0 only for subnormal h0, which the general fit handles)
+        return float(x @ y) / xx - 1.0, 0.0
     coef = np.linalg.lstsq(np.column_stack([x, np.ones(x.size)]), y, rcond=None)[0]
     return float(coef[0]) - 1.0, float(coef[1])
 

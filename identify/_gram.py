@@ -112,6 +112,8 @@ def qr_parts_blocked(blocks, n: int):
         if acc is not None:
             M = np.vstack([acc, M])
         acc = qr(M, mode="r", check_finite=False)[0][: min(M.shape)]
+    if acc is None:
+        raise ValueError("qr_parts_blocked: no row blocks")  # an internal error: callers give rows
     T = acc[n:, n:]
     return acc[:n, :n], acc[:n, n:], T.T @ T
 

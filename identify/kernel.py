@@ -236,12 +236,14 @@ def _stage1(rec, order, max_order, n_fir, shift, lead, search, se_lags=None) -> 
     if parts1 is None and blocked:
         R1, Z1, EE1 = qr_parts_blocked(past_blocks(x, n, t0, rec.n, Y), n * w)
     elif parts1 is None:
+        assert Phi is not None  # built above for every record that is not blocked
         R1, Z1, _ = qr_parts(Phi, Y)
     else:
         R1, Z1, EE1 = parts1
     check_rank("kernel", R1, f"order-{n} VARX regressor matrix")
     theta1 = solve_triangular(R1, Z1, check_finite=False)
     if parts1 is None and not blocked:
+        assert Phi is not None
         E1 = Y - Phi @ theta1
         EE1 = E1.T @ E1
     Sigma = EE1 / max(rows - n * w, 1)
@@ -251,6 +253,7 @@ def _stage1(rec, order, max_order, n_fir, shift, lead, search, se_lags=None) -> 
     if blocked:
         yF = _filtered_blocked(x, n, t0, Y, ny, Acat)
     else:
+        assert Phi is not None
         yF = Y - Phi.reshape(rows, n, w)[:, :, :ny].reshape(rows, n * ny) @ Acat
     h1 = predictor.markov(A, B1, N)
     se1 = _stage1_stderr(A, B1, h1, R1, Sigma, se_lags)
@@ -403,6 +406,7 @@ def _coupled_problem(rec, s1: Stage1, N: int):
         R, Z, EE = qr_parts_blocked(blocks(), n_kept)
         Gk, bk, perp = R.T @ R, R.T @ Z[:, 0], np.diag(EE)
     elif gram is None:
+        assert V is not None  # only long records skip V, and they take the blocked branch
         Psi = np.zeros((ny, rows, nb, N))  # equation i, row t, parameter (a, b, k)
         for k in range(1, N + 1):
             Psi[:, :, :, k - 1] = V[:, t0 - k : rec.n - k].reshape(ny, rows, nb)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from mpm_testbed import scenarios
 from mpm_testbed.scenarios.cli import main
 from mpm_testbed.scenarios.cli.init import TEMPLATE
 from mpm_testbed.scenarios.errors import ScenarioError
@@ -29,7 +30,10 @@ def test_every_shipped_toml_is_listed_with_its_description(capsys):
 @pytest.mark.parametrize("name", ["table3", "table3.toml", "paper/table3.toml"])
 def test_bare_names_resolve_to_the_packaged_file(name, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    assert resolve_scenario(name).resolve() == (ROOT / "scenarios/paper/table3.toml").resolve()
+    found = resolve_scenario(name).resolve()
+    # the installed package's copy (the source tree itself under an editable install)
+    assert found == (Path(scenarios.__file__).resolve().parent / "paper" / "table3.toml")
+    assert found.read_bytes() == (ROOT / "scenarios/paper/table3.toml").read_bytes()
 
 
 def test_a_real_path_wins_over_a_packaged_name(tmp_path, monkeypatch):
