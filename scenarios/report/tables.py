@@ -14,6 +14,7 @@ import io
 import json
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 __all__ = [
@@ -108,17 +109,8 @@ class Column:
 
 
 def _number(fmt: str) -> Callable[[Any], str]:
-    def show(v: Any) -> str:
-        if v is None:
-            return "n/a"
-        if isinstance(v, bool):
-            return "yes" if v else "no"
-        try:
-            return fmt.format(v)
-        except (ValueError, TypeError):
-            return str(v)
-
-    return show
+    # the long tables show a value as the wide table's cells do
+    return partial(_cell, fmt)
 
 
 def _compact(fmt: str, cap: int, scale: float = 1.0, suffix: str = "") -> Callable[[Any], str]:
