@@ -9,7 +9,7 @@ from typing import Any
 
 from mpm_testbed.sim._validate import show
 
-from .errors import ScenarioError
+from .errors import ScenarioError, reading
 
 __all__ = ["check_keys", "deep_merge", "read_bytes", "read_toml", "show"]
 
@@ -18,14 +18,8 @@ _MAX_EXTENDS = 16
 
 def read_bytes(path: Path, what: str) -> bytes:
     """The bytes of ``path``, or a one-line :class:`ScenarioError` (``what``: e.g. "a .toml file")."""
-    try:
+    with reading(path, what):
         return path.read_bytes()
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise ScenarioError(f"{path}: is a directory, expected {what}") from None
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
 
 
 def _parse(path: Path) -> dict[str, Any]:

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, reading
 
 __all__ = ["DEFAULT_STATUS_STRINGS", "Table", "TableFormat", "format_rows", "read_table"]
 
@@ -211,15 +211,8 @@ def _check_header(path, header: list[str]) -> list[str]:
 
 def _lines(path: Path):
     """The file's text lines, decoded lazily; a ScenarioError for binary or non-UTF-8 data."""
-    try:
-        fh = open(path, encoding="utf-8-sig", newline="")  # closed by the caller's with
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise ScenarioError(f"{path}: is a directory, expected a CSV file") from None
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
-    return fh
+    with reading(path, "a CSV file"):
+        return open(path, encoding="utf-8-sig", newline="")  # closed by the caller's with
 
 
 def _bad_cell(path, name: str, cell: str, rows: list[int]) -> ScenarioError:
