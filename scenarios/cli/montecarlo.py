@@ -6,14 +6,7 @@ from pathlib import Path
 
 from .argtypes import add_report, positive_number, require_matplotlib, setting
 from .output import Output, add_output_arguments
-from .studies import (
-    add_study_arguments,
-    cli_study,
-    open_study_executor,
-    pin_blas_here,
-    report_errors,
-    sigterm_as_interrupt,
-)
+from .studies import add_study_arguments, cli_study, open_study_executor, report_errors, run_study_command
 
 __all__ = ["COMMANDS", "add_parser", "run"]
 
@@ -42,9 +35,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    pin_blas_here()
-    with sigterm_as_interrupt():
-        return _montecarlo(args)
+    return run_study_command(_montecarlo, args)
 
 
 def _montecarlo(args) -> int:

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import re
 import signal
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -19,6 +20,7 @@ __all__ = [
     "pin_blas_here",
     "record_path",
     "report_errors",
+    "run_study_command",
     "sigterm_as_interrupt",
 ]
 
@@ -123,3 +125,14 @@ def sigterm_as_interrupt() -> Iterator[None]:
     finally:
         if old is not None:
             signal.signal(signal.SIGTERM, old)
+
+
+def run_study_command(work: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
+    """``work(args)``, the body of a Monte Carlo command, run as every such command must be.
+
+    One BLAS thread in this process (:func:`pin_blas_here`) and a SIGTERM that closes the pool
+    like Ctrl-C (:func:`sigterm_as_interrupt`).
+    """
+    pin_blas_here()
+    with sigterm_as_interrupt():
+        return work(args)

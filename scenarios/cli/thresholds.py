@@ -10,14 +10,7 @@ from functools import partial
 from pathlib import Path
 
 from .argtypes import fraction, setting, sizes, whole_sizes
-from .studies import (
-    add_study_arguments,
-    cli_study,
-    open_study_executor,
-    pin_blas_here,
-    report_errors,
-    sigterm_as_interrupt,
-)
+from .studies import add_study_arguments, cli_study, open_study_executor, report_errors, run_study_command
 
 __all__ = ["COMMANDS", "add_parser", "run"]
 
@@ -45,9 +38,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    pin_blas_here()
-    with sigterm_as_interrupt():
-        return _thresholds(args)
+    return run_study_command(_thresholds, args)
 
 
 def _reported_study(args, ex, report, path, *, mismatch, tag):
