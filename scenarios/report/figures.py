@@ -14,7 +14,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from .plots import pyplot
+from .plots import channel_grid, pyplot
 
 __all__ = ["markov_matrix_png", "rates_png", "signals_png", "step_matrix_png"]
 
@@ -36,29 +36,25 @@ def _matrix(
     cumulative: bool,
     ylabel: str,
 ) -> bytes:
-    plt = pyplot()
     first = next(iter(curves.values()))
-    lags, ny, nu = first.shape
-    k = np.arange(1, lags + 1)
-    fig, axes = plt.subplots(ny, nu, figsize=(4.3 * nu, 2.9 * ny), squeeze=False)
+    fig, axes, k, cells = channel_grid(first.shape, 4.3, 2.9)
+    ny = first.shape[1]
     ins, outs = names
-    for i in range(ny):
-        for j in range(nu):
-            ax = axes[i, j]
-            for n, (label, h) in enumerate(curves.items()):
-                x = np.cumsum(h[:, i, j]) if cumulative else h[:, i, j]
-                style = "-" if n == 0 else _STYLES[(n - 1) % len(_STYLES)]
-                (line,) = ax.plot(k, x, linestyle=style, lw=1.6 if n == 0 else 1.2, label=label)
-                se = bands.get(label)
-                if se is not None:
-                    s = np.sqrt(np.cumsum(se[:, i, j] ** 2)) if cumulative else se[:, i, j]
-                    ax.fill_between(k, x - 2 * s, x + 2 * s, color=line.get_color(), alpha=0.2, lw=0)
-            ax.set_title(f"p{i + 1}{j + 1}: {ins[j]} → {outs[i]}", fontsize=10)
-            ax.axhline(0, color="0.8", lw=0.5)
-            if i == ny - 1:
-                ax.set_xlabel("lag (samples)")
-            if j == 0:
-                ax.set_ylabel(ylabel)
+    for i, j, ax in cells:
+        for n, (label, h) in enumerate(curves.items()):
+            x = np.cumsum(h[:, i, j]) if cumulative else h[:, i, j]
+            style = "-" if n == 0 else _STYLES[(n - 1) % len(_STYLES)]
+            (line,) = ax.plot(k, x, linestyle=style, lw=1.6 if n == 0 else 1.2, label=label)
+            se = bands.get(label)
+            if se is not None:
+                s = np.sqrt(np.cumsum(se[:, i, j] ** 2)) if cumulative else se[:, i, j]
+                ax.fill_between(k, x - 2 * s, x + 2 * s, color=line.get_color(), alpha=0.2, lw=0)
+        ax.set_title(f"p{i + 1}{j + 1}: {ins[j]} → {outs[i]}", fontsize=10)
+        ax.axhline(0, color="0.8", lw=0.5)
+        if i == ny - 1:
+            ax.set_xlabel("lag (samples)")
+        if j == 0:
+            ax.set_ylabel(ylabel)
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
     return _png(fig)

@@ -12,7 +12,7 @@ from mpm_testbed import sim
 from ..errors import ScenarioError
 from .files import atomic_write
 
-__all__ = ["have_matplotlib", "plot_markov", "plot_signals", "pyplot", "save_png"]
+__all__ = ["channel_grid", "have_matplotlib", "plot_markov", "plot_signals", "pyplot", "save_png"]
 
 
 def have_matplotlib() -> bool:
@@ -33,6 +33,31 @@ def pyplot():
     except ImportError:
         raise ScenarioError("plots need matplotlib: pip install 'mpm-testbed[plot]'") from None
     return plt
+
+
+def channel_grid(shape: tuple[int, ...], width: float, height: float):
+    """A figure of one subplot per channel, laid out as the model matrix (outputs down, inputs across).
+
+    Parameters
+    ----------
+    shape : (lags, outputs, inputs)
+        The shape of the Markov parameters drawn.
+    width, height : float
+        Inches per subplot.
+
+    Returns
+    -------
+    fig : matplotlib Figure
+    axes : (outputs, inputs) ndarray of Axes
+    k : (lags,) ndarray
+        The lags 1 ... lags, the x values of every curve.
+    cells : list of (i, j, Axes)
+        Each channel's output index, input index and subplot, row by row.
+    """
+    lags, ny, nu = shape
+    fig, axes = pyplot().subplots(ny, nu, figsize=(width * nu, height * ny), squeeze=False)
+    cells = [(i, j, axes[i, j]) for i in range(ny) for j in range(nu)]
+    return fig, axes, np.arange(1, lags + 1), cells
 
 
 def save_png(fig, path: str | Path) -> None:
@@ -79,18 +104,14 @@ def plot_markov(
         Legend label of ``h0``.
     """
     plt = pyplot()
-    lags, ny, nu = h0.shape
-    k = np.arange(1, lags + 1)
-    fig, axes = plt.subplots(ny, nu, figsize=(4.5 * nu, 3.2 * ny), squeeze=False)
+    fig, axes, k, cells = channel_grid(h0.shape, 4.5, 3.2)
     ins, outs = names
-    for i in range(ny):
-        for j in range(nu):
-            ax = axes[i, j]
-            ax.plot(k, h0[:, i, j], "k-", lw=1.6, label=reference)
-            for (label, h), style in zip(estimates.items(), ("--", ":", "-."), strict=False):
-                ax.plot(k, h[:, i, j], style, lw=1.2, label=label)
-            ax.set_title(f"{sim.channel_name(i, j)}: {ins[j]} → {outs[i]}")
-            ax.axhline(0, color="0.8", lw=0.5)
+    for i, j, ax in cells:
+        ax.plot(k, h0[:, i, j], "k-", lw=1.6, label=reference)
+        for (label, h), style in zip(estimates.items(), ("--", ":", "-."), strict=False):
+            ax.plot(k, h[:, i, j], style, lw=1.2, label=label)
+        ax.set_title(f"{sim.channel_name(i, j)}: {ins[j]} → {outs[i]}")
+        ax.axhline(0, color="0.8", lw=0.5)
     axes[0, 0].legend(fontsize=8)
     fig.tight_layout()
     save_png(fig, path)
