@@ -11,7 +11,8 @@ Layout:
 - :mod:`.paper`: the paper's Tables 1-8 as scenario files and :func:`reproduce`;
 - :mod:`.report`: text tables, atomically written JSON, figures.
 
-Names are imported from their modules on first use (see :mod:`mpm_testbed.scenarios._lazy`).
+Names are imported from their modules on first use, as the ``TYPE_CHECKING`` imports say
+(see :mod:`mpm_testbed.scenarios._lazy`).
 """
 
 from __future__ import annotations
@@ -57,26 +58,4 @@ __all__ = [
     "simulate_record",
 ]
 
-__getattr__, __dir__ = lazy_exports(
-    __name__,
-    {
-        "ScenarioError": ".errors",
-        "Scenario": ".schema",
-        "SignalSpec": ".schema",
-        "load_scenario": ".schema",
-        "scenario_from_dict": ".schema",
-        "ParameterChange": ".tolerance",
-        "RunResult": ".run",
-        "run_scenario": ".run",
-        "simulate_record": ".run",
-        "ModelFile": ".recorded",
-        "RecordedDiagnosis": ".recorded",
-        "Recording": ".recorded",
-        "diagnose_recording": ".recorded",
-        "load_model_file": ".recorded",
-        "load_recording": ".recorded",
-        "Study": ".montecarlo",
-        "run_study": ".montecarlo",
-        "reproduce": ".paper",
-    },
-)
+__getattr__, __dir__ = lazy_exports(__name__)

@@ -105,6 +105,34 @@ def test_every_public_name_of_the_scenarios_packages_resolves(sub):
         pkg.not_a_name
 
 
+LAZY_PACKAGES = ("", ".montecarlo", ".recorded", ".paper", ".report")
+
+
+@pytest.mark.parametrize("sub", LAZY_PACKAGES, ids=[s or "scenarios" for s in LAZY_PACKAGES])
+def test_a_lazy_package_exports_exactly_its_type_checking_imports(sub):
+    import importlib
+    from pathlib import Path
+
+    from mpm_testbed.scenarios._lazy import type_checking_imports
+
+    pkg = importlib.import_module("mpm_testbed.scenarios" + sub)
+    owners = type_checking_imports(Path(pkg.__file__).read_text(encoding="utf-8"))
+    assert sorted(owners) == sorted(pkg.__all__)
+
+
+def test_type_checking_imports_reads_only_the_type_checking_block():
+    from mpm_testbed.scenarios._lazy import type_checking_imports
+
+    source = (
+        "from .a import not_exported\n"
+        "if TYPE_CHECKING:\n"
+        "    from .b import x, y as z\n"
+        "    from ..c import w\n"
+        "    import os\n"
+    )
+    assert type_checking_imports(source) == {"x": (".b", "x"), "z": (".b", "y"), "w": ("..c", "w")}
+
+
 def test_the_cli_and_the_executors_import_without_numpy():
     # the CLI and the worker set-up set BLAS thread variables, which only work before numpy loads
     import subprocess

@@ -1,6 +1,7 @@
 """Monte Carlo studies: runs, executors, ground truth, rates, threshold calibration, golden files.
 
-Names are imported from their modules on first use (see :mod:`mpm_testbed.scenarios._lazy`).
+Names are imported from their modules on first use, as the ``TYPE_CHECKING`` imports say
+(see :mod:`mpm_testbed.scenarios._lazy`).
 """
 
 from __future__ import annotations
@@ -65,41 +66,4 @@ __all__ = [
     "wilson_interval",
 ]
 
-__getattr__, __dir__ = lazy_exports(
-    __name__,
-    {
-        "Study": ".study",
-        "load_variant": ".study",
-        "run_one": ".study",
-        "run_study": ".study",
-        "strip_timings": ".study",
-        "scenario_digest": ".study",
-        "RunRecord": ".record",
-        "RecordError": ".record",
-        "open_executor": ".executors",
-        "expected_conclusions": ".truth",
-        "expected_verdicts": ".truth",
-        "format_rates": ".rates",
-        "study_rates": ".rates",
-        "wilson_interval": ".rates",
-        "SuitePlant": ".suite",
-        "load_suite": ".suite",
-        "plant_summary": ".suite",
-        "Calibration": ".calibration",
-        "calibrate": ".calibration",
-        "calibrate_bands": ".calibration",
-        "flag_rates": ".calibration",
-        "power_table": ".calibration",
-        "roc_curves": ".calibration",
-        "scenario_thresholds": ".calibration",
-        "scenario_tolerance": ".calibration",
-        "NominalCalibration": ".thresholds",
-        "ThresholdSweep": ".thresholds",
-        "calibrate_nominal": ".thresholds",
-        "sweep_changes": ".thresholds",
-        "check_golden": ".golden",
-        "golden_doc": ".golden",
-        "read_golden": ".golden",
-        "save_golden": ".golden",
-    },
-)
+__getattr__, __dir__ = lazy_exports(__name__)

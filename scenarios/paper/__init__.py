@@ -1,6 +1,7 @@
 """The paper's Tables 1-8 (scenario TOML files, transcribed values in ``tables.json``) and their reproduction.
 
-Names are imported from their modules on first use (see :mod:`mpm_testbed.scenarios._lazy`).
+Names are imported from their modules on first use, as the ``TYPE_CHECKING`` imports say
+(see :mod:`mpm_testbed.scenarios._lazy`).
 """
 
 from __future__ import annotations
@@ -19,12 +20,4 @@ __all__ = [
     "reproduce",
 ]
 
-__getattr__, __dir__ = lazy_exports(
-    __name__,
-    {
-        "PAPER_DIR": ".reproduction",
-        "ReproduceResult": ".reproduction",
-        "paper_tables": ".reproduction",
-        "reproduce": ".reproduction",
-    },
-)
+__getattr__, __dir__ = lazy_exports(__name__)

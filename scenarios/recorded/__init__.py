@@ -1,6 +1,7 @@
 """Recorded plant data: model files, table reading, informative segments and the diagnosis.
 
-Names are imported from their modules on first use (see :mod:`mpm_testbed.scenarios._lazy`).
+Names are imported from their modules on first use, as the ``TYPE_CHECKING`` imports say
+(see :mod:`mpm_testbed.scenarios._lazy`).
 """
 
 from __future__ import annotations
@@ -30,19 +31,4 @@ __all__ = [
     "read_table",
 ]
 
-__getattr__, __dir__ = lazy_exports(
-    __name__,
-    {
-        "ColumnMap": ".model_file",
-        "ModelFile": ".model_file",
-        "load_model_file": ".model_file",
-        "model_file_from_dict": ".model_file",
-        "Table": ".table",
-        "read_table": ".table",
-        "informative_segments": ".segments",
-        "Recording": ".recording",
-        "load_recording": ".recording",
-        "RecordedDiagnosis": ".diagnosis",
-        "diagnose_recording": ".diagnosis",
-    },
-)
+__getattr__, __dir__ = lazy_exports(__name__)

@@ -2,7 +2,8 @@
 
 Figures need matplotlib (the ``plot`` extra).
 
-Names are imported from their modules on first use (see :mod:`mpm_testbed.scenarios._lazy`).
+Names are imported from their modules on first use, as the ``TYPE_CHECKING`` imports say
+(see :mod:`mpm_testbed.scenarios._lazy`).
 """
 
 from __future__ import annotations
@@ -32,19 +33,4 @@ __all__ = [
     "write_json",
 ]
 
-__getattr__, __dir__ = lazy_exports(
-    __name__,
-    {
-        "atomic_write": ".files",
-        "write_json": ".files",
-        "format_table": ".tables",
-        "format_long": ".tables",
-        "render": ".tables",
-        "have_matplotlib": ".plots",
-        "plot_markov": ".plots",
-        "plot_signals": ".plots",
-        "plot_power": ".mc_plots",
-        "plot_roc": ".mc_plots",
-        "reproduction_markdown": ".markdown",
-    },
-)
+__getattr__, __dir__ = lazy_exports(__name__)
