@@ -8,6 +8,7 @@ from collections.abc import Callable
 __all__ = [
     "add_fail_on_mismatch",
     "add_report",
+    "add_save_markov",
     "require_matplotlib",
     "add_method_and_seed",
     "fraction",
@@ -158,6 +159,15 @@ def require_matplotlib(args) -> None:
 
 
 MARKOV_SUFFIXES = (".npz", ".csv", ".mat")
+
+
+def add_save_markov(sp: argparse.ArgumentParser) -> None:
+    """``--save-markov FILE``: the identified Markov parameters, checked by :func:`check_markov_path`."""
+    sp.add_argument(
+        "--save-markov",
+        metavar="FILE",
+        help="write the identified Markov parameters and standard errors (.npz, .csv or .mat)",
+    )
 
 
 def check_markov_path(path: str) -> None:

@@ -18,6 +18,7 @@ from ..errors import ScenarioError
 from .argtypes import (
     add_fail_on_mismatch,
     add_report,
+    add_save_markov,
     check_markov_path,
     mismatch_exit,
     require_matplotlib,
@@ -52,11 +53,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--plot", metavar="DIR", help="write figures into DIR")
     add_report(p)
     add_fail_on_mismatch(p)
-    p.add_argument(
-        "--save-markov",
-        metavar="FILE",
-        help="write the identified Markov parameters and standard errors (.npz, .csv or .mat)",
-    )
+    add_save_markov(p)
     p.add_argument(
         "--save-model",
         metavar="FILE.toml",

@@ -9,6 +9,7 @@ from .argtypes import (
     add_fail_on_mismatch,
     add_method_and_seed,
     add_report,
+    add_save_markov,
     check_markov_path,
     mismatch_exit,
     nonneg_int,
@@ -37,11 +38,7 @@ def add_parser(subparsers) -> None:
     r.add_argument("--plot", metavar="DIR", help="write figures into DIR")
     add_report(r)
     add_fail_on_mismatch(r)
-    r.add_argument(
-        "--save-markov",
-        metavar="FILE",
-        help="write the identified Markov parameters and standard errors (.npz, .csv or .mat)",
-    )
+    add_save_markov(r)
 
 
 def run(args) -> int:
