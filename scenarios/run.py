@@ -14,12 +14,14 @@ recorded at another time would be (and as every Monte Carlo run uses).
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
 from mpm_testbed import diagnose, identify, sim
+from mpm_testbed._warnings import EstimateWarning
 from mpm_testbed.mpc import MPC
 
 from .errors import ScenarioError
@@ -307,6 +309,12 @@ def diagnose_signatures(
     )
 
 
+def _warn(reasons, prefix: str = "") -> None:
+    """An estimate's reasons for doubt through :mod:`warnings` too (they stay in the result)."""
+    for w in reasons:
+        warnings.warn(prefix + w, EstimateWarning, stacklevel=3)
+
+
 def run_scenario(
     scenario: Scenario,
     *,
@@ -338,6 +346,7 @@ def run_scenario(
     t["simulate"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     est = estimate_markov(scenario, rec, method)
+    _warn(est.warnings)
     t["identify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     sig = model_signatures(scenario.model, est.h, h0, noise_level(est))
@@ -348,6 +357,7 @@ def run_scenario(
         if baseline is None:
             b_rec = simulate_record(scenario, b_seed, plant=scenario.model)
             b_est = estimate_markov(scenario, b_rec, method)
+            _warn(b_est.warnings, "baseline: ")
         else:
             b_rec, b_est = baseline
         b_sig = model_signatures(scenario.model, b_est.h, h0, noise_level(b_est))

@@ -48,6 +48,8 @@ from typing import Any
 
 import numpy as np
 
+from mpm_testbed._warnings import MPMWarning
+
 from ..errors import FLOATING_POINT_WARNINGS, ScenarioError
 from ..schema import Scenario, scenario_from_dict
 from ..toml_io import read_toml
@@ -157,6 +159,7 @@ def run_one(
         with warnings.catch_warnings():
             # inf or NaN out of arithmetic: a failed run, the same on every executor
             warnings.filterwarnings("error", message=FLOATING_POINT_WARNINGS, category=RuntimeWarning)
+            warnings.simplefilter("ignore", MPMWarning)  # the record keeps them as its warnings
             res = run_scenario(scn, seed=ss, baseline_seed=bs)
         diag = res.diagnosis
         names = list(diag.channels)
