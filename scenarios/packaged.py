@@ -16,8 +16,18 @@ from .errors import ScenarioError
 
 __all__ = ["PackagedScenario", "packaged_scenarios", "resolve_scenario"]
 
-# Where the packaged files live, in the order `mpm list` shows them.
-_PACKAGES = ("mpm_testbed.scenarios", "mpm_testbed.scenarios.paper")
+# Where the packaged files live, in the order `mpm list` shows them: (folder, prefix of the names).
+# The paper's tables keep their bare names (``table3``); files in data folders are named with
+# their folder (``suite/s04_3x2``, ``models/step_tables/table3``) so no two names collide.
+_FOLDERS: tuple[tuple[str, str], ...] = (
+    ("", ""),
+    ("paper", ""),
+    ("models", "models/"),
+    ("models/step_tables", "models/step_tables/"),
+    ("suite", "suite/"),
+)
+# TOML files there that are not scenarios: the suite's plant list
+_NOT_SCENARIOS = {"suite/suite"}
 
 
 @dataclass(frozen=True)
@@ -42,19 +52,22 @@ def _describe(path: Path) -> tuple[str, str]:
 def packaged_scenarios() -> list[PackagedScenario]:
     """Every packaged scenario and model file, sorted by name within its folder."""
     out = []
-    for pkg in _PACKAGES:
-        for entry in sorted(files(pkg).iterdir(), key=lambda e: e.name):
-            if entry.name.endswith(".toml"):
-                path = Path(str(entry))
+    root = files("mpm_testbed.scenarios")
+    for folder, prefix in _FOLDERS:
+        where = root.joinpath(*folder.split("/")) if folder else root
+        for entry in sorted(where.iterdir(), key=lambda e: e.name):
+            path = Path(str(entry))
+            if entry.name.endswith(".toml") and prefix + path.stem not in _NOT_SCENARIOS:
                 desc, kind = _describe(path)
-                out.append(PackagedScenario(path.stem, path, desc, kind))
+                out.append(PackagedScenario(prefix + path.stem, path, desc, kind))
     return out
 
 
 def resolve_scenario(name: str | Path) -> Path:
     """``name`` itself when it is an existing file; else the packaged file of that name.
 
-    ``table3``, ``table3.toml`` and ``paper/table3.toml`` all name the packaged Table 3.
+    ``table3``, ``table3.toml`` and ``paper/table3.toml`` all name the packaged Table 3;
+    ``models/step_tables/table3`` its step-response version, ``suite/s04_3x2`` a suite plant.
 
     Raises
     ------
@@ -64,6 +77,10 @@ def resolve_scenario(name: str | Path) -> Path:
     path = Path(name)
     if path.exists() or path.is_absolute():
         return path
+    wanted = str(path.as_posix()).removesuffix(".toml")
+    for s in packaged_scenarios():  # the full name first (models/step_tables/table3), then the bare one
+        if s.name == wanted:
+            return s.path
     stem = path.name.removesuffix(".toml")
     for s in packaged_scenarios():
         if s.name == stem:

@@ -73,10 +73,11 @@ def format_table(doc: dict[str, Any], paper: dict[str, Any] | None = None, title
     names = list(chans)
     head = [title or _title(doc)]
     labels = [f"{n} {chans[n]['input']}→{chans[n]['output']}" for n in names]
-    w = max(14, *(len(s) for s in labels)) + 2
+    cells = {key: [_cell(fmt, chans[n].get(key)) for n in names] for key, _, fmt in _ROWS}
+    w = max(14, *(len(s) for s in labels), *(len(c) for row in cells.values() for c in row)) + 2
     lines = [" " * 13 + "".join(s.rjust(w) for s in labels)]
-    for key, label, fmt in _ROWS:
-        lines.append(label.ljust(13) + "".join(_cell(fmt, chans[n].get(key)).rjust(w) for n in names))
+    for key, label, _ in _ROWS:
+        lines.append(label.ljust(13) + "".join(c.rjust(w) for c in cells[key]))
         if paper is not None and key in ("eta", "sigma", "alpha", "beta"):
             vals = paper[key]
             pf = "{:d}" if key == "sigma" else ("{:.4f}" if key == "eta" else "{:+.4f}")

@@ -18,7 +18,13 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_every_shipped_toml_is_listed_with_its_description(capsys):
-    shipped = sorted(p.stem for p in [*ROOT.glob("scenarios/*.toml"), *ROOT.glob("scenarios/paper/*.toml")])
+    top = [p.stem for p in [*ROOT.glob("scenarios/*.toml"), *ROOT.glob("scenarios/paper/*.toml")]]
+    data = [
+        p.relative_to(ROOT / "scenarios").with_suffix("").as_posix()
+        for d in ("models", "suite")
+        for p in (ROOT / "scenarios" / d).rglob("*.toml")
+    ]
+    shipped = sorted([*top, *(n for n in data if n != "suite/suite")])
     assert sorted(s.name for s in packaged_scenarios()) == shipped
     assert main(["list"]) == 0
     out = capsys.readouterr().out
@@ -34,6 +40,20 @@ def test_bare_names_resolve_to_the_packaged_file(name, tmp_path, monkeypatch):
     # the installed package's copy (the source tree itself under an editable install)
     assert found == (Path(scenarios.__file__).resolve().parent / "paper" / "table3.toml")
     assert found.read_bytes() == (ROOT / "scenarios/paper/table3.toml").read_bytes()
+
+
+@pytest.mark.parametrize(
+    ("name", "where"),
+    [
+        ("models/step_tables/table3", "models/step_tables/table3.toml"),
+        ("suite/s04_3x2", "suite/s04_3x2.toml"),
+    ],
+)
+def test_data_folder_names_resolve_to_their_file(name, where, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    found = resolve_scenario(name).resolve()
+    assert found.read_bytes() == (ROOT / "scenarios" / where).read_bytes()
+    assert found.relative_to(Path(scenarios.__file__).resolve().parent).as_posix() == where
 
 
 def test_a_real_path_wins_over_a_packaged_name(tmp_path, monkeypatch):
