@@ -168,10 +168,11 @@ def test_long_functions_are_found():
     assert long_functions("class C:\n    def g(self):\n        return 1\n", "m.py") == []
 
 
-def test_no_function_in_scenarios_is_over_80_lines():
+@pytest.mark.parametrize("package", ["sim", "mpc", "identify", "diagnose", "scenarios"])
+def test_no_function_is_over_80_lines(package):
     found = [
         o
-        for p in sorted((ROOT / "scenarios").rglob("*.py"))
+        for p in sorted((ROOT / package).rglob("*.py"))
         for o in long_functions(p.read_text(), str(p.relative_to(ROOT)))
     ]
     assert found == []
