@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import ClassVar
 
 import numpy as np
@@ -15,7 +15,25 @@ __all__ = ["FOPTD", "SOPTD", "Integrating", "IntegratingLag", "LeadLag", "Underd
 
 
 class _Rational(Channel):
-    """A parametric channel given by its continuous transfer function ``num(s)/den(s)``."""
+    """A parametric channel given by its continuous transfer function ``num(s)/den(s)``.
+
+    Every field is a finite number, checked in declaration order; ``bounds`` names the
+    fields that must also be ``"positive"`` or ``"nonnegative"``.
+    """
+
+    bounds: ClassVar[dict[str, str]] = {}
+
+    def __post_init__(self) -> None:
+        for f in fields(self):  # type: ignore[arg-type]  # every subclass is a dataclass
+            rule = self.bounds.get(f.name, "")
+            value = number(
+                self.kind,
+                f.name,
+                getattr(self, f.name),
+                positive=rule == "positive",
+                nonnegative=rule == "nonnegative",
+            )
+            set_fields(self, **{f.name: value})
 
     def tf(self) -> tuple[np.ndarray, np.ndarray]:
         """Continuous ``(num, den)`` polynomial coefficients, highest power first."""
@@ -47,11 +65,7 @@ class FOPTD(_Rational):
     delay: float = 0.0
     kind: ClassVar[str] = "foptd"
     parameters: ClassVar[tuple[str, ...]] = ("gain", "time_constant")
-
-    def __post_init__(self) -> None:
-        set_fields(self, gain=number(self.kind, "gain", self.gain))
-        set_fields(self, time_constant=number(self.kind, "time_constant", self.time_constant, positive=True))
-        set_fields(self, delay=number(self.kind, "delay", self.delay, nonnegative=True))
+    bounds: ClassVar[dict[str, str]] = {"time_constant": "positive", "delay": "nonnegative"}
 
     def tf(self):
         return np.array([self.gain]), np.array([self.time_constant, 1.0])
@@ -73,14 +87,11 @@ class SOPTD(_Rational):
     delay: float = 0.0
     kind: ClassVar[str] = "soptd"
     parameters: ClassVar[tuple[str, ...]] = ("gain", "time_constant", "time_constant2")
-
-    def __post_init__(self) -> None:
-        set_fields(self, gain=number(self.kind, "gain", self.gain))
-        set_fields(self, time_constant=number(self.kind, "time_constant", self.time_constant, positive=True))
-        set_fields(
-            self, time_constant2=number(self.kind, "time_constant2", self.time_constant2, positive=True)
-        )
-        set_fields(self, delay=number(self.kind, "delay", self.delay, nonnegative=True))
+    bounds: ClassVar[dict[str, str]] = {
+        "time_constant": "positive",
+        "time_constant2": "positive",
+        "delay": "nonnegative",
+    }
 
     def tf(self):
         return np.array([self.gain]), np.polymul([self.time_constant, 1.0], [self.time_constant2, 1.0])
@@ -96,13 +107,11 @@ class Underdamped(_Rational):
     delay: float = 0.0
     kind: ClassVar[str] = "underdamped"
     parameters: ClassVar[tuple[str, ...]] = ("gain", "natural_frequency", "damping")
-
-    def __post_init__(self) -> None:
-        set_fields(self, gain=number(self.kind, "gain", self.gain))
-        wn = number(self.kind, "natural_frequency", self.natural_frequency, positive=True)
-        set_fields(self, natural_frequency=wn)
-        set_fields(self, damping=number(self.kind, "damping", self.damping, positive=True))
-        set_fields(self, delay=number(self.kind, "delay", self.delay, nonnegative=True))
+    bounds: ClassVar[dict[str, str]] = {
+        "natural_frequency": "positive",
+        "damping": "positive",
+        "delay": "nonnegative",
+    }
 
     def tf(self):
         wn = self.natural_frequency
@@ -125,14 +134,11 @@ class LeadLag(_Rational):
     delay: float = 0.0
     kind: ClassVar[str] = "lead_lag"
     parameters: ClassVar[tuple[str, ...]] = ("gain", "lead", "time_constant", "time_constant2")
-
-    def __post_init__(self) -> None:
-        set_fields(self, gain=number(self.kind, "gain", self.gain))
-        set_fields(self, lead=number(self.kind, "lead", self.lead))
-        set_fields(self, time_constant=number(self.kind, "time_constant", self.time_constant, positive=True))
-        t2 = number(self.kind, "time_constant2", self.time_constant2, nonnegative=True)
-        set_fields(self, time_constant2=t2)
-        set_fields(self, delay=number(self.kind, "delay", self.delay, nonnegative=True))
+    bounds: ClassVar[dict[str, str]] = {
+        "time_constant": "positive",
+        "time_constant2": "nonnegative",
+        "delay": "nonnegative",
+    }
 
     def tf(self):
         den = np.array([self.time_constant, 1.0])
@@ -149,10 +155,7 @@ class Integrating(_Rational):
     delay: float = 0.0
     kind: ClassVar[str] = "integrating"
     parameters: ClassVar[tuple[str, ...]] = ("gain",)
-
-    def __post_init__(self) -> None:
-        set_fields(self, gain=number(self.kind, "gain", self.gain))
-        set_fields(self, delay=number(self.kind, "delay", self.delay, nonnegative=True))
+    bounds: ClassVar[dict[str, str]] = {"delay": "nonnegative"}
 
     def tf(self):
         return np.array([self.gain]), np.array([1.0, 0.0])
@@ -167,11 +170,7 @@ class IntegratingLag(_Rational):
     delay: float = 0.0
     kind: ClassVar[str] = "integrating_lag"
     parameters: ClassVar[tuple[str, ...]] = ("gain", "time_constant")
-
-    def __post_init__(self) -> None:
-        set_fields(self, gain=number(self.kind, "gain", self.gain))
-        set_fields(self, time_constant=number(self.kind, "time_constant", self.time_constant, positive=True))
-        set_fields(self, delay=number(self.kind, "delay", self.delay, nonnegative=True))
+    bounds: ClassVar[dict[str, str]] = {"time_constant": "positive", "delay": "nonnegative"}
 
     def tf(self):
         return np.array([self.gain]), np.array([self.time_constant, 1.0, 0.0])
