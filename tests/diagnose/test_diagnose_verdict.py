@@ -37,15 +37,12 @@ N = 80
 
 
 def tolerance_of(model, lags=N, gain=0.10, tc=0.20, delay=1):
-    """Maintenance tolerance mapped through the model perturbed by exactly that much."""
-    return Tolerance.from_markov(
-        model.markov(lags),
-        gain_up=model.perturbed(gain=gain).markov(lags),
-        gain_down=model.perturbed(gain=-gain).markov(lags),
-        tc_up=model.perturbed(time_constant=tc).markov(lags),
-        tc_down=model.perturbed(time_constant=-tc).markov(lags),
-        delay=delay,
-    )
+    """Maintenance tolerance mapped through the model perturbed by exactly that much.
+
+    The hand-built computation is the oracle of
+    test_tolerance_from_model_is_from_markov_of_the_perturbed_model below.
+    """
+    return Tolerance.from_model(model, lags, gain=gain, time_constant=tc, delay=delay)
 
 
 def table_signatures(table: str) -> Signatures:
