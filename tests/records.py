@@ -11,7 +11,14 @@ import numpy as np
 
 from mpm_testbed import sim
 
-__all__ = ["FIR_LAGS", "closed_loop_record", "convolve", "fir_record", "unmeasured_disturbance"]
+__all__ = [
+    "FIR_LAGS",
+    "assert_close",
+    "closed_loop_record",
+    "convolve",
+    "fir_record",
+    "unmeasured_disturbance",
+]
 
 FIR_LAGS = 8
 
@@ -75,3 +82,9 @@ def closed_loop_record(
         noise_std=noise_std,
         rng=rng,
     )
+
+
+def assert_close(a, b, rtol: float) -> None:
+    """``a`` equals ``b`` to ``rtol`` of the largest ``|b|`` (an absolute bound, so zeros compare too)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    np.testing.assert_allclose(a, b, rtol=0, atol=rtol * float(np.max(np.abs(b))))

@@ -17,7 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from plants import PI, two_by_two
-from records import closed_loop_record
+from records import assert_close, closed_loop_record
 
 from mpm_testbed import identify
 from mpm_testbed.identify import _blocks as blocks
@@ -26,11 +26,6 @@ from mpm_testbed.identify._tc import Marginal
 from mpm_testbed.identify.hankel import past
 
 kmod = sys.modules["mpm_testbed.identify.kernel"]  # the module (the package re-exports the function)
-
-
-def _close(a, b, rtol):
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    np.testing.assert_allclose(a, b, rtol=0, atol=rtol * float(np.max(np.abs(b))))
 
 
 @settings(max_examples=60, deadline=None)
@@ -69,9 +64,9 @@ def test_blocked_qr_gives_the_gram_projection_and_residual_of_the_whole_matrix(s
     Y = X @ rng.standard_normal((9, 2)) + rng.standard_normal((300, 2))
     R, Z, EE = gram.qr_parts_blocked(((X[a : a + step], Y[a : a + step]) for a in range(0, 300, step)), 9)
     E = Y - X @ np.linalg.lstsq(X, Y, rcond=None)[0]
-    _close(R.T @ R, X.T @ X, 1e-12)
-    _close(R.T @ Z, X.T @ Y, 1e-12)
-    _close(EE, E.T @ E, 1e-10)
+    assert_close(R.T @ R, X.T @ X, 1e-12)
+    assert_close(R.T @ Z, X.T @ Y, 1e-12)
+    assert_close(EE, E.T @ E, 1e-10)
 
 
 def _record():
@@ -139,26 +134,26 @@ def test_blocked_and_in_memory_routes_agree(qr_fallback, route, monkeypatch):
     a, b = s1
     assert a.order == b.order and a.t0 == b.t0
     for name in ("A", "Sigma", "yF", "h1", "se1"):
-        _close(getattr(b, name), getattr(a, name), 1e-10)
+        assert_close(getattr(b, name), getattr(a, name), 1e-10)
     np.testing.assert_array_equal(b.skip, a.skip)
     if route == "coupled":
         assert len(seen) == 2 and not outs
         (p, q) = seen
         assert p.sizes == q.sizes
-        _close(q.RtR, p.RtR, 1e-10)
-        _close(q.Pty, p.Pty, 1e-10)
+        assert_close(q.RtR, p.RtR, 1e-10)
+        assert_close(q.Pty, p.Pty, 1e-10)
         assert q.yty == pytest.approx(p.yty, rel=1e-10)
         assert q.zres == pytest.approx(p.zres, rel=1e-8)
     else:
         assert len(outs) == 2 * y.shape[1] and not seen
         for p, q in zip(outs[: y.shape[1]], outs[y.shape[1] :], strict=True):
-            _close(q.G, p.G, 1e-10)
-            _close(q.g, p.g, 1e-10)
+            assert_close(q.G, p.G, 1e-10)
+            assert_close(q.g, p.g, 1e-10)
             assert q.zz == pytest.approx(p.zz, rel=1e-10)
             assert q.perp == pytest.approx(p.perp, rel=1e-8)
             assert q.n_eq == p.n_eq
     # end to end only to L-BFGS-B's loose stopping point (rounding-level inputs move it)
-    _close(blk.h, ref.h, 1e-4)
+    assert_close(blk.h, ref.h, 1e-4)
 
 
 def test_long_records_take_the_blocked_route(monkeypatch):

@@ -17,7 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from plants import PI, two_by_two, wood_berry
-from records import closed_loop_record
+from records import assert_close, closed_loop_record
 from scipy.linalg import block_diag, cholesky, qr, solve_triangular
 from scipy.optimize import approx_fprime
 from scipy.signal import lfilter
@@ -120,11 +120,6 @@ def reference_fir(r, u, y, lags):
     }
 
 
-def _close(a, b, rtol):
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    np.testing.assert_allclose(a, b, rtol=0, atol=rtol * float(np.max(np.abs(b))))
-
-
 def _spy_on_full_problems(monkeypatch) -> list:
     """Record the full stage-2 Marginal problem (all channels, at the stage-1 prior starts) of each estimate.
 
@@ -164,8 +159,8 @@ def test_fast_fir_reduction_and_posterior_match_the_dense_reference(name, monkey
     skip = est.info["skipped_lags"].ravel()
     fast, (slow, _) = seen[0], ref["problem"](ref["skip"])
     assert (fast.sizes, fast.N) == (slow.sizes, slow.N)
-    _close(fast.RtR, slow.RtR, 1e-10)
-    _close(fast.Pty, slow.Pty, 1e-10)
+    assert_close(fast.RtR, slow.RtR, 1e-10)
+    assert_close(fast.Pty, slow.Pty, 1e-10)
     assert fast.yty == pytest.approx(slow.yty, rel=1e-10)
     assert fast.zres == pytest.approx(slow.zres, rel=1e-8)
     hp = est.info["hyperparameters"]
@@ -173,8 +168,8 @@ def test_fast_fir_reduction_and_posterior_match_the_dense_reference(name, monkey
         [np.log(np.ravel(hp["c"])), np.ravel(hp["lambda"]), np.ravel(hp["rho"]), [np.log(hp["sigma2"])]]
     )
     h, se = ref["posterior"](skip, x)  # the dense posterior at the estimate's prior starts
-    _close(est.h, h, 1e-8)
-    _close(est.stderr, se, 1e-8)
+    assert_close(est.h, h, 1e-8)
+    assert_close(est.stderr, se, 1e-8)
     np.testing.assert_allclose(est.residual_std, np.sqrt(np.diag(ref["sigma"]) * hp["sigma2"]), rtol=1e-10)
     assert est.info["condition"] == pytest.approx(ref["condition"], rel=1e-8)
 
@@ -199,13 +194,13 @@ def test_gram_route_and_qr_fallback_agree(monkeypatch):
     assert len(seen) == 2 * calls
     for a, b in zip(seen[:calls], seen[calls:], strict=True):
         assert a.sizes == b.sizes
-        _close(a.RtR, b.RtR, 1e-10)
-        _close(a.Pty, b.Pty, 1e-10)
+        assert_close(a.RtR, b.RtR, 1e-10)
+        assert_close(a.Pty, b.Pty, 1e-10)
         assert a.zres == pytest.approx(b.zres, rel=1e-8)
     # end to end only to the search's own tolerance (see the test above): rounding-level
     # input differences move L-BFGS-B's loose stopping point (measured ~2e-6 here)
-    _close(fast.h, slow.h, 1e-4)
-    _close(fast.stderr, slow.stderr, 1e-4)
+    assert_close(fast.h, slow.h, 1e-4)
+    assert_close(fast.stderr, slow.stderr, 1e-4)
 
 
 @settings(max_examples=60, deadline=None)
