@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._fused import Split, copy_split
+from ._copy_split import Split, copy_split
 from .errors import SignalError
 
 __all__ = ["LinearLaw", "as_input", "fused_loop"]
@@ -89,7 +89,7 @@ class _Recursion:
     margin : float
         A slack at or below ``-margin`` is safely inactive.
     split : Split or None
-        The dense-rows-plus-copies form of ``fused`` for long delay lines (see :mod:`sim._fused`).
+        The dense-rows-plus-copies form of ``fused`` for long delay lines (see :mod:`sim._copy_split`).
     ne, nc, n_in, nu : int
         Exogenous columns ``2 outputs + 1``, controller states, inputs to ``fused``, inputs.
     """
@@ -128,7 +128,7 @@ def _fuse(law: LinearLaw, abc, ny: int) -> _Recursion:
     guard[2 * ny] = -1e300
     slack = np.hstack([law_rows[nc + nu :].T, guard])
     margin = _MARGIN * max(1.0, float(np.abs(l1[nc + nu :]).max(initial=0.0)))
-    split = copy_split(fused, n_in + nu, slack)  # long delay lines: dense rows plus copies (sim._fused)
+    split = copy_split(fused, n_in + nu, slack)  # long delay lines: dense rows plus copies (sim._copy_split)
     return _Recursion(fused, slack, margin, split, ne, nc, n_in, nu)
 
 

@@ -125,7 +125,7 @@ def test_bounds_are_never_violated(m, seed, u_max, du_max):
 
 def test_fast_loop_on_long_delay_lines_equals_the_plain_loop():
     # 120 step-response coefficients per channel: the fused map is mostly register copies
-    # (sim._fused splits it), and the default bounds bind on the largest setpoint moves.
+    # (sim._copy_split splits it), and the default bounds bind on the largest setpoint moves.
     wb = wood_berry()
     sr = sim.from_markov(wb.markov(120), input_names=wb.input_names, output_names=wb.output_names)
     r = sim.random_steps(1500, [1.0, 1.0], (30, 90), np.random.default_rng(5))

@@ -1,10 +1,10 @@
-"""sim._fused: dense rows plus copies reproduce the fused product; the low-rank slack check its slacks."""
+"""sim._copy_split: dense rows plus copies reproduce the fused product; the low-rank check its slacks."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from mpm_testbed.sim._fused import copy_split
+from mpm_testbed.sim._copy_split import copy_split
 
 
 def register_map(rng, n_reg=100, n_dense=6, n_cols=None):
