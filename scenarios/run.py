@@ -349,9 +349,7 @@ def run_scenario(
     _warn(est.warnings)
     t["identify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    sig = model_signatures(scenario.model, est.h, h0, noise_level(est))
-    absent = diagnose.absent_channels(est.h, h0, noise_level(est))
-    b_rec = b_est = b_sig = b_seed = None
+    b_rec = b_est = b_seed = None
     if scenario.baseline == "nominal":
         b_seed = seed if baseline_seed is None else baseline_seed
         if baseline is None:
@@ -360,7 +358,11 @@ def run_scenario(
             _warn(b_est.warnings, "baseline: ")
         else:
             b_rec, b_est = baseline
-        b_sig = model_signatures(scenario.model, b_est.h, h0, noise_level(b_est))
+    t["baseline"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sig = model_signatures(scenario.model, est.h, h0, noise_level(est))
+    absent = diagnose.absent_channels(est.h, h0, noise_level(est))
+    b_sig = None if b_est is None else model_signatures(scenario.model, b_est.h, h0, noise_level(b_est))
     diag = diagnose_signatures(
         scenario.model,
         scenario.lags,
