@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import os
+import re
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -191,7 +192,7 @@ class MarkovEstimate:
 
     def _channel_names(self) -> list[str]:
         _, ny, nu = self.h.shape
-        return [f"p{i + 1}{j + 1}" for i in range(ny) for j in range(nu)]
+        return [channel_name(i, j) for i in range(ny) for j in range(nu)]
 
     def _npz_bytes(self) -> bytes:
         arrays = {"h": self.h, "inputs": np.array(self.input_names), "outputs": np.array(self.output_names)}
@@ -279,13 +280,37 @@ class MarkovEstimate:
         )
 
 
+_NAME = re.compile(r"p([1-9])([1-9])|p([1-9][0-9]*)_([1-9][0-9]*)")
+
+
+def channel_name(i: int, j: int) -> str:
+    """The channel name of 0-based output ``i`` and input ``j``: ``p12``, ``p10_3``, ``p3_12``.
+
+    A copy of ``mpm_testbed.sim.channel_name`` (identify takes arrays and never imports the
+    simulator); a test checks the two agree.
+    """
+    a, b = int(i) + 1, int(j) + 1
+    return f"p{a}{b}" if a < 10 and b < 10 else f"p{a}_{b}"
+
+
+def _channel_index(path: Path, name: str) -> tuple[int, int]:
+    """0-based ``(output, input)`` of a column name written by :func:`channel_name`."""
+    m = _NAME.fullmatch(name)
+    if m is None:
+        raise IdentifyError(f"{path}: column {name!r} is no channel name (p12, p10_3, ...)")
+    a, b = (m[1], m[2]) if m[1] else (m[3], m[4])
+    if channel_name(int(a) - 1, int(b) - 1) != name:  # p1_2 is spelled p12
+        raise IdentifyError(f"{path}: column {name!r} is no channel name (p12, p10_3, ...)")
+    return int(a) - 1, int(b) - 1
+
+
 def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     header, body = rows[0], np.array(rows[1:], dtype=float)
     names = [c for c in header[1:] if not c.endswith("_stderr")]
-    ny = max(int(c[1]) for c in names)
-    nu = max(int(c[2]) for c in names)
+    ij = [_channel_index(path, c) for c in names]
+    ny, nu = max(i for i, _ in ij) + 1, max(j for _, j in ij) + 1
     n = body.shape[0]
     h = body[:, 1 : 1 + len(names)].reshape(n, ny, nu)
     se = body[:, 1 + len(names) :].reshape(n, ny, nu) if len(header) > 1 + len(names) else None

@@ -206,22 +206,23 @@ def read_step_response(path: str | Path, outputs: list[str], inputs: list[str]) 
     names = {}
     for i in range(ny):
         for j in range(nu):
-            names[f"p{i + 1}{j + 1}"] = (i, j)
+            names[sim.channel_name(i, j)] = (i, j)
             names[f"{outputs[i]}/{inputs[j]}"] = (i, j)
     found: dict[tuple[int, int], tuple[str, np.ndarray]] = {}
     for name, values in cols.items():
         if name not in names:
             raise ScenarioError(
                 f"{path}: column {name!r} names no channel of the {ny}x{nu} model;"
-                f" use p11 .. p{ny}{nu} or OUTPUT/INPUT such as {outputs[0]}/{inputs[0]}"
+                f" use p11 .. {sim.channel_name(ny - 1, nu - 1)} or OUTPUT/INPUT"
+                f" such as {outputs[0]}/{inputs[0]}"
             )
         ij = names[name]
         if ij in found:
-            ch = f"p{ij[0] + 1}{ij[1] + 1}"
+            ch = sim.channel_name(*ij)
             raise ScenarioError(f"{path}: channel {ch} given twice ({found[ij][0]!r}, {name!r})")
         found[ij] = (name, values)
     if len(found) != ny * nu:
-        missing = [f"p{i + 1}{j + 1}" for i in range(ny) for j in range(nu) if (i, j) not in found]
+        missing = [sim.channel_name(i, j) for i in range(ny) for j in range(nu) if (i, j) not in found]
         raise ScenarioError(
             f"{path}: {len(cols)} columns for a {ny}x{nu} model; missing channel {', '.join(missing)}"
             " (one column per channel; a column of zeros for an absent one)"

@@ -61,7 +61,7 @@ def structure_refits(
             ch = model.channel(i, j)
             if ch is None or ch.kind not in PARAMETRIC or not model.active[i, j]:
                 continue
-            name = f"p{i + 1}{j + 1}"
+            name = sim.channel_name(i, j)
             se = None if stderr is None else stderr[:, i, j]
             fit = _refit_one(ch, h[:, i, j], se, ts)
             if reference is not None and name in reference:

@@ -14,6 +14,8 @@ from typing import Any, cast
 
 import numpy as np
 
+from mpm_testbed.sim import channel_name
+
 from .plots import channel_grid, pyplot
 
 __all__ = ["markov_matrix_png", "rates_png", "signals_png", "step_matrix_png"]
@@ -49,7 +51,7 @@ def _matrix(
             if se is not None:
                 s = np.sqrt(np.cumsum(se[:, i, j] ** 2)) if cumulative else se[:, i, j]
                 ax.fill_between(k, x - 2 * s, x + 2 * s, color=line.get_color(), alpha=0.2, lw=0)
-        ax.set_title(f"p{i + 1}{j + 1}: {ins[j]} → {outs[i]}", fontsize=10)
+        ax.set_title(f"{channel_name(i, j)}: {ins[j]} → {outs[i]}", fontsize=10)
         ax.axhline(0, color="0.8", lw=0.5)
         if i == ny - 1:
             ax.set_xlabel("lag (samples)")

@@ -76,3 +76,24 @@ def test_bad_suffix_and_directory(tmp_path):
     with pytest.raises(IdentifyError, match="cannot write"):
         _estimate().save(tmp_path / "missing" / "e.npz")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("shape", [(11, 2), (2, 11), (12, 10)], ids=["11x2", "2x11", "12x10"])
+def test_csv_round_trip_past_nine_channels(tmp_path, shape):
+    """Column names of an index >= 10 carry an underscore (p10_1, p1_10) and read back by name."""
+    rng = np.random.default_rng(5)
+    h = rng.normal(size=(4, *shape))
+    est = MarkovEstimate(h=h, stderr=None, method="kernel", settings={}, n_samples=100, elapsed=0.0)
+    path = est.save(tmp_path / "e.csv")
+    with open(path, newline="") as f:
+        header = next(csv.reader(f))
+    ny, nu = shape
+    assert header[-1] == f"p{ny}_{nu}" and len(set(header)) == len(header)
+    np.testing.assert_array_equal(MarkovEstimate.load(path).h, h)
+
+
+def test_csv_column_that_is_no_channel_name_is_refused(tmp_path):
+    path = tmp_path / "e.csv"
+    path.write_text("lag,p11,p1_2\n1,0.1,0.2\n")
+    with pytest.raises(IdentifyError, match=r"column 'p1_2' is no channel name"):
+        MarkovEstimate.load(path)

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from mpm_testbed import sim
 from mpm_testbed.diagnose._validate import channel_name as diagnose_channel_name
+from mpm_testbed.identify.result import channel_name as identify_channel_name
 from mpm_testbed.sim import ChannelNameError, FOPTDModel, channel_name, parse_channel
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -167,10 +168,11 @@ def test_model_channel_index_reads_its_tags():
 
 
 # ------------------------------------------------------- diagnose's own copy of the formatter
-def test_diagnose_copy_agrees_with_sim_up_to_30x30():
+def test_diagnose_and_identify_copies_agree_with_sim_up_to_30x30():
     for i in range(MAX):
         for j in range(MAX):
             assert diagnose_channel_name(i, j) == channel_name(i, j)
+            assert identify_channel_name(i, j) == channel_name(i, j)
 
 
 def _packages_imported(source: str, module: str) -> set[str]:
