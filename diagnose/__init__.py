@@ -7,13 +7,22 @@ Plain arrays in, one result object out::
     tol = Tolerance.from_model(model, lags)          # model: anything with perturbed() and markov()
     diag = diagnose(sig, baseline=base, tolerance=tol)
     diag.conclusions()                               # {"p12": ["time_constant", "delay"], ...}
+
+With a batch of nominal records the noise floor is measured instead (per-channel
+spread, false alarms held per run, detectability and "inconclusive")::
+
+    stats = [verdict_statistics(signatures(hb, h0), hb, foptd_changes(hb, h0)) for hb in nominal_estimates]
+    null = NullSpread.from_statistics(stats)
+    diag = diagnose(sig, tolerance=tol, null=null, statistics=verdict_statistics(sig, h, foptd_changes(h, h0)))
 """
 
 from ._signatures import Signatures, signatures
 from ._significance import significance
 from .absent import AbsentChannel, ChannelStatus, absent_channels
+from .delay_fit import delay_shift, foptd_changes, foptd_parameters
 from .errors import DiagnoseError
 from .lag import first_nonzero_lag, shift_by_fit
+from .null import NullSpread, VerdictStatistics, family_level, verdict_statistics
 from .refit import FOPTDFit, foptd_markov, refit_foptd
 from .refit_structure import StructureFit, refit_structure
 from .settings import LagRule, Thresholds
@@ -45,4 +54,11 @@ __all__ = [
     "foptd_markov",
     "refit_structure",
     "StructureFit",
+    "delay_shift",
+    "foptd_changes",
+    "foptd_parameters",
+    "NullSpread",
+    "VerdictStatistics",
+    "verdict_statistics",
+    "family_level",
 ]

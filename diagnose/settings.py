@@ -62,6 +62,14 @@ class Thresholds:
         one of them; a large η that none of them explains is estimation error
         (e.g. a noisy tail of a long-delay channel).  False: η alone decides,
         Proposition 1 as stated.
+    false_alarm : float
+        In (0, 0.5]: with a measured noise floor (:class:`diagnose.NullSpread`),
+        the chance that a nominal record raises *any* flag on *any* channel (a
+        family-wise level, default 0.01).  The thresholds on I above apply only
+        without one.
+    power : float
+        In [0.5, 1): the chance of finding a change of the size a channel's
+        detectability figure states (default 0.95).
 
     Notes
     -----
@@ -76,6 +84,8 @@ class Thresholds:
     beta: float = 0.15
     relative_to_baseline: bool = False
     attribution: bool = True
+    false_alarm: float = 0.01
+    power: float = 0.95
 
     def __post_init__(self) -> None:
         for name in ("relative_to_baseline", "attribution"):
@@ -93,6 +103,12 @@ class Thresholds:
                 high_open=True,
             )
             object.__setattr__(self, f.name, v)
+        fa = real_number(
+            "thresholds.false_alarm", self.false_alarm, low=0.0, high=0.5, low_open=True, high_open=False
+        )
+        pw = real_number("thresholds.power", self.power, low=0.5, high=1.0, low_open=False, high_open=True)
+        object.__setattr__(self, "false_alarm", fa)
+        object.__setattr__(self, "power", pw)
 
     @classmethod
     def from_dict(cls, mapping: Mapping[str, Any]) -> Thresholds:

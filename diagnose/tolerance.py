@@ -87,6 +87,10 @@ class Tolerance:
         that lies outside [``beta_lo``, ``beta_hi``].
     delay : int
         >= 1 samples; the delay changed when |σ - σ0| >= ``delay``.
+    time_constant_change : float, optional
+        The relative time-constant change the β bounds stand for (set by
+        :meth:`from_model`); it converts a detectability figure on the β
+        statistic into a relative time-constant change.
 
     Examples
     --------
@@ -99,6 +103,7 @@ class Tolerance:
     beta_hi: np.ndarray
     beta_lo: np.ndarray
     delay: int = 1
+    time_constant_change: float | None = None
 
     def __init__(
         self,
@@ -108,6 +113,7 @@ class Tolerance:
         beta_hi: ArrayLike,
         beta_lo: ArrayLike,
         delay: int = 1,
+        time_constant_change: float | None = None,
     ) -> None:
         given = dict(eta=(eta, 1), alpha_hi=(alpha_hi, 1), alpha_lo=(alpha_lo, -1))
         given.update(beta_hi=(beta_hi, 1), beta_lo=(beta_lo, -1))
@@ -117,6 +123,16 @@ class Tolerance:
         if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 1:
             raise DiagnoseError(f"tolerance.delay = {d!r}; give a whole number of samples >= 1")
         object.__setattr__(self, "delay", int(d))
+        if time_constant_change is not None:
+            time_constant_change = real_number(
+                "tolerance.time_constant_change",
+                time_constant_change,
+                low=0.0,
+                high=1.0,
+                low_open=True,
+                high_open=True,
+            )
+        object.__setattr__(self, "time_constant_change", time_constant_change)
 
     def broadcast(self, shape: tuple[int, int]) -> dict[str, NDArray[np.float64]]:
         """The five bounds as ``(outputs, inputs)`` arrays; raises if a matrix has another shape."""
@@ -194,7 +210,7 @@ class Tolerance:
         t = real_number(
             "tolerance time_constant", time_constant, low=0.0, high=1.0, low_open=True, high_open=True
         )
-        return cls.from_markov(
+        tol = cls.from_markov(
             model.markov(lags),
             gain_up=model.perturbed(gain=g).markov(lags),
             gain_down=model.perturbed(gain=-g).markov(lags),
@@ -202,6 +218,8 @@ class Tolerance:
             tc_down=model.perturbed(time_constant=-t).markov(lags),
             delay=delay,
         )
+        object.__setattr__(tol, "time_constant_change", t)
+        return tol
 
     @classmethod
     def from_markov(

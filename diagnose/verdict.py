@@ -42,6 +42,7 @@ from ._statistics import beta_shape
 from ._validate import channel_name
 from .absent import AbsentChannel, ChannelStatus
 from .errors import DiagnoseError
+from .null import NullSpread, VerdictStatistics, family_level, power_level, z_scores
 from .settings import Thresholds
 from .tolerance import Tolerance
 
@@ -69,6 +70,7 @@ class DelayVerdict(StrEnum):
     UNCHANGED = "unchanged"
     INCREASED = "increased"
     DECREASED = "decreased"
+    INCONCLUSIVE = "inconclusive"  # no flag, but a change of the tolerance would not have shown
 
 
 class TimeConstantVerdict(StrEnum):
@@ -77,6 +79,7 @@ class TimeConstantVerdict(StrEnum):
     UNCHANGED = "unchanged"
     CHANGED = "changed"
     DYNAMICS = "dynamics changed"  # a shape change of a channel that has no single time constant
+    INCONCLUSIVE = "inconclusive"
 
 
 class GainVerdict(StrEnum):
@@ -86,6 +89,7 @@ class GainVerdict(StrEnum):
     INCREASED = "increased"
     DECREASED = "decreased"
     UNDETERMINED = "undetermined"
+    INCONCLUSIVE = "inconclusive"
 
 
 @dataclass(frozen=True)
@@ -114,7 +118,10 @@ class ChannelVerdict:
         ``DIAGNOSED`` (the verdicts above hold) or ``INCONCLUSIVE``.
     detectable : Mapping[str, float or None]
         The smallest gain, time-constant and delay change these data would
-        reveal (None: not computed).
+        reveal (None: not computed): relative changes for gain and time
+        constant, samples for the delay.
+    reason : str
+        Why a parameter is inconclusive and what would resolve it ("" otherwise).
     """
 
     channel: str
@@ -133,6 +140,7 @@ class ChannelVerdict:
     gain: GainVerdict
     status: ChannelStatus = ChannelStatus.DIAGNOSED
     detectable: Mapping[str, float | None] = field(default_factory=lambda: DETECTABLE_UNKNOWN)
+    reason: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         """The JSON record (keys eta, sigma, alpha, beta, I_eta, I_alpha, I_beta, mismatch, delay,
@@ -141,6 +149,8 @@ class ChannelVerdict:
         out: dict[str, Any] = {k: getattr(self, k) for k in keys}
         out.update(mismatch=self.mismatch, delay=self.delay, time_constant=self.time_constant, gain=self.gain)
         out.update(status=self.status, detectable=dict(self.detectable))
+        if self.reason:
+            out["reason"] = self.reason
         return out
 
     def changed(self) -> list[str]:
@@ -149,7 +159,7 @@ class ChannelVerdict:
             "gain": self.gain in (GainVerdict.INCREASED, GainVerdict.DECREASED),
             "time_constant": self.time_constant == TimeConstantVerdict.CHANGED,
             "dynamics": self.time_constant == TimeConstantVerdict.DYNAMICS,
-            "delay": self.delay != DelayVerdict.UNCHANGED,
+            "delay": self.delay in (DelayVerdict.INCREASED, DelayVerdict.DECREASED),
         }
         return [p for p in _PARAMETERS if flags[p]]
 
@@ -171,6 +181,8 @@ class Diagnosis:
     absent_channels : Mapping[str, AbsentChannel]
         The test of each absent channel for a response in the data (see
         :func:`absent_channels`); empty when it was not run.
+    null : NullSpread or None
+        The measured noise floor the verdicts were tested against, if any.
     """
 
     channels: Mapping[str, ChannelVerdict]
@@ -179,6 +191,12 @@ class Diagnosis:
     tolerance: Tolerance
     baseline_used: bool
     absent_channels: Mapping[str, AbsentChannel] = field(default_factory=lambda: MappingProxyType({}))
+    null: NullSpread | None = None
+
+    @property
+    def inconclusive(self) -> tuple[str, ...]:
+        """Channels whose every parameter is inconclusive (no change worth maintenance would show)."""
+        return tuple(k for k, v in self.channels.items() if v.status == ChannelStatus.INCONCLUSIVE)
 
     @property
     def mismatched(self) -> tuple[str, ...]:
@@ -286,7 +304,7 @@ def _parameter_verdicts(
 ) -> tuple[bool, TimeConstantVerdict, GainVerdict]:
     """Propositions 1, 3 and 4 for one channel, given which tests passed: (mismatch, tc, gain)."""
     explained = tc_beyond or gain_up or gain_down or not attribution
-    mismatch = bool((eta_sig and explained) or delay != DelayVerdict.UNCHANGED)
+    mismatch = bool((eta_sig and explained) or delay in (DelayVerdict.INCREASED, DelayVerdict.DECREASED))
     if not mismatch:
         return False, TimeConstantVerdict.UNCHANGED, GainVerdict.UNCHANGED
     if tc_beyond:
@@ -350,6 +368,226 @@ def _channel_verdicts(
     return channels
 
 
+@dataclass(frozen=True, eq=False)
+class _Floor:
+    """A measured noise floor applied to one record: its z-scores, the family-wise level q and the
+    power quantile z, the bias-corrected changes and the detectability figures."""
+
+    z: dict[str, NDArray[np.float64]]
+    q: float
+    zp: float
+    gain: NDArray[np.float64]  # (α - μ) / (1 + μ)
+    shape: NDArray[np.float64]  # β statistic - μ
+    tc: NDArray[np.float64]  # fitted relative time-constant change - μ (NaN: use the β statistic)
+    delay: NDArray[np.float64]  # fitted delay change - μ (NaN: use σ)
+    sigma: NDArray[np.int_]  # σ - round(μ_σ)
+    detectable: dict[str, NDArray[np.float64]]
+    resolve_floor: dict[str, NDArray[np.float64]]
+
+
+def _floor(
+    stats: VerdictStatistics, null: NullSpread, tolerance: Tolerance, thresholds: Thresholds
+) -> _Floor:
+    q = family_level(thresholds.false_alarm, null.tests(), null.draws)
+    zp = power_level(thresholds.power)
+    m, sp = null.mean, null.spread
+    with np.errstate(invalid="ignore", divide="ignore"):
+        gain = np.where(1 + m["gain"] > 0, (stats.gain - m["gain"]) / (1 + m["gain"]), np.nan)
+        tol = tolerance.broadcast(null.shape)
+        bound = np.minimum(tol["beta_hi"], -tol["beta_lo"])
+        tc_size = 1.0 if tolerance.time_constant_change is None else tolerance.time_constant_change
+        sigma_sp = np.where(sp["sigma"] > 0, sp["sigma"], 0.0)
+        fitted = np.isfinite(stats.fitted_time_constant)
+        detectable = {
+            "gain": (q + zp) * sp["gain"],
+            "time_constant": np.where(
+                fitted,
+                (q + zp) * sp["fitted_time_constant"],
+                (q + zp) * sp["time_constant"] / bound * tc_size,
+            ),
+            "delay": np.where(np.isfinite(stats.delay), (q + zp) * sp["delay"], (q + zp) * sigma_sp),
+        }
+    limits = {
+        "gain": np.minimum(tol["alpha_hi"], -tol["alpha_lo"]),
+        "time_constant": np.full(null.shape, tc_size),
+        "delay": np.full(null.shape, float(tolerance.delay)),
+    }
+    resolve_floor = {
+        p: np.where(detectable[p] <= limits[p], 0.0, np.nan_to_num(detectable[p], nan=np.inf)) for p in limits
+    }
+    return _Floor(
+        resolve_floor=resolve_floor,
+        z=z_scores(stats, null),
+        q=q,
+        zp=zp,
+        gain=gain,
+        shape=stats.time_constant - m["time_constant"],
+        tc=stats.fitted_time_constant - m["fitted_time_constant"],
+        delay=stats.delay - m["delay"],
+        sigma=(np.nan_to_num(stats.sigma) - np.rint(np.nan_to_num(m["sigma"]))).astype(int),
+        detectable=detectable,
+    )
+
+
+def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
+    """The delay test against the floor: the fitted delay change beyond ``tol_delay - 1/2`` samples and
+    beyond q spreads; σ (whole samples) where no delay was fitted."""
+    d = fl.delay[i, j]
+    if np.isfinite(d):
+        floor = _unresolved(fl, "delay", i, j)
+        if abs(fl.z["delay"][i, j]) <= fl.q or abs(d) < max(tol_delay - 0.5, floor):
+            return DelayVerdict.UNCHANGED
+        if floor > 0 and np.sign(fl.sigma[i, j]) != np.sign(d):
+            # a delay the data cannot resolve at its tolerance: the fit of a response near the noise
+            # has heavy tails, so the first crossing must agree before a change is claimed
+            return DelayVerdict.UNCHANGED
+        return DelayVerdict.INCREASED if d > 0 else DelayVerdict.DECREASED
+    if abs(fl.z["sigma"][i, j]) <= fl.q:
+        return DelayVerdict.UNCHANGED
+    return delay_verdict(int(fl.sigma[i, j]), tol_delay)
+
+
+def _unresolved(fl: _Floor, parameter: str, i: int, j: int) -> float:
+    """0, or the detectability figure where it exceeds the tolerance: a parameter the data cannot
+    resolve at its tolerance is flagged only for a change at least that large."""
+    return float(fl.resolve_floor[parameter][i, j])
+
+
+_TOL_NAMES = {"gain": "gain", "time_constant": "time-constant", "delay": "delay"}
+
+
+def _resolvable(fl: _Floor, tolerance: Tolerance, tol: dict, i: int, j: int) -> dict[str, bool]:
+    """Whether a change of each parameter's tolerance would be found with the chosen power."""
+    tc_size = 1.0 if tolerance.time_constant_change is None else tolerance.time_constant_change
+    limits = {
+        "gain": min(tol["alpha_hi"][i, j], -tol["alpha_lo"][i, j]),
+        "time_constant": tc_size,
+        "delay": float(tolerance.delay),
+    }
+    return {p: bool(fl.detectable[p][i, j] <= limits[p]) for p in limits}
+
+
+def _reason(fl: _Floor, tolerance: Tolerance, tol: dict, i: int, j: int, unresolved: list[str]) -> str:
+    """ "gain, delay: ... ; about K times the samples ... would resolve ...", for the worst of ``unresolved``."""
+    if not unresolved:
+        return ""
+    tc_size = 1.0 if tolerance.time_constant_change is None else tolerance.time_constant_change
+    limits = {"gain": min(tol["alpha_hi"][i, j], -tol["alpha_lo"][i, j]), "time_constant": tc_size}
+    limits["delay"] = float(tolerance.delay)
+    ratio = {p: fl.detectable[p][i, j] / limits[p] for p in unresolved}
+    worst = max(ratio, key=lambda p: ratio[p] if np.isfinite(ratio[p]) else np.inf)
+    r = ratio[worst]
+    what = ", ".join(_TOL_NAMES[p] for p in unresolved)
+    if not np.isfinite(r):
+        return f"{what}: the response is not resolved by these data"
+    unit = "samples" if worst == "delay" else ""
+    size = f"{limits[worst]:g} {unit}".strip() if unit else f"{limits[worst]:.0%}"
+    return (
+        f"{what}: within the noise of these data; about {r * r:.1f} times the samples, or {r:.1f} times"
+        f" the input movement, would resolve a {size} {_TOL_NAMES[worst]} change"
+    )
+
+
+def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, dc_change, i: int, j: int):
+    """Verdicts of one channel against a measured noise floor (see :func:`diagnose`)."""
+    delay = _floor_delay(fl, i, j, tolerance.delay)
+    a, b, t = fl.gain[i, j], fl.shape[i, j], fl.tc[i, j]
+    sig_gain = abs(fl.z["gain"][i, j]) > fl.q and abs(a) >= _unresolved(fl, "gain", i, j)
+    gain_up = bool(sig_gain and a > tol["alpha_hi"][i, j])
+    gain_down = bool(sig_gain and a < tol["alpha_lo"][i, j])
+    tc_size = 1.0 if tolerance.time_constant_change is None else tolerance.time_constant_change
+    if np.isfinite(t):  # an FOPTD channel: the refit's time constant, in relative units
+        big = abs(t) > max(tc_size, _unresolved(fl, "time_constant", i, j))
+        tc_beyond = bool(abs(fl.z["fitted_time_constant"][i, j]) > fl.q and big)
+    else:
+        outside = not np.isnan(b) and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
+        tc_beyond = bool(abs(fl.z["time_constant"][i, j]) > fl.q and outside)
+    if (gain_up or gain_down) and abs(sig.alpha[i, j] - dc_change[i, j]) > max(
+        tol["alpha_hi"][i, j], -tol["alpha_lo"][i, j]
+    ):
+        tc_beyond = True  # α disagrees with the DC gain: the shape changed, not the gain
+    eta_sig = fl.z["eta"][i, j] > fl.q and sig.eta[i, j] > tol["eta"][i, j]
+    mismatch, tc, gain = _parameter_verdicts(delay, bool(eta_sig), tc_beyond, gain_up, gain_down, True)
+    if tc == TimeConstantVerdict.CHANGED and dynamics[i, j]:
+        tc = TimeConstantVerdict.DYNAMICS
+    ok = _resolvable(fl, tolerance, tol, i, j)
+    if delay == DelayVerdict.UNCHANGED and not ok["delay"]:
+        delay = DelayVerdict.INCONCLUSIVE
+    if tc == TimeConstantVerdict.UNCHANGED and not ok["time_constant"]:
+        tc = TimeConstantVerdict.INCONCLUSIVE
+    if gain == GainVerdict.UNCHANGED and not ok["gain"]:
+        gain = GainVerdict.INCONCLUSIVE
+    unresolved = [p for p in ("gain", "time_constant", "delay") if not ok[p]]
+    status = ChannelStatus.INCONCLUSIVE if len(unresolved) == 3 and not mismatch else ChannelStatus.DIAGNOSED
+    detectable = {p: _finite_or_none(fl.detectable[p][i, j]) for p in ("gain", "time_constant", "delay")}
+    return mismatch, delay, tc, gain, status, detectable, _reason(fl, tolerance, tol, i, j, unresolved)
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def _levels(sig: Signatures, nominal: _Nominal) -> dict[str, NDArray[np.float64]]:
+    """The significance levels I of η, α, β against the baseline (Eq. 19), reported alongside."""
+    p = sig.present
+    return {
+        k: significance(np.where(p, getattr(sig, k), 0), np.where(p, getattr(nominal, k), 0))
+        for k in ("eta", "alpha", "beta")
+    }
+
+
+def _floor_verdicts(
+    sig, stats, null, tolerance, thresholds, dynamics, dc_change, nominal
+) -> dict[str, ChannelVerdict]:
+    """Every present channel's verdicts against a measured noise floor, in row-major order."""
+    fl = _floor(stats, null, tolerance, thresholds)
+    levels = _levels(sig, nominal)
+    tol = tolerance.broadcast(sig.shape)
+    channels: dict[str, ChannelVerdict] = {}
+    for i, j in np.argwhere(sig.present):
+        mismatch, delay, tc, gain, status, detectable, reason = _floor_channel(
+            sig, fl, tolerance, tol, dynamics, dc_change, i, j
+        )
+        name = channel_name(i, j)
+        channels[name] = ChannelVerdict(
+            channel=name,
+            eta=float(sig.eta[i, j]),
+            sigma=int(sig.sigma[i, j]),
+            alpha=float(sig.alpha[i, j]),
+            beta=float(sig.beta[i, j]),
+            alpha_change=float(fl.gain[i, j]),
+            beta_change=float(fl.shape[i, j]),
+            I_eta=float(levels["eta"][i, j]),
+            I_alpha=float(levels["alpha"][i, j]),
+            I_beta=float(levels["beta"][i, j]),
+            mismatch=mismatch,
+            delay=delay,
+            time_constant=tc,
+            gain=gain,
+            status=status,
+            detectable=MappingProxyType(detectable),
+            reason=reason,
+        )
+    return channels
+
+
+def _floor_absent(tests: Mapping[str, AbsentChannel], stats, null: NullSpread, thresholds: Thresholds):
+    """The absent channels' response test against the floor: appeared when the identified gain Σh is
+    more than q spreads from its nominal mean."""
+    q = family_level(thresholds.false_alarm, null.tests(), null.draws)
+    z = z_scores(stats, null)["absent_gain"]
+    out = {}
+    fa = thresholds.false_alarm / max(null.tests(), 1)
+    for name, a in tests.items():
+        i, j = _row_major(name)
+        zi = float(z[i - 1, j - 1])
+        status = ChannelStatus.APPEARED if abs(zi) > q else ChannelStatus.ABSENT
+        gain = float(stats.absent_gain[i - 1, j - 1]) - float(null.mean["absent_gain"][i - 1, j - 1])
+        se = float(null.spread["absent_gain"][i - 1, j - 1])
+        out[name] = AbsentChannel(name, status, gain, se, abs(zi), q, fa)
+    return MappingProxyType(out)
+
+
 def diagnose(
     sig: Signatures,
     *,
@@ -359,6 +597,8 @@ def diagnose(
     absent_tests: Mapping[str, AbsentChannel] | None = None,
     dynamics: ArrayLike | None = None,
     dc_change: ArrayLike | None = None,
+    null: NullSpread | None = None,
+    statistics: VerdictStatistics | None = None,
 ) -> Diagnosis:
     """Which channels are mismatched and which FOPTD parameter changed.
 
@@ -391,6 +631,20 @@ def diagnose(
         more than the gain tolerance, the channel's shape changed (a moved zero
         reads as a gain change in the aligned fit) and it is reported as such.
         NaN entries skip the check.
+    null : NullSpread, optional
+        A measured noise floor: the spread of the verdict statistics over
+        independent nominal records (:mod:`diagnose.null`).  With it the noise
+        floor is that spread, not the levels I: every flag needs its statistic
+        more than q spreads from the nominal mean, q holding the chance of any
+        flag on a nominal record at ``thresholds.false_alarm``; the changes
+        compared with the tolerances are taken from the nominal mean (the
+        estimator's bias removed); each channel gets its detectability figures,
+        and a parameter that no flag was raised on and whose figure exceeds its
+        tolerance is "inconclusive" (a channel with all three so is
+        ``INCONCLUSIVE``).  Absent channels are tested against it too.  The
+        levels I are still reported, but do not decide.
+    statistics : VerdictStatistics
+        This record's statistics (:func:`verdict_statistics`); required with ``null``.
 
     Returns
     -------
@@ -414,11 +668,16 @@ def diagnose(
     """
     thresholds = Thresholds() if thresholds is None else thresholds
     _check_arguments(sig, baseline, tolerance, thresholds)
-    nominal = _nominal(sig, baseline, thresholds)
     dyn, dc = _structure(sig.shape, dynamics, dc_change)
-    channels = _channel_verdicts(sig, nominal, tolerance, thresholds, dyn, dc)
     absent = tuple(name for name, p in zip(sig.channels, sig.present.ravel(), strict=True) if not p)
     tests = _absent_tests(absent_tests, absent)
+    nominal = _nominal(sig, baseline, thresholds)
+    if null is None:
+        channels = _channel_verdicts(sig, nominal, tolerance, thresholds, dyn, dc)
+    else:
+        _check_floor(sig, null, statistics)
+        channels = _floor_verdicts(sig, statistics, null, tolerance, thresholds, dyn, dc, nominal)
+        tests = _floor_absent(tests, statistics, null, thresholds) if tests else tests
     return Diagnosis(
         channels=MappingProxyType(channels),
         absent=absent,
@@ -426,7 +685,18 @@ def diagnose(
         tolerance=tolerance,
         baseline_used=baseline is not None,
         absent_channels=tests,
+        null=null,
     )
+
+
+def _check_floor(sig: Signatures, null, statistics) -> None:
+    if not isinstance(null, NullSpread):
+        raise DiagnoseError(f"null: expected a NullSpread, got {type(null).__name__}")
+    if not isinstance(statistics, VerdictStatistics):
+        raise DiagnoseError("statistics: give this record's verdict_statistics(...) together with null")
+    for name, shape in (("null", null.shape), ("statistics", statistics.gain.shape)):
+        if shape != sig.shape:
+            raise DiagnoseError(f"{name}: has {shape} channels, expected {sig.shape} to match sig")
 
 
 def _structure(

@@ -9,6 +9,12 @@ setpoints, disturbance and noise and differ only by the mismatch; this flatters
 detection, and a nominal scenario then compares a record with itself.  A
 ``baseline_seed`` gives an independent nominal record instead, as a baseline
 recorded at another time would be (and as every Monte Carlo run uses).
+
+The noise floor.  With ``[diagnosis] null_runs = B`` (default 30) the verdicts are
+tested against the spread of their statistics over B further nominal records
+(:func:`null_spread`; seeds ``SeedSequence(s, spawn_key=(NULL_KEY, k))``, k < B),
+which holds the chance of any false alarm in a run at ``thresholds.false_alarm``
+and gives every channel its detectability (see :mod:`diagnose.null`).
 """
 
 from __future__ import annotations
@@ -29,7 +35,11 @@ from .schema import Scenario
 from .tolerance import ParameterChange
 
 __all__ = [
+    "NULL_KEY",
     "RunResult",
+    "null_spread",
+    "null_seed",
+    "record_statistics",
     "diagnose_signatures",
     "estimate_markov",
     "mapped_tolerance",
@@ -40,6 +50,8 @@ __all__ = [
 
 
 Seed = int | np.random.SeedSequence
+# spawn-key prefix of the nominal records that measure the noise floor (Monte Carlo runs use keys below)
+NULL_KEY = 2_000_000
 
 
 def _rng(seed: Seed, stream: int) -> np.random.Generator:
@@ -292,21 +304,79 @@ def diagnose_signatures(
     thresholds: diagnose.Thresholds,
     absent_tests=None,
     h=None,
+    null: diagnose.NullSpread | None = None,
+    statistics: diagnose.VerdictStatistics | None = None,
 ) -> diagnose.Diagnosis:
     """Verdicts of ``sig`` (against the noise floor of ``baseline_sig``, if given) with the
     maintenance ``tolerance`` mapped through ``model``; shared by ``mpm run`` and ``mpm diagnose``.
 
     ``absent_tests`` (:func:`diagnose.absent_channels`) is kept in the diagnosis; ``h``, the
     estimate ``sig`` came from, lets a model of other channel types check α against the DC gain
-    (see :func:`structure_hints`)."""
+    (see :func:`structure_hints`); ``null`` and ``statistics`` test against a measured noise floor."""
     return diagnose.diagnose(
         sig,
         baseline=baseline_sig,
         tolerance=mapped_tolerance(model, lags, tolerance),
         thresholds=thresholds,
         absent_tests=absent_tests,
+        null=null,
+        statistics=statistics if null is not None else None,
         **structure_hints(model, h),
     )
+
+
+def record_statistics(model, h, h0, stderr) -> tuple[diagnose.Signatures, diagnose.VerdictStatistics]:
+    """The signatures of one estimate ``h`` against ``h0`` and the statistics its verdicts test."""
+    sig = model_signatures(model, h, h0, stderr)
+    return sig, diagnose.verdict_statistics(sig, h, diagnose.foptd_changes(h, h0))
+
+
+def null_seed(seed: Seed, k: int) -> np.random.SeedSequence:
+    """Seed of nominal record ``k`` of the noise floor of a run or study with root ``seed``."""
+    entropy = seed.entropy if isinstance(seed, np.random.SeedSequence) else seed
+    return np.random.SeedSequence(entropy, spawn_key=(NULL_KEY, k))
+
+
+def null_draw(scenario: Scenario, seed: Seed, method: str) -> diagnose.VerdictStatistics:
+    """The verdict statistics of one independent nominal record (the control model as the plant)."""
+    h0 = scenario.model.markov(scenario.lags)
+    rec = simulate_record(scenario, seed, plant=scenario.model)
+    est = estimate_markov(scenario, rec, method)
+    return record_statistics(scenario.model, est.h, h0, noise_level(est))[1]
+
+
+def null_spread(
+    scenario: Scenario,
+    *,
+    seed: Seed | None = None,
+    runs: int | None = None,
+    method: str | None = None,
+    map_=map,
+) -> diagnose.NullSpread | None:
+    """The measured noise floor of ``scenario``: its verdict statistics over ``runs`` nominal records.
+
+    Parameters
+    ----------
+    seed : int or SeedSequence, optional
+        Root seed (default the scenario's); record k uses :func:`null_seed`.
+    runs : int, optional
+        Default ``scenario.null_runs``; 0 gives None (no measured floor).
+    method : str, optional
+        Identification method (default the scenario's): the floor is that of the estimator used.
+    map_ : callable, optional
+        ``map``-like function to spread the records over workers.
+
+    Returns
+    -------
+    diagnose.NullSpread or None
+    """
+    seed = scenario.seed if seed is None else seed
+    runs = scenario.null_runs if runs is None else runs
+    method = scenario.method if method is None else method
+    if runs == 0:
+        return None
+    draws = list(map_(lambda k: null_draw(scenario, null_seed(seed, k), method), range(runs)))
+    return diagnose.NullSpread.from_statistics(draws)
 
 
 def _warn(reasons, prefix: str = "") -> None:
@@ -323,6 +393,7 @@ def run_scenario(
     baseline_seed: Seed | None = None,
     baseline: tuple | None = None,
     record: sim.ClosedLoopResult | None = None,
+    null: diagnose.NullSpread | bool | None = True,
 ) -> RunResult:
     """Simulate, identify and diagnose ``scenario``.
 
@@ -336,6 +407,10 @@ def run_scenario(
         A nominal run already computed (``mpm reproduce`` shares one across tables).
     record : ClosedLoopResult, optional
         The monitored record, when already simulated (to score another method on it).
+    null : NullSpread, True or None
+        The measured noise floor: one already computed (a Monte Carlo study shares one across
+        its runs), True (default) to compute it here from ``scenario.null_runs`` nominal
+        records (:func:`null_spread`, seeded from ``seed``), or None for the paper's levels I.
     """
     seed = scenario.seed if seed is None else seed
     method = scenario.method if method is None else method
@@ -360,7 +435,11 @@ def run_scenario(
             b_rec, b_est = baseline
     t["baseline"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    sig = model_signatures(scenario.model, est.h, h0, noise_level(est))
+    if null is True:
+        null = null_spread(scenario, seed=seed, method=method)
+    t["null"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sig, stats = record_statistics(scenario.model, est.h, h0, noise_level(est))
     absent = diagnose.absent_channels(est.h, h0, noise_level(est))
     b_sig = None if b_est is None else model_signatures(scenario.model, b_est.h, h0, noise_level(b_est))
     diag = diagnose_signatures(
@@ -372,6 +451,8 @@ def run_scenario(
         thresholds=scenario.thresholds,
         absent_tests=absent,
         h=est.h,
+        null=null or None,
+        statistics=stats,
     )
     t["diagnose"] = time.perf_counter() - t0
     return RunResult(

@@ -23,7 +23,9 @@ A scenario file has these tables (all keys are checked; unknown keys are errors)
     [mpc]            MPC settings (see mpc.MPCSettings)
     [identification] method = "kernel", lags = 80, options = {...}
     [diagnosis]      baseline = "nominal" | "model", thresholds = {...} (the noise floor,
-                     diagnose.Thresholds), tolerance = {...} (a ParameterChange)
+                     diagnose.Thresholds), tolerance = {...} (a ParameterChange),
+                     null_runs = 30 (nominal records that measure the noise floor, 0 = none;
+                     see scenarios.run.null_spread)
 
 Every value is checked when the file loads, against the checks declared once per table
 (:mod:`.checks`); a scenario that loads simulates.
@@ -148,6 +150,9 @@ class Scenario:
         The noise floor of the diagnosis (``[diagnosis] thresholds``).
     tolerance : ParameterChange
         The maintenance tolerance (``[diagnosis] tolerance``).
+    null_runs : int
+        Independent nominal records that measure the noise floor of the
+        verdicts (``[diagnosis] null_runs``, 0: the paper's levels I instead).
     """
 
     name: str
@@ -168,6 +173,7 @@ class Scenario:
     baseline: str
     thresholds: diagnose.Thresholds = field(default_factory=diagnose.Thresholds)
     tolerance: ParameterChange = field(default_factory=ParameterChange)
+    null_runs: int = 30
     source: str = "<dict>"
 
     @property
@@ -175,9 +181,13 @@ class Scenario:
         """Injected delay change in whole samples, ``(outputs, inputs)`` int."""
         return (self.plant.delay_samples - self.model.delay_samples).astype(int)
 
-    def with_overrides(self, *, seed: int | None = None, method: str | None = None) -> Scenario:
-        """A copy with another seed and/or identification method (CLI flags)."""
+    def with_overrides(
+        self, *, seed: int | None = None, method: str | None = None, null_runs: int | None = None
+    ) -> Scenario:
+        """A copy with another seed, identification method and/or number of null runs (CLI flags)."""
         kw: dict[str, Any] = {}
+        if null_runs is not None:
+            kw["null_runs"] = parse_null_runs("--null-runs", null_runs)
         if seed is not None:
             kw["seed"] = _seed("--seed", seed)
         if method is not None:
@@ -494,6 +504,21 @@ def _identification(w: str, doc: dict, samples: int) -> tuple[str, int, dict[str
     return method, lags, opts
 
 
+# Nominal records measuring the noise floor: 30 estimate a spread to about 13 % and cost a Monte Carlo
+# study of 100 runs (two records each) 15 % more.
+NULL_RUNS = 30
+
+
+def parse_null_runs(where: str, value: Any) -> int:
+    """0 (no measured noise floor) or a whole number >= 5 of nominal records; ScenarioError otherwise."""
+    n = Whole(low=0, high=100_000)(where, value)
+    if 0 < n < diagnose.null.MIN_DRAWS:
+        raise ScenarioError(
+            f"{where} = {n}; give 0 (no measured noise floor) or at least {diagnose.null.MIN_DRAWS} records"
+        )
+    return n
+
+
 def parse_diagnosis(where: str, table: dict[str, Any]) -> tuple[diagnose.Thresholds, ParameterChange]:
     """The noise floor (``thresholds``) and the maintenance tolerance (``tolerance``) of a
     ``[diagnosis]`` table, defaults for those not given; ScenarioError naming the key if invalid."""
@@ -537,11 +562,14 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
     method, lags, opts = _identification(w, doc, samples)
     check_response_within_lags(f"{w}: [model]", model, lags, "model")
     check_response_within_lags(f"{w}: [mismatch]", plant, lags, "plant")
-    dg = check_keys(f"{w}: [diagnosis]", doc.get("diagnosis", {}), {"baseline", "thresholds", "tolerance"})
+    dg = check_keys(
+        f"{w}: [diagnosis]", doc.get("diagnosis", {}), {"baseline", "thresholds", "tolerance", "null_runs"}
+    )
     baseline = dg.get("baseline", "nominal")
     if baseline not in ("nominal", "model"):
         raise ScenarioError(f"{w}: [diagnosis] baseline = {show(baseline)}; use 'nominal' or 'model'")
     thresholds, tolerance = parse_diagnosis(f"{w}: [diagnosis]", dg)
+    null_runs = parse_null_runs(f"{w}: [diagnosis] null_runs", dg.get("null_runs", NULL_RUNS))
     return Scenario(
         name=name,
         description=desc,
@@ -561,6 +589,7 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
         baseline=baseline,
         thresholds=thresholds,
         tolerance=tolerance,
+        null_runs=null_runs,
         source=source,
     )
 

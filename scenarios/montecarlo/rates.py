@@ -7,7 +7,11 @@ verdict (direction included; "undetermined" gain when the time constant
 changed) - or no change - then it is a *false-alarm rate*, the share of runs
 flagging anything.  ``all_match`` is the share of runs (failed runs count as
 misses) whose every channel's four verdicts equal the truth;
-``conclusions_match`` compares the paper-style conclusions only.
+``conclusions_match`` compares the paper-style conclusions only.  A verdict
+"inconclusive" (the data could not resolve a change of the tolerance) is
+neither a detection nor a false alarm: it matches an unchanged truth, and the
+share of channels called inconclusive is counted apart (``inconclusive``, per
+channel and overall).
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from typing import Any
 
 from ..errors import ScenarioError
 from .record import RunRecord
-from .truth import VERDICTS, expected_conclusions
+from .truth import NO_FLAG, VERDICTS, expected_conclusions, verdict_matches
 
 __all__ = [
     "RATES_CSV_KEYS",
@@ -31,7 +35,7 @@ __all__ = [
     "wilson_interval",
 ]
 
-_NULL = ("unchanged", False)
+_NULL = NO_FLAG
 
 
 def wilson_interval(successes: float, n: float, z: float = 2.0) -> tuple[float, float]:
@@ -55,7 +59,8 @@ def study_rates(
     dict
         ``runs``, ``errors``, ``all_match``/``all_match_count``, ``conclusions_match``,
         and ``channels[name][verdict] = {"expected", "kind": "detection" | "false_alarm",
-        "count", "n", "rate"}`` over the runs without error.  A rate with no run to
+        "count", "n", "rate"}`` over the runs without error; ``inconclusive`` (share of channel
+        verdicts with status "inconclusive") and ``inconclusive_channels[name] = {"count", "n", "rate"}``.  A rate with no run to
         measure it (every run failed) is None, never a number: ``errors`` says why.
     """
     # the channels of every run without error (a finished run always has them: RunRecord.from_json)
@@ -67,9 +72,12 @@ def study_rates(
             f"records lack channel(s) {', '.join(missing)} of the scenario; they are of another model"
         )
     want_concl = _norm(expected_conclusions(expected))
-    all_match = sum(all(ch[c][v] == e[v] for c, e in expected.items() for v in VERDICTS) for ch in ok)
+    all_match = sum(
+        all(verdict_matches(ch[c][v], e[v]) for c, e in expected.items() for v in VERDICTS) for ch in ok
+    )
     concl_match = sum(_norm(x) == want_concl for x in concl)
     channels: dict[str, dict[str, Any]] = {}
+    inconclusive: dict[str, dict[str, Any]] = {}
     for c, e in expected.items():
         cells = {}
         for v in VERDICTS:
@@ -86,13 +94,18 @@ def study_rates(
                 "rate": count / len(ok) if ok else None,
             }
         channels[c] = cells
+        inc = sum(ch[c].get("status") == "inconclusive" for ch in ok)
+        inconclusive[c] = {"count": inc, "n": len(ok), "rate": inc / len(ok) if ok else None}
     n = len(records)
+    statuses = [ch[c].get("status") for ch in ok for c in expected]
     return {
         "runs": n,
         "errors": n - len(ok),
         "all_match_count": all_match,
         "all_match": all_match / n if n else None,
         "conclusions_match": concl_match / n if n else None,
+        "inconclusive": statuses.count("inconclusive") / len(statuses) if statuses else None,
+        "inconclusive_channels": inconclusive,
         "channels": channels,
     }
 
@@ -121,6 +134,11 @@ def _headline(name: str, rates: Mapping[str, Any], method: str) -> str:
         f"{name} ({method}): {rates['all_match_count']}/{rates['runs']} runs with all verdicts matching "
         f"({_pct(rates['all_match'])}); conclusions match {_pct(rates['conclusions_match'])}; "
         f"{rates['errors']} failed"
+        + (
+            f"; {_pct(rates['inconclusive'])} of channel verdicts inconclusive"
+            if rates.get("inconclusive")
+            else ""
+        )
     )
 
 

@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from mpm_testbed import diagnose
 from mpm_testbed._warnings import MPMWarning
 
 from ..errors import FLOATING_POINT_WARNINGS, ScenarioError
@@ -117,6 +118,7 @@ def run_one(
     root_seed: int,
     method: str | None = None,
     mismatch: Mapping[str, Any] | None = None,
+    null: Mapping[str, Any] | None = None,
 ) -> RunRecord:
     """Run ``run_index`` of a study: simulate, identify, diagnose; its :class:`.record.RunRecord`.
 
@@ -135,6 +137,10 @@ def run_one(
         Identification method (default: the scenario's).
     mismatch : mapping, optional
         A ``[mismatch]`` table replacing the file's (power curves).
+    null : mapping, optional
+        The study's measured noise floor (:meth:`diagnose.NullSpread.to_dict`, from
+        :func:`study_null`); None measures it here (once per process) unless the
+        scenario's ``null_runs`` is 0 (then the paper's levels I decide).
 
     Returns
     -------
@@ -160,7 +166,10 @@ def run_one(
             # inf or NaN out of arithmetic: a failed run, the same on every executor
             warnings.filterwarnings("error", message=FLOATING_POINT_WARNINGS, category=RuntimeWarning)
             warnings.simplefilter("ignore", MPMWarning)  # the record keeps them as its warnings
-            res = run_scenario(scn, seed=ss, baseline_seed=bs)
+            if null is None:  # a run recomputed alone measures the study's floor (cached per process)
+                null = study_null(scenario_path, seed=root_seed, method=scn.method)
+            floor = None if null is None else diagnose.NullSpread.from_dict(null)
+            res = run_scenario(scn, seed=ss, baseline_seed=bs, null=floor)
         diag = res.diagnosis
         names = list(diag.channels)
         sig, base = res.signatures, res.baseline_signatures
@@ -189,6 +198,54 @@ def run_one(
         last = traceback.extract_tb(exc.__traceback__)[-1]
         err = f"{type(exc).__name__}: {exc} ({Path(last.filename).name}:{last.lineno})"
         return RunRecord(**head, error=err, timings={"total": round(time.perf_counter() - t0, 6)})
+
+
+def null_one(scenario_path: str, k: int, root_seed: int, method: str | None = None) -> dict[str, Any]:
+    """Nominal record ``k`` of a study's noise floor: its verdict statistics, as JSON-able lists.
+
+    A top-level function of plain arguments, so it pickles to any worker; seeded by
+    :func:`..run.null_seed` from the study's root seed, so every executor gives the same floor."""
+    from ..run import null_draw, null_seed
+
+    scn = load_variant(scenario_path).with_overrides(method=method)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=FLOATING_POINT_WARNINGS, category=RuntimeWarning)
+        warnings.simplefilter("ignore", MPMWarning)
+        return null_draw(scn, null_seed(root_seed, k), scn.method).as_dict()
+
+
+# Floors already measured in this process, by what they depend on: the nominal and mismatch variants
+# of one plant share theirs.
+_NULLS: dict[str, dict[str, Any]] = {}
+
+
+def _null_key(scn: Scenario, root: int, method: str) -> str:
+    parts = {k: v for k, v in _resolved_parts(scn).items() if k not in ("mismatch", "diagnosis", "seed")}
+    return _sha({"parts": parts, "root": root, "method": method, "runs": scn.null_runs})
+
+
+def study_null(
+    scenario_path: str | Path, *, executor: Executor | None = None, seed: int | None = None, method=None
+) -> dict[str, Any] | None:
+    """The measured noise floor of a study (:meth:`diagnose.NullSpread.to_dict`), None without one.
+
+    ``[diagnosis] null_runs`` nominal records, spread over ``executor``; shared by every run of the
+    study (the floor is a property of the control loop and the estimator, not of a run)."""
+    path = str(Path(scenario_path).resolve())
+    scn = load_variant(path).with_overrides(seed=seed, method=method)
+    if scn.null_runs == 0:
+        return None
+    key = _null_key(scn, scn.seed, scn.method)
+    if key not in _NULLS:
+        ks = range(scn.null_runs)
+        if executor is None:
+            draws = [null_one(path, k, scn.seed, scn.method) for k in ks]
+        else:
+            futs = [executor.submit(null_one, path, k, scn.seed, scn.method) for k in ks]
+            draws = [f.result() for f in futs]
+        stats = [diagnose.VerdictStatistics.from_dict(d) for d in draws]
+        _NULLS[key] = diagnose.NullSpread.from_statistics(stats).to_dict()
+    return _NULLS[key]
 
 
 def _num(v) -> float | int:
@@ -348,6 +405,7 @@ class RecordFile:
     def __init__(self, path: str | Path, header: dict[str, Any]) -> None:
         self.path = Path(path)
         self.header = {"format": FORMAT, **header}
+        self.null: dict[str, Any] | None = None  # the study's noise floor, once read or written
 
     def read(self) -> dict[int, RunRecord]:
         """Finished records by run index; a truncated last line is dropped (and cut from the file).
@@ -385,6 +443,8 @@ class RecordFile:
                 " use another --out or remove the file"
             )
         out: dict[int, RunRecord] = {}
+        if isinstance(first, dict) and isinstance(first.get("null"), dict):
+            self.null = first["null"]
         for n, d in docs[1:]:
             try:
                 rec = RunRecord.from_json(d)
@@ -410,12 +470,16 @@ class RecordFile:
             if got is not None and got != h[key]:
                 raise RecordError(f"{key} = {got!r}, the study's is {h[key]!r}")
 
-    def start(self) -> None:
-        """Create the file with its header (the directory too)."""
+    def start(self, null: dict[str, Any] | None = None) -> None:
+        """Create the file with its header and the study's measured noise floor (the directory too)."""
+        first: dict[str, Any] = {"header": self.header}
+        if null is not None:
+            first["null"] = null
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             with open(self.path, "x", encoding="utf-8") as fh:
-                fh.write(json.dumps({"header": self.header}) + "\n")
+                fh.write(json.dumps(first, allow_nan=True) + "\n")
+            self.null = null
         except FileExistsError:
             raise ScenarioError(
                 f"{self.path}: exists; pass --resume to complete that study or choose another --out"
@@ -514,17 +578,23 @@ def run_study(
     scn = load_variant(path, mismatch).with_overrides(seed=seed, method=method)
     root, meth = scn.seed, scn.method
     done: dict[int, RunRecord] = {}
-    rf = None
-    if out is not None:
-        rf = RecordFile(out, _header(scn, path, mismatch))
-        if resume and rf.path.exists():
-            done = {k: v for k, v in rf.read().items() if k < runs}
-        else:
-            rf.start()
+    rf = None if out is None else RecordFile(out, _header(scn, path, mismatch))
+    if rf is not None and resume and rf.path.exists():
+        done = {k: v for k, v in rf.read().items() if k < runs}
+    elif rf is not None and rf.path.exists():
+        rf.start()  # refuses the existing file before any work
     todo = [k for k in range(int(runs)) if k not in done]
+    null = None if rf is None else rf.null
+    if null is None and todo:
+        try:
+            null = study_null(path, executor=executor, seed=root, method=meth)
+        except Exception:
+            null = None
+    if rf is not None and not rf.path.exists():
+        rf.start(null)
     bar = _bar(progress, int(runs), len(done), scn.name)
     try:
-        for rec in _execute(executor, todo, path, root, meth, mismatch):
+        for rec in _execute(executor, todo, path, root, meth, mismatch, null):
             if rf is not None:
                 rf.append(rec)
             done[rec.run] = rec
@@ -538,15 +608,15 @@ def run_study(
     return Study(scn, root, meth, records, len(todo), elapsed, None if rf is None else rf.path)
 
 
-def _execute(executor, todo, path, root, method, mismatch):
+def _execute(executor, todo, path, root, method, mismatch, null):
     if executor is None:
         for k in todo:
-            yield run_one(path, k, root, method, mismatch)
+            yield run_one(path, k, root, method, mismatch, null)
         return
     # Each future is let go as soon as its record is out: a Dask worker keeps a result in its
     # memory while any reference to its future lives, so holding them all would grow every
     # worker by one record per run until the study ends.
-    pending = {executor.submit(run_one, path, k, root, method, mismatch) for k in todo}
+    pending = {executor.submit(run_one, path, k, root, method, mismatch, null) for k in todo}
     try:
         for fut in as_completed(pending):
             pending.discard(fut)

@@ -22,7 +22,7 @@ from typing import Any
 
 from ..errors import ScenarioError
 from ..toml_io import check_keys, read_toml, show
-from .truth import VERDICTS, expected_verdicts
+from .truth import NO_FLAG, VERDICTS, expected_verdicts, verdict_matches
 
 __all__ = ["SuitePlant", "load_suite", "plant_summary", "run_flagged"]
 
@@ -73,7 +73,7 @@ def load_suite(path: str | Path) -> tuple[SuitePlant, ...]:
     return tuple(out)
 
 
-_NULL = ("unchanged", False)
+_NULL = NO_FLAG
 
 
 def run_flagged(record) -> bool:
@@ -111,7 +111,7 @@ def plant_summary(nominal, mismatch) -> dict[str, Any]:
     changed = {c: e for c, e in expected.items() if e["mismatch"]}
     changes = {}
     for c, e in changed.items():
-        hits = sum(all(r.channels[c][v] == e[v] for v in VERDICTS) for r in ok_mis)
+        hits = sum(all(verdict_matches(r.channels[c][v], e[v]) for v in VERDICTS) for r in ok_mis)
         changes[c] = {"expected": e, "rate": hits / len(mis) if mis else float("nan")}
     fa_mis = sum(
         any(_flags(ch) for c, ch in r.channels.items() if c not in changed)

@@ -12,6 +12,7 @@ time-constant change and the +1-sample delay are beyond tolerance, the 2 % and
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -26,6 +27,16 @@ from ..tolerance import ParameterChange
 __all__ = ["VERDICTS", "expected_conclusions", "expected_verdicts"]
 
 VERDICTS = ("mismatch", "delay", "time_constant", "gain")
+# verdict values that flag nothing: "inconclusive" says the data could not tell, which is no alarm
+NO_FLAG = ("unchanged", False, "inconclusive")
+
+
+def verdict_matches(got: Any, want: Any) -> bool:
+    """Whether a returned verdict agrees with the truth: equal, or "inconclusive" where nothing changed
+    (an honest "cannot tell" is neither a detection nor a false alarm; the rates count it apart)."""
+    return bool(got == want or (want in ("unchanged", False) and got == "inconclusive"))
+
+
 # A relative change this far beyond the setting still counts as at the setting (TOML 0.1 vs 0.1).
 _EPS = 1e-9
 _NOT_SHAPE = ("gain", "delay", "delay_samples")

@@ -307,7 +307,7 @@ def test_absent_channel_is_not_diagnosed():
         (
             {"gamma": 0.1},
             r"Thresholds: unknown key 'gamma'; allowed keys: eta, alpha, beta, relative_to_baseline,"
-            r" attribution$",
+            r" attribution, false_alarm, power$",
         ),
         ({"eta": 1.0}, r"thresholds.eta = 1.0; it must be a number in \[0, 1\)"),
         ({"beta": "x"}, r"thresholds.beta = 'x'; it must be a number in \[0, 1\)"),
@@ -489,6 +489,17 @@ def test_verdicts_are_str_enums_and_serialise_as_their_strings(wb_tolerance):
             ("gain", GainVerdict),
         ):
             assert enum(r[key]) is getattr(d.channels[c], key)
-    assert {m.value for m in GainVerdict} == {"unchanged", "increased", "decreased", "undetermined"}
-    assert {m.value for m in DelayVerdict} == {"unchanged", "increased", "decreased"}
-    assert {m.value for m in TimeConstantVerdict} == {"unchanged", "changed", "dynamics changed"}
+    assert {m.value for m in GainVerdict} == {
+        "unchanged",
+        "increased",
+        "decreased",
+        "undetermined",
+        "inconclusive",
+    }
+    assert {m.value for m in DelayVerdict} == {"unchanged", "increased", "decreased", "inconclusive"}
+    assert {m.value for m in TimeConstantVerdict} == {
+        "unchanged",
+        "changed",
+        "dynamics changed",
+        "inconclusive",
+    }

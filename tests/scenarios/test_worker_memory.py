@@ -63,14 +63,14 @@ class _Tracking(ThreadPoolExecutor):
         return fut
 
 
-def _index(path, k, root, method, mismatch):
+def _index(path, k, root, method, mismatch, null=None):
     return k
 
 
 def test_study_lets_go_of_each_future_once_its_record_is_out(monkeypatch):
     monkeypatch.setattr(study_mod, "run_one", _index)
     with _Tracking() as ex:
-        records = study_mod._execute(ex, [0, 1, 2, 3], "unused.toml", 1, "varx", None)
+        records = study_mod._execute(ex, [0, 1, 2, 3], "unused.toml", 1, "varx", None, None)
         first = next(records)
         gc.collect()
         assert ex.refs[first]() is None  # its record is out: nothing holds the future

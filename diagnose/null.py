@@ -1,0 +1,217 @@
+"""The noise floor measured on nominal records: per-channel spread, family-wise levels, detectability.
+
+The paper's significance level I compares a signature with its value on *one*
+nominal record, and the maintenance tolerance then decides.  That does not say
+how far a statistic moves by estimation error alone: on a weak channel the
+error exceeds any tolerance; on a plant with many channels, per-channel false
+alarms add up over a run.  The identification's own standard errors cannot say
+it either: closed-loop estimates have errors strongly correlated across lags
+(an unmeasured disturbance, a regularised prior, an estimated noise model), so
+linearised per-coefficient errors understate the spread of any statistic summed
+over lags by an order of magnitude.
+
+So the spread is measured: the same statistics are computed on a batch of
+independent nominal records (the control model as the plant, the same
+excitation and noise), giving per channel a mean ``μ`` (the estimator's own
+bias, removed from every change) and a standard deviation ``s``.  With ``B``
+draws a new nominal value falls outside ``μ ± q s sqrt(1 + 1/B)`` with
+probability ``2 P(t_{B-1} > q)`` if the statistic is normal, so ``q`` from
+Student's t at ``false_alarm / (2 m)`` holds the chance of *any* of ``m`` tests
+of a run firing at ``false_alarm`` (Bonferroni: no assumption on how the tests
+depend on each other).  The tests of a run are the gain, time-constant and delay
+test of every channel present in the model and the response test of every
+channel absent from it.
+
+Detectability.  A change of size X moves the statistic by about X (gain: α is
+the relative gain change; delay: the fitted delay moves by the change; time
+constant: β's statistic moves by its tolerance bound per tolerance-sized change),
+so it is found with probability ``1 - power_miss`` once
+``X >= (q + z) s sqrt(1 + 1/B)``, z the normal quantile of the power.  That
+figure, in the parameter's units, is the smallest change the record would reveal
+at the chosen false-alarm rate; a parameter whose figure exceeds its maintenance
+tolerance is *inconclusive*.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from statistics import NormalDist
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.stats import t as student_t
+
+from ._signatures import Signatures
+from ._statistics import beta_shape
+from .errors import DiagnoseError
+
+__all__ = ["STATISTICS", "NullSpread", "VerdictStatistics", "family_level", "verdict_statistics"]
+
+# gain: α; time_constant: β / ((1 + α) max|h0|); fitted_time_constant, delay: the FOPTD refit's
+# relative time-constant change and delay change (NaN where the model channel is not FOPTD); sigma: σ;
+# eta: η; absent_gain: Σ_k h_k of channels absent from the model
+STATISTICS = ("gain", "time_constant", "fitted_time_constant", "delay", "sigma", "eta", "absent_gain")
+MIN_DRAWS = 5
+
+
+@dataclass(frozen=True, eq=False)
+class VerdictStatistics:
+    """The per-channel statistics the verdicts test, of one record (each ``(outputs, inputs)``).
+
+    NaN where a statistic does not apply (absent channels for the first five,
+    present ones for ``absent_gain``; ``delay`` also where the model channel is
+    not first order plus dead time).
+    """
+
+    gain: NDArray[np.float64]
+    time_constant: NDArray[np.float64]
+    fitted_time_constant: NDArray[np.float64]
+    delay: NDArray[np.float64]
+    sigma: NDArray[np.float64]
+    eta: NDArray[np.float64]
+    absent_gain: NDArray[np.float64]
+
+    def as_dict(self) -> dict[str, list]:
+        """Nested lists (NaN as None) for JSON; :meth:`from_dict` reads them back exactly."""
+        return {k: _listed(getattr(self, k)) for k in STATISTICS}
+
+    @classmethod
+    def from_dict(cls, doc: Mapping[str, Any]) -> VerdictStatistics:
+        try:
+            return cls(**{k: _array(doc[k]) for k in STATISTICS})
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DiagnoseError(f"statistics: not a VerdictStatistics document ({exc})") from None
+
+
+def _listed(a: np.ndarray) -> list:
+    return [[None if not math.isfinite(v) else float(v) for v in row] for row in np.asarray(a, float)]
+
+
+def _array(v: Any) -> np.ndarray:
+    return np.array([[np.nan if x is None else x for x in row] for row in v], dtype=float)
+
+
+def verdict_statistics(
+    sig: Signatures, h: ArrayLike, fitted: Mapping[str, ArrayLike] | None = None
+) -> VerdictStatistics:
+    """The statistics of one record: from its signatures ``sig``, its estimate ``h`` (for the
+    response of absent channels) and the FOPTD refit's changes ``fitted``
+    (:func:`diagnose.foptd_changes`; its ``time_constant`` and ``delay``)."""
+    ha = np.asarray(h, dtype=float)
+    present = sig.present
+    nan = np.full(sig.shape, np.nan)
+    d = nan if fitted is None else np.asarray(fitted["delay"], dtype=float)
+    tc = nan if fitted is None else np.asarray(fitted["time_constant"], dtype=float)
+    return VerdictStatistics(
+        gain=np.where(present, sig.alpha, np.nan),
+        time_constant=beta_shape(sig.beta, sig.alpha, sig.h0_peak),
+        fitted_time_constant=np.where(present, tc, np.nan),
+        delay=np.where(present, d, np.nan),
+        sigma=np.where(present, sig.sigma.astype(float), np.nan),
+        eta=np.where(present, sig.eta, np.nan),
+        absent_gain=np.where(present, np.nan, ha.sum(axis=0)),
+    )
+
+
+def family_level(false_alarm: float, tests: int, draws: int) -> float:
+    """The multiple q of the prediction spread that keeps the chance of any of ``tests`` two-sided
+    tests firing on a nominal record at ``false_alarm`` (Bonferroni, Student's t with ``draws - 1``
+    degrees of freedom)."""
+    if not 0 < false_alarm < 1:
+        raise DiagnoseError(f"false_alarm = {false_alarm}; it must be in (0, 1)")
+    return float(student_t.ppf(1.0 - false_alarm / (2 * max(tests, 1)), draws - 1))
+
+
+def power_level(power: float) -> float:
+    """The normal quantile z of a power: a change of ``(q + z)`` spreads is found with that chance."""
+    return NormalDist().inv_cdf(power)
+
+
+@dataclass(frozen=True, eq=False)
+class NullSpread:
+    """Per-channel mean and prediction spread of every verdict statistic over nominal records.
+
+    Build it with :meth:`from_statistics` from one :class:`VerdictStatistics` per
+    independent nominal record (at least 5; 30 or more for the family-wise
+    level to hold on many channels).
+
+    Attributes
+    ----------
+    mean, spread : Mapping[str, (outputs, inputs) ndarray]
+        Keyed by :data:`STATISTICS`.  ``spread`` is the sample standard
+        deviation times ``sqrt(1 + 1/B)``: the spread of a new record's value
+        around ``mean`` (NaN where the statistic does not apply, or where a draw
+        lacked it).
+    draws : int
+        B, the number of nominal records.
+    """
+
+    mean: Mapping[str, NDArray[np.float64]]
+    spread: Mapping[str, NDArray[np.float64]]
+    draws: int
+
+    @classmethod
+    def from_statistics(cls, draws: Sequence[VerdictStatistics]) -> NullSpread:
+        """Mean and spread over ``draws``; a :class:`DiagnoseError` for fewer than 5 or mixed shapes."""
+        draws = list(draws)
+        if len(draws) < MIN_DRAWS:
+            raise DiagnoseError(
+                f"null: {len(draws)} nominal records; at least {MIN_DRAWS} are needed to measure a spread"
+            )
+        shapes = {d.gain.shape for d in draws}
+        if len(shapes) != 1:
+            raise DiagnoseError(f"null: nominal records of different shapes {sorted(shapes)}")
+        b = len(draws)
+        mean, spread = {}, {}
+        for k in STATISTICS:
+            x = np.stack([np.asarray(getattr(d, k), float) for d in draws])
+            m = x.mean(axis=0)
+            s = x.std(axis=0, ddof=1) * math.sqrt(1.0 + 1.0 / b)
+            for a in (m, s):
+                a.setflags(write=False)
+            mean[k], spread[k] = m, s
+        return cls(MappingProxyType(mean), MappingProxyType(spread), b)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.mean["gain"].shape
+
+    def tests(self) -> int:
+        """m: three tests per channel present in the model, one per channel absent from it."""
+        present = np.isfinite(self.mean["gain"]) | np.isfinite(self.mean["eta"])
+        return int(3 * present.sum() + (~present).sum())
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form (NaN as None); :meth:`from_dict` reads it back exactly."""
+        return {
+            "draws": self.draws,
+            "mean": {k: _listed(v) for k, v in self.mean.items()},
+            "spread": {k: _listed(v) for k, v in self.spread.items()},
+        }
+
+    @classmethod
+    def from_dict(cls, doc: Mapping[str, Any]) -> NullSpread:
+        try:
+            mean = {k: _array(doc["mean"][k]) for k in STATISTICS}
+            spread = {k: _array(doc["spread"][k]) for k in STATISTICS}
+            draws = int(doc["draws"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DiagnoseError(f"null: not a NullSpread document ({exc})") from None
+        for a in (*mean.values(), *spread.values()):
+            a.setflags(write=False)
+        return cls(MappingProxyType(mean), MappingProxyType(spread), draws)
+
+
+def z_scores(stats: VerdictStatistics, null: NullSpread) -> dict[str, NDArray[np.float64]]:
+    """``(x - μ) / spread`` of every statistic (±inf where the spread is 0 and x differs, 0 where equal)."""
+    out = {}
+    for k in STATISTICS:
+        d = np.asarray(getattr(stats, k), float) - null.mean[k]
+        s = null.spread[k]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out[k] = np.where(s > 0, d / np.where(s > 0, s, 1.0), np.where(d == 0, 0.0, np.sign(d) * np.inf))
+    return out

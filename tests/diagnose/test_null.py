@@ -1,0 +1,181 @@
+"""The measured noise floor: family-wise level, detectability against a closed form, the delay test."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mpm_testbed import diagnose
+from mpm_testbed.diagnose.null import family_level, power_level
+
+N = 60
+# two outputs, two inputs: strong p11, p22; weak p12 (response near the noise); p21 absent
+K = np.array([[2.0, 0.08], [0.0, 1.5]])
+T = np.array([[6.0, 8.0], [1.0, 4.0]])
+D = np.array([[2, 3], [0, 1]])
+
+
+def _h(gain=K, tc=T, delay=D):
+    return diagnose.foptd_markov(gain, tc, delay, sample_time=1.0, lags=N)
+
+
+def _tolerance(gain=0.1, tc=0.25):
+    h0 = _h()
+    tol = diagnose.Tolerance.from_markov(
+        h0,
+        gain_up=_h(gain=K * (1 + gain)),
+        gain_down=_h(gain=K * (1 - gain)),
+        tc_up=_h(tc=T * (1 + tc)),
+        tc_down=_h(tc=T * (1 - tc)),
+    )
+    return diagnose.Tolerance(
+        eta=tol.eta,
+        alpha_hi=tol.alpha_hi,
+        alpha_lo=tol.alpha_lo,
+        beta_hi=tol.beta_hi,
+        beta_lo=tol.beta_lo,
+        delay=1,
+        time_constant_change=tc,
+    )
+
+
+def _stats(h):
+    sig = diagnose.signatures(h, _h())
+    return sig, diagnose.verdict_statistics(sig, h, diagnose.foptd_changes(h, _h()))
+
+
+def _estimate(rng, h_true, noise):
+    return h_true + noise * rng.standard_normal(h_true.shape)
+
+
+def _floor(rng, draws, noise):
+    return diagnose.NullSpread.from_statistics([_stats(_estimate(rng, _h(), noise))[1] for _ in range(draws)])
+
+
+def test_family_level_holds_the_chance_of_any_alarm_for_gaussian_statistics():
+    rng = np.random.default_rng(1)
+    m, b, reps, fa = 12, 30, 4000, 0.05
+    q = family_level(fa, m, b)
+    x = rng.standard_normal((reps, b + 1, m))
+    mu, s = x[:, :b].mean(axis=1), x[:, :b].std(axis=1, ddof=1) * math.sqrt(1 + 1 / b)
+    any_alarm = (np.abs(x[:, b] - mu) > q * s).any(axis=1).mean()
+    assert 0.5 * fa < any_alarm <= 1.15 * fa  # Bonferroni: at most fa, close to it for independent tests
+    assert family_level(fa, 100, b) > q  # more tests, a higher level
+
+
+def test_detectable_gain_matches_the_closed_form_of_white_coefficient_errors():
+    """α is the slope of a least-squares fit on the aligned window, so with white errors of known
+    standard deviation e its spread is e / sqrt(Sxx) (Sxx the window's centred sum of squares)."""
+    rng = np.random.default_rng(2)
+    e, b = 0.01, 400
+    null = _floor(rng, b, e)
+    sig, stats = _stats(_h())
+    h0 = _h()[:, 0, 0]
+    x = h0[D[0, 0] : D[0, 0] + N - D[0, 0]]
+    closed = e / math.sqrt(((x - x.mean()) ** 2).sum())
+    assert null.spread["gain"][0, 0] == pytest.approx(closed * math.sqrt(1 + 1 / b), rel=0.12)
+    diag = diagnose.diagnose(sig, tolerance=_tolerance(), null=null, statistics=stats)
+    q = family_level(0.01, null.tests(), b)
+    want = (q + power_level(0.95)) * closed * math.sqrt(1 + 1 / b)
+    assert diag.channels["p11"].detectable["gain"] == pytest.approx(want, rel=0.12)
+
+
+def test_a_change_of_the_detectable_size_is_found_with_the_stated_power():
+    rng = np.random.default_rng(3)
+    e = 0.004
+    null = _floor(rng, 60, e)
+    tol = _tolerance()
+    sig, stats = _stats(_h())
+    d = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=stats).channels["p11"].detectable["gain"]
+    size = max(d, 0.1 + 3 * null.spread["gain"][0, 0])  # beyond the tolerance too
+    gain = K.copy()
+    gain[0, 0] *= 1 + size
+    hits = 0
+    for _ in range(200):
+        sig, stats = _stats(_estimate(rng, _h(gain=gain), e))
+        hits += (
+            diagnose.diagnose(sig, tolerance=tol, null=null, statistics=stats).channels["p11"].gain
+            == "increased"
+        )
+    assert hits / 200 >= 0.9
+
+
+def test_nominal_records_raise_no_alarm_and_a_weak_channel_is_inconclusive():
+    rng = np.random.default_rng(4)
+    e = 0.003
+    null = _floor(rng, 40, e)
+    tol = _tolerance()
+    alarms = 0
+    for _ in range(200):
+        sig, stats = _stats(_estimate(rng, _h(), e))
+        diag = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=stats)
+        alarms += bool(diag.conclusions()) or bool(diag.appeared)
+    assert alarms / 200 <= 0.03
+    v = diag.channels["p12"]
+    assert v.status == diagnose.ChannelStatus.INCONCLUSIVE
+    assert v.gain == "inconclusive" and v.delay == "inconclusive" and "samples" in v.reason
+    assert (
+        diag.channels["p11"].status == diagnose.ChannelStatus.DIAGNOSED
+        and diag.channels["p11"].gain == "unchanged"
+    )
+
+
+def test_the_delay_test_finds_one_sample_on_a_strong_channel_and_not_on_a_weak_one():
+    rng = np.random.default_rng(5)
+    e = 0.004
+    null = _floor(rng, 40, e)
+    tol = _tolerance()
+    delay = D.copy()
+    delay[0, 0] += 1
+    delay[0, 1] += 1
+    found = weak_flags = 0
+    for _ in range(100):
+        sig, stats = _stats(_estimate(rng, _h(delay=delay), e))
+        ch = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=stats).channels
+        found += ch["p11"].delay == "increased"
+        weak_flags += ch["p12"].delay in ("increased", "decreased")
+        assert ch["p22"].delay in ("unchanged", "inconclusive")
+    assert found >= 95
+    assert weak_flags <= 5  # a weak channel's delay cannot be resolved: no confident answer
+
+
+def test_delay_fit_reads_whole_and_fractional_delays_and_ignores_gain_and_time_constant():
+    h0 = _h()
+    for shift in (1, 2, -1):
+        changes = diagnose.foptd_changes(_h(delay=D + shift * (D > 0)), h0)
+        assert changes["delay"][0, 0] == pytest.approx(shift, abs=1e-6)
+    other = diagnose.foptd_changes(_h(gain=K * 1.3, tc=T * 1.6), h0)
+    assert np.nanmax(np.abs(other["delay"])) < 1e-6
+    assert other["gain"][0, 0] == pytest.approx(0.3, abs=1e-6)
+    assert other["time_constant"][1, 1] == pytest.approx(0.6, abs=1e-5)
+    assert np.isnan(other["delay"][1, 0])  # absent from the model
+
+
+def test_an_absent_channel_that_appeared_is_found_against_the_floor():
+    rng = np.random.default_rng(6)
+    e = 0.01
+    null = _floor(rng, 30, e)
+    gain = K.copy()
+    gain[1, 0] = 0.5
+    h = _estimate(rng, _h(gain=gain), e)
+    sig, stats = _stats(h)
+    tests = diagnose.absent_channels(h, _h(), None)
+    diag = diagnose.diagnose(sig, tolerance=_tolerance(), null=null, statistics=stats, absent_tests=tests)
+    assert diag.appeared == ("p21",)
+    assert diag.absent_channels["p21"].gain == pytest.approx(0.5, abs=0.25)  # Σ of 60 errors of 0.01
+
+
+def test_null_spread_round_trips_and_refuses_too_few_records():
+    rng = np.random.default_rng(7)
+    null = _floor(rng, 6, 0.01)
+    back = diagnose.NullSpread.from_dict(null.to_dict())
+    for k in diagnose.null.STATISTICS:
+        np.testing.assert_array_equal(back.mean[k], null.mean[k])
+        np.testing.assert_array_equal(back.spread[k], null.spread[k])
+    with pytest.raises(diagnose.DiagnoseError, match="at least 5 are needed"):
+        diagnose.NullSpread.from_statistics([_stats(_h())[1]] * 4)
+    sig, stats = _stats(_h())
+    with pytest.raises(diagnose.DiagnoseError, match="statistics: give"):
+        diagnose.diagnose(sig, tolerance=_tolerance(), null=null)
