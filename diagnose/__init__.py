@@ -13,7 +13,8 @@ spread, false alarms held per run, detectability and "inconclusive")::
 
     stats = [verdict_statistics(signatures(hb, h0), hb, foptd_changes(hb, h0)) for hb in nominal_estimates]
     null = NullSpread.from_statistics(stats)
-    diag = diagnose(sig, tolerance=tol, null=null, statistics=verdict_statistics(sig, h, foptd_changes(h, h0)))
+    stats = verdict_statistics(sig, h, foptd_changes(h, h0))
+    diag = diagnose(sig, tolerance=tol, null=null, statistics=stats)
 """
 
 from ._signatures import Signatures, signatures

@@ -468,7 +468,7 @@ def _resolvable(fl: _Floor, tolerance: Tolerance, tol: dict, i: int, j: int) -> 
 
 
 def _reason(fl: _Floor, tolerance: Tolerance, tol: dict, i: int, j: int, unresolved: list[str]) -> str:
-    """ "gain, delay: ... ; about K times the samples ... would resolve ...", for the worst of ``unresolved``."""
+    """Why ``unresolved`` parameters are inconclusive and what would resolve the worst of them."""
     if not unresolved:
         return ""
     tc_size = 1.0 if tolerance.time_constant_change is None else tolerance.time_constant_change
@@ -578,7 +578,7 @@ def _floor_absent(tests: Mapping[str, AbsentChannel], stats, null: NullSpread, t
     z = z_scores(stats, null)["absent_gain"]
     out = {}
     fa = thresholds.false_alarm / max(null.tests(), 1)
-    for name, a in tests.items():
+    for name in tests:
         i, j = _row_major(name)
         zi = float(z[i - 1, j - 1])
         status = ChannelStatus.APPEARED if abs(zi) > q else ChannelStatus.ABSENT

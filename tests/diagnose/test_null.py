@@ -176,6 +176,6 @@ def test_null_spread_round_trips_and_refuses_too_few_records():
         np.testing.assert_array_equal(back.spread[k], null.spread[k])
     with pytest.raises(diagnose.DiagnoseError, match="at least 5 are needed"):
         diagnose.NullSpread.from_statistics([_stats(_h())[1]] * 4)
-    sig, stats = _stats(_h())
+    sig = _stats(_h())[0]
     with pytest.raises(diagnose.DiagnoseError, match="statistics: give"):
         diagnose.diagnose(sig, tolerance=_tolerance(), null=null)
