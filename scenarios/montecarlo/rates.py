@@ -61,7 +61,8 @@ def study_rates(
         and ``channels[name][verdict] = {"expected", "kind": "detection" | "false_alarm",
         "count", "n", "rate"}`` over the runs without error; ``inconclusive`` (share of channel
         verdicts with status "inconclusive") and ``inconclusive_channels[name] = {"count", "n",
-        "rate"}``.  A rate with no run to measure it (every run failed) is None, never a number: ``errors`` says why.
+        "rate"}``.  A rate with no run to measure it (every run failed) is None, never a
+        number: ``errors`` says why.
     """
     # the channels of every run without error (a finished run always has them: RunRecord.from_json)
     ok = [r.channels for r in records if r.error is None and r.channels is not None]
