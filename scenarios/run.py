@@ -181,6 +181,30 @@ class RunResult:
             return f"independent nominal record (seed {b.entropy}, spawn key {list(b.spawn_key)})"
         return f"independent nominal record (seed {b})"
 
+    def noise_floor(self) -> dict[str, Any] | None:
+        """The measured noise floor the verdicts were tested against (None: the paper's levels I)."""
+        null = getattr(self.diagnosis, "null", None)
+        if null is None:
+            return None
+        thr = self.diagnosis.thresholds
+        return {
+            "records": null.draws,
+            "tests": null.tests(),
+            "false_alarm": thr.false_alarm,
+            "power": thr.power,
+            "level": diagnose.family_level(thr.false_alarm, null.tests(), null.draws),
+        }
+
+    def noise_floor_description(self) -> str:
+        """The noise floor in words (printed by ``mpm run``)."""
+        nf = self.noise_floor()
+        if nf is None:
+            return "the paper's levels I against the baseline (false alarms not held per run)"
+        return (
+            f"{nf['records']} independent nominal records; any false alarm in a run <= {nf['false_alarm']:.1%}"
+            f" ({nf['tests']} tests at {nf['level']:.2f} spreads); detectability at {nf['power']:.0%} power"
+        )
+
     def to_json(self) -> dict[str, Any]:
         """The documented JSON document (README): scenario, seed, method, lags and per-channel results."""
         m = self.scenario.model
@@ -203,6 +227,7 @@ class RunResult:
             "baseline_description": self.baseline_description(),
             "channels": chans,
             "conclusions": self.diagnosis.conclusions(),
+            "noise_floor": self.noise_floor(),
             "controller": {k: v for k, v in self.record.controller_info.items() if _jsonable(v)},
             "estimate_warnings": list(getattr(self.estimate, "warnings", ())),
             "timings": self.timings,

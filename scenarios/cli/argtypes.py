@@ -119,6 +119,17 @@ def add_method_and_seed(sp: argparse.ArgumentParser) -> None:
     sp.add_argument("--seed", type=nonneg_int, help="root seed (default: the scenario's)")
 
 
+def add_null_runs(sp: argparse.ArgumentParser) -> None:
+    """``--null-runs N``: nominal records measuring the noise floor (the scenario's ``null_runs``)."""
+    sp.add_argument(
+        "--null-runs",
+        type=nonneg_int,
+        metavar="N",
+        help="independent nominal records that measure the noise floor of the verdicts (default: the"
+        " scenario's [diagnosis] null_runs, 30; 0: the paper's levels I, false alarms not held per run)",
+    )
+
+
 def add_fail_on_mismatch(sp: argparse.ArgumentParser) -> None:
     """``--fail-on-mismatch``: exit 3 when any channel is flagged (0 when none is)."""
     sp.add_argument(

@@ -8,6 +8,7 @@ from pathlib import Path
 from .argtypes import (
     add_fail_on_mismatch,
     add_method_and_seed,
+    add_null_runs,
     add_report,
     add_save_markov,
     check_markov_path,
@@ -34,6 +35,7 @@ def add_parser(subparsers) -> None:
         help="seed of an independent nominal baseline record (default: the run's own seed, which"
         " replays the same setpoints, disturbance and noise)",
     )
+    add_null_runs(r)
     add_output_arguments(r)
     r.add_argument("--plot", metavar="DIR", help="write figures into DIR")
     add_report(r)
@@ -56,6 +58,8 @@ def run(args) -> int:
     scn = load_scenario(resolve_scenario(args.scenario)).with_overrides(seed=args.seed, method=args.method)
     if args.save_markov:
         check_markov_path(args.save_markov)
+    if args.null_runs is not None:
+        scn = scn.with_overrides(null_runs=args.null_runs)
     res = run_scenario(scn, baseline_seed=args.baseline_seed)
     doc = res.to_json()
     for w in doc["estimate_warnings"]:
@@ -63,6 +67,10 @@ def run(args) -> int:
     out.table(render(doc, out.format))
     out.say(conclusions_line(doc["conclusions"]))
     out.say(f"baseline: {doc['baseline_description']}")
+    out.say(f"noise floor: {res.noise_floor_description()}")
+    for name, ch in doc["channels"].items():
+        if ch.get("reason"):
+            out.say(f"  {name}: {ch['reason']}")
     out.json(doc)
     if args.save_markov:
         save_markov(res.estimate, args.save_markov)
