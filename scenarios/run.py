@@ -201,8 +201,9 @@ class RunResult:
         if nf is None:
             return "the paper's levels I against the baseline (false alarms not held per run)"
         return (
-            f"{nf['records']} independent nominal records; any false alarm in a run <= {nf['false_alarm']:.1%}"
-            f" ({nf['tests']} tests at {nf['level']:.2f} spreads); detectability at {nf['power']:.0%} power"
+            f"{nf['records']} independent nominal records; any false alarm in a run"
+            f" <= {nf['false_alarm']:.1%} ({nf['tests']} tests at {nf['level']:.2f} spreads);"
+            f" detectability at {nf['power']:.0%} power"
         )
 
     def to_json(self) -> dict[str, Any]:
