@@ -52,8 +52,8 @@ from .errors import DiagnoseError
 __all__ = ["STATISTICS", "NullSpread", "VerdictStatistics", "family_level", "verdict_statistics"]
 
 # gain: α; time_constant: β / ((1 + α) max|h0|); fitted_time_constant, delay: the FOPTD refit's
-# relative time-constant change and delay change (NaN where the model channel is not FOPTD); sigma: σ;
-# eta: η; absent_gain: Σ_k h_k of channels absent from the model
+# log time-constant ratio log(T̂/T0) (a ratio's scatter is log-symmetric) and delay change (NaN where
+# the model channel is not FOPTD); sigma: σ; eta: η; absent_gain: Σ_k h_k of channels absent from the model
 STATISTICS = ("gain", "time_constant", "fitted_time_constant", "delay", "sigma", "eta", "absent_gain")
 MIN_DRAWS = 5
 
@@ -105,7 +105,7 @@ def verdict_statistics(
     present = sig.present
     nan = np.full(sig.shape, np.nan)
     d = nan if fitted is None else np.asarray(fitted["delay"], dtype=float)
-    tc = nan if fitted is None else np.asarray(fitted["time_constant"], dtype=float)
+    tc = nan if fitted is None else np.log1p(np.asarray(fitted["time_constant"], dtype=float))
     return VerdictStatistics(
         gain=np.where(present, sig.alpha, np.nan),
         time_constant=beta_shape(sig.beta, sig.alpha, sig.h0_peak),
@@ -148,11 +148,15 @@ class NullSpread:
         lacked it).
     draws : int
         B, the number of nominal records.
+    dof : Mapping[str, (outputs, inputs) ndarray] or None
+        Degrees of freedom of the t law each entry's level q is taken from:
+        B - 1, or fewer where the draws have heavy tails (see :func:`_tail_dof`).
     """
 
     mean: Mapping[str, NDArray[np.float64]]
     spread: Mapping[str, NDArray[np.float64]]
     draws: int
+    dof: Mapping[str, NDArray[np.float64]] | None = None
 
     @classmethod
     def from_statistics(cls, draws: Sequence[VerdictStatistics]) -> NullSpread:
@@ -166,15 +170,25 @@ class NullSpread:
         if len(shapes) != 1:
             raise DiagnoseError(f"null: nominal records of different shapes {sorted(shapes)}")
         b = len(draws)
-        mean, spread = {}, {}
+        mean, spread, dof = {}, {}, {}
         for k in STATISTICS:
             x = np.stack([np.asarray(getattr(d, k), float) for d in draws])
             m = x.mean(axis=0)
             s = x.std(axis=0, ddof=1) * math.sqrt(1.0 + 1.0 / b)
-            for a in (m, s):
+            nu = _tail_dof(x, b)
+            for a in (m, s, nu):
                 a.setflags(write=False)
-            mean[k], spread[k] = m, s
-        return cls(MappingProxyType(mean), MappingProxyType(spread), b)
+            mean[k], spread[k], dof[k] = m, s, nu
+        return cls(MappingProxyType(mean), MappingProxyType(spread), b, MappingProxyType(dof))
+
+    def levels(self, false_alarm: float) -> dict[str, NDArray[np.float64]]:
+        """Per statistic and channel, the multiple q of the spread a flag must exceed: Student's t at
+        ``false_alarm / (2 m)`` with the entry's degrees of freedom (:attr:`dof`)."""
+        if not 0 < false_alarm < 1:
+            raise DiagnoseError(f"false_alarm = {false_alarm}; it must be in (0, 1)")
+        p = 1.0 - false_alarm / (2 * max(self.tests(), 1))
+        dof = self.dof or {k: np.full(self.shape, self.draws - 1.0) for k in STATISTICS}
+        return {k: student_t.ppf(p, np.nan_to_num(dof[k], nan=self.draws - 1.0)) for k in STATISTICS}
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -187,11 +201,14 @@ class NullSpread:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form (NaN as None); :meth:`from_dict` reads it back exactly."""
-        return {
+        out: dict[str, Any] = {
             "draws": self.draws,
             "mean": {k: _listed(v) for k, v in self.mean.items()},
             "spread": {k: _listed(v) for k, v in self.spread.items()},
         }
+        if self.dof is not None:
+            out["dof"] = {k: _listed(v) for k, v in self.dof.items()}
+        return out
 
     @classmethod
     def from_dict(cls, doc: Mapping[str, Any]) -> NullSpread:
@@ -199,11 +216,33 @@ class NullSpread:
             mean = {k: _array(doc["mean"][k]) for k in STATISTICS}
             spread = {k: _array(doc["spread"][k]) for k in STATISTICS}
             draws = int(doc["draws"])
+            dof = {k: _array(doc["dof"][k]) for k in STATISTICS} if "dof" in doc else None
         except (KeyError, TypeError, ValueError) as exc:
             raise DiagnoseError(f"null: not a NullSpread document ({exc})") from None
-        for a in (*mean.values(), *spread.values()):
+        for a in (*mean.values(), *spread.values(), *(dof or {}).values()):
             a.setflags(write=False)
-        return cls(MappingProxyType(mean), MappingProxyType(spread), draws)
+        return cls(
+            MappingProxyType(mean),
+            MappingProxyType(spread),
+            draws,
+            None if dof is None else MappingProxyType(dof),
+        )
+
+
+def _tail_dof(x: np.ndarray, b: int) -> np.ndarray:
+    """Degrees of freedom of the t law whose tails match the draws' excess kurtosis, at most B - 1.
+
+    A statistic with heavier tails than a normal one (an estimator that now and then confuses two
+    inputs of an ill-conditioned plant) would raise false alarms at a normal or t_{B-1} level.  A
+    t_ν law has excess kurtosis 6 / (ν - 4), so the sample's excess kurtosis k gives
+    ν = 4 + 6 / k (at least 5); normal-looking draws keep ν = B - 1.
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = x - x.mean(axis=0)
+        m2 = (d * d).mean(axis=0)
+        k = np.where(m2 > 0, (d**4).mean(axis=0) / np.where(m2 > 0, m2 * m2, 1.0) - 3.0, 0.0)
+        nu = np.where(k > 6.0 / (b - 5.0), 4.0 + 6.0 / np.where(k > 0, k, 1.0), b - 1.0)
+    return np.clip(nu, 5.0, b - 1.0)
 
 
 def z_scores(stats: VerdictStatistics, null: NullSpread) -> dict[str, NDArray[np.float64]]:

@@ -42,7 +42,7 @@ from ._statistics import beta_shape
 from ._validate import channel_name
 from .absent import AbsentChannel, ChannelStatus
 from .errors import DiagnoseError
-from .null import NullSpread, VerdictStatistics, family_level, power_level, z_scores
+from .null import NullSpread, VerdictStatistics, power_level, z_scores
 from .settings import Thresholds
 from .tolerance import Tolerance
 
@@ -374,11 +374,11 @@ class _Floor:
     power quantile z, the bias-corrected changes and the detectability figures."""
 
     z: dict[str, NDArray[np.float64]]
-    q: float
+    q: dict[str, NDArray[np.float64]]  # per statistic and channel (heavy tails raise it)
     zp: float
     gain: NDArray[np.float64]  # (α - μ) / (1 + μ)
     shape: NDArray[np.float64]  # β statistic - μ
-    tc: NDArray[np.float64]  # fitted relative time-constant change - μ (NaN: use the β statistic)
+    tc: NDArray[np.float64]  # fitted time constant against its nominal geometric mean, relative (NaN: β)
     delay: NDArray[np.float64]  # fitted delay change - μ (NaN: use σ)
     sigma: NDArray[np.int_]  # σ - round(μ_σ)
     detectable: dict[str, NDArray[np.float64]]
@@ -388,7 +388,7 @@ class _Floor:
 def _floor(
     stats: VerdictStatistics, null: NullSpread, tolerance: Tolerance, thresholds: Thresholds
 ) -> _Floor:
-    q = family_level(thresholds.false_alarm, null.tests(), null.draws)
+    q = null.levels(thresholds.false_alarm)
     zp = power_level(thresholds.power)
     m, sp = null.mean, null.spread
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -399,13 +399,15 @@ def _floor(
         sigma_sp = np.where(sp["sigma"] > 0, sp["sigma"], 0.0)
         fitted = np.isfinite(stats.fitted_time_constant)
         detectable = {
-            "gain": (q + zp) * sp["gain"],
+            "gain": (q["gain"] + zp) * sp["gain"],
             "time_constant": np.where(
                 fitted,
-                (q + zp) * sp["fitted_time_constant"],
-                (q + zp) * sp["time_constant"] / bound * tc_size,
+                np.expm1((q["fitted_time_constant"] + zp) * sp["fitted_time_constant"]),
+                (q["time_constant"] + zp) * sp["time_constant"] / bound * tc_size,
             ),
-            "delay": np.where(np.isfinite(stats.delay), (q + zp) * sp["delay"], (q + zp) * sigma_sp),
+            "delay": np.where(
+                np.isfinite(stats.delay), (q["delay"] + zp) * sp["delay"], (q["sigma"] + zp) * sigma_sp
+            ),
         }
     limits = {
         "gain": np.minimum(tol["alpha_hi"], -tol["alpha_lo"]),
@@ -422,7 +424,7 @@ def _floor(
         zp=zp,
         gain=gain,
         shape=stats.time_constant - m["time_constant"],
-        tc=stats.fitted_time_constant - m["fitted_time_constant"],
+        tc=np.expm1(stats.fitted_time_constant - m["fitted_time_constant"]),
         delay=stats.delay - m["delay"],
         sigma=(np.nan_to_num(stats.sigma) - np.rint(np.nan_to_num(m["sigma"]))).astype(int),
         detectable=detectable,
@@ -435,14 +437,14 @@ def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
     d = fl.delay[i, j]
     if np.isfinite(d):
         floor = _unresolved(fl, "delay", i, j)
-        if abs(fl.z["delay"][i, j]) <= fl.q or abs(d) < max(tol_delay - 0.5, floor):
+        if abs(fl.z["delay"][i, j]) <= fl.q["delay"][i, j] or abs(d) < max(tol_delay - 0.5, floor):
             return DelayVerdict.UNCHANGED
         if floor > 0 and np.sign(fl.sigma[i, j]) != np.sign(d):
             # a delay the data cannot resolve at its tolerance: the fit of a response near the noise
             # has heavy tails, so the first crossing must agree before a change is claimed
             return DelayVerdict.UNCHANGED
         return DelayVerdict.INCREASED if d > 0 else DelayVerdict.DECREASED
-    if abs(fl.z["sigma"][i, j]) <= fl.q:
+    if abs(fl.z["sigma"][i, j]) <= fl.q["sigma"][i, j]:
         return DelayVerdict.UNCHANGED
     return delay_verdict(int(fl.sigma[i, j]), tol_delay)
 
@@ -492,21 +494,21 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
     """Verdicts of one channel against a measured noise floor (see :func:`diagnose`)."""
     delay = _floor_delay(fl, i, j, tolerance.delay)
     a, b, t = fl.gain[i, j], fl.shape[i, j], fl.tc[i, j]
-    sig_gain = abs(fl.z["gain"][i, j]) > fl.q and abs(a) >= _unresolved(fl, "gain", i, j)
+    sig_gain = abs(fl.z["gain"][i, j]) > fl.q["gain"][i, j] and abs(a) >= _unresolved(fl, "gain", i, j)
     gain_up = bool(sig_gain and a > tol["alpha_hi"][i, j])
     gain_down = bool(sig_gain and a < tol["alpha_lo"][i, j])
     tc_size = 1.0 if tolerance.time_constant_change is None else tolerance.time_constant_change
     if np.isfinite(t):  # an FOPTD channel: the refit's time constant, in relative units
         big = abs(t) > max(tc_size, _unresolved(fl, "time_constant", i, j))
-        tc_beyond = bool(abs(fl.z["fitted_time_constant"][i, j]) > fl.q and big)
+        tc_beyond = bool(abs(fl.z["fitted_time_constant"][i, j]) > fl.q["fitted_time_constant"][i, j] and big)
     else:
         outside = not np.isnan(b) and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
-        tc_beyond = bool(abs(fl.z["time_constant"][i, j]) > fl.q and outside)
+        tc_beyond = bool(abs(fl.z["time_constant"][i, j]) > fl.q["time_constant"][i, j] and outside)
     if (gain_up or gain_down) and abs(sig.alpha[i, j] - dc_change[i, j]) > max(
         tol["alpha_hi"][i, j], -tol["alpha_lo"][i, j]
     ):
         tc_beyond = True  # α disagrees with the DC gain: the shape changed, not the gain
-    eta_sig = fl.z["eta"][i, j] > fl.q and sig.eta[i, j] > tol["eta"][i, j]
+    eta_sig = fl.z["eta"][i, j] > fl.q["eta"][i, j] and sig.eta[i, j] > tol["eta"][i, j]
     mismatch, tc, gain = _parameter_verdicts(delay, bool(eta_sig), tc_beyond, gain_up, gain_down, True)
     if tc == TimeConstantVerdict.CHANGED and dynamics[i, j]:
         tc = TimeConstantVerdict.DYNAMICS
@@ -574,17 +576,18 @@ def _floor_verdicts(
 def _floor_absent(tests: Mapping[str, AbsentChannel], stats, null: NullSpread, thresholds: Thresholds):
     """The absent channels' response test against the floor: appeared when the identified gain Σh is
     more than q spreads from its nominal mean."""
-    q = family_level(thresholds.false_alarm, null.tests(), null.draws)
+    q = null.levels(thresholds.false_alarm)["absent_gain"]
     z = z_scores(stats, null)["absent_gain"]
     out = {}
     fa = thresholds.false_alarm / max(null.tests(), 1)
     for name in tests:
         i, j = _row_major(name)
         zi = float(z[i - 1, j - 1])
-        status = ChannelStatus.APPEARED if abs(zi) > q else ChannelStatus.ABSENT
+        qi = float(q[i - 1, j - 1])
+        status = ChannelStatus.APPEARED if abs(zi) > qi else ChannelStatus.ABSENT
         gain = float(stats.absent_gain[i - 1, j - 1]) - float(null.mean["absent_gain"][i - 1, j - 1])
         se = float(null.spread["absent_gain"][i - 1, j - 1])
-        out[name] = AbsentChannel(name, status, gain, se, abs(zi), q, fa)
+        out[name] = AbsentChannel(name, status, gain, se, abs(zi), qi, fa)
     return MappingProxyType(out)
 
 
