@@ -439,9 +439,10 @@ def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
         floor = _unresolved(fl, "delay", i, j)
         if abs(fl.z["delay"][i, j]) <= fl.q["delay"][i, j] or abs(d) < max(tol_delay - 0.5, floor):
             return DelayVerdict.UNCHANGED
-        if floor > 0 and np.sign(fl.sigma[i, j]) != np.sign(d):
+        if floor > 0:
             # a delay the data cannot resolve at its tolerance: the fit of a response near the noise
-            # has heavy tails, so the first crossing must agree before a change is claimed
+            # has heavy tails (on an ill-conditioned plant nominal records reach 10 spreads), so no
+            # change is claimed; the verdict becomes "inconclusive"
             return DelayVerdict.UNCHANGED
         return DelayVerdict.INCREASED if d > 0 else DelayVerdict.DECREASED
     if abs(fl.z["sigma"][i, j]) <= fl.q["sigma"][i, j]:
