@@ -12,6 +12,16 @@ numbers per sample (no silent broadcasting of a scalar).  The per-sample loop
 does one matrix product and a few copies besides the controller, because
 ``elapsed`` (and the closed-loop benchmark) counts the whole loop.
 
+Dither.  A ``dither`` signal is added to the controller's output after the
+controller computed it and before the plant sees it, as an excitation injected
+at the actuators: the controller is not told (its own state follows the input
+it chose; the plant's response to the dither reaches it as a disturbance in
+the measurement).  The sum is clipped to ``u_limits`` so the dither never drives
+an input past the bounds the controller respects; the record's ``u`` is the
+input the plant received, and ``dither`` the signal as designed (before
+clipping: an external signal, independent of the noise, which a clipped one
+would not be).
+
 Fast path.  A controller whose law is affine on most steps may offer it as a
 :class:`LinearLaw`; the loop then runs controller and plant as one linear
 recursion (:mod:`sim._fused_loop`).  Controllers without ``linear_law`` (or
@@ -27,7 +37,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._fused_loop import LinearLaw, as_input, fused_loop
+from ._fused_loop import Dither, LinearLaw, as_input, fused_loop
 from ._model import Model, as_model
 from ._validate import as_signal, per_channel
 from .errors import SignalError
@@ -51,7 +61,8 @@ class ClosedLoopResult:
     r : (samples, outputs) ndarray
         Setpoints.
     u : (samples, inputs) ndarray
-        Controller outputs (plant inputs).
+        The plant inputs: the controller's outputs, plus the dither (clipped to the
+        input limits) when there is one.
     y : (samples, outputs) ndarray
         Measured outputs (what the controller and the identification see).
     y_true : (samples, outputs) ndarray
@@ -68,6 +79,10 @@ class ClosedLoopResult:
         Whatever the controller reports in its ``stats()`` (e.g. solver calls).
     elapsed : float
         Wall-clock seconds of the loop.
+    dither : (samples, inputs) ndarray or None
+        The dither added to the controller's outputs, as designed (before clipping);
+        ``None`` without one.  A measured external signal: identification takes its
+        columns as instruments beside the setpoints.
     """
 
     r: np.ndarray
@@ -83,6 +98,7 @@ class ClosedLoopResult:
     disturbance_names: tuple[str, ...] = ()
     controller_info: dict[str, Any] = field(default_factory=dict)
     elapsed: float = 0.0
+    dither: np.ndarray | None = None
 
     @property
     def n_samples(self) -> int:
@@ -103,6 +119,8 @@ def closed_loop(
     disturbance: ArrayLike | None = None,
     noise_std: ArrayLike = 0.0,
     rng: np.random.Generator | int | None = None,
+    dither: ArrayLike | None = None,
+    u_limits: tuple[ArrayLike, ArrayLike] | None = None,
 ) -> ClosedLoopResult:
     """Simulate ``controller`` against ``plant`` over the setpoint schedule.
 
@@ -124,6 +142,15 @@ def closed_loop(
         Standard deviation of the white measurement noise (paper: 0.032).
     rng : numpy.random.Generator or int, optional
         Required when ``noise_std > 0``.
+    dither : (samples, inputs) array_like, optional
+        Added to the controller's output before the plant (zero columns for inputs
+        not dithered); see the module docstring.
+    u_limits : (u_min, u_max), optional
+        Each a number or ``inputs`` numbers (``-inf``/``inf`` for no bound): the plant
+        input ``controller output + dither`` is clipped to them.  Give the
+        controller's own bounds, so the dither cannot push an input past them.
+        Without ``dither`` and ``u_limits`` the controller's output goes to the
+        plant as it is.
 
     Returns
     -------
@@ -142,15 +169,16 @@ def closed_loop(
     else:
         noise = np.zeros((n, ny))
     y_off = y_dist + noise  # what adds to C x in every measurement
+    dith = _dither(dither, u_limits, plant.n_inputs, n)
 
     A, B, C = realise(plant)
     r_seen = r.copy()  # the controller gets views of a copy: mutating them cannot corrupt the record
     t0 = time.perf_counter()
     law = _law(controller)
     if law is not None:
-        u_rec, y_rec = fused_loop(law, controller, (A, B, C), r_seen, y_off)
+        u_rec, y_rec = fused_loop(law, controller, (A, B, C), r_seen, y_off, dith)
     else:
-        u_rec, y_rec = _plain_loop(controller, (A, B, C), r_seen, y_off)
+        u_rec, y_rec = _plain_loop(controller, (A, B, C), r_seen, y_off, dith)
     elapsed = time.perf_counter() - t0
     if not np.all(np.isfinite(u_rec)):
         k = int(np.argwhere(~np.isfinite(u_rec))[0, 0])
@@ -171,7 +199,37 @@ def closed_loop(
         disturbance_names=d_names,
         controller_info=info,
         elapsed=elapsed,
+        dither=None if dither is None or dith is None else dith.signal.copy(),
     )
+
+
+def _dither(signal: ArrayLike | None, limits, nu: int, n: int) -> Dither | None:
+    """The checked dither and input limits (``None`` when neither is given)."""
+    if signal is None and limits is None:
+        return None
+    e = np.zeros((n, nu)) if signal is None else as_signal("dither", signal, nu, n_samples=n)
+    lo, hi = np.full(nu, -np.inf), np.full(nu, np.inf)
+    if limits is not None:
+        try:
+            lo_given, hi_given = limits
+        except (TypeError, ValueError):
+            raise SignalError("u_limits: expected a pair (u_min, u_max)") from None
+        lo, hi = (_bound(f"u_limits {w}", v, nu) for w, v in (("u_min", lo_given), ("u_max", hi_given)))
+        if np.any(lo > hi):
+            raise SignalError(f"u_limits: u_min = {lo.tolist()} exceeds u_max = {hi.tolist()}")
+    lo.flags.writeable = hi.flags.writeable = e.flags.writeable = False
+    return Dither(e, lo, hi)
+
+
+def _bound(name: str, value, nu: int) -> np.ndarray:
+    """A bound: a number or ``nu`` numbers, each finite or ``±inf`` (not NaN)."""
+    try:
+        v = np.broadcast_to(np.array(value, dtype=float), (nu,)).copy()
+    except (TypeError, ValueError, OverflowError):
+        raise SignalError(f"{name}: expected a number or {nu} numbers, got {value!r}") from None
+    if np.any(np.isnan(v)):
+        raise SignalError(f"{name}: has NaN; use -inf/inf for no bound")
+    return v
 
 
 def _disturbance(
@@ -196,7 +254,7 @@ def _disturbance(
     return d, model.simulate(d), model.input_names
 
 
-def _plain_loop(controller, abc, r_seen: np.ndarray, y_off: np.ndarray):
+def _plain_loop(controller, abc, r_seen: np.ndarray, y_off: np.ndarray, dith: Dither | None):
     """``(u, y)`` records, stepping the controller on every sample."""
     A, B, C = abc
     (n, ny), ns, nu = r_seen.shape, A.shape[0], B.shape[1]
@@ -215,6 +273,8 @@ def _plain_loop(controller, abc, r_seen: np.ndarray, y_off: np.ndarray):
         uk = step(yk, r_seen[k])
         if type(uk) is not ndarray or uk.shape != u_shape:
             uk = as_input(uk, nu, k)
+        if dith is not None:
+            uk = np.clip(uk + dith.signal[k], dith.lo, dith.hi)
         u_rec[k] = uk
         xu[ns:] = uk
         w = step_map @ xu

@@ -11,6 +11,11 @@ negative (or whose state is not finite) goes through the controller's own
 ``step`` after its state is synced; the rest of that block is recomputed.
 Samples where the setpoint moves (where bounds bind in practice) are checked
 one at a time, so a handover there wastes no fused steps.
+A dither (see :mod:`sim._closed_loop`) enters the recursion as more
+exogenous columns that the plant rows and the recorded input read and the law
+does not; the clipping of the dithered input to its limits is affine on one
+side of each bound, so the bounds join the slack rows and a sample whose
+dithered input would cross one goes through the controller and is clipped.
 The record equals the plain loop's up to floating-point re-association.
 Controllers without ``linear_law`` (or returning ``None``) get the plain loop.
 """
@@ -25,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from ._copy_split import Split, copy_split
 from .errors import SignalError
 
-__all__ = ["LinearLaw", "as_input", "fused_loop"]
+__all__ = ["Dither", "LinearLaw", "as_input", "fused_loop"]
 
 # A law step is taken only when every slack is <= -_MARGIN * max(1, |bound|): a slack this close to
 # zero goes to the controller, which decides it with its own arithmetic, so re-association in the
@@ -74,12 +79,33 @@ class LinearLaw:
         object.__setattr__(self, "n_state", int(n_state))
 
 
+@dataclass(frozen=True, eq=False)
+class Dither:
+    """A checked dither and the limits its sum with the controller's output is clipped to.
+
+    Attributes
+    ----------
+    signal : (samples, inputs) ndarray
+    lo, hi : (inputs,) ndarray
+        ``-inf``/``inf`` where an input has no bound.
+    """
+
+    signal: NDArray[np.float64]
+    lo: NDArray[np.float64]
+    hi: NDArray[np.float64]
+
+    def applied(self, u: np.ndarray, k: int) -> np.ndarray:
+        """The plant input of sample ``k`` for controller output ``u``."""
+        return np.clip(u + self.signal[k], self.lo, self.hi)
+
+
 @dataclass(frozen=True)
 class _Recursion:
     """The fused controller-plant recursion of one :class:`LinearLaw` on one plant.
 
-    Row ``k`` of the work array is ``[y_off_k, r_k, 1, c_k, x_k, u_{k-1}]`` (then scratch columns
-    when ``split`` is set); ``fused`` maps its first ``n_in`` entries to ``[c_{k+1}, x_{k+1}, u_k]``.
+    Row ``k`` of the work array is ``[y_off_k, r_k, 1, e_k, c_k, x_k, u_{k-1}]`` (``e_k`` the dither,
+    no columns without one; then scratch columns when ``split`` is set); ``fused`` maps its first
+    ``n_in`` entries to ``[c_{k+1}, x_{k+1}, u_k]``, ``u_k`` the plant input.
 
     Attributes
     ----------
@@ -91,7 +117,8 @@ class _Recursion:
     split : Split or None
         The dense-rows-plus-copies form of ``fused`` for long delay lines (see :mod:`sim._copy_split`).
     ne, nc, n_in, nu : int
-        Exogenous columns ``2 outputs + 1``, controller states, inputs to ``fused``, inputs.
+        Exogenous columns ``2 outputs + 1`` (+ inputs with a dither), controller states, inputs to
+        ``fused``, inputs.
     """
 
     fused: np.ndarray
@@ -104,8 +131,9 @@ class _Recursion:
     nu: int
 
 
-def _fuse(law: LinearLaw, abc, ny: int) -> _Recursion:
-    """The :class:`_Recursion` of ``law`` closed around the plant ``abc = (A, B, C)``."""
+def _fuse(law: LinearLaw, abc, ny: int, dith: Dither | None = None) -> _Recursion:
+    """The :class:`_Recursion` of ``law`` closed around the plant ``abc = (A, B, C)``, with ``dith``
+    added to the law's input before the plant."""
     A, B, C = abc
     ns, nu = A.shape[0], B.shape[1]
     nc, L = law.n_state, law.matrix
@@ -115,24 +143,37 @@ def _fuse(law: LinearLaw, abc, ny: int) -> _Recursion:
             f" {nc + 2 * ny + 1}) for n_state = {nc}, {nu} inputs and {ny} outputs"
         )
     ly, lr, l1, lc = L[:, nc : nc + ny], L[:, nc + ny : nc + 2 * ny], L[:, -1:], L[:, :nc]
-    ne = 2 * ny + 1
+    nd = 0 if dith is None else nu
+    ne = 2 * ny + 1 + nd
     n_in = ne + nc + ns
-    law_rows = np.hstack([ly, lr, l1, lc, ly @ C])  # the law on [y_off, r, 1, c, x], y = C x + y_off
-    to_u = law_rows[nc : nc + nu]
+    # the law on [y_off, r, 1, e, c, x] (y = C x + y_off; the law does not see the dither e)
+    law_rows = np.hstack([ly, lr, l1, np.zeros((L.shape[0], nd)), lc, ly @ C])
+    to_u = law_rows[nc : nc + nu].copy()
+    if nd:
+        to_u[:, 2 * ny + 1 : ne] += np.eye(nd)  # the plant input: the law's output + e
     plant_rows = B @ to_u
     plant_rows[:, ne + nc :] += A
     fused = np.vstack([law_rows[:nc], plant_rows, to_u])  # -> [c_{k+1}, x_{k+1}, u_k]
+    slack_rows = law_rows[nc + nu :]
+    if dith is not None:  # u_k <= hi and lo <= u_k where finite: the clip is the identity there
+        up, dn = np.isfinite(dith.hi), np.isfinite(dith.lo)
+        upper, lower = to_u[up].copy(), -to_u[dn]
+        upper[:, 2 * ny] -= dith.hi[up]
+        lower[:, 2 * ny] += dith.lo[dn]
+        slack_rows = np.vstack([slack_rows, upper, lower])
     # The last column sums the row minus 1e300: -1e300 while the row is finite, inf or NaN once it
     # is not, so one product and one max check every slack and that the loop has not diverged.
     guard = np.ones((n_in, 1))
     guard[2 * ny] = -1e300
-    slack = np.hstack([law_rows[nc + nu :].T, guard])
-    margin = _MARGIN * max(1.0, float(np.abs(l1[nc + nu :]).max(initial=0.0)))
+    slack = np.hstack([slack_rows.T, guard])
+    margin = _MARGIN * max(1.0, float(np.abs(slack_rows[:, 2 * ny]).max(initial=0.0)))
     split = copy_split(fused, n_in + nu, slack)  # long delay lines: dense rows plus copies (sim._copy_split)
     return _Recursion(fused, slack, margin, split, ne, nc, n_in, nu)
 
 
-def _work(rec: _Recursion, r_seen: np.ndarray, y_off: np.ndarray, c0: np.ndarray) -> np.ndarray:
+def _work(
+    rec: _Recursion, r_seen: np.ndarray, y_off: np.ndarray, c0: np.ndarray, dith: Dither | None
+) -> np.ndarray:
     """The ``(samples + 1, columns)`` work array with its exogenous part and ``c_0`` filled in."""
     n, ny = r_seen.shape
     n_scratch = 0 if rec.split is None else rec.split.rows.shape[0]
@@ -140,6 +181,8 @@ def _work(rec: _Recursion, r_seen: np.ndarray, y_off: np.ndarray, c0: np.ndarray
     work[:n, :ny] = y_off
     work[:n, ny : 2 * ny] = r_seen
     work[:n, 2 * ny] = 1.0
+    if dith is not None:
+        work[:n, 2 * ny + 1 : rec.ne] = dith.signal
     work[0, rec.ne : rec.ne + rec.nc] = c0
     return work
 
@@ -156,10 +199,11 @@ def _moves(r_seen: np.ndarray) -> tuple[list[bool], list[int]]:
     return moves.tolist(), next_move.tolist()
 
 
-def _handover(controller, rec: _Recursion, work, j: int, steps: int, abc, y_off, r_seen, caller_err):
+def _handover(controller, rec: _Recursion, work, j: int, steps: int, abc, y_off, r_seen, caller_err, dith):
     """Run sample ``j`` through ``controller.step`` and write row ``j + 1``; the ``y_j`` it was shown.
 
-    The controller's state is first synced to the fused one (``steps`` samples since the last sync).
+    The controller's state is first synced to the fused one (``steps`` samples since the last sync);
+    the plant gets the controller's input plus the dither, clipped (``dith``, or ``None``).
     """
     A, B, C = abc
     ne, nc, n_in, nu = rec.ne, rec.nc, rec.n_in, rec.nu
@@ -171,13 +215,17 @@ def _handover(controller, rec: _Recursion, work, j: int, steps: int, abc, y_off,
         uj = controller.step(yj, r_seen[j])
     if type(uj) is not np.ndarray or uj.shape != (nu,):
         uj = as_input(uj, nu, j)
+    if dith is not None:
+        uj = dith.applied(uj, j)
     work[j + 1, ne : ne + nc] = _linear_state(controller, nc)
     work[j + 1, ne + nc : n_in] = A @ xj + B @ uj
     work[j + 1, n_in : n_in + nu] = uj
     return shown
 
 
-def fused_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.ndarray):
+def fused_loop(
+    law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.ndarray, dith: Dither | None = None
+):
     """``(u, y)`` records of the fused controller-plant recursion (see the module docstring).
 
     Sample ``k`` writes everything after the exogenous part of row ``k + 1`` of the work array
@@ -185,11 +233,11 @@ def fused_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.nd
     row ``k``; blocks of samples are then checked at once and handed over where a slack may bind.
     """
     n, C = r_seen.shape[0], abc[2]
-    rec = _fuse(law, abc, r_seen.shape[1])
+    rec = _fuse(law, abc, r_seen.shape[1], dith)
     ne, nc, n_in, nu, split, slack, margin = (
         rec.ne, rec.nc, rec.n_in, rec.nu, rec.split, rec.slack, rec.margin
     )  # fmt: skip
-    work = _work(rec, r_seen, y_off, _linear_state(controller, nc))
+    work = _work(rec, r_seen, y_off, _linear_state(controller, nc), dith)
     rows_in, rows_out = work[:n, :n_in], work[1:, ne : n_in + nu]
     # Constrained samples cluster where the setpoint moves: such a sample is checked on its own,
     # so a handover there wastes no fused steps; elsewhere blocks grow after a handover.
@@ -219,7 +267,7 @@ def fused_loop(law: LinearLaw, controller, abc, r_seen: np.ndarray, y_off: np.nd
                 k = k1
                 continue
             j = k + int(np.argmin(checks.max(axis=1) <= -margin))
-            handed[j] = _handover(controller, rec, work, j, j - synced, abc, y_off, r_seen, caller_err)
+            handed[j] = _handover(controller, rec, work, j, j - synced, abc, y_off, r_seen, caller_err, dith)
             k = synced = j + 1
             block = _AFTER_HANDOVER
     controller.linear_sync(work[n, ne : ne + nc].copy(), n - synced)
