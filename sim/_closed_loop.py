@@ -171,18 +171,7 @@ def closed_loop(
     y_off = y_dist + noise  # what adds to C x in every measurement
     dith = _dither(dither, u_limits, plant.n_inputs, n)
 
-    A, B, C = realise(plant)
-    r_seen = r.copy()  # the controller gets views of a copy: mutating them cannot corrupt the record
-    t0 = time.perf_counter()
-    law = _law(controller)
-    if law is not None:
-        u_rec, y_rec = fused_loop(law, controller, (A, B, C), r_seen, y_off, dith)
-    else:
-        u_rec, y_rec = _plain_loop(controller, (A, B, C), r_seen, y_off, dith)
-    elapsed = time.perf_counter() - t0
-    if not np.all(np.isfinite(u_rec)):
-        k = int(np.argwhere(~np.isfinite(u_rec))[0, 0])
-        raise SignalError(f"controller: returned a non-finite input at sample {k}")
+    u_rec, y_rec, elapsed = _run(controller, realise(plant), r, y_off, dith)
     stats = getattr(controller, "stats", None)
     info = dict(stats()) if callable(stats) else {}
     return ClosedLoopResult(
@@ -201,6 +190,22 @@ def closed_loop(
         elapsed=elapsed,
         dither=None if dither is None or dith is None else dith.signal.copy(),
     )
+
+
+def _run(controller, abc, r: np.ndarray, y_off: np.ndarray, dith: Dither | None):
+    """``(u, y, seconds)``: the fused loop when the controller offers its law, else the plain one."""
+    r_seen = r.copy()  # the controller gets views of a copy: mutating them cannot corrupt the record
+    t0 = time.perf_counter()
+    law = _law(controller)
+    if law is not None:
+        u_rec, y_rec = fused_loop(law, controller, abc, r_seen, y_off, dith)
+    else:
+        u_rec, y_rec = _plain_loop(controller, abc, r_seen, y_off, dith)
+    elapsed = time.perf_counter() - t0
+    if not np.all(np.isfinite(u_rec)):
+        k = int(np.argwhere(~np.isfinite(u_rec))[0, 0])
+        raise SignalError(f"controller: returned a non-finite input at sample {k}")
+    return u_rec, y_rec, elapsed
 
 
 def _dither(signal: ArrayLike | None, limits, nu: int, n: int) -> Dither | None:
