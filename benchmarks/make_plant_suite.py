@@ -6,6 +6,10 @@ Each plant is a ``[plant]`` table (generator and seed: the matrices are not copi
 mismatch variant extends the nominal file and changes a few channels, spread over strong and weak
 ones: gain +30 % / -30 %, time constant +60 %, delay +1 sample.  Which channels is drawn from the plant's
 seed, so re-running the script writes the same files.
+
+A plant with more inputs than outputs gets an ``[excitation]`` table (see :func:`dither_table`): its
+setpoints alone move the inputs in only as many independent directions as there are outputs, too few
+to identify every channel in closed loop.
 """
 
 from __future__ import annotations
@@ -54,7 +58,31 @@ def _toml_value(v) -> str:
     return repr(v) if isinstance(v, float) else str(v)
 
 
-def nominal_text(name: str, ny: int, nu: int, seed: int, opts: dict) -> str:
+# The dither's level against the steady input RMS the setpoints ask for (GeneratedPlant.input_scale):
+# a third adds about 11 % to the input variance, so the loop still mostly follows its setpoints and the
+# inputs stay well inside the default MPC bounds, while every input gets a component of its own.
+DITHER_SHARE = 1 / 3
+
+
+def dither_table(plant: sim.GeneratedPlant) -> dict[str, float | int | str] | None:
+    """The ``[excitation]`` table of a plant with more inputs than outputs, else ``None``.
+
+    Rule: a PRBS on every input, amplitude ``DITHER_SHARE * input_scale``, clock the fastest present
+    channel's time constant in whole samples (at least 1): a PRBS's spectrum is flat to within 3 dB
+    up to about 2.8 / clock, so the dither covers the band of every channel up to a few times the
+    fastest corner frequency, and its low-frequency power (what the gains are read from) grows with
+    the clock.
+    """
+    ny, nu = plant.model.shape
+    if nu <= ny:
+        return None
+    present = ~plant.absent
+    fastest = float(plant.model.time_constant[present].min()) / plant.model.sample_time
+    amplitude = round(DITHER_SHARE * plant.input_scale, 6)
+    return {"kind": "prbs", "amplitude": amplitude, "clock": max(1, round(fastest))}
+
+
+def nominal_text(name: str, ny: int, nu: int, seed: int, opts: dict, dither: dict | None = None) -> str:
     lines = [
         f"# Generated plant {ny}x{nu} of the plant suite (benchmarks/make_plant_suite.py): nominal variant.",
         f'name = "{name}"',
@@ -69,6 +97,16 @@ def nominal_text(name: str, ny: int, nu: int, seed: int, opts: dict) -> str:
         f"inputs = {nu}",
     ]
     lines += [f"{k} = {_toml_value(v)}" for k, v in opts.items()]
+    if dither is not None:
+        lines += [
+            "",
+            f"# {nu} inputs, {ny} outputs: a dither moves every input independently (make_plant_suite.py",
+            f"# dither_table: PRBS of input_scale * {DITHER_SHARE:.3g}, clock = the fastest time constant)",
+            "[excitation]",
+            f'kind = "{dither["kind"]}"',
+            f"amplitude = {_toml_value(dither['amplitude'])}",
+            f"clock = {dither['clock']}",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -113,7 +151,7 @@ def main() -> int:
         plant = sim.random_plant(
             ny, nu, seed, **{k: tuple(v) if isinstance(v, list) else v for k, v in opts.items()}
         )
-        (SUITE / f"{name}.toml").write_text(nominal_text(name, ny, nu, seed, opts))
+        (SUITE / f"{name}.toml").write_text(nominal_text(name, ny, nu, seed, opts, dither_table(plant)))
         (SUITE / f"{name}_mismatch.toml").write_text(mismatch_text(name, mismatch_table(plant, seed)))
         index += [
             "[[plant]]",

@@ -1,8 +1,10 @@
 """One scenario, end to end: simulate the closed loop, identify, diagnose.
 
-Random streams: a root seed ``s`` gives three independent streams,
+Random streams: a root seed ``s`` gives independent streams,
 ``SeedSequence(s, spawn_key=(0,))`` for the setpoints, ``(1,)`` for the
-disturbance signal and ``(2,)`` for the measurement noise.  The nominal
+disturbance signal, ``(2,)`` for the measurement noise and ``(3,)`` for the
+dither of an ``[excitation]`` table (drawn only when there is one, so the
+other streams are those of a scenario without it).  The nominal
 baseline of ``mpm run`` uses the same seed by default, so (as in the paper, where
 one Fig. 2 serves every table) baseline and monitored runs see the same
 setpoints, disturbance and noise and differ only by the mismatch; this flatters
@@ -69,6 +71,8 @@ def simulate_record(
     """The closed-loop record of ``scenario`` (its plant, or ``plant``) under MPC on the control model.
 
     ``seed`` is an int root seed or a ``numpy.random.SeedSequence`` (a Monte Carlo run's).
+    An ``[excitation]`` dither is added to the MPC's moves before the plant and the sum clipped
+    to the MPC's input bounds (``sim.closed_loop``'s ``dither`` and ``u_limits``).
     """
     seed = scenario.seed if seed is None else seed
     n, ny = scenario.samples, scenario.model.n_outputs
@@ -79,6 +83,13 @@ def simulate_record(
         assert signal is not None  # a [disturbance] table always has its signal (schema)
         d = signal.generate(n, scenario.disturbance_model.n_inputs, _rng(seed, 1))
     ctrl = MPC(scenario.model, scenario.mpc)
+    dither: dict[str, Any] = {}
+    if scenario.excitation is not None:
+        nu = scenario.model.n_inputs
+        dither = dict(
+            dither=scenario.excitation.generate(n, nu, _rng(seed, 3)),
+            u_limits=(scenario.mpc.u_min, scenario.mpc.u_max),
+        )
     return sim.closed_loop(
         scenario.plant if plant is None else plant,
         ctrl,
@@ -87,6 +98,7 @@ def simulate_record(
         disturbance=d,
         noise_std=scenario.noise_std,
         rng=_rng(seed, 2),
+        **dither,
     )
 
 
@@ -98,8 +110,10 @@ def resolve_method(method: str):
 def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
     """Identify ``rec`` with ``method`` under the scenario's lags and input limits.
 
-    The scenario's identification options apply only to its own method.  Raises ScenarioError
-    when the estimator returns Markov parameters of the wrong shape.
+    The scenario's identification options apply only to its own method.  The external signals
+    ``r`` the estimator gets are the setpoints, then the dither of each dithered input
+    (``[excitation]``).  Raises ScenarioError when the estimator returns Markov parameters of the
+    wrong shape.
     """
     settings = scenario.mpc
     nu = scenario.model.n_inputs
@@ -113,7 +127,10 @@ def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
     if ramps.size:
         y = rec.y.copy()
         y[:, ramps] = np.diff(rec.y[:, ramps], axis=0, prepend=rec.y[:1, ramps])
-    est = identify.estimate(method, rec.r, rec.u, y, lags=scenario.lags, u_limits=limits, **opts)
+    r = rec.r
+    if scenario.excitation is not None and rec.dither is not None:
+        r = np.hstack([rec.r, rec.dither[:, list(scenario.excitation.inputs)]])
+    est = identify.estimate(method, r, rec.u, y, lags=scenario.lags, u_limits=limits, **opts)
     if ramps.size:
         est = integrated(est, ramps)
     h = np.asarray(est.h)

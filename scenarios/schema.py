@@ -16,6 +16,10 @@ A scenario file has these tables (all keys are checked; unknown keys are errors)
     inputs, gain, time_constant, delay, signal = {kind = ..., ...}
     [noise]          std = 0.032          (scalar or one per output)
     [setpoints]      kind = "random_steps" | "piecewise" | "prbs", and its parameters
+    [excitation]     optional dither added to the MPC's inputs before the plant (see Excitation):
+                     kind = "prbs" {amplitude, clock} | "random_steps" {amplitude, dwell} |
+                     "white" {std}, amplitude / std one number or one per dithered input,
+                     inputs = [names] (default: every input)
     [mismatch]       the plant is the model perturbed by these relative changes:
                      gain / time_constant / delay / delay_samples as (outputs, inputs) matrices,
                      or per channel: p12 = {time_constant = 0.5, delay_samples = 1}
@@ -48,7 +52,7 @@ from .errors import ScenarioError
 from .tolerance import ParameterChange
 from .toml_io import check_keys, read_toml, show
 
-__all__ = ["Scenario", "SignalSpec", "load_scenario", "scenario_from_dict"]
+__all__ = ["Excitation", "Scenario", "SignalSpec", "load_scenario", "scenario_from_dict"]
 
 _TOP = {
     "name",
@@ -60,6 +64,7 @@ _TOP = {
     "disturbance",
     "noise",
     "setpoints",
+    "excitation",
     "mismatch",
     "mpc",
     "identification",
@@ -75,6 +80,7 @@ _PARAMS = ("gain", "time_constant", "delay", "delay_samples")
 _SHAPE_PARAMS = ("time_constant2", "lead", "natural_frequency", "damping")
 _SETPOINT_KINDS = ("random_steps", "piecewise", "prbs")
 _DIST_KINDS = ("random_steps", "white", "given")
+_EXCITATION_KINDS = ("prbs", "random_steps", "white")
 # Larger magnitudes are typos, and squaring them in a regression overflows (the CSV reader's rule too).
 MAX_MAGNITUDE = 1e100
 
@@ -131,6 +137,35 @@ class SignalSpec:
         return out
 
 
+@dataclass(frozen=True)
+class Excitation:
+    """A dither on the manipulated inputs (``[excitation]``): a signal per dithered input.
+
+    Closed-loop identification needs at least as many independently moved external
+    signals as manipulated inputs; a plant with more inputs than outputs has too few
+    setpoints, so its inputs move in fewer independent directions than there are
+    inputs.  A small dither added to the controller's moves before the plant (after the
+    controller computed them; clipped to the MPC's input bounds) is such a signal,
+    measured like the setpoints, and identification takes its columns beside them.
+
+    Attributes
+    ----------
+    signal : SignalSpec
+        ``prbs``, ``random_steps`` or ``white``, one channel per dithered input.
+    inputs : tuple of int
+        0-based indices of the dithered inputs, in the order of ``signal``'s channels.
+    """
+
+    signal: SignalSpec
+    inputs: tuple[int, ...]
+
+    def generate(self, n_samples: int, n_inputs: int, rng: np.random.Generator) -> np.ndarray:
+        """The dither, ``(n_samples, n_inputs)``, zero on the inputs not dithered."""
+        out = np.zeros((n_samples, n_inputs))
+        out[:, list(self.inputs)] = self.signal.generate(n_samples, len(self.inputs), rng)
+        return out
+
+
 @dataclass(frozen=True, eq=False)
 class Scenario:
     """A fully validated scenario.
@@ -153,6 +188,8 @@ class Scenario:
     null_runs : int
         Independent nominal records that measure the noise floor of the
         verdicts (``[diagnosis] null_runs``, 0: the paper's levels I instead).
+    excitation : Excitation or None
+        The dither on the manipulated inputs (``[excitation]``), ``None`` without one.
     """
 
     name: str
@@ -175,6 +212,7 @@ class Scenario:
     tolerance: ParameterChange = field(default_factory=ParameterChange)
     null_runs: int = 30
     source: str = "<dict>"
+    excitation: Excitation | None = None
 
     @property
     def delay_shift(self) -> np.ndarray:
@@ -454,6 +492,38 @@ def _disturbance(w: str, doc: dict, model: sim.FOPTDModel | sim.ChannelModel, sa
     return dist_model, signal
 
 
+def _excitation(w: str, doc: dict, model: sim.FOPTDModel | sim.ChannelModel, samples: int):
+    """The ``[excitation]`` table: which inputs are dithered, and by what signal (or ``None``)."""
+    if "excitation" not in doc:
+        return None
+    where = f"{w}: [excitation]"
+    allowed = {"kind", "inputs"} | set().union(*(_SIGNALS[k] for k in _EXCITATION_KINDS))
+    t = check_keys(where, doc["excitation"], AnyKeys())
+    if t.get("kind") not in _EXCITATION_KINDS:  # before the keys: a 'given' dither's 'values' would mislead
+        raise ScenarioError(
+            f"{where}: kind = {show(t.get('kind'))}; use one of {', '.join(_EXCITATION_KINDS)}"
+        )
+    t = check_keys(where, t, allowed)
+    names = list(model.input_names)
+    given = t.pop("inputs", names)
+    if not isinstance(given, list) or not given or not all(isinstance(x, str) for x in given):
+        raise ScenarioError(f"{where} inputs = {show(given)}; give a non-empty list of input names")
+    for x in given:
+        if x not in names:
+            raise ScenarioError(f"{where} inputs: {show(x)} is not an input of the model; inputs: {names}")
+    if len(set(given)) != len(given):
+        raise ScenarioError(f"{where} inputs = {show(given)}; an input is named twice")
+    spec = _signal(where, t, _EXCITATION_KINDS, samples=samples, channels=len(given))
+    level = "std" if spec.kind == "white" else "amplitude"
+    if np.any(np.asarray(spec.params[level]) <= 0):
+        given_level = show(np.asarray(spec.params[level]).tolist())
+        raise ScenarioError(
+            f"{where} {level} = {given_level}; give a level > 0 for every dithered input"
+            " (leave an input out of 'inputs' to not dither it)"
+        )
+    return Excitation(spec, tuple(names.index(x) for x in given))
+
+
 def _noise(w: str, doc: dict, n_outputs: int) -> np.ndarray:
     nt = check_table(f"{w}: [noise]", doc.get("noise", {}), {"std": _LEVEL})
     std = nt.get("std", np.zeros(()))
@@ -558,6 +628,7 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
     sp = _signal(
         f"{w}: [setpoints]", doc["setpoints"], _SETPOINT_KINDS, samples=samples, channels=model.n_outputs
     )
+    excitation = _excitation(w, doc, model, samples)
     mpc = _mpc_settings(w, doc, model)
     method, lags, opts = _identification(w, doc, samples)
     check_response_within_lags(f"{w}: [model]", model, lags, "model")
@@ -591,6 +662,7 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
         tolerance=tolerance,
         null_runs=null_runs,
         source=source,
+        excitation=excitation,
     )
 
 

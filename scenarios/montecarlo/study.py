@@ -6,9 +6,9 @@ its own nominal baseline record from ``SeedSequence(root, spawn_key=(k, 1_000_00
 (:data:`BASELINE_KEY`), an independent child: today's data are compared with an
 older nominal window, not with the same noise realisation.  Inside each,
 :func:`mpm_testbed.scenarios.run.simulate_record` takes streams 0, 1, 2 (setpoints,
-disturbance, noise).  Any run can therefore be recomputed alone
-(:func:`run_one`), and records do not depend on the worker count, the executor
-or the completion order.
+disturbance, noise) and 3 (the dither of an ``[excitation]`` table).  Any run can
+therefore be recomputed alone (:func:`run_one`), and records do not depend on the
+worker count, the executor or the completion order.
 
 Records.  One :class:`.record.RunRecord` per run (:func:`run_one`), appended
 and flushed to a JSON-lines file as each run finishes, after a header line
@@ -296,9 +296,13 @@ def _model(m) -> dict[str, Any] | None:
 
 
 def _resolved_parts(scn: Scenario) -> dict[str, Any]:
-    """What a run of ``scn`` depends on, part by part, with every default filled in."""
+    """What a run of ``scn`` depends on, part by part, with every default filled in.
+
+    ``excitation`` is a part only when the scenario has one, so the digests of scenarios
+    without a dither are those they had before the table existed.
+    """
     sig = scn.disturbance_signal
-    return {
+    parts: dict[str, Any] = {
         "seed": scn.seed,
         "samples": scn.samples,
         "model": _model(scn.model),
@@ -321,6 +325,10 @@ def _resolved_parts(scn: Scenario) -> dict[str, Any]:
             "tolerance": _canon(scn.tolerance),
         },
     }
+    ex = scn.excitation
+    if ex is not None:
+        parts["excitation"] = {"kind": ex.signal.kind, "inputs": list(ex.inputs), **_canon(ex.signal.params)}
+    return parts
 
 
 def _sha(doc: Any) -> str:

@@ -11,11 +11,14 @@ import pytest
 from test_cli import mpm
 
 from mpm_testbed import sim
+from mpm_testbed.scenarios.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data"
 TALL = DATA / "tall_11x2.toml"  # 11 outputs, 2 inputs
 WIDE = DATA / "wide_2x11.toml"  # 2 outputs, 11 inputs
+WIDE_DITHER = DATA / "wide_2x11_dither.toml"  # the same with a dither on every input
+TALL_DITHER = DATA / "tall_11x2_dither.toml"  # 11x2 with a dither on FIC102
 INS = ["FIC101", "FIC102"]
 OUTS = [f"TI{201 + i}" for i in range(11)]
 
@@ -81,7 +84,7 @@ def test_every_format_of_run_parses_back(fmt, tall_json):
         assert p.stderr.startswith("conclusions: ")
 
 
-def test_a_2x11_scenario_is_refused_in_one_line_not_a_traceback(tmp_path):
+def test_a_2x11_scenario_without_dither_is_refused_in_one_line_not_a_traceback(tmp_path):
     p = mpm("run", WIDE)
     assert p.returncode == 2
     assert p.stderr.strip() == (
@@ -93,6 +96,31 @@ def test_a_2x11_scenario_is_refused_in_one_line_not_a_traceback(tmp_path):
     assert p.returncode == 0, p.stderr
     header = csv_out.read_text().splitlines()[0].split(",")
     assert header[:3] == ["time", "r_TI201", "r_TI202"] and header[-3:] == ["u_FIC111", "y_TI201", "y_TI202"]
+
+
+def _run_in_process(path: Path, tmp_path: Path, capsys) -> dict:
+    out = tmp_path / "r.json"
+    rc = main(["run", str(path), "--json", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    assert "Traceback" not in cap.err
+    return json.loads(out.read_text())
+
+
+def test_a_2x11_scenario_with_a_dither_runs_and_finds_its_changes(tmp_path, capsys):
+    doc = _run_in_process(WIDE_DITHER, tmp_path, capsys)
+    names = [sim.channel_name(i, j) for i in range(2) for j in range(11)]
+    assert list(doc["channels"]) == names
+    # the injected changes: p1_11 gain +50 %, FIC103->TI202 (p23) one sample more delay
+    assert doc["channels"]["p1_11"]["gain"] == "increased" and doc["channels"]["p23"]["delay"] == "increased"
+    assert doc["conclusions"] == {"p1_11": ["gain"], "p23": ["delay"]}
+
+
+def test_an_11x2_scenario_with_a_dither_on_one_input_runs_and_finds_its_changes(tmp_path, capsys):
+    doc = _run_in_process(TALL_DITHER, tmp_path, capsys)
+    assert len(doc["channels"]) == 22
+    # p11_1 gain +50 %, FIC102->TI210 (p10_2) one sample more delay
+    assert doc["conclusions"] == {"p10_2": ["delay"], "p11_1": ["gain"]}
 
 
 def test_2x11_mismatch_keys_by_name_and_by_tag():
