@@ -34,10 +34,11 @@ if TYPE_CHECKING:
         load_recording,
     )
     from .run import RunResult, run_scenario, simulate_record
-    from .schema import Scenario, SignalSpec, load_scenario, scenario_from_dict
+    from .schema import Excitation, Scenario, SignalSpec, load_scenario, scenario_from_dict
     from .tolerance import ParameterChange
 
 __all__ = [
+    "Excitation",
     "ModelFile",
     "ParameterChange",
     "RecordedDiagnosis",
