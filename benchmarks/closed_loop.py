@@ -9,7 +9,8 @@ setpoint random steps of amplitude 1 held 30–90 samples, feed-flow steps of
 Two loops are timed: the fast path (the MPC's ``linear_law``: controller and
 plant fused into one linear recursion, ``MPC.step`` only where a bound may
 bind) and the plain loop (the same MPC behind a wrapper that hides the
-protocol, so ``MPC.step`` runs on every sample).
+protocol, so ``MPC.step`` runs on every sample), each also with a small PRBS dither on the
+inputs (``sim.closed_loop(dither=, u_limits=)``).
 
 Compared, in the same run, with
 (a) the same loop solving every step with ``qpsolvers.solve_qp(..., solver="osqp")``
@@ -69,10 +70,20 @@ class Plain:
         self.step, self.stats = controller.step, controller.stats
 
 
-def loop(settings: MPCSettings, n: int, seed: int, plain: bool = False) -> sim.ClosedLoopResult:
+# The dithered case: a PRBS of this amplitude and clock on both inputs, clipped to the MPC's bounds.
+DITHER_AMPLITUDE, DITHER_CLOCK = 0.05, 3
+
+
+def loop(
+    settings: MPCSettings, n: int, seed: int, plain: bool = False, dither: bool = False
+) -> sim.ClosedLoopResult:
     r, f, rng = excitation(n, seed)
     model = sim.wood_berry()
     mpc = MPC(model, settings)
+    kw = {}
+    if dither:  # its own stream: the setpoints, disturbance and noise stay those of the plain case
+        e = sim.prbs(n, DITHER_AMPLITUDE, DITHER_CLOCK, np.random.default_rng(seed + 1), channels=2)
+        kw = dict(dither=e, u_limits=(settings.u_min, settings.u_max))
     return sim.closed_loop(
         model,
         Plain(mpc) if plain else mpc,
@@ -81,6 +92,7 @@ def loop(settings: MPCSettings, n: int, seed: int, plain: bool = False) -> sim.C
         disturbance=f,
         noise_std=0.032,
         rng=rng,
+        **kw,
     )
 
 
@@ -195,6 +207,18 @@ def main() -> None:
         f" max |u - u_plain| = {np.abs(plain.u - best.u).max():.1e},"
         f" |y - y_plain| = {np.abs(plain.y - best.y).max():.1e}; same counters: {same};"
         f" all runs (ms): {', '.join(f'{r.elapsed * 1e3:.1f}' for r in plain_runs)}"
+    )
+
+    dith = min((loop(s, n, args.seed, dither=True) for _ in range(args.repeats)), key=lambda res: res.elapsed)
+    dplain = min(
+        (loop(s, n, args.seed, plain=True, dither=True) for _ in range(args.repeats)),
+        key=lambda res: res.elapsed,
+    )
+    print(
+        f"      with a dither (PRBS ±{DITHER_AMPLITUDE:g}, clock {DITHER_CLOCK}, clipped to the bounds):"
+        f" fast {dith.elapsed * 1e3:.1f} ms ({dith.elapsed / best.elapsed:.2f}x the undithered),"
+        f" plain {dplain.elapsed * 1e3:.1f} ms; solver on {dith.controller_info['solver_calls']}/{n} steps;"
+        f" max |u - u_plain| = {np.abs(dplain.u - dith.u).max():.1e}"
     )
 
     slow = loop(dataclasses.replace(s, solver="qpsolvers:osqp", shortcut=False), n, args.seed)
