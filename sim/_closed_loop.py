@@ -17,7 +17,8 @@ controller computed it and before the plant sees it, as an excitation injected
 at the actuators: the controller is not told (its own state follows the input
 it chose; the plant's response to the dither reaches it as a disturbance in
 the measurement).  The sum is clipped to ``u_limits`` so the dither never drives
-an input past the bounds the controller respects; the record's ``u`` is the
+an input past the bounds the controller respects (a rate bound is the
+controller's own and does not limit the dither's steps); the record's ``u`` is the
 input the plant received, and ``dither`` the signal as designed (before
 clipping: an external signal, independent of the noise, which a clipped one
 would not be).
