@@ -23,6 +23,20 @@ A channel without a mismatch verdict reports all three parameters
 the channel's fitted size, so that a gain change does not read as a
 time-constant change.  The significance levels I always use the raw
 values, as the paper does.
+
+With a measured noise floor (``diagnose(..., null=NullSpread, statistics=...)``,
+see :mod:`diagnose.null`) the spread over independent nominal records decides
+instead of the levels I: every flag needs its statistic more than q spreads
+from the nominal mean, q holding the chance of any flag on a nominal record at
+``thresholds.false_alarm``; the changes compared with the tolerances are taken
+from the nominal mean (the estimator's bias removed); the time constant of an
+FOPTD channel is read from the refit of its whole response and its delay from
+the refit's fractional delay; each channel gets its detectability figures, and a
+parameter without a flag whose figure exceeds its tolerance is "inconclusive"
+(a channel with all three so is ``INCONCLUSIVE``).  A parameter the data cannot
+resolve at its tolerance is flagged only for a change at least its figure (a
+delay never).  Absent channels are tested against the floor too; the levels I
+are still reported.
 """
 
 from __future__ import annotations
@@ -614,10 +628,9 @@ def diagnose(
     sig : Signatures
         Of the monitored data against the control model.
     baseline : Signatures, optional
-        Of nominal (no-mismatch) data against the same model: its η, α, β are the
-        x0 of the significance levels.  Without it (recorded data vs the model
-        only) x0 = 0 and σ0 = 0: the noise-floor part is skipped (I is 1 for
-        every nonzero x) and only the tolerances apply.
+        Of nominal data against the same model: its η, α, β are the x0 of the
+        levels I.  Without it x0 = 0 and σ0 = 0 (I is 1 for every nonzero x) and
+        only the tolerances apply.
     tolerance : Tolerance
         Maintenance tolerances, e.g. :meth:`Tolerance.from_model`.
     thresholds : Thresholds, optional
@@ -626,27 +639,16 @@ def diagnose(
         The :func:`absent_channels` test of the channels the model lacks (its
         keys must be exactly those channels); kept in ``Diagnosis.absent_channels``.
     dynamics : (outputs, inputs) array_like of bool, optional
-        Channels whose structure has no single time constant the β test reads (a
-        lead-lag or inverse response, an underdamped or non-parametric channel):
-        their shape change is "dynamics changed" instead of a time-constant change.
+        Channels with no single time constant (lead-lag, underdamped, non-parametric):
+        their shape change is "dynamics changed".
     dc_change : (outputs, inputs) array_like, optional
-        The DC-gain change ``Σh / Σh0 - 1`` over the same lags.  A pure gain change
-        moves α and it alike; where a gain verdict's α change differs from it by
-        more than the gain tolerance, the channel's shape changed (a moved zero
-        reads as a gain change in the aligned fit) and it is reported as such.
-        NaN entries skip the check.
+        The DC-gain change ``Σh / Σh0 - 1`` over the same lags: where a gain
+        verdict's α change differs from it by more than the gain tolerance, the
+        shape changed (a moved zero reads as a gain change in the aligned fit) and
+        it is reported as such.  NaN entries skip the check.
     null : NullSpread, optional
-        A measured noise floor: the spread of the verdict statistics over
-        independent nominal records (:mod:`diagnose.null`).  With it the noise
-        floor is that spread, not the levels I: every flag needs its statistic
-        more than q spreads from the nominal mean, q holding the chance of any
-        flag on a nominal record at ``thresholds.false_alarm``; the changes
-        compared with the tolerances are taken from the nominal mean (the
-        estimator's bias removed); each channel gets its detectability figures,
-        and a parameter that no flag was raised on and whose figure exceeds its
-        tolerance is "inconclusive" (a channel with all three so is
-        ``INCONCLUSIVE``).  Absent channels are tested against it too.  The
-        levels I are still reported, but do not decide.
+        A measured noise floor (:mod:`diagnose.null`): it decides instead of the
+        levels I, as the module docstring says ("With a measured noise floor").
     statistics : VerdictStatistics
         This record's statistics (:func:`verdict_statistics`); required with ``null``.
 
@@ -662,13 +664,8 @@ def diagnose(
 
     Notes
     -----
-    With ``thresholds.relative_to_baseline`` (default False) the changes
-    compared with the tolerances are taken relative to the baseline: the gain
-    ratio ``(1 + α) / (1 + α0) - 1`` and the difference of the β statistics, so
-    that the estimator's own nominal bias, shared by a baseline run on the same
-    excitation, cancels (on the paper's Tables 2 and 1 the α of true 20, 5, 50
-    and 2 % changes, 0.1615, 0.0233, 0.3912, -0.0180, become 0.189, 0.054,
-    0.473, 0.022).  Otherwise the raw α and β statistic are compared.
+    ``thresholds.relative_to_baseline`` turns the α of Table 2 (true 20, 5, 50, 2 %),
+    0.1615, 0.0233, 0.3912, -0.0180, into 0.189, 0.054, 0.473, 0.022.
     """
     thresholds = Thresholds() if thresholds is None else thresholds
     _check_arguments(sig, baseline, tolerance, thresholds)
@@ -679,9 +676,7 @@ def diagnose(
     if null is None:
         channels = _channel_verdicts(sig, nominal, tolerance, thresholds, dyn, dc)
     else:
-        _check_floor(sig, null, statistics)
-        channels = _floor_verdicts(sig, statistics, null, tolerance, thresholds, dyn, dc, nominal)
-        tests = _floor_absent(tests, statistics, null, thresholds) if tests else tests
+        channels, tests = _with_floor(sig, statistics, null, tolerance, thresholds, dyn, dc, nominal, tests)
     return Diagnosis(
         channels=MappingProxyType(channels),
         absent=absent,
@@ -691,6 +686,13 @@ def diagnose(
         absent_channels=tests,
         null=null,
     )
+
+
+def _with_floor(sig, statistics, null, tolerance, thresholds, dyn, dc, nominal, tests):
+    """The channels' verdicts and the absent channels' tests against a measured noise floor."""
+    _check_floor(sig, null, statistics)
+    channels = _floor_verdicts(sig, statistics, null, tolerance, thresholds, dyn, dc, nominal)
+    return channels, (_floor_absent(tests, statistics, null, thresholds) if tests else tests)
 
 
 def _check_floor(sig: Signatures, null, statistics) -> None:

@@ -428,6 +428,19 @@ def _warn(reasons, prefix: str = "") -> None:
         warnings.warn(prefix + w, EstimateWarning, stacklevel=3)
 
 
+def _baseline(scenario: Scenario, seed: Seed, baseline_seed: Seed | None, baseline, method: str):
+    """``(record, estimate, seed)`` of the nominal baseline (all None without one)."""
+    if scenario.baseline != "nominal":
+        return None, None, None
+    b_seed = seed if baseline_seed is None else baseline_seed
+    if baseline is not None:
+        return (*baseline, b_seed)
+    b_rec = simulate_record(scenario, b_seed, plant=scenario.model)
+    b_est = estimate_markov(scenario, b_rec, method)
+    _warn(b_est.warnings, "baseline: ")
+    return b_rec, b_est, b_seed
+
+
 def run_scenario(
     scenario: Scenario,
     *,
@@ -467,15 +480,7 @@ def run_scenario(
     _warn(est.warnings)
     t["identify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    b_rec = b_est = b_seed = None
-    if scenario.baseline == "nominal":
-        b_seed = seed if baseline_seed is None else baseline_seed
-        if baseline is None:
-            b_rec = simulate_record(scenario, b_seed, plant=scenario.model)
-            b_est = estimate_markov(scenario, b_rec, method)
-            _warn(b_est.warnings, "baseline: ")
-        else:
-            b_rec, b_est = baseline
+    b_rec, b_est, b_seed = _baseline(scenario, seed, baseline_seed, baseline, method)
     t["baseline"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     if null is True:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import textwrap
 from pathlib import Path
 
 from .argtypes import (
@@ -67,10 +68,14 @@ def run(args) -> int:
     out.table(render(doc, out.format))
     out.say(conclusions_line(doc["conclusions"]))
     out.say(f"baseline: {doc['baseline_description']}")
-    out.say(f"noise floor: {res.noise_floor_description()}")
+    for line in textwrap.wrap(f"noise floor: {res.noise_floor_description()}", 118, subsequent_indent="  "):
+        out.say(line)
     for name, ch in doc["channels"].items():
         if ch.get("reason"):
-            out.say(f"  {name}: {ch['reason']}")
+            for line in textwrap.wrap(
+                f"{name}: {ch['reason']}", 118, initial_indent="  ", subsequent_indent="    "
+            ):
+                out.say(line)
     out.json(doc)
     if args.save_markov:
         save_markov(res.estimate, args.save_markov)

@@ -170,34 +170,39 @@ def run_one(
                 null = study_null(scenario_path, seed=root_seed, method=scn.method)
             floor = None if null is None else diagnose.NullSpread.from_dict(null)
             res = run_scenario(scn, seed=ss, baseline_seed=bs, null=floor)
-        diag = res.diagnosis
-        names = list(diag.channels)
-        sig, base = res.signatures, res.baseline_signatures
-        idx = {n: scn.model.channel_index(n) for n in names}
-        warns = list(getattr(res.estimate, "warnings", ()))
-        if res.baseline_estimate is not None:
-            warns += [f"baseline: {w}" for w in getattr(res.baseline_estimate, "warnings", ())]
-        timings = {k: round(v, 6) for k, v in res.timings.items()}
-        timings["total"] = round(time.perf_counter() - t0, 6)
-        return RunRecord(
-            **head,
-            channels={name: v.as_dict() for name, v in diag.channels.items()},
-            h0_peak={n: float(sig.h0_peak[idx[n]]) for n in names},
-            baseline=(
-                None
-                if base is None
-                else {n: {k: _num(getattr(base, k)[idx[n]]) for k in SIGNATURE_KEYS} for n in names}
-            ),
-            conclusions=diag.conclusions(),
-            # channels the model lacks: kept apart, so that every "channels" entry has signatures
-            absent={name: a.as_dict() for name, a in diag.absent_channels.items()},
-            warnings=warns,
-            timings=timings,
-        )
+        return _record(head, scn, res, t0)
     except Exception as exc:  # a failing run is a result of the study, not its end
         last = traceback.extract_tb(exc.__traceback__)[-1]
         err = f"{type(exc).__name__}: {exc} ({Path(last.filename).name}:{last.lineno})"
         return RunRecord(**head, error=err, timings={"total": round(time.perf_counter() - t0, 6)})
+
+
+def _record(head: dict[str, Any], scn: Scenario, res, t0: float) -> RunRecord:
+    """The :class:`RunRecord` of a finished run ``res`` (a :class:`..run.RunResult`)."""
+    diag = res.diagnosis
+    names = list(diag.channels)
+    sig, base = res.signatures, res.baseline_signatures
+    idx = {n: scn.model.channel_index(n) for n in names}
+    warns = list(getattr(res.estimate, "warnings", ()))
+    if res.baseline_estimate is not None:
+        warns += [f"baseline: {w}" for w in getattr(res.baseline_estimate, "warnings", ())]
+    timings = {k: round(v, 6) for k, v in res.timings.items()}
+    timings["total"] = round(time.perf_counter() - t0, 6)
+    return RunRecord(
+        **head,
+        channels={name: v.as_dict() for name, v in diag.channels.items()},
+        h0_peak={n: float(sig.h0_peak[idx[n]]) for n in names},
+        baseline=(
+            None
+            if base is None
+            else {n: {k: _num(getattr(base, k)[idx[n]]) for k in SIGNATURE_KEYS} for n in names}
+        ),
+        conclusions=diag.conclusions(),
+        # channels the model lacks: kept apart, so that every "channels" entry has signatures
+        absent={name: a.as_dict() for name, a in diag.absent_channels.items()},
+        warnings=warns,
+        timings=timings,
+    )
 
 
 def null_one(scenario_path: str, k: int, root_seed: int, method: str | None = None) -> dict[str, Any]:
