@@ -23,9 +23,13 @@ Hyperparameters (one prior per channel, as the coupled form) maximise each
 output's marginal likelihood by Gauss-Seidel sweeps over its channels: channel
 ``b`` is tuned on the exact marginal likelihood with the output's other channels
 integrated out at their current hyperparameters, and so is its delay search.  The
-Schur complement of the others comes from the maintained inverse ``M = P^{-1}``
-(``P_oo^{-1} = M_oo - M_ob M_bb^{-1} M_bo``), and a tuned channel updates ``M`` by two
-rank-``lags`` products - no factorisation of ``P`` per evaluation.  Besides the
+others' Schur complement comes from a divide-and-conquer elimination of the
+augmented Gram ``[[G, g], [g', zz]]`` (:func:`_sweep`): the first half of the
+channels is swept with the second half integrated out at its start values, then
+the second half with the first integrated out at its tuned values, recursively -
+the same problem per visit as a sequential sweep, each evaluation of a visit
+factors only that channel's ``lags x lags`` matrix, and the eliminations' Cholesky
+block rows assemble into the factor of the final ``P``.  Besides the
 delay search's earlier starts, a channel whose prior starts past lag 0 is also
 tuned with its prior starting at lag 0, and the start of larger marginal
 likelihood kept (``ZERO_START``): a weak channel's first significant stage-1
@@ -34,9 +38,12 @@ cannot fit the response before it.
 
 Notes
 -----
-Cost per output: two factorisations of its ``P`` (``m = nu · lags`` parameters) and
-``~6 m² lags`` per channel visit, i.e. ``O(ny · SWEEPS · m³)`` in all - versus the
-coupled form's factorisations of ``(ny · m)``-sized problems per output visited.
+Cost per output (``m = nu · lags`` parameters): one Cholesky factor of ``G`` (the
+Gram route's exactness check), the sweep's eliminations (about ``0.8 m³`` flops, as
+matrix products) and the inverse of the final factor for the posterior variances
+(``m³ / 3``), i.e. ``O(ny · m³)`` in all - versus the coupled form's factorisations
+of ``(ny · m)``-sized problems per output visited.  (Maintaining ``P^{-1}`` by rank
+updates per visit instead costs about ``4 m³`` per sweep.)
 """
 
 from __future__ import annotations
@@ -44,9 +51,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import cholesky, solve_triangular
-from scipy.linalg.blas import dsymm, dsymv, dsyrk
-from scipy.linalg.lapack import dpotrf
+from scipy.linalg.lapack import dpotrf, dtrtrs
 from scipy.signal import lfilter
 
 from ._blocks import earlier_starts, take
@@ -175,59 +180,66 @@ def output_problem(y, u, A, Sigma, vhat, i, t0, n_fir, lo) -> OutputProblem:
 
 @dataclass(eq=False)
 class _State:
-    """The search state of one output: starts, hyperparameters and ``M = P^{-1}`` (full layout)."""
+    """The search state of one output: prior starts and hyperparameters."""
 
     skip: np.ndarray  # (inputs,) prior starts
     gam: np.ndarray  # (inputs,) log(c / σ²)
     shape: np.ndarray  # (shapes, inputs) λ (, ρ)
     s2: float
-    M: np.ndarray  # (m, m), zero on inactive columns
     nit: int = 0
     ok: bool = True
 
 
-def _fresh(pr: OutputProblem, st: _State, kern: str) -> None:
-    """Factor ``P`` at the state's hyperparameters and set ``M = P^{-1}``."""
-    nu = st.skip.size
-    runs = [pr.active(b, st.skip[b]) for b in range(nu)]
-    P = take(pr.G, runs, runs)
-    at = 0
-    for b in range(nu):
-        size = pr.n_fir - int(st.skip[b])
+def _add_priors(P: np.ndarray, sizes, chans, st: _State, kern: str) -> None:
+    """Add ``K(γ)^{-1}`` of the channels ``chans`` (active sizes ``sizes``, laid out in order) to ``P``."""
+    flat = P.reshape(-1)
+    n, at = P.shape[0], 0
+    for b, size in zip(chans, sizes, strict=True):
         diag, off, *_ = precision_parts(kern, size, st.shape[:, b])
         c = np.exp(st.gam[b])
-        idx = np.arange(at, at + size)
-        P[idx, idx] += diag / c
-        P[idx[1:], idx[:-1]] += off / c
-        P[idx[:-1], idx[1:]] += off / c
+        d0 = at * (n + 1)
+        flat[d0 : d0 + size * (n + 1) : n + 1] += diag / c
+        flat[d0 + 1 : d0 + 1 + (size - 1) * (n + 1) : n + 1] += off / c
+        flat[d0 + n : d0 + n + (size - 1) * (n + 1) : n + 1] += off / c
         at += size
-    U, info = dpotrf(P, lower=0, clean=1)
+
+
+def _eliminate(D: np.ndarray, starts: dict, pr: OutputProblem, st: _State, kern: str, elim, keep):
+    """Integrate the channels ``elim`` out of the augmented Gram ``D``: ``(Schur complement, U, W)``.
+
+    ``D`` is ``[[G, g], [g', zz]]`` over some channels' full columns (channel ``b``'s lags
+    ``lo[b]..N-1`` at ``starts[b]``) and the target last.  The channels ``elim`` enter at
+    their active lags and current priors, ``P_ee = D_ee + K_e(γ)^{-1} = U'U``; the Schur
+    complement ``D_kk - W'W``, ``W = U^{-T} D_ek``, is the same kind of matrix over the
+    full columns of ``keep`` (in that order) and the target: Gram, right side and
+    ``||y||²`` of the problem left when the parameters of ``elim`` are integrated out at
+    fixed hyperparameters.  ``U`` and ``W`` are the first block row of the Cholesky
+    factor of ``[[P_ee, D_ek], [D_ke, ...]]``.
+    """
+    n_fir, t = pr.n_fir, D.shape[0] - 1
+    sizes = [n_fir - int(st.skip[b]) for b in elim]
+    er = [slice(starts[b] + int(st.skip[b] - pr.lo[b]), starts[b] + n_fir - int(pr.lo[b])) for b in elim]
+    kr = [slice(starts[b], starts[b] + n_fir - int(pr.lo[b])) for b in keep] + [slice(t, t + 1)]
+    P = take(D, er, er)
+    _add_priors(P, sizes, elim, st, kern)
+    U, info = dpotrf(P.T, lower=0, clean=1, overwrite_a=1)  # P symmetric: its transpose is Fortran-ordered
     if info != 0:
         raise np.linalg.LinAlgError(f"P is not positive definite (dpotrf info {info})")
-    Minv = dsyrk(1.0, inv_upper(U)[0])  # V V' = P^{-1}, upper triangle
-    M = np.zeros_like(pr.G, order="F")
-    pos = np.concatenate([[0], np.cumsum([r.stop - r.start for r in runs])])
-    for j, rc in enumerate(runs):  # column runs; the upper triangle needs rows up to the diagonal block
-        for k, rr in enumerate(runs[: j + 1]):
-            M[rr, rc] = Minv[pos[k] : pos[k + 1], pos[j] : pos[j + 1]]
-    st.M = M
+    W = dtrtrs(U, take(D, kr, er).T, lower=0, trans=1)[0]  # U^{-T} D_ek (D symmetric)
+    S = take(D, kr, kr)
+    S -= np.dot(W.T, W)  # numpy's dot takes W'W as one symmetric rank-k update, both triangles filled
+    return S, U, W
 
 
-def _visit(pr: OutputProblem, st: _State, b: int, kern: str, max_iter: int, lo: np.ndarray) -> None:
-    """Tune channel ``b`` (hyperparameters and start) with the other channels integrated out; update ``M``."""
-    M, G, g = st.M, pr.G, pr.g  # M: upper triangle only (symmetric BLAS)
-    Bc, Ba = pr.full(b), pr.active(b, st.skip[b])
-    Mb = np.vstack([M[: Ba.start, Ba], np.triu(M[Ba, Ba]), M[Ba, Ba.stop :].T])  # M[:, Ba]
-    Mb[Ba] += np.triu(Mb[Ba], 1).T
-    C = cholesky(Mb[Ba], lower=False, check_finite=False)  # M_bb = C'C
-    W1 = solve_triangular(C, Mb.T, trans="T", check_finite=False).T  # M_ob C^{-1}
-    Gb = G[:, Bc]
-    Y = dsymm(1.0, M, Gb) - W1 @ (W1.T @ Gb)  # P_oo^{-1} G_ob
-    Y[Bc] = 0.0
-    S = G[Bc, Bc] - Gb.T @ Y
-    w1g = W1.T @ g
-    r = g[Bc] - Y.T @ g
-    zz = pr.zz - (g @ dsymv(1.0, M, g) - w1g @ w1g)
+def _visit(T: np.ndarray, pr: OutputProblem, st: _State, b: int, kern: str, max_iter: int, lo):
+    """Tune channel ``b``'s hyperparameters and start on ``T``; return ``(U, z)`` of its posterior.
+
+    ``T = [[S, r], [r', zz]]`` over channel ``b``'s full columns and the target, the
+    others integrated out at their current hyperparameters (:func:`_eliminate`): the
+    exact marginal likelihood as a function of channel ``b``'s.  ``U'U = S + K_b(γ)^{-1}``
+    on the active lags at the tuned values, ``z = U^{-T} r``.
+    """
+    S, r, zz = T[:-1, :-1], T[:-1, -1], float(T[-1, -1])
     lo_b = int(pr.lo[b])
 
     def reduced(sk):
@@ -235,8 +247,7 @@ def _visit(pr: OutputProblem, st: _State, b: int, kern: str, max_iter: int, lo: 
         return Marginal(S[k0:, k0:], r[k0:], zz, pr.perp, pr.n_eq, [pr.n_fir - int(sk[b])], kern)
 
     def tune(sk, x):
-        obj = reduced(sk)
-        res, parts = fit_hyper(obj, None, float(np.exp(x[-1])), max_iter, x0=x, profile=True)
+        res, parts = fit_hyper(reduced(sk), None, float(np.exp(x[-1])), max_iter, x0=x, profile=True)
         st.nit, st.ok = st.nit + int(res.nit), st.ok and bool(res.success)
         return res, parts
 
@@ -253,19 +264,52 @@ def _visit(pr: OutputProblem, st: _State, b: int, kern: str, max_iter: int, lo: 
         res0, parts0 = tune(at0, res.x)
         if res0.fun < res.fun:
             res, parts, skip = res0, parts0, at0
-    L = parts[3]  # L L' = P_red (lower)
-    k0 = int(skip[b]) - lo_b
-    Z = -Y[:, k0:]
-    Z[np.arange(Bc.start + k0, Bc.stop), np.arange(Z.shape[1])] = 1.0
-    W2 = solve_triangular(L, Z.T, lower=True, check_finite=False).T  # Z L^{-T}
-    M = dsyrk(-1.0, W1, beta=1.0, c=M, overwrite_c=1)
-    M[Bc] = 0.0
-    M[:, Bc] = 0.0
-    st.M = dsyrk(1.0, W2, beta=1.0, c=M, overwrite_c=1)
     st.skip = skip
     st.s2 = float(np.exp(res.x[-1]))
     st.gam[b] = res.x[0] - res.x[-1]
     st.shape[:, b] = res.x[1:-1]
+    L, theta = parts[3], parts[4]  # L L' = S + K_b^{-1} on the active lags, theta its posterior mean
+    return np.asfortranarray(L.T), L.T @ theta
+
+
+def _sweep(
+    D: np.ndarray, chans: list, pr: OutputProblem, st: _State, kern: str, max_iter: int, lo, factor=True
+):
+    """One Gauss-Seidel sweep over ``chans`` (in order) on their augmented Gram ``D``; the posterior factor.
+
+    Divide and conquer: the first half is swept on ``D`` with the second half
+    integrated out at its current (not yet tuned) hyperparameters, then the second
+    half on ``D`` with the first half integrated out at its new ones - every channel
+    sees exactly the problem the sequential sweep gives it, and a level of ``m``
+    columns costs two eliminations of about ``0.3 m³`` each (with ``m`` halving per level,
+    about ``0.8 m³`` in all).  Returns ``(U, z)``: ``U'U = P`` over the active lags of
+    ``chans`` at their tuned hyperparameters (upper triangular), ``z = U^{-T} g``; the
+    first half's block row is the second elimination's, the rest the second half's
+    (``factor=False``: None, for a first half, whose factor is not the final one).
+    """
+    starts, at = {}, 0
+    for b in chans:
+        starts[b] = at
+        at += pr.n_fir - int(pr.lo[b])
+    if len(chans) == 1:
+        out = _visit(D, pr, st, chans[0], kern, max_iter, lo)
+        return out if factor else None
+    first, second = chans[: len(chans) // 2], chans[len(chans) // 2 :]
+    _sweep(_eliminate(D, starts, pr, st, kern, second, first)[0], first, pr, st, kern, max_iter, lo, False)
+    Dr, U1, W = _eliminate(D, starts, pr, st, kern, first, second)
+    out = _sweep(Dr, second, pr, st, kern, max_iter, lo, factor)
+    if not factor:
+        return None
+    U2, z2 = out
+    # W's columns: the full lags of each second-half channel, then the target; keep the active ones
+    act, at = [], 0
+    for b in second:
+        act.append(np.arange(at + int(st.skip[b] - pr.lo[b]), at + pr.n_fir - int(pr.lo[b])))
+        at += pr.n_fir - int(pr.lo[b])
+    n1, n2 = U1.shape[0], U2.shape[0]
+    U = np.zeros((n1 + n2, n1 + n2), order="F")
+    U[:n1, :n1], U[:n1, n1:], U[n1:, n1:] = U1, W[:, np.concatenate(act)], U2
+    return U, np.concatenate([W[:, -1], z2])
 
 
 def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_se: bool):
@@ -297,23 +341,28 @@ def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_
         gam=np.asarray(x0[:nu], dtype=float) - np.log(s2),
         shape=np.asarray(x0[nu : nu * (1 + ns)], dtype=float).reshape(ns, nu).copy(),
         s2=s2,
-        M=np.zeros(0),
     )
-    _fresh(pr, st, kern)
+    m = pr.G.shape[0]
+    D = np.empty((m + 1, m + 1))
+    D[:m, :m], D[:m, m], D[m, :m], D[m, m] = pr.G, pr.g, pr.g, pr.zz
     for _ in range(SWEEPS):
-        for b in range(nu):
-            _visit(pr, st, b, kern, max_iter, lo)
+        U, z = _sweep(D, list(range(nu)), pr, st, kern, max_iter, lo)
+    del D
     runs = [pr.active(b, st.skip[b]) for b in range(nu)]
     cols = np.concatenate([np.arange(r.start, r.stop) for r in runs])
-    theta = dsymv(1.0, st.M, pr.g)[cols]  # M is zero outside the active columns
     x = np.concatenate([st.gam + np.log(st.s2), st.shape.ravel(), [np.log(st.s2)]])
     obj = Marginal(take(pr.G, runs, runs), pr.g[cols], pr.zz, pr.perp, pr.n_eq, pr.n_fir - st.skip, kern)
+    theta = dtrtrs(U, z, lower=0)[0]  # P θ = g with P = U'U, z = U^{-T} g
+    pinv = None
+    if want_se:
+        Ui = inv_upper(U)[0]  # P^{-1} = Ui Ui'
+        pinv = np.einsum("ij,ij->i", Ui, Ui)
     return {
         "x": x,
-        "fun": float(obj.value(x)),
+        "fun": obj.value_at(x, U, theta),
         "skip": st.skip,
         "theta": theta,
-        "pinv": np.diag(st.M)[cols].copy() if want_se else None,
+        "pinv": pinv,
         "s2": st.s2,
         "nit": st.nit,
         "success": st.ok,

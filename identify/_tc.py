@@ -110,14 +110,18 @@ class Marginal:
         logdetK = float(np.dot(self.sizes, np.log(c)) + sum(p[2] for p in pre))
         return s2 * d, s2 * o, logdetK
 
-    def _factor(self, x):
-        """``(c, s2, pre, U, logdetK)`` with ``P = U'U`` (``U`` upper triangular, Fortran order)."""
+    def _prior(self, x):
+        """``(c, s2, pre, d, o, logdetK)``: ``σ² K^{-1}``'s band ``d, o`` at ``x``, ``pre`` per block."""
         nb = self.nb
         logc, logs2 = x[:nb], x[-1]
         shape = np.reshape(x[nb : nb * (1 + self.n_shape)], (self.n_shape, nb))
         c, s2 = np.exp(logc), np.exp(logs2)
         pre = [precision_parts(self.kernel, m, shape[:, b]) for b, m in enumerate(self.sizes)]
-        d, o, logdetK = self._band(pre, c, s2)
+        return (c, s2, pre, *self._band(pre, c, s2))
+
+    def _factor(self, x):
+        """``(c, s2, pre, U, logdetK)`` with ``P = U'U`` (``U`` upper triangular, Fortran order)."""
+        c, s2, pre, d, o, logdetK = self._prior(x)
         # P is symmetric, so the transpose of a C-ordered copy is the Fortran array LAPACK wants
         P = self.RtR.copy()
         flat = P.reshape(-1)
@@ -166,6 +170,15 @@ class Marginal:
         except LinAlgError:
             return np.inf
         theta = dpotrs(U, self.Pty, lower=0)[0]
+        return float(self._value(x, c, s2, U, logdetK, theta, pre)[0] / self.N)
+
+    def value_at(self, x, U: np.ndarray, theta: np.ndarray) -> float:
+        """The objective at ``x`` from a factor ``P = U'U`` and ``θ̂ = P^{-1} Φ'y`` computed elsewhere.
+
+        ``U (n, n)`` upper triangular with a positive diagonal, e.g. assembled block by
+        block; equals :meth:`value` up to rounding.
+        """
+        c, s2, pre, _, _, logdetK = self._prior(np.asarray(x, dtype=float))
         return float(self._value(x, c, s2, U, logdetK, theta, pre)[0] / self.N)
 
     def value_grad(self, x):

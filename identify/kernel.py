@@ -295,26 +295,37 @@ def _markov_stderr(A, B1, h, R1, Sigma) -> np.ndarray:
 
     The Jacobian has ``lags x outputs x inputs x outputs x params`` entries; beyond
     ``SE1_MAX_ENTRIES`` it is built one input column at a time (column ``j`` of ``h``
-    depends on ``Â`` and column ``j`` of ``B̂`` only), the parameters of the other
-    columns' ``B̂`` entering as zeros.
+    depends on ``Â`` and column ``j`` of ``B̂`` only, ``p = order x (outputs + 1)``
+    parameters per equation).  With ``cov(θ[:, a], θ[:, b]) = Σ_ab (R'R)^{-1}`` the
+    variance of ``h_k[i, j]`` is ``||V' J_kij L_Σ||²_F``, where ``J_kij (p, outputs)``
+    holds its derivatives by equation, ``V V'`` is the ``(p, p)`` block of ``(R'R)^{-1}``
+    on those parameters and ``L_Σ L_Σ' = Σ``: products with ``p``- and ``outputs``-sized
+    factors instead of solves with ``R`` for every derivative.
     """
     lags, ny, nu = h.shape
     n = A.shape[0]
     w = ny + nu
     if lags * ny * nu * ny * n * w <= SE1_MAX_ENTRIES:
         return predictor.stderr_shared(predictor.markov_jacobian(A, B1, h), R1, Sigma)
+    Rinv = solve_triangular(R1, np.eye(n * w), check_finite=False)  # (R'R)^{-1} = Rinv Rinv'
+    try:
+        Ls = cholesky(Sigma, lower=True, check_finite=False)
+    except np.linalg.LinAlgError:  # a singular innovation covariance: its square root by eigenvalues
+        ev, Q = np.linalg.eigh(Sigma)
+        Ls = Q * np.sqrt(np.maximum(ev, 0.0))
     se = np.empty_like(h)
     for j in range(nu):
-        Jj = predictor.markov_jacobian(A, B1[:, :, j : j + 1], h[:, :, j : j + 1])
-        # column j's parameter layout [y lags, u_j] per lag -> the full layout [y lags, u] per lag
+        Jj = predictor.markov_jacobian(A, B1[:, :, j : j + 1], h[:, :, j : j + 1])[
+            :, :, 0
+        ]  # (lags, ny, ny, p)
+        # column j's parameter layout [y lags, u_j] per lag within the full layout [y lags, u] per lag
         idx = (np.arange(n)[:, None] * w + np.r_[np.arange(ny), ny + j][None, :]).ravel()
-        J = np.zeros((lags, ny, ny, n * w))
-        J[..., idx] = Jj[:, :, 0]
-        # cov(θ[:, a], θ[:, b]) = Σ_ab (R'R)^{-1}: var = Σ_ab g_a' Σ_ab g_b with g_a = R^{-T} J_a'
-        Gs = solve_triangular(R1, J.transpose(3, 0, 1, 2).reshape(n * w, -1), trans="T", check_finite=False)
-        Gs = Gs.reshape(n * w, lags * ny, ny)
-        var = np.einsum("pxa,pxa->x", Gs, Gs @ Sigma)
-        se[:, :, j] = np.sqrt(np.maximum(var, 0.0)).reshape(lags, ny)
+        Ri = Rinv[idx]
+        V = cholesky(Ri @ Ri.T, lower=True, check_finite=False)
+        p = idx.size
+        JV = (Jj.reshape(-1, p) @ V).reshape(lags * ny, ny, p)  # rows (k, i, a): J_kij' V
+        T = (JV.transpose(0, 2, 1).reshape(-1, ny) @ Ls).reshape(lags * ny, -1)  # (V' J_kij L_Σ) flattened
+        se[:, :, j] = np.sqrt(np.einsum("xq,xq->x", T, T)).reshape(lags, ny)
     return se
 
 
