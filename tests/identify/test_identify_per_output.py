@@ -20,6 +20,7 @@ from mpm_testbed import identify, sim
 from mpm_testbed.identify import _decoupled
 from mpm_testbed.identify._common import Run
 from mpm_testbed.identify._tc import Marginal, fit_hyper
+from mpm_testbed.identify.priors import dc_kernel
 
 kmod = sys.modules["mpm_testbed.identify.kernel"]
 LAGS = 16
@@ -158,6 +159,78 @@ def test_search_posterior_is_the_dense_posterior_at_its_hyperparameters(searched
     np.testing.assert_allclose(out["pinv"], np.sum(np.linalg.inv(L) ** 2, axis=0), rtol=1e-7)
     assert out["s2"] == pytest.approx(s2, rel=1e-10)
     assert out["fun"] == pytest.approx(obj.value(out["x"]), rel=1e-12)
+
+
+def _five_input_output_problem():
+    """Output 1 of a 1x5 loop: enough channels for three levels of the sweep's halving."""
+    rng = np.random.default_rng(11)
+    n, nu = 900, 5
+    u = rng.standard_normal((n, nu))
+    plant = sim.FOPTDModel(
+        [[1.0, -0.6, 0.4, 0.8, -0.3]], [[5.0, 3.0, 8.0, 4.0, 6.0]], [[1.0, 0.0, 2.0, 1.0, 3.0]]
+    )
+    y = plant.simulate(u) + 0.1 * rng.standard_normal((n, 1))
+    rec, s1, n_fir = _stage1(u, u, y)  # open loop: the inputs are the excitation
+    pr = _decoupled.output_problem(
+        rec.y, rec.u, s1.A, s1.Sigma, _decoupled.plugin_noise(rec.y, rec.u, s1.h1), 0, s1.t0, n_fir, s1.lo
+    )
+    s2 = pr.perp / (pr.n_eq - int(np.sum(n_fir - s1.skip)))
+    return pr, s1.skip, s1.lo, kmod._start(s1.h1, s1.skip, nu, s2, "dc")
+
+
+@pytest.mark.parametrize("which", ["three inputs", "five inputs"])
+def test_every_visit_sees_the_others_integrated_out_at_their_current_values(which, monkeypatch):
+    """Oracle: each visit's ``[[S, r], [r', zz]]`` from a dense solve over the other channels, their
+    priors from the DC kernel matrix itself, at the hyperparameters and starts they hold at that visit."""
+    if which == "three inputs":
+        _, r, u, y = _three_by_three_record()
+        rec, s1, n_fir = _stage1(r, u, y)
+        ch = slice(rec.nu, 2 * rec.nu)
+        pr = _decoupled.output_problem(
+            rec.y,
+            rec.u,
+            s1.A,
+            s1.Sigma,
+            _decoupled.plugin_noise(rec.y, rec.u, s1.h1),
+            1,
+            s1.t0,
+            n_fir,
+            s1.lo[ch],
+        )
+        s2 = pr.perp / (pr.n_eq - int(np.sum(n_fir - s1.skip[ch])))
+        skip, lo, x0 = s1.skip[ch], s1.lo[ch], kmod._start(s1.h1[:, 1:2], s1.skip[ch], rec.nu, s2, "dc")
+    else:
+        pr, skip, lo, x0 = _five_input_output_problem()
+    seen = []
+    visit = _decoupled._visit
+
+    def spy(T, pr_, st, b, *args):
+        seen.append((b, T.copy(), st.skip.copy(), st.gam.copy(), st.shape.copy()))
+        return visit(T, pr_, st, b, *args)
+
+    monkeypatch.setattr(_decoupled, "_visit", spy)
+    _decoupled.tune_output(pr, skip, lo, x0, "dc", 200, True)
+    nu = skip.size
+    assert [b for b, *_ in seen] == list(range(nu))  # one Gauss-Seidel sweep, in channel order
+    for b, T, sk, gam, shape in seen:
+        others = [o for o in range(nu) if o != b]
+        cols_o = np.concatenate(
+            [np.arange(pr.active(o, sk[o]).start, pr.active(o, sk[o]).stop) for o in others]
+        )
+        Kinv = [np.linalg.inv(dc_kernel(pr.n_fir - sk[o], np.exp(gam[o]), *shape[:, o])) for o in others]
+        at, P = 0, pr.G[np.ix_(cols_o, cols_o)].copy()
+        for Ki in Kinv:
+            P[at : at + Ki.shape[0], at : at + Ki.shape[0]] += Ki
+            at += Ki.shape[0]
+        cb = np.arange(pr.full(b).start, pr.full(b).stop)
+        X = np.linalg.solve(P, np.column_stack([pr.G[np.ix_(cols_o, cb)], pr.g[cols_o]]))
+        S = pr.G[np.ix_(cb, cb)] - pr.G[np.ix_(cb, cols_o)] @ X[:, :-1]
+        rb = pr.g[cb] - pr.G[np.ix_(cb, cols_o)] @ X[:, -1]
+        zz = pr.zz - pr.g[cols_o] @ X[:, -1]
+        scale = float(np.max(np.abs(pr.G)))
+        np.testing.assert_allclose(T[:-1, :-1], S, rtol=0, atol=1e-9 * scale)
+        np.testing.assert_allclose(T[:-1, -1], rb, rtol=0, atol=1e-9 * float(np.max(np.abs(pr.g))))
+        assert T[-1, -1] == pytest.approx(zz, rel=1e-9)
 
 
 def test_search_reaches_the_joint_optimum(searched, monkeypatch):
