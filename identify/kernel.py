@@ -74,7 +74,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import cholesky, solve_triangular
+from scipy.linalg import cholesky, qr, solve_triangular
 from scipy.signal import lfilter
 
 from . import predictor
@@ -315,13 +315,12 @@ def _markov_stderr(A, B1, h, R1, Sigma) -> np.ndarray:
         Ls = Q * np.sqrt(np.maximum(ev, 0.0))
     se = np.empty_like(h)
     for j in range(nu):
-        Jj = predictor.markov_jacobian(A, B1[:, :, j : j + 1], h[:, :, j : j + 1])[
-            :, :, 0
-        ]  # (lags, ny, ny, p)
-        # column j's parameter layout [y lags, u_j] per lag within the full layout [y lags, u] per lag
+        # (lags, ny, ny, p): column j's parameter layout [y lags, u_j] per lag ...
+        Jj = predictor.markov_jacobian(A, B1[:, :, j : j + 1], h[:, :, j : j + 1])[:, :, 0]
+        # ... within the full layout [y lags, u] per lag
         idx = (np.arange(n)[:, None] * w + np.r_[np.arange(ny), ny + j][None, :]).ravel()
-        Ri = Rinv[idx]
-        V = cholesky(Ri @ Ri.T, lower=True, check_finite=False)
+        # V V' = Ri Ri' from the triangular factor of Ri' (no squared condition number)
+        V = qr(Rinv[idx].T, mode="r", check_finite=False)[0][: idx.size].T
         p = idx.size
         JV = (Jj.reshape(-1, p) @ V).reshape(lags * ny, ny, p)  # rows (k, i, a): J_kij' V
         T = (JV.transpose(0, 2, 1).reshape(-1, ny) @ Ls).reshape(lags * ny, -1)  # (V' J_kij L_Σ) flattened
