@@ -151,7 +151,7 @@ def _active_problem(pr, skip, n_fir):
 
 
 def test_search_posterior_is_the_dense_posterior_at_its_hyperparameters(searched):
-    """The inverse maintained by rank updates gives the posterior of a fresh factorisation."""
+    """The factor assembled from the sweep's eliminations gives the posterior of a fresh factorisation."""
     pr, out, n_fir = searched
     obj = _active_problem(pr, out["skip"], n_fir)
     _, s2, _, L, theta, _ = obj.parts(out["x"])
