@@ -74,6 +74,7 @@ class VerdictStatistics:
     sigma: NDArray[np.float64]
     eta: NDArray[np.float64]
     absent_gain: NDArray[np.float64]
+    model_gain: NDArray[np.float64] | None = None  # Σ_k h0_k, the model's DC gain (a reference, not tested)
 
     def as_dict(self) -> dict[str, list]:
         """Nested lists (NaN as None) for JSON; :meth:`from_dict` reads them back exactly."""
@@ -96,11 +97,12 @@ def _array(v: Any) -> np.ndarray:
 
 
 def verdict_statistics(
-    sig: Signatures, h: ArrayLike, fitted: Mapping[str, ArrayLike] | None = None
+    sig: Signatures, h: ArrayLike, fitted: Mapping[str, ArrayLike] | None = None, h0: ArrayLike | None = None
 ) -> VerdictStatistics:
     """The statistics of one record: from its signatures ``sig``, its estimate ``h`` (for the
-    response of absent channels) and the FOPTD refit's changes ``fitted``
-    (:func:`diagnose.foptd_changes`; its ``time_constant`` and ``delay``)."""
+    response of absent channels), the FOPTD refit's changes ``fitted``
+    (:func:`diagnose.foptd_changes`; its ``time_constant`` and ``delay``) and the model's ``h0``
+    (its DC gains are the scale an appeared coupling is judged against)."""
     ha = np.asarray(h, dtype=float)
     present = sig.present
     nan = np.full(sig.shape, np.nan)
@@ -114,6 +116,7 @@ def verdict_statistics(
         sigma=np.where(present, sig.sigma.astype(float), np.nan),
         eta=np.where(present, sig.eta, np.nan),
         absent_gain=np.where(present, np.nan, ha.sum(axis=0)),
+        model_gain=None if h0 is None else np.asarray(h0, dtype=float).sum(axis=0),
     )
 
 

@@ -588,10 +588,22 @@ def _floor_verdicts(
     return channels
 
 
-def _floor_absent(tests: Mapping[str, AbsentChannel], stats, null: NullSpread, thresholds: Thresholds):
+def _floor_absent(
+    tests: Mapping[str, AbsentChannel], stats, null: NullSpread, thresholds: Thresholds, tolerance: Tolerance
+):
     """The absent channels' response test against the floor: appeared when the identified gain Σh is
-    more than q spreads from its nominal mean."""
+    more than q spreads from its nominal mean **and** beyond the gain tolerance times the largest
+    model gain of its output (a coupling smaller than that is a model error of the size the tolerance
+    accepts on that output; a closed loop that changed leaks that much into a pruned channel)."""
     q = null.levels(thresholds.false_alarm)["absent_gain"]
+    tol = tolerance.broadcast(null.shape)
+    size = np.where(np.isfinite(tol["alpha_hi"]), np.minimum(tol["alpha_hi"], -tol["alpha_lo"]), np.nan)
+    if stats.model_gain is None:
+        floor = np.zeros(null.shape)
+    else:
+        with np.errstate(invalid="ignore"):
+            floor = np.nanmax(np.where(np.isfinite(size), size * np.abs(stats.model_gain), np.nan), axis=1)
+        floor = np.broadcast_to(np.nan_to_num(floor)[:, None], null.shape)
     z = z_scores(stats, null)["absent_gain"]
     out = {}
     fa = thresholds.false_alarm / max(null.tests(), 1)
@@ -599,8 +611,9 @@ def _floor_absent(tests: Mapping[str, AbsentChannel], stats, null: NullSpread, t
         i, j = _row_major(name)
         zi = float(z[i - 1, j - 1])
         qi = float(q[i - 1, j - 1])
-        status = ChannelStatus.APPEARED if abs(zi) > qi else ChannelStatus.ABSENT
         gain = float(stats.absent_gain[i - 1, j - 1]) - float(null.mean["absent_gain"][i - 1, j - 1])
+        big = abs(gain) > floor[i - 1, j - 1]
+        status = ChannelStatus.APPEARED if abs(zi) > qi and big else ChannelStatus.ABSENT
         se = float(null.spread["absent_gain"][i - 1, j - 1])
         out[name] = AbsentChannel(name, status, gain, se, abs(zi), qi, fa)
     return MappingProxyType(out)
@@ -692,7 +705,7 @@ def _with_floor(sig, statistics, null, tolerance, thresholds, dyn, dc, nominal, 
     """The channels' verdicts and the absent channels' tests against a measured noise floor."""
     _check_floor(sig, null, statistics)
     channels = _floor_verdicts(sig, statistics, null, tolerance, thresholds, dyn, dc, nominal)
-    return channels, (_floor_absent(tests, statistics, null, thresholds) if tests else tests)
+    return channels, (_floor_absent(tests, statistics, null, thresholds, tolerance) if tests else tests)
 
 
 def _check_floor(sig: Signatures, null, statistics) -> None:

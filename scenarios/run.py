@@ -371,7 +371,7 @@ def diagnose_signatures(
 def record_statistics(model, h, h0, stderr) -> tuple[diagnose.Signatures, diagnose.VerdictStatistics]:
     """The signatures of one estimate ``h`` against ``h0`` and the statistics its verdicts test."""
     sig = model_signatures(model, h, h0, stderr)
-    return sig, diagnose.verdict_statistics(sig, h, diagnose.foptd_changes(h, h0))
+    return sig, diagnose.verdict_statistics(sig, h, diagnose.foptd_changes(h, h0), h0)
 
 
 def null_seed(seed: Seed, k: int) -> np.random.SeedSequence:

@@ -43,7 +43,7 @@ def _tolerance(gain=0.1, tc=0.25):
 
 def _stats(h):
     sig = diagnose.signatures(h, _h())
-    return sig, diagnose.verdict_statistics(sig, h, diagnose.foptd_changes(h, _h()))
+    return sig, diagnose.verdict_statistics(sig, h, diagnose.foptd_changes(h, _h()), _h())
 
 
 def _estimate(rng, h_true, noise):
@@ -179,3 +179,28 @@ def test_null_spread_round_trips_and_refuses_too_few_records():
     sig = _stats(_h())[0]
     with pytest.raises(diagnose.DiagnoseError, match="statistics: give"):
         diagnose.diagnose(sig, tolerance=_tolerance(), null=null)
+
+
+def test_a_pruned_absent_channel_needs_a_coupling_beyond_the_gain_tolerance_of_its_output():
+    """A regularised estimator prunes an absent channel to ~0 on nominal records, so its spread is tiny
+    and any leakage is many spreads out: an appeared coupling must also exceed the gain tolerance times
+    the output's largest model gain (0.1 x 1.5 here)."""
+    rng = np.random.default_rng(8)
+    e = 0.003
+
+    def pruned(h):
+        h = h.copy()
+        h[:, 1, 0] = 1e-6 * rng.standard_normal(N)
+        return h
+
+    null = diagnose.NullSpread.from_statistics(
+        [_stats(pruned(_estimate(rng, _h(), e)))[1] for _ in range(20)]
+    )
+    for coupling, want in ((0.05, ()), (0.5, ("p21",))):
+        gain = K.copy()
+        gain[1, 0] = coupling
+        h = _estimate(rng, _h(gain=gain), e)
+        sig, stats = _stats(h)
+        tests = diagnose.absent_channels(h, _h(), None)
+        diag = diagnose.diagnose(sig, tolerance=_tolerance(), null=null, statistics=stats, absent_tests=tests)
+        assert diag.appeared == want
