@@ -495,8 +495,9 @@ def _reason(fl: _Floor, tolerance: Tolerance, tol: dict, i: int, j: int, unresol
     worst = max(ratio, key=lambda p: ratio[p] if np.isfinite(ratio[p]) else np.inf)
     r = ratio[worst]
     what = ", ".join(_TOL_NAMES[p] for p in unresolved)
-    if not np.isfinite(r):
-        return f"{what}: the response is not resolved by these data"
+    if not np.isfinite(r) or r > 30:
+        # beyond ~1000 times the samples no record of this kind resolves it: say so plainly
+        return f"{what}: not resolved by records of this kind (more samples or movement will not do)"
     unit = "samples" if worst == "delay" else ""
     size = f"{limits[worst]:g} {unit}".strip() if unit else f"{limits[worst]:.0%}"
     return (
