@@ -22,6 +22,7 @@ from pathlib import Path
 from mpm_testbed.scenarios.generated import generated_plant
 from mpm_testbed.scenarios.montecarlo import load_suite, load_variant, open_executor, plant_summary, run_study
 from mpm_testbed.scenarios.toml_io import read_toml
+from mpm_testbed.sim import parse_channel
 
 SUITE = Path(__file__).resolve().parent.parent / "scenarios" / "suite" / "suite.toml"
 
@@ -58,11 +59,26 @@ def main(argv=None) -> int:
             out[p.name] = s
             _print(p.name, ny, nu, runs, s, _snr(p.nominal))
     print(f"total {time.perf_counter() - t_all:.0f} s")
-    print("inconclusive: 0 by construction - no channel is called inconclusive until the detectability")
-    print("figure (per-channel resolvable change) is built; the column is there to be filled.")
+    _calibration(out)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1, default=str))
     return 0
+
+
+def _calibration(out) -> None:
+    """The suite-wide check of the detectability figures: detection among changes called resolvable."""
+    res = [d for s in out.values() for d in s["changes"].values() if d.get("resolvable")]
+    unres = [d for s in out.values() for d in s["changes"].values() if not d.get("resolvable")]
+    rate = sum(d["rate"] for d in res) / len(res) if res else float("nan")
+    worst = min((d["rate"] for d in res), default=float("nan"))
+    print(
+        f"calibration: {len(res)} injected changes called resolvable (figure <= size): mean detection"
+        f" {_pct(rate)}, lowest {_pct(worst)}; {len(unres)} not resolvable"
+        f" (mean detection {_pct(sum(d['rate'] for d in unres) / len(unres) if unres else float('nan'))})"
+    )
+    incs = [s["inconclusive"] for s in out.values() if s["inconclusive"] == s["inconclusive"]]
+    if incs:
+        print(f"inconclusive channel verdicts, mean over plants: {_pct(sum(incs) / len(incs))}")
 
 
 def _snr(path: Path):
@@ -84,9 +100,12 @@ def _print(name, ny, nu, runs, s, snr) -> None:
     for c, d in s["changes"].items():
         e = d["expected"]
         what = ", ".join(f"{v}={e[v]}" for v in ("delay", "time_constant", "gain") if e[v] != "unchanged")
-        i, j = int(c[1]) - 1, int(c[2]) - 1
+        i, j = parse_channel(c, snr.shape) if snr is not None else (0, 0)
         tag = "" if snr is None else f"snr {snr[i, j]:5.1f}{' (weak)' if snr[i, j] < 1 else ''}"
-        print(f"    {c} {tag:13s}: {what:45s} detected {_pct(d['rate'])}")
+        fig = d.get("figure")
+        res = "resolvable" if d.get("resolvable") else "not resolvable"
+        cal = "" if fig is None else f"  ({d['parameter']} figure {fig:.3g} vs {d['size']:g}: {res})"
+        print(f"    {c} {tag:13s}: {what:45s} detected {_pct(d['rate'])}{cal}")
     sys.stdout.flush()
 
 

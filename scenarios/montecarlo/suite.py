@@ -87,6 +87,30 @@ def _flags(ch: Mapping[str, Any]) -> bool:
     return any(ch.get(v) not in _NULL for v in VERDICTS) or ch.get("status") == "appeared"
 
 
+def _resolvability(scenario, channel: str, expected: Mapping[str, Any], records) -> dict[str, Any]:
+    """The injected change's parameter and size X, the runs' median detectability figure for it and
+    whether the channel was called resolvable for X (figure <= X): the calibration check of the
+    detectability figures (among resolvable changes the detection rate should reach the power)."""
+    import numpy as np
+
+    i, j = scenario.model.channel_index(channel)
+    if expected["delay"] != "unchanged":
+        param, size = "delay", float(abs(scenario.delay_shift[i, j]))
+    elif expected["time_constant"] != "unchanged":
+        param, size = "time_constant", float(abs(scenario.mismatch["time_constant"][i, j]))
+    else:
+        param, size = "gain", float(abs(scenario.mismatch["gain"][i, j]))
+    figs = [r.channels[channel]["detectable"].get(param) for r in records]
+    figs = [f for f in figs if f is not None]
+    figure = float(np.median(figs)) if figs else None
+    return {
+        "parameter": param,
+        "size": size,
+        "figure": figure,
+        "resolvable": figure is not None and figure <= size,
+    }
+
+
 def _cost(records: Sequence[Any]) -> float:  # RunRecords
     t = [r.timings["total"] for r in records if "total" in r.timings]
     return sum(t) / len(t) if t else float("nan")
@@ -113,6 +137,7 @@ def plant_summary(nominal, mismatch) -> dict[str, Any]:
     for c, e in changed.items():
         hits = sum(all(verdict_matches(r.channels[c][v], e[v]) for v in VERDICTS) for r in ok_mis)
         changes[c] = {"expected": e, "rate": hits / len(mis) if mis else float("nan")}
+        changes[c].update(_resolvability(mismatch.scenario, c, e, ok_mis))
     fa_mis = sum(
         any(_flags(ch) for c, ch in r.channels.items() if c not in changed)
         or any(_flags(ch) for ch in r.absent.values())
