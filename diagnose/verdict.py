@@ -34,9 +34,10 @@ FOPTD channel is read from the refit of its whole response and its delay from
 the refit's fractional delay; each channel gets its detectability figures, and a
 parameter without a flag whose figure exceeds its tolerance is "inconclusive"
 (a channel with all three so is ``INCONCLUSIVE``).  A parameter the data cannot
-resolve at its tolerance is flagged only for a change at least its figure (a
-delay never).  Absent channels are tested against the floor too; the levels I
-are still reported.
+resolve at its tolerance is still flagged when its test passes, except a
+delay.  With ``thresholds.attribution`` the parameter tests decide the mismatch
+(η does not gate it).  Absent channels are tested against the floor too; the
+levels I are still reported.
 """
 
 from __future__ import annotations
@@ -397,6 +398,7 @@ class _Floor:
     sigma: NDArray[np.int_]  # σ - round(μ_σ)
     detectable: dict[str, NDArray[np.float64]]
     resolve_floor: dict[str, NDArray[np.float64]]
+    attribution: bool = True
 
 
 def _floor(
@@ -432,6 +434,7 @@ def _floor(
         p: np.where(detectable[p] <= limits[p], 0.0, np.nan_to_num(detectable[p], nan=np.inf)) for p in limits
     }
     return _Floor(
+        attribution=thresholds.attribution,
         resolve_floor=resolve_floor,
         z=z_scores(stats, null),
         q=q,
@@ -465,8 +468,8 @@ def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
 
 
 def _unresolved(fl: _Floor, parameter: str, i: int, j: int) -> float:
-    """0, or the detectability figure where it exceeds the tolerance: a parameter the data cannot
-    resolve at its tolerance is flagged only for a change at least that large."""
+    """0, or the detectability figure where it exceeds the tolerance (the parameter cannot be
+    resolved at its tolerance)."""
     return float(fl.resolve_floor[parameter][i, j])
 
 
@@ -510,12 +513,12 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
     """Verdicts of one channel against a measured noise floor (see :func:`diagnose`)."""
     delay = _floor_delay(fl, i, j, tolerance.delay)
     a, b, t = fl.gain[i, j], fl.shape[i, j], fl.tc[i, j]
-    sig_gain = abs(fl.z["gain"][i, j]) > fl.q["gain"][i, j] and abs(a) >= _unresolved(fl, "gain", i, j)
+    sig_gain = abs(fl.z["gain"][i, j]) > fl.q["gain"][i, j]
     gain_up = bool(sig_gain and a > tol["alpha_hi"][i, j])
     gain_down = bool(sig_gain and a < tol["alpha_lo"][i, j])
     tc_size = 1.0 if tolerance.time_constant_change is None else tolerance.time_constant_change
     if np.isfinite(t):  # an FOPTD channel: the refit's time constant, in relative units
-        big = abs(t) > max(tc_size, _unresolved(fl, "time_constant", i, j))
+        big = abs(t) > tc_size
         tc_beyond = bool(abs(fl.z["fitted_time_constant"][i, j]) > fl.q["fitted_time_constant"][i, j] and big)
     else:
         outside = not np.isnan(b) and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
@@ -524,8 +527,11 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
         tol["alpha_hi"][i, j], -tol["alpha_lo"][i, j]
     ):
         tc_beyond = True  # α disagrees with the DC gain: the shape changed, not the gain
-    eta_sig = fl.z["eta"][i, j] > fl.q["eta"][i, j] and sig.eta[i, j] > tol["eta"][i, j]
-    mismatch, tc, gain = _parameter_verdicts(delay, bool(eta_sig), tc_beyond, gain_up, gain_down, True)
+    # with attribution the calibrated parameter tests decide (η's nominal spread on a weak channel
+    # would hide a change they find); without it η alone, against its own spread
+    attribution = fl.attribution
+    eta_sig = attribution or (fl.z["eta"][i, j] > fl.q["eta"][i, j] and sig.eta[i, j] > tol["eta"][i, j])
+    mismatch, tc, gain = _parameter_verdicts(delay, bool(eta_sig), tc_beyond, gain_up, gain_down, attribution)
     if tc == TimeConstantVerdict.CHANGED and dynamics[i, j]:
         tc = TimeConstantVerdict.DYNAMICS
     ok = _resolvable(fl, tolerance, tol, i, j)
