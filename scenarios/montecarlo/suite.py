@@ -100,7 +100,7 @@ def _resolvability(scenario, channel: str, expected: Mapping[str, Any], records)
         param, size = "time_constant", float(abs(scenario.mismatch["time_constant"][i, j]))
     else:
         param, size = "gain", float(abs(scenario.mismatch["gain"][i, j]))
-    figs = [r.channels[channel]["detectable"].get(param) for r in records]
+    figs = [(r.channels[channel].get("detectable") or {}).get(param) for r in records]
     figs = [f for f in figs if f is not None]
     figure = float(np.median(figs)) if figs else None
     return {
