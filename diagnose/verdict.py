@@ -35,7 +35,8 @@ the refit's fractional delay; each channel gets its detectability figures, and a
 parameter without a flag whose figure exceeds its tolerance is "inconclusive"
 (a channel with all three so is ``INCONCLUSIVE``).  A parameter the data cannot
 resolve at its tolerance is still flagged when its test passes, except a
-delay.  With ``thresholds.attribution`` the parameter tests decide the mismatch
+delay, and a channel with no parameter resolvable gets no flag at all.  With
+``thresholds.attribution`` the parameter tests decide the mismatch
 (η does not gate it).  Absent channels are tested against the floor too; the
 levels I are still reported.
 """
@@ -535,6 +536,15 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
     if tc == TimeConstantVerdict.CHANGED and dynamics[i, j]:
         tc = TimeConstantVerdict.DYNAMICS
     ok = _resolvable(fl, tolerance, tol, i, j)
+    if not any(ok.values()):
+        # the whole channel is within the noise: its statistics' tails are not to be trusted (a weak
+        # channel's refit now and then collapses its time constant 11 spreads out), so no flag
+        mismatch, delay, tc, gain = (
+            False,
+            DelayVerdict.UNCHANGED,
+            TimeConstantVerdict.UNCHANGED,
+            GainVerdict.UNCHANGED,
+        )
     if delay == DelayVerdict.UNCHANGED and not ok["delay"]:
         delay = DelayVerdict.INCONCLUSIVE
     if tc == TimeConstantVerdict.UNCHANGED and not ok["time_constant"]:
@@ -542,7 +552,7 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
     if gain == GainVerdict.UNCHANGED and not ok["gain"]:
         gain = GainVerdict.INCONCLUSIVE
     unresolved = [p for p in ("gain", "time_constant", "delay") if not ok[p]]
-    status = ChannelStatus.INCONCLUSIVE if len(unresolved) == 3 and not mismatch else ChannelStatus.DIAGNOSED
+    status = ChannelStatus.INCONCLUSIVE if len(unresolved) == 3 else ChannelStatus.DIAGNOSED
     detectable = {p: _finite_or_none(fl.detectable[p][i, j]) for p in ("gain", "time_constant", "delay")}
     return mismatch, delay, tc, gain, status, detectable, _reason(fl, tolerance, tol, i, j, unresolved)
 
