@@ -177,10 +177,10 @@ def foptd_changes(
     y = ha[:, ii, jj]
     k0, t0, d0 = K0[ii, jj], T0[ii, jj], th0[ii, jj]
     lo, hi = np.maximum(d0 - span, 0.0), np.minimum(d0 + span, n - 3.0)
-    best = None
-    for start in (0.0, 1.0, -1.0):
+    best = np.stack(_fit(y, k0.copy(), t0.copy(), np.clip(d0, lo, hi), lo, hi))
+    for start in (1.0, -1.0):
         fit = np.stack(_fit(y, k0.copy(), t0.copy(), np.clip(d0 + start, lo, hi), lo, hi))
-        best = fit if best is None else np.where(fit[3] < best[3], fit, best)
+        best = np.where(fit[3] < best[3], fit, best)
     out["gain"][ii, jj] = best[0] / k0 - 1.0
     out["time_constant"][ii, jj] = best[1] / t0 - 1.0
     out["delay"][ii, jj] = best[2] - d0

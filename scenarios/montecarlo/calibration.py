@@ -264,7 +264,14 @@ def calibrate_bands(
                 continue
             out[f"{key}_lo"][i, j] = min(float(np.quantile(v, q, method="lower")), -tiny)
             out[f"{key}_hi"][i, j] = max(float(np.quantile(v, 1 - q, method="higher")), tiny)
-    return diagnose.Tolerance(eta=tiny, delay=scenario.tolerance.delay, **out)
+    return diagnose.Tolerance(
+        eta=tiny,
+        alpha_hi=out["alpha_hi"],
+        alpha_lo=out["alpha_lo"],
+        beta_hi=out["beta_hi"],
+        beta_lo=out["beta_lo"],
+        delay=scenario.tolerance.delay,
+    )
 
 
 def flag_rates(

@@ -100,8 +100,8 @@ def _resolvability(scenario, channel: str, expected: Mapping[str, Any], records)
         param, size = "time_constant", float(abs(scenario.mismatch["time_constant"][i, j]))
     else:
         param, size = "gain", float(abs(scenario.mismatch["gain"][i, j]))
-    figs = [(r.channels[channel].get("detectable") or {}).get(param) for r in records]
-    figs = [f for f in figs if f is not None]
+    raw = [(r.channels[channel].get("detectable") or {}).get(param) for r in records]
+    figs: list[float] = [float(f) for f in raw if f is not None]
     figure = float(np.median(figs)) if figs else None
     return {
         "parameter": param,
