@@ -76,3 +76,8 @@ def real_number(name: str, value, *, low: float, high: float, low_open: bool, hi
         hi = ")" if high_open else "]"
         raise DiagnoseError(f"{name} = {value!r}; it must be a number in {lo}{low:g}, {high:g}{hi}")
     return v
+
+
+def finite_or_none(x: float) -> float | None:
+    """``x`` as a float, or None where it is not finite (JSON has no NaN)."""
+    return float(x) if np.isfinite(x) else None

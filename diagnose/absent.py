@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validate import channel_name, markov_array, real_number
+from ._validate import channel_name, finite_or_none, markov_array, real_number
 from .errors import DiagnoseError
 
 __all__ = ["AbsentChannel", "ChannelStatus", "absent_channels"]
@@ -78,16 +78,12 @@ class AbsentChannel:
         out.update(mismatch=appeared, delay="unchanged", time_constant="unchanged", gain=self.gain_verdict)
         out.update(status=self.status, detectable=dict.fromkeys(("gain", "time_constant", "delay")))
         out.update(
-            identified_gain=_finite(self.gain),
-            identified_gain_stderr=_finite(self.gain_stderr),
-            statistic=_finite(self.statistic),
-            critical=_finite(self.critical),
+            identified_gain=finite_or_none(self.gain),
+            identified_gain_stderr=finite_or_none(self.gain_stderr),
+            statistic=finite_or_none(self.statistic),
+            critical=finite_or_none(self.critical),
         )
         return out
-
-
-def _finite(x: float) -> float | None:
-    return x if math.isfinite(x) else None
 
 
 def _chi2_1_quantile(p: float) -> float:

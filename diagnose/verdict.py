@@ -55,7 +55,7 @@ from numpy.typing import ArrayLike, NDArray
 from ._signatures import Signatures
 from ._significance import significance
 from ._statistics import beta_shape
-from ._validate import channel_name
+from ._validate import channel_name, finite_or_none
 from .absent import AbsentChannel, ChannelStatus
 from .errors import DiagnoseError
 from .null import NullSpread, VerdictStatistics, power_level, z_scores
@@ -332,6 +332,26 @@ def _parameter_verdicts(
     return True, TimeConstantVerdict.UNCHANGED, GainVerdict.UNCHANGED
 
 
+def _verdict(
+    sig: Signatures, levels, i: int, j: int, alpha_change, beta_change, **verdicts
+) -> ChannelVerdict:
+    """One channel's :class:`ChannelVerdict`: its signatures and levels I, the changes compared with
+    the tolerances, and ``verdicts`` (mismatch, delay, time_constant, gain and optional fields)."""
+    return ChannelVerdict(
+        channel=channel_name(i, j),
+        eta=float(sig.eta[i, j]),
+        sigma=int(sig.sigma[i, j]),
+        alpha=float(sig.alpha[i, j]),
+        beta=float(sig.beta[i, j]),
+        alpha_change=float(alpha_change),
+        beta_change=float(beta_change),
+        I_eta=float(levels["eta"][i, j]),
+        I_alpha=float(levels["alpha"][i, j]),
+        I_beta=float(levels["beta"][i, j]),
+        **verdicts,
+    )
+
+
 def _channel_verdicts(
     sig: Signatures, nominal: _Nominal, tolerance: Tolerance, thresholds: Thresholds, dynamics, dc_change
 ) -> dict[str, ChannelVerdict]:
@@ -343,9 +363,8 @@ def _channel_verdicts(
         alpha_change = np.where(present, (sig.alpha - ref) / (1.0 + ref), np.nan)
         beta_change = beta_shape(sig.beta, sig.alpha, sig.h0_peak) - nominal.shape_ref
     tol = tolerance.broadcast(sig.shape)
-    i_eta = significance(np.where(present, sig.eta, 0), np.where(present, nominal.eta, 0))
-    i_alpha = significance(np.where(present, sig.alpha, 0), np.where(present, nominal.alpha, 0))
-    i_beta = significance(np.where(present, sig.beta, 0), np.where(present, nominal.beta, 0))
+    levels = _levels(sig, nominal)
+    i_eta, i_alpha, i_beta = levels["eta"], levels["alpha"], levels["beta"]
     shift = sig.sigma - nominal.sigma
     channels: dict[str, ChannelVerdict] = {}
     for i, j in np.argwhere(present):
@@ -364,23 +383,9 @@ def _channel_verdicts(
         mismatch, tc, gain = _parameter_verdicts(
             delay, bool(eta_sig), tc_beyond, gain_up, gain_down, thresholds.attribution
         )
-        name = channel_name(i, j)
-        channels[name] = ChannelVerdict(
-            channel=name,
-            eta=float(sig.eta[i, j]),
-            sigma=int(sig.sigma[i, j]),
-            alpha=float(sig.alpha[i, j]),
-            beta=float(sig.beta[i, j]),
-            alpha_change=float(a),
-            beta_change=float(b),
-            I_eta=float(i_eta[i, j]),
-            I_alpha=float(i_alpha[i, j]),
-            I_beta=float(i_beta[i, j]),
-            mismatch=mismatch,
-            delay=delay,
-            time_constant=TimeConstantVerdict.DYNAMICS if tc == "changed" and dynamics[i, j] else tc,
-            gain=gain,
-        )
+        tc = TimeConstantVerdict.DYNAMICS if tc == "changed" and dynamics[i, j] else tc
+        v = _verdict(sig, levels, i, j, a, b, mismatch=mismatch, delay=delay, time_constant=tc, gain=gain)
+        channels[v.channel] = v
     return channels
 
 
@@ -398,7 +403,9 @@ class _Floor:
     delay: NDArray[np.float64]  # fitted delay change - μ (NaN: use σ)
     sigma: NDArray[np.int_]  # σ - round(μ_σ)
     detectable: dict[str, NDArray[np.float64]]
-    resolve_floor: dict[str, NDArray[np.float64]]
+    limits: dict[str, NDArray[np.float64]]  # each parameter's tolerance, in the figure's units
+    resolvable: dict[str, NDArray[np.bool_]]  # figure <= limit: a tolerance-sized change would show
+    tc_size: float  # the relative time-constant change the tolerance stands for
     attribution: bool = True
 
 
@@ -431,12 +438,11 @@ def _floor(
         "time_constant": np.full(null.shape, tc_size),
         "delay": np.full(null.shape, float(tolerance.delay)),
     }
-    resolve_floor = {
-        p: np.where(detectable[p] <= limits[p], 0.0, np.nan_to_num(detectable[p], nan=np.inf)) for p in limits
-    }
     return _Floor(
         attribution=thresholds.attribution,
-        resolve_floor=resolve_floor,
+        limits=limits,
+        resolvable={p: detectable[p] <= limits[p] for p in limits},  # NaN figure: not resolvable
+        tc_size=tc_size,
         z=z_scores(stats, null),
         q=q,
         zp=zp,
@@ -454,13 +460,12 @@ def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
     beyond q spreads; σ (whole samples) where no delay was fitted."""
     d = fl.delay[i, j]
     if np.isfinite(d):
-        floor = _unresolved(fl, "delay", i, j)
-        if abs(fl.z["delay"][i, j]) <= fl.q["delay"][i, j] or abs(d) < max(tol_delay - 0.5, floor):
-            return DelayVerdict.UNCHANGED
-        if floor > 0:
+        if not fl.resolvable["delay"][i, j]:
             # a delay the data cannot resolve at its tolerance: the fit of a response near the noise
             # has heavy tails (on an ill-conditioned plant nominal records reach 10 spreads), so no
             # change is claimed; the verdict becomes "inconclusive"
+            return DelayVerdict.UNCHANGED
+        if abs(fl.z["delay"][i, j]) <= fl.q["delay"][i, j] or abs(d) < tol_delay - 0.5:
             return DelayVerdict.UNCHANGED
         return DelayVerdict.INCREASED if d > 0 else DelayVerdict.DECREASED
     if abs(fl.z["sigma"][i, j]) <= fl.q["sigma"][i, j]:
@@ -468,33 +473,14 @@ def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
     return delay_verdict(int(fl.sigma[i, j]), tol_delay)
 
 
-def _unresolved(fl: _Floor, parameter: str, i: int, j: int) -> float:
-    """0, or the detectability figure where it exceeds the tolerance (the parameter cannot be
-    resolved at its tolerance)."""
-    return float(fl.resolve_floor[parameter][i, j])
-
-
 _TOL_NAMES = {"gain": "gain", "time_constant": "time-constant", "delay": "delay"}
 
 
-def _resolvable(fl: _Floor, tolerance: Tolerance, tol: dict, i: int, j: int) -> dict[str, bool]:
-    """Whether a change of each parameter's tolerance would be found with the chosen power."""
-    tc_size = 1.0 if tolerance.time_constant_change is None else tolerance.time_constant_change
-    limits = {
-        "gain": min(tol["alpha_hi"][i, j], -tol["alpha_lo"][i, j]),
-        "time_constant": tc_size,
-        "delay": float(tolerance.delay),
-    }
-    return {p: bool(fl.detectable[p][i, j] <= limits[p]) for p in limits}
-
-
-def _reason(fl: _Floor, tolerance: Tolerance, tol: dict, i: int, j: int, unresolved: list[str]) -> str:
+def _reason(fl: _Floor, i: int, j: int, unresolved: list[str]) -> str:
     """Why ``unresolved`` parameters are inconclusive and what would resolve the worst of them."""
     if not unresolved:
         return ""
-    tc_size = 1.0 if tolerance.time_constant_change is None else tolerance.time_constant_change
-    limits = {"gain": min(tol["alpha_hi"][i, j], -tol["alpha_lo"][i, j]), "time_constant": tc_size}
-    limits["delay"] = float(tolerance.delay)
+    limits = {p: float(fl.limits[p][i, j]) for p in unresolved}
     ratio = {p: fl.detectable[p][i, j] / limits[p] for p in unresolved}
     worst = max(ratio, key=lambda p: ratio[p] if np.isfinite(ratio[p]) else np.inf)
     r = ratio[worst]
@@ -517,9 +503,8 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
     sig_gain = abs(fl.z["gain"][i, j]) > fl.q["gain"][i, j]
     gain_up = bool(sig_gain and a > tol["alpha_hi"][i, j])
     gain_down = bool(sig_gain and a < tol["alpha_lo"][i, j])
-    tc_size = 1.0 if tolerance.time_constant_change is None else tolerance.time_constant_change
     if np.isfinite(t):  # an FOPTD channel: the refit's time constant, in relative units
-        big = abs(t) > tc_size
+        big = abs(t) > fl.tc_size
         tc_beyond = bool(abs(fl.z["fitted_time_constant"][i, j]) > fl.q["fitted_time_constant"][i, j] and big)
     else:
         outside = not np.isnan(b) and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
@@ -535,7 +520,7 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
     mismatch, tc, gain = _parameter_verdicts(delay, bool(eta_sig), tc_beyond, gain_up, gain_down, attribution)
     if tc == TimeConstantVerdict.CHANGED and dynamics[i, j]:
         tc = TimeConstantVerdict.DYNAMICS
-    ok = _resolvable(fl, tolerance, tol, i, j)
+    ok = {p: bool(r[i, j]) for p, r in fl.resolvable.items()}
     if not any(ok.values()):
         # the whole channel is within the noise: its statistics' tails are not to be trusted (a weak
         # channel's refit now and then collapses its time constant 11 spreads out), so no flag
@@ -553,12 +538,8 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
         gain = GainVerdict.INCONCLUSIVE
     unresolved = [p for p in ("gain", "time_constant", "delay") if not ok[p]]
     status = ChannelStatus.INCONCLUSIVE if len(unresolved) == 3 else ChannelStatus.DIAGNOSED
-    detectable = {p: _finite_or_none(fl.detectable[p][i, j]) for p in ("gain", "time_constant", "delay")}
-    return mismatch, delay, tc, gain, status, detectable, _reason(fl, tolerance, tol, i, j, unresolved)
-
-
-def _finite_or_none(x: float) -> float | None:
-    return float(x) if np.isfinite(x) else None
+    detectable = {p: finite_or_none(fl.detectable[p][i, j]) for p in ("gain", "time_constant", "delay")}
+    return mismatch, delay, tc, gain, status, detectable, _reason(fl, i, j, unresolved)
 
 
 def _levels(sig: Signatures, nominal: _Nominal) -> dict[str, NDArray[np.float64]]:
@@ -582,18 +563,13 @@ def _floor_verdicts(
         mismatch, delay, tc, gain, status, detectable, reason = _floor_channel(
             sig, fl, tolerance, tol, dynamics, dc_change, i, j
         )
-        name = channel_name(i, j)
-        channels[name] = ChannelVerdict(
-            channel=name,
-            eta=float(sig.eta[i, j]),
-            sigma=int(sig.sigma[i, j]),
-            alpha=float(sig.alpha[i, j]),
-            beta=float(sig.beta[i, j]),
-            alpha_change=float(fl.gain[i, j]),
-            beta_change=float(fl.shape[i, j]),
-            I_eta=float(levels["eta"][i, j]),
-            I_alpha=float(levels["alpha"][i, j]),
-            I_beta=float(levels["beta"][i, j]),
+        v = _verdict(
+            sig,
+            levels,
+            i,
+            j,
+            fl.gain[i, j],
+            fl.shape[i, j],
             mismatch=mismatch,
             delay=delay,
             time_constant=tc,
@@ -602,6 +578,7 @@ def _floor_verdicts(
             detectable=MappingProxyType(detectable),
             reason=reason,
         )
+        channels[v.channel] = v
     return channels
 
 
@@ -615,24 +592,26 @@ def _floor_absent(
     q = null.levels(thresholds.false_alarm)["absent_gain"]
     tol = tolerance.broadcast(null.shape)
     size = np.where(np.isfinite(tol["alpha_hi"]), np.minimum(tol["alpha_hi"], -tol["alpha_lo"]), np.nan)
-    if stats.model_gain is None:
-        floor = np.zeros(null.shape)
-    else:
-        with np.errstate(invalid="ignore"):
-            floor = np.nanmax(np.where(np.isfinite(size), size * np.abs(stats.model_gain), np.nan), axis=1)
-        floor = np.broadcast_to(np.nan_to_num(floor)[:, None], null.shape)
+    # per output: the gain tolerance times its largest model gain (0 for an output with none present;
+    # the products are >= 0, so 0 stands in for the absent channels without an all-NaN reduction)
+    floor = np.zeros(null.shape[0])
+    if stats.model_gain is not None:
+        scaled = np.where(np.isfinite(size), size, 0.0) * np.abs(stats.model_gain)
+        floor = np.where(np.isfinite(size), scaled, 0.0).max(axis=1)
     z = z_scores(stats, null)["absent_gain"]
     out = {}
     fa = thresholds.false_alarm / max(null.tests(), 1)
-    for name in tests:
-        i, j = _row_major(name)
-        zi = float(z[i - 1, j - 1])
-        qi = float(q[i - 1, j - 1])
-        gain = float(stats.absent_gain[i - 1, j - 1]) - float(null.mean["absent_gain"][i - 1, j - 1])
-        big = abs(gain) > floor[i - 1, j - 1]
+    for i, j in np.argwhere(np.isfinite(stats.absent_gain)):
+        name = channel_name(i, j)
+        if name not in tests:
+            continue
+        zi, qi = float(z[i, j]), float(q[i, j])
+        gain = float(stats.absent_gain[i, j]) - float(null.mean["absent_gain"][i, j])
+        big = abs(gain) > floor[i]
         status = ChannelStatus.APPEARED if abs(zi) > qi and big else ChannelStatus.ABSENT
-        se = float(null.spread["absent_gain"][i - 1, j - 1])
-        out[name] = AbsentChannel(name, status, gain, se, abs(zi), qi, fa)
+        out[name] = AbsentChannel(
+            name, status, gain, float(null.spread["absent_gain"][i, j]), abs(zi), qi, fa
+        )
     return MappingProxyType(out)
 
 

@@ -394,7 +394,6 @@ def null_spread(
     seed: Seed | None = None,
     runs: int | None = None,
     method: str | None = None,
-    map_=map,
 ) -> diagnose.NullSpread | None:
     """The measured noise floor of ``scenario``: its verdict statistics over ``runs`` nominal records.
 
@@ -406,8 +405,6 @@ def null_spread(
         Default ``scenario.null_runs``; 0 gives None (no measured floor).
     method : str, optional
         Identification method (default the scenario's): the floor is that of the estimator used.
-    map_ : callable, optional
-        ``map``-like function to spread the records over workers.
 
     Returns
     -------
@@ -418,7 +415,7 @@ def null_spread(
     method = scenario.method if method is None else method
     if runs == 0:
         return None
-    draws = list(map_(lambda k: null_draw(scenario, null_seed(seed, k), method), range(runs)))
+    draws = [null_draw(scenario, null_seed(seed, k), method) for k in range(runs)]
     return diagnose.NullSpread.from_statistics(draws)
 
 
