@@ -49,6 +49,13 @@ def _stage1(r, u, y):
     return run.rec, kmod._stage1(run.rec, None, kmod.DEFAULT_MAX_ORDER, n_fir, True, 0, 1), n_fir
 
 
+def _problem(rec, s1, n_fir, i):
+    """Output ``i``'s per-output problem from stage 1, the other outputs' noise plugged in."""
+    ch = slice(i * rec.nu, (i + 1) * rec.nu)
+    vhat = _decoupled.plugin_noise(rec.y, rec.u, s1.h1)
+    return _decoupled.output_problem(rec.y, rec.u, s1.A, s1.Sigma, vhat, i, s1.t0, n_fir, s1.lo[ch])
+
+
 def _dense_output(y, u, A, Sigma, h1, i, t0, n_fir, lo):
     """Output ``i``'s regression written out: every regressor column, plug-in by np.convolve."""
     n, ny = y.shape
@@ -107,17 +114,7 @@ def test_per_output_posterior_is_the_coupled_one_under_a_per_output_noise_model(
     at = 0
     for i in range(rec.ny):
         ch = slice(i * nu, (i + 1) * nu)
-        pr = _decoupled.output_problem(
-            rec.y,
-            rec.u,
-            s1.A,
-            s1.Sigma,
-            _decoupled.plugin_noise(rec.y, rec.u, s1.h1),
-            i,
-            s1.t0,
-            n_fir,
-            s1.lo[ch],
-        )
+        pr = _problem(rec, s1, n_fir, i)
         obj = Marginal(pr.G, pr.g, pr.zz, pr.perp, pr.n_eq, n_fir - sk[ch], "dc")
         _, _, _, Li, th_i, _ = obj.parts(np.r_[logc[ch], lam[ch], rho[ch], 0.0])
         m = th_i.size
@@ -134,9 +131,7 @@ def searched():
     rec, s1, n_fir = _stage1(r, u, y)
     i, nu = 1, rec.nu
     ch = slice(i * nu, (i + 1) * nu)
-    pr = _decoupled.output_problem(
-        rec.y, rec.u, s1.A, s1.Sigma, _decoupled.plugin_noise(rec.y, rec.u, s1.h1), i, s1.t0, n_fir, s1.lo[ch]
-    )
+    pr = _problem(rec, s1, n_fir, i)
     s2 = pr.perp / (pr.n_eq - int(np.sum(n_fir - s1.skip[ch])))
     x0 = kmod._start(s1.h1[:, i : i + 1], s1.skip[ch], nu, s2, "dc")
     out = _decoupled.tune_output(pr, s1.skip[ch], s1.lo[ch], x0, "dc", 200, True)
@@ -171,9 +166,7 @@ def _five_input_output_problem():
     )
     y = plant.simulate(u) + 0.1 * rng.standard_normal((n, 1))
     rec, s1, n_fir = _stage1(u, u, y)  # open loop: the inputs are the excitation
-    pr = _decoupled.output_problem(
-        rec.y, rec.u, s1.A, s1.Sigma, _decoupled.plugin_noise(rec.y, rec.u, s1.h1), 0, s1.t0, n_fir, s1.lo
-    )
+    pr = _problem(rec, s1, n_fir, 0)
     s2 = pr.perp / (pr.n_eq - int(np.sum(n_fir - s1.skip)))
     return pr, s1.skip, s1.lo, kmod._start(s1.h1, s1.skip, nu, s2, "dc")
 
@@ -186,17 +179,7 @@ def test_every_visit_sees_the_others_integrated_out_at_their_current_values(whic
         _, r, u, y = _three_by_three_record()
         rec, s1, n_fir = _stage1(r, u, y)
         ch = slice(rec.nu, 2 * rec.nu)
-        pr = _decoupled.output_problem(
-            rec.y,
-            rec.u,
-            s1.A,
-            s1.Sigma,
-            _decoupled.plugin_noise(rec.y, rec.u, s1.h1),
-            1,
-            s1.t0,
-            n_fir,
-            s1.lo[ch],
-        )
+        pr = _problem(rec, s1, n_fir, 1)
         s2 = pr.perp / (pr.n_eq - int(np.sum(n_fir - s1.skip[ch])))
         skip, lo, x0 = s1.skip[ch], s1.lo[ch], kmod._start(s1.h1[:, 1:2], s1.skip[ch], rec.nu, s2, "dc")
     else:
