@@ -1,0 +1,271 @@
+"""Verdicts against a measured noise floor (see :mod:`diagnose.verdict` for the rules).
+
+Each statistic of :class:`diagnose.null.VerdictStatistics` is compared with the spread of
+independent nominal records: a flag needs the statistic more than q spreads (the family-wise
+level) from the nominal mean **and** beyond its tolerance; every channel gets its detectability
+figures ((q + z_power) spreads, in the parameter's units), and what is not resolvable at its
+tolerance is "inconclusive" with the reason.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._signatures import Signatures
+from ._validate import channel_name, finite_or_none
+from .absent import AbsentChannel, ChannelStatus
+from .channel_verdict import (
+    ChannelVerdict,
+    DelayVerdict,
+    GainVerdict,
+    TimeConstantVerdict,
+    channel_record,
+    delay_verdict,
+    levels,
+    parameter_verdicts,
+)
+from .errors import DiagnoseError
+from .null import NullSpread, VerdictStatistics, power_level, z_scores
+from .settings import Thresholds
+from .tolerance import Tolerance
+
+__all__ = ["floor_diagnosis"]
+
+
+@dataclass(frozen=True, eq=False)
+class _Floor:
+    """A measured noise floor applied to one record: its z-scores, the family-wise level q and the
+    power quantile z, the bias-corrected changes and the detectability figures."""
+
+    z: dict[str, NDArray[np.float64]]
+    q: dict[str, NDArray[np.float64]]  # per statistic and channel (heavy tails raise it)
+    zp: float
+    gain: NDArray[np.float64]  # (α - μ) / (1 + μ)
+    shape: NDArray[np.float64]  # β statistic - μ
+    tc: NDArray[np.float64]  # fitted time constant against its nominal geometric mean, relative (NaN: β)
+    delay: NDArray[np.float64]  # fitted delay change - μ (NaN: use σ)
+    sigma: NDArray[np.int_]  # σ - round(μ_σ)
+    detectable: dict[str, NDArray[np.float64]]
+    limits: dict[str, NDArray[np.float64]]  # each parameter's tolerance, in the figure's units
+    resolvable: dict[str, NDArray[np.bool_]]  # figure <= limit: a tolerance-sized change would show
+    tc_size: float  # the relative time-constant change the tolerance stands for
+    attribution: bool = True
+
+
+def _floor(
+    stats: VerdictStatistics, null: NullSpread, tolerance: Tolerance, thresholds: Thresholds
+) -> _Floor:
+    q = null.levels(thresholds.false_alarm)
+    zp = power_level(thresholds.power)
+    m, sp = null.mean, null.spread
+    with np.errstate(invalid="ignore", divide="ignore"):
+        gain = np.where(1 + m["gain"] > 0, (stats.gain - m["gain"]) / (1 + m["gain"]), np.nan)
+        tol = tolerance.broadcast(null.shape)
+        bound = np.minimum(tol["beta_hi"], -tol["beta_lo"])
+        tc_size = 1.0 if tolerance.time_constant_change is None else tolerance.time_constant_change
+        sigma_sp = np.where(sp["sigma"] > 0, sp["sigma"], 0.0)
+        fitted = np.isfinite(stats.fitted_time_constant)
+        detectable = {
+            "gain": (q["gain"] + zp) * sp["gain"],
+            "time_constant": np.where(
+                fitted,
+                np.expm1((q["fitted_time_constant"] + zp) * sp["fitted_time_constant"]),
+                (q["time_constant"] + zp) * sp["time_constant"] / bound * tc_size,
+            ),
+            "delay": np.where(
+                np.isfinite(stats.delay), (q["delay"] + zp) * sp["delay"], (q["sigma"] + zp) * sigma_sp
+            ),
+        }
+    limits = {
+        "gain": np.minimum(tol["alpha_hi"], -tol["alpha_lo"]),
+        "time_constant": np.full(null.shape, tc_size),
+        "delay": np.full(null.shape, float(tolerance.delay)),
+    }
+    return _Floor(
+        attribution=thresholds.attribution,
+        limits=limits,
+        resolvable={p: detectable[p] <= limits[p] for p in limits},  # NaN figure: not resolvable
+        tc_size=tc_size,
+        z=z_scores(stats, null),
+        q=q,
+        zp=zp,
+        gain=gain,
+        shape=stats.time_constant - m["time_constant"],
+        tc=np.expm1(stats.fitted_time_constant - m["fitted_time_constant"]),
+        delay=stats.delay - m["delay"],
+        sigma=(np.nan_to_num(stats.sigma) - np.rint(np.nan_to_num(m["sigma"]))).astype(int),
+        detectable=detectable,
+    )
+
+
+def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
+    """The delay test against the floor: the fitted delay change beyond ``tol_delay - 1/2`` samples and
+    beyond q spreads; σ (whole samples) where no delay was fitted."""
+    d = fl.delay[i, j]
+    if np.isfinite(d):
+        if not fl.resolvable["delay"][i, j]:
+            # a delay the data cannot resolve at its tolerance: the fit of a response near the noise
+            # has heavy tails (on an ill-conditioned plant nominal records reach 10 spreads), so no
+            # change is claimed; the verdict becomes "inconclusive"
+            return DelayVerdict.UNCHANGED
+        if abs(fl.z["delay"][i, j]) <= fl.q["delay"][i, j] or abs(d) < tol_delay - 0.5:
+            return DelayVerdict.UNCHANGED
+        return DelayVerdict.INCREASED if d > 0 else DelayVerdict.DECREASED
+    if abs(fl.z["sigma"][i, j]) <= fl.q["sigma"][i, j]:
+        return DelayVerdict.UNCHANGED
+    return delay_verdict(int(fl.sigma[i, j]), tol_delay)
+
+
+_TOL_NAMES = {"gain": "gain", "time_constant": "time-constant", "delay": "delay"}
+
+
+def _reason(fl: _Floor, i: int, j: int, unresolved: list[str]) -> str:
+    """Why ``unresolved`` parameters are inconclusive and what would resolve the worst of them."""
+    if not unresolved:
+        return ""
+    limits = {p: float(fl.limits[p][i, j]) for p in unresolved}
+    ratio = {p: fl.detectable[p][i, j] / limits[p] for p in unresolved}
+    worst = max(ratio, key=lambda p: ratio[p] if np.isfinite(ratio[p]) else np.inf)
+    r = ratio[worst]
+    what = ", ".join(_TOL_NAMES[p] for p in unresolved)
+    if not np.isfinite(r) or r > 30:
+        # beyond ~1000 times the samples no record of this kind resolves it: say so plainly
+        return f"{what}: not resolved by records of this kind (more samples or movement will not do)"
+    unit = "samples" if worst == "delay" else ""
+    size = f"{limits[worst]:g} {unit}".strip() if unit else f"{limits[worst]:.0%}"
+    return (
+        f"{what}: within the noise of these data; about {r * r:.1f} times the samples, or {r:.1f} times"
+        f" the input movement, would resolve a {size} {_TOL_NAMES[worst]} change"
+    )
+
+
+def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, dc_change, i: int, j: int):
+    """Verdicts of one channel against a measured noise floor (see :func:`diagnose`)."""
+    delay = _floor_delay(fl, i, j, tolerance.delay)
+    a, b, t = fl.gain[i, j], fl.shape[i, j], fl.tc[i, j]
+    sig_gain = abs(fl.z["gain"][i, j]) > fl.q["gain"][i, j]
+    gain_up = bool(sig_gain and a > tol["alpha_hi"][i, j])
+    gain_down = bool(sig_gain and a < tol["alpha_lo"][i, j])
+    if np.isfinite(t):  # an FOPTD channel: the refit's time constant, in relative units
+        big = abs(t) > fl.tc_size
+        tc_beyond = bool(abs(fl.z["fitted_time_constant"][i, j]) > fl.q["fitted_time_constant"][i, j] and big)
+    else:
+        outside = not np.isnan(b) and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
+        tc_beyond = bool(abs(fl.z["time_constant"][i, j]) > fl.q["time_constant"][i, j] and outside)
+    if (gain_up or gain_down) and abs(sig.alpha[i, j] - dc_change[i, j]) > max(
+        tol["alpha_hi"][i, j], -tol["alpha_lo"][i, j]
+    ):
+        tc_beyond = True  # α disagrees with the DC gain: the shape changed, not the gain
+    # with attribution the calibrated parameter tests decide (η's nominal spread on a weak channel
+    # would hide a change they find); without it η alone, against its own spread
+    attribution = fl.attribution
+    eta_sig = attribution or (fl.z["eta"][i, j] > fl.q["eta"][i, j] and sig.eta[i, j] > tol["eta"][i, j])
+    mismatch, tc, gain = parameter_verdicts(delay, bool(eta_sig), tc_beyond, gain_up, gain_down, attribution)
+    if tc == TimeConstantVerdict.CHANGED and dynamics[i, j]:
+        tc = TimeConstantVerdict.DYNAMICS
+    ok = {p: bool(r[i, j]) for p, r in fl.resolvable.items()}
+    if not any(ok.values()):
+        # the whole channel is within the noise: its statistics' tails are not to be trusted (a weak
+        # channel's refit now and then collapses its time constant 11 spreads out), so no flag
+        mismatch, delay, tc, gain = (
+            False,
+            DelayVerdict.UNCHANGED,
+            TimeConstantVerdict.UNCHANGED,
+            GainVerdict.UNCHANGED,
+        )
+    if delay == DelayVerdict.UNCHANGED and not ok["delay"]:
+        delay = DelayVerdict.INCONCLUSIVE
+    if tc == TimeConstantVerdict.UNCHANGED and not ok["time_constant"]:
+        tc = TimeConstantVerdict.INCONCLUSIVE
+    if gain == GainVerdict.UNCHANGED and not ok["gain"]:
+        gain = GainVerdict.INCONCLUSIVE
+    unresolved = [p for p in ("gain", "time_constant", "delay") if not ok[p]]
+    status = ChannelStatus.INCONCLUSIVE if len(unresolved) == 3 else ChannelStatus.DIAGNOSED
+    detectable = {p: finite_or_none(fl.detectable[p][i, j]) for p in ("gain", "time_constant", "delay")}
+    return mismatch, delay, tc, gain, status, detectable, _reason(fl, i, j, unresolved)
+
+
+def _floor_verdicts(
+    sig, stats, null, tolerance, thresholds, dynamics, dc_change, nominal
+) -> dict[str, ChannelVerdict]:
+    """Every present channel's verdicts against a measured noise floor, in row-major order."""
+    fl = _floor(stats, null, tolerance, thresholds)
+    lv = levels(sig, nominal)
+    tol = tolerance.broadcast(sig.shape)
+    channels: dict[str, ChannelVerdict] = {}
+    for i, j in np.argwhere(sig.present):
+        mismatch, delay, tc, gain, status, detectable, reason = _floor_channel(
+            sig, fl, tolerance, tol, dynamics, dc_change, i, j
+        )
+        v = channel_record(
+            sig,
+            lv,
+            i,
+            j,
+            fl.gain[i, j],
+            fl.shape[i, j],
+            mismatch=mismatch,
+            delay=delay,
+            time_constant=tc,
+            gain=gain,
+            status=status,
+            detectable=MappingProxyType(detectable),
+            reason=reason,
+        )
+        channels[v.channel] = v
+    return channels
+
+
+def _floor_absent(
+    tests: Mapping[str, AbsentChannel], stats, null: NullSpread, thresholds: Thresholds, tolerance: Tolerance
+):
+    """The absent channels' response test against the floor: appeared when the identified gain Σh is
+    more than q spreads from its nominal mean **and** beyond the gain tolerance times the largest
+    model gain of its output (a coupling smaller than that is a model error of the size the tolerance
+    accepts on that output; a closed loop that changed leaks that much into a pruned channel)."""
+    q = null.levels(thresholds.false_alarm)["absent_gain"]
+    tol = tolerance.broadcast(null.shape)
+    size = np.where(np.isfinite(tol["alpha_hi"]), np.minimum(tol["alpha_hi"], -tol["alpha_lo"]), np.nan)
+    # per output: the gain tolerance times its largest model gain (0 for an output with none present;
+    # the products are >= 0, so 0 stands in for the absent channels without an all-NaN reduction)
+    floor = np.zeros(null.shape[0])
+    if stats.model_gain is not None:
+        scaled = np.where(np.isfinite(size), size, 0.0) * np.abs(stats.model_gain)
+        floor = np.where(np.isfinite(size), scaled, 0.0).max(axis=1)
+    z = z_scores(stats, null)["absent_gain"]
+    out = {}
+    fa = thresholds.false_alarm / max(null.tests(), 1)
+    for i, j in np.argwhere(np.isfinite(stats.absent_gain)):
+        name = channel_name(i, j)
+        if name not in tests:
+            continue
+        zi, qi = float(z[i, j]), float(q[i, j])
+        gain = float(stats.absent_gain[i, j]) - float(null.mean["absent_gain"][i, j])
+        big = abs(gain) > floor[i]
+        status = ChannelStatus.APPEARED if abs(zi) > qi and big else ChannelStatus.ABSENT
+        out[name] = AbsentChannel(
+            name, status, gain, float(null.spread["absent_gain"][i, j]), abs(zi), qi, fa
+        )
+    return MappingProxyType(out)
+
+
+def floor_diagnosis(sig, statistics, null, nominal, tests, tolerance, thresholds, dyn, dc):
+    """The channels' verdicts and the absent channels' tests against a measured noise floor."""
+    _check_floor(sig, null, statistics)
+    channels = _floor_verdicts(sig, statistics, null, tolerance, thresholds, dyn, dc, nominal)
+    return channels, (_floor_absent(tests, statistics, null, thresholds, tolerance) if tests else tests)
+
+
+def _check_floor(sig: Signatures, null, statistics) -> None:
+    if not isinstance(null, NullSpread):
+        raise DiagnoseError(f"null: expected a NullSpread, got {type(null).__name__}")
+    if not isinstance(statistics, VerdictStatistics):
+        raise DiagnoseError("statistics: give this record's verdict_statistics(...) together with null")
+    for name, shape in (("null", null.shape), ("statistics", statistics.gain.shape)):
+        if shape != sig.shape:
+            raise DiagnoseError(f"{name}: has {shape} channels, expected {sig.shape} to match sig")
