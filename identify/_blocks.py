@@ -67,21 +67,26 @@ def cols(rr) -> np.ndarray:
 
 
 def earlier_starts(value_at, best: float, skip: np.ndarray, lo: np.ndarray, chans):
-    """The delay search: per channel in ``chans``, earlier prior starts while the objective falls.
+    """The delay search: per channel in ``chans``, the earlier prior start of least objective.
 
     ``value_at(starts)`` is ``-2 log L / N`` with the priors starting at ``starts``
     (at fixed hyperparameters), ``best`` its value at ``skip``; channel ``ch`` may
-    start as early as ``lo[ch]``.  Returns the new starts and whether any moved.
+    start as early as ``lo[ch]``.  Every start in ``lo[ch] .. skip[ch] - 1`` is
+    evaluated (a profile, not a walk that stops at the first rise: a weak
+    channel's first significant stage-1 coefficient can lie several lags past its
+    dead time, with noise-sized coefficients between that a one-step walk cannot
+    cross).  Returns the new starts and whether any moved.
     """
     moved = False
     for ch in chans:
+        chosen = skip
         for start in range(skip[ch] - 1, lo[ch] - 1, -1):
             trial = skip.copy()
             trial[ch] = start
             val = value_at(trial)
-            if val >= best:
-                break
-            best, skip, moved = val, trial, True
+            if val < best:
+                best, chosen, moved = val, trial, True
+        skip = chosen
     return skip, moved
 
 

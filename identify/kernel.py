@@ -16,8 +16,8 @@ plant's Markov parameters enter the whitened equation
 
 linearly; stage 2 estimates ``h`` under one prior per channel ``p_ij`` that
 starts at the channel's dead time (``dead_time=True``): the first lag stage 1
-finds significant, ``lead`` lags earlier (default 0), and up to
-``delay_search`` earlier starts (default 1) compared by marginal likelihood.
+finds significant, ``lead`` lags earlier (default 0), and every earlier start
+down to lag 0 (or down to ``delay_search`` lags earlier) compared by marginal likelihood.
 With the DC kernel (``kernel="dc"``, default) the prior then fits a
 first-order-plus-dead-time tail almost exactly (ML drives ρ -> 1 and λ to the
 square of the pole).  Hyperparameters ``(c, λ)`` (DC: ``(c, λ, ρ)``) per channel
@@ -108,7 +108,7 @@ _OPTIONS = {
     "dead_time": True,
     "kernel": "dc",
     "lead": 0,
-    "delay_search": 1,
+    "delay_search": None,
     "fir_lags": None,
     "route": "auto",
 }
@@ -335,9 +335,10 @@ def _starts(h1, se1, shift, lead, search):
     decays from its first lag and fights a dead time.  Starting it ``lead`` lags
     before the first significant one costs accuracy: the prior then has to fit a
     jump from 0 to the peak, which drives ML to a too-fast decay λ.  A weak first
-    coefficient can miss the threshold, so ``search`` earlier starts of each channel
-    are compared by marginal likelihood (at the fitted hyperparameters; refitted when
-    a start moves).
+    coefficient can miss the threshold (on a weak channel the first one beyond it can
+    lie several lags past the dead time), so the earlier starts of each channel, all
+    of them down to lag 0 (``search`` None) or ``search`` of them, are compared by
+    marginal likelihood (at the fitted hyperparameters; refitted when a start moves).
     """
     _, ny, nu = h1.shape
     skip = np.zeros(ny * nu, dtype=int)
@@ -345,7 +346,7 @@ def _starts(h1, se1, shift, lead, search):
         for ch in range(ny * nu):
             sig = np.flatnonzero(np.abs(h1[:, ch // nu, ch % nu]) > SIGNIFICANT * se1[:, ch // nu, ch % nu])
             skip[ch] = max(0, int(sig[0]) - lead) if sig.size else 0
-    lo = np.maximum(skip - search, 0) if shift else skip
+    lo = (np.zeros_like(skip) if search is None else np.maximum(skip - search, 0)) if shift else skip
     return skip, lo
 
 
@@ -593,7 +594,8 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
         order; ``"varx"``: default 20; ``"fir"``: default by BIC over
         ``1..max_order``), ``max_order`` (int, 40), ``max_iter`` (int, 200:
         L-BFGS-B iterations), ``"fir"`` only: ``dead_time`` (bool),
-        ``lead`` (int >= 0, 0), ``delay_search`` (int >= 0, 1),
+        ``lead`` (int >= 0, 0), ``delay_search`` (int >= 0 or None:
+        how many earlier starts the delay search tries; default None, all down to lag 0),
         ``fir_lags`` (int >= lags; default 1.5 x lags: lags estimated before
         the result is truncated to ``lags``, see ``FIR_LAG_FACTOR``) and
         ``route`` (``"auto"`` default, ``"coupled"`` or ``"per_output"``: the
@@ -631,7 +633,7 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
     o["order"] = whole("kernel", "order", o["order"], allow_none=True)
     o["max_iter"] = whole("kernel", "max_iter", o["max_iter"])
     o["lead"] = whole("kernel", "lead", o["lead"], minimum=0)
-    o["delay_search"] = whole("kernel", "delay_search", o["delay_search"], minimum=0)
+    o["delay_search"] = whole("kernel", "delay_search", o["delay_search"], minimum=0, allow_none=True)
     n_fir = o["fir_lags"]
     if n_fir is None:
         n_fir = int(np.ceil(FIR_LAG_FACTOR * run.lags))

@@ -88,7 +88,7 @@ def reference_fir(r, u, y, lags):
     for ch in range(nb):
         sig = np.flatnonzero(np.abs(h1[:, ch // nu, ch % nu]) > kmod.SIGNIFICANT * se1[:, ch // nu, ch % nu])
         skip[ch] = int(sig[0]) if sig.size else 0
-    lo = np.maximum(skip - 1, 0)  # delay_search = 1: the regressor starts one lag earlier
+    lo = np.zeros_like(skip)  # delay_search None (default): every earlier start, the regressor from lag 0
     keep_lo = np.concatenate([ch * N + np.arange(lo[ch], N) for ch in range(nb)])
     Xw = np.einsum("ij,jtp->itp", W, Psi.reshape(ny, rows, nb * N)[:, :, keep_lo])
     yw = (yF @ W.T).T.reshape(-1)

@@ -146,7 +146,10 @@ def test_any_edit_runs_completely_or_is_refused_in_one_line(edits, tmp_path_fact
         res = json.loads(out.read_text())
         gain = load_scenario(scn).model.gain  # a gain of exactly 0 means "no channel" (README)
         want = {f"p{i + 1}{j + 1}" for i, j in zip(*gain.nonzero(), strict=True)}
-        assert set(res["channels"]) == want, (scn.read_text(), res["channels"].keys())
+        # absent channels are listed too when their response was tested, with their own status
+        tested = {k for k, v in res["channels"].items() if v["status"] in ("absent", "appeared")}
+        assert set(res["channels"]) - tested == want, (scn.read_text(), res["channels"].keys())
+        assert not tested & want
     else:
         assert rc == 2, (scn.read_text(), cap.err)
         err = [x for x in cap.err.splitlines() if not x.startswith("mpm: warning: ")]
