@@ -29,6 +29,7 @@ from .channel_verdict import (
     levels,
     parameter_verdicts,
 )
+from .critical import floor_levels
 from .errors import DiagnoseError
 from .null import NullSpread, VerdictStatistics, power_level, z_scores
 from .settings import Thresholds
@@ -60,10 +61,10 @@ class _Floor:
 def _floor(
     stats: VerdictStatistics, null: NullSpread, tolerance: Tolerance, thresholds: Thresholds
 ) -> _Floor:
-    q = null.levels(thresholds.false_alarm)
+    q = floor_levels(null, thresholds)
     zp = power_level(thresholds.power)
     m, sp = null.mean, null.spread
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):  # a given q may be huge
         gain = np.where(1 + m["gain"] > 0, (stats.gain - m["gain"]) / (1 + m["gain"]), np.nan)
         tol = tolerance.broadcast(null.shape)
         bound = np.minimum(tol["beta_hi"], -tol["beta_lo"])
@@ -228,7 +229,7 @@ def _floor_absent(
     more than q spreads from its nominal mean **and** beyond the gain tolerance times the largest
     model gain of its output (a coupling smaller than that is a model error of the size the tolerance
     accepts on that output; a closed loop that changed leaks that much into a pruned channel)."""
-    q = null.levels(thresholds.false_alarm)["absent_gain"]
+    q = floor_levels(null, thresholds)["absent_gain"]
     tol = tolerance.broadcast(null.shape)
     size = np.where(np.isfinite(tol["alpha_hi"]), np.minimum(tol["alpha_hi"], -tol["alpha_lo"]), np.nan)
     # per output: the gain tolerance times its largest model gain (0 for an output with none present;

@@ -6,8 +6,10 @@ tables a TOML scenario file passes through and rejects unknown keys.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
@@ -70,6 +72,14 @@ class Thresholds:
     power : float
         In [0.5, 1): the chance of finding a change of the size a channel's
         detectability figure states (default 0.95).
+    critical_values : Mapping[str, float or Mapping[str, float]], optional
+        With a measured noise floor only: per channel (``"p12"``), the multiple q of
+        the nominal spread a flag must exceed, replacing the family-wise level of
+        ``false_alarm`` for that channel - one number for all its tests, or a table
+        keyed by statistic (:data:`diagnose.null.STATISTICS`; the statistics not
+        given keep the family-wise level).  Channels not named keep it too.  Each
+        value is a finite number >= 0 (``mpm thresholds`` calibrates them on nominal
+        runs).  Stored as ``{channel: {statistic: q}}``, read-only.
 
     Notes
     -----
@@ -86,6 +96,7 @@ class Thresholds:
     attribution: bool = True
     false_alarm: float = 0.01
     power: float = 0.95
+    critical_values: Mapping[str, Mapping[str, float]] | None = None
 
     def __post_init__(self) -> None:
         for name in ("relative_to_baseline", "attribution"):
@@ -109,11 +120,49 @@ class Thresholds:
         pw = real_number("thresholds.power", self.power, low=0.5, high=1.0, low_open=False, high_open=True)
         object.__setattr__(self, "false_alarm", fa)
         object.__setattr__(self, "power", pw)
+        if self.critical_values is not None:
+            object.__setattr__(self, "critical_values", _critical_values(self.critical_values))
 
     @classmethod
     def from_dict(cls, mapping: Mapping[str, Any]) -> Thresholds:
         """Build from a mapping such as ``{"eta": 0.2}``; unknown keys raise :class:`DiagnoseError`."""
         return _from_dict(cls, mapping)
+
+
+_CHANNEL = re.compile(r"p([1-9])([1-9])|p([1-9][0-9]*)_([1-9][0-9]*)")
+
+
+def _critical_value(name: str, v: Any) -> float:
+    ok = not isinstance(v, bool) and isinstance(v, (int, float, np.integer, np.floating))
+    if not ok or not np.isfinite(v) or v < 0:
+        raise DiagnoseError(f"{name} = {v!r}; give a finite number >= 0 (a multiple of the nominal spread)")
+    return float(v)
+
+
+def _critical_values(table: Any) -> Mapping[str, Mapping[str, float]]:
+    """``{channel: q or {statistic: q}}`` checked and spread out to ``{channel: {statistic: q}}``."""
+    from .null import STATISTICS  # null imports the signatures, which import this module
+
+    where = "thresholds.critical_values"
+    if not isinstance(table, Mapping):
+        raise DiagnoseError(f"{where}: expected a table {{channel = q}}, got {table!r:.60}")
+    out: dict[str, Mapping[str, float]] = {}
+    for ch, v in table.items():
+        m = _CHANNEL.fullmatch(ch) if isinstance(ch, str) else None
+        if m is None or (m.group(3) and int(m.group(3)) < 10 and int(m.group(4)) < 10):
+            raise DiagnoseError(f"{where}: {ch!r} is not a channel name (p12, or p10_3 beyond 9)")
+        if isinstance(v, Mapping):
+            bad = [k for k in v if k not in STATISTICS]
+            if bad:
+                raise DiagnoseError(
+                    f"{where}.{ch}: unknown statistic {bad[0]!r}; allowed: {', '.join(STATISTICS)}"
+                )
+            per = {k: _critical_value(f"{where}.{ch}.{k}", x) for k, x in v.items()}
+        else:
+            q = _critical_value(f"{where}.{ch}", v)
+            per = dict.fromkeys(STATISTICS, q)
+        out[ch] = MappingProxyType(per)
+    return MappingProxyType(out)
 
 
 @dataclass(frozen=True)

@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from mpm_testbed import diagnose, sim
+from mpm_testbed.diagnose.critical import check_channels
 from mpm_testbed.mpc import MPC, MPCSettings
 
 from .checks import Number, Numbers, Whole, check_table, no_bools, size_limit
@@ -641,6 +642,7 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
         raise ScenarioError(f"{w}: [diagnosis] baseline = {show(baseline)}; use 'nominal' or 'model'")
     thresholds, tolerance = parse_diagnosis(f"{w}: [diagnosis]", dg)
     null_runs = parse_null_runs(f"{w}: [diagnosis] null_runs", dg.get("null_runs", NULL_RUNS))
+    _check_critical_values(f"{w}: [diagnosis]", thresholds, model.shape, null_runs)
     return Scenario(
         name=name,
         description=desc,
@@ -664,6 +666,21 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
         source=source,
         excitation=excitation,
     )
+
+
+def _check_critical_values(where: str, thresholds: diagnose.Thresholds, shape, null_runs: int) -> None:
+    """Per-channel critical values name channels of the model and need a measured noise floor."""
+    if not thresholds.critical_values:
+        return
+    if null_runs == 0:
+        raise ScenarioError(
+            f"{where} thresholds.critical_values: they test against a measured noise floor;"
+            " give null_runs >= 5 or remove them"
+        )
+    try:
+        check_channels(thresholds, shape)
+    except ValueError as exc:
+        raise ScenarioError(f"{where} {exc}") from None
 
 
 class AnyKeys(frozenset):
