@@ -186,6 +186,7 @@ class RunResult:
     baseline_signatures: Any = None
     timings: dict[str, float] = field(default_factory=dict)
     baseline_seed: Seed | None = None
+    statistics: diagnose.VerdictStatistics | None = None  # what a measured floor tested
 
     def baseline_description(self) -> str:
         """Which baseline the diagnosis used, in words (printed by ``mpm run`` and kept in its JSON)."""
@@ -514,4 +515,5 @@ def run_scenario(
         baseline_signatures=b_sig,
         timings=t,
         baseline_seed=b_seed,
+        statistics=stats,
     )

@@ -92,17 +92,60 @@ def rediagnose(
     *,
     thresholds: diagnose.Thresholds,
     tolerance: diagnose.Tolerance,
+    null: diagnose.NullSpread | Mapping[str, Any] | None = None,
 ) -> diagnose.Diagnosis:
     """Diagnose a stored run again with other ``thresholds`` and ``tolerance``.
 
-    With the scenario's own settings this returns the record's verdicts.
+    With the study's noise floor ``null`` (:attr:`.study.Study.null`) the floor path decides, from
+    the run's stored verdict statistics; without it the paper's levels I.  With the scenario's own
+    settings (and the study's floor, if it had one) this returns the record's verdicts.
+
+    Raises
+    ------
+    ScenarioError
+        A failed run, or a floor given for a record that kept no verdict statistics.
     """
     shape = scenario.model.shape
     if record.channels is None or record.h0_peak is None:
         raise ScenarioError(f"run {record.run} failed ({record.error}); it has no signatures to diagnose")
     sig = _signatures(record.channels, record.h0_peak, shape)
     base = None if record.baseline is None else _signatures(record.baseline, record.h0_peak, shape)
-    return diagnose.diagnose(sig, baseline=base, tolerance=tolerance, thresholds=thresholds)
+    if null is None:
+        return diagnose.diagnose(sig, baseline=base, tolerance=tolerance, thresholds=thresholds)
+    floor = null if isinstance(null, diagnose.NullSpread) else diagnose.NullSpread.from_dict(null)
+    return diagnose.diagnose(
+        sig,
+        baseline=base,
+        tolerance=tolerance,
+        thresholds=thresholds,
+        null=floor,
+        **_floor_inputs(record, scenario),
+    )
+
+
+def _floor_inputs(record: RunRecord, scenario: Scenario) -> dict[str, Any]:
+    """The stored statistics, absent-channel names and structure hints a floor verdict needs."""
+    if record.statistics is None:
+        raise ScenarioError(
+            f"run {record.run}: its record keeps no verdict statistics (a study without a noise floor,"
+            " or a record file of an older version); run the study again to re-decide it on the floor"
+        )
+    from ..run import structure_hints
+
+    st = diagnose.VerdictStatistics.from_dict(record.statistics)
+    h0 = scenario.model.markov(scenario.lags)
+    stats = replace(st, model_gain=h0.sum(axis=0))
+    hints = structure_hints(scenario.model, None)
+    dc = record.statistics.get("dc_change")
+    if dc is not None:
+        hints["dc_change"] = np.array([[np.nan if x is None else x for x in row] for row in dc], dtype=float)
+    tests = {
+        name: diagnose.AbsentChannel(
+            name, diagnose.ChannelStatus(a["status"]), np.nan, np.nan, np.nan, np.nan, np.nan
+        )
+        for name, a in record.absent.items()
+    }
+    return {"statistics": stats, "absent_tests": tests or None, **hints}
 
 
 def _all_failed(records: Sequence[RunRecord]) -> str:

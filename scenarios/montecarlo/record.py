@@ -18,7 +18,7 @@ from typing import Any
 
 from ..errors import ScenarioError
 
-__all__ = ["BASELINE_KEY", "CHANNEL_KEYS", "SIGNATURE_KEYS", "RecordError", "RunRecord"]
+__all__ = ["BASELINE_KEY", "CHANNEL_KEYS", "SIGNATURE_KEYS", "STATISTIC_KEYS", "RecordError", "RunRecord"]
 
 # spawn key of run k's baseline seed: (k, BASELINE_KEY), an independent child of the root
 BASELINE_KEY = 1_000_000
@@ -27,6 +27,8 @@ SIGNATURE_KEYS = ("eta", "sigma", "alpha", "beta")
 # what diagnose.ChannelVerdict.as_dict() writes per channel
 CHANNEL_KEYS = (*SIGNATURE_KEYS, "I_eta", "I_alpha", "I_beta", "mismatch", "delay", "time_constant", "gain")
 _VERDICT_KEYS = ("mismatch", "delay", "time_constant", "gain")
+# what diagnose.VerdictStatistics.as_dict() writes (each an (outputs, inputs) matrix, NaN as null)
+STATISTIC_KEYS = ("gain", "time_constant", "fitted_time_constant", "delay", "sigma", "eta", "absent_gain")
 
 
 class RecordError(ScenarioError):
@@ -85,6 +87,33 @@ def _per_channel_numbers(name: str, v: Any, channels: Mapping[str, Any], keys: S
     return dict(v)
 
 
+def _matrix(name: str, v: Any, shape: tuple[int, int] | None) -> tuple[int, int]:
+    """Check an ``(outputs, inputs)`` matrix of numbers or nulls; its shape (``shape`` if given)."""
+    ok = isinstance(v, list) and bool(v) and all(isinstance(r, list) and r for r in v)
+    _need(ok, f"{name} must be a matrix (a list of rows)")
+    got = (len(v), len(v[0]))
+    _need(all(len(r) == got[1] for r in v), f"{name}: rows of different lengths")
+    _need(shape is None or got == shape, f"{name}: {got[0]}x{got[1]}, expected the shape of statistics.gain")
+    _need(all(x is None or _is_num(x) for r in v for x in r), f"{name} must hold numbers or null")
+    return got
+
+
+def _statistics(v: Any) -> dict[str, Any]:
+    """The verdict statistics of a floor run (``statistics``): every key a matrix of one shape."""
+    _need(isinstance(v, dict), "statistics must be an object")
+    missing = [k for k in STATISTIC_KEYS if k not in v]
+    _need(not missing, f"statistics lacks {', '.join(missing)}")
+    extra = [k for k in v if k not in (*STATISTIC_KEYS, "dc_change")]
+    if extra:
+        raise RecordError(f"statistics has unknown key {extra[0]!r}")
+    shape = None
+    for k in STATISTIC_KEYS:
+        shape = _matrix(f"statistics.{k}", v[k], shape)
+    if v.get("dc_change") is not None:
+        _matrix("statistics.dc_change", v["dc_change"], shape)
+    return dict(v)
+
+
 @dataclass(frozen=True, eq=True)
 class RunRecord:
     """What one run of a study produced (the JSON object of :func:`.study.run_one`).
@@ -116,6 +145,11 @@ class RunRecord:
         standard error, the test statistic and its level; written only when the model lacks one.
     warnings : list of str
         The estimator's warnings (baseline ones prefixed ``baseline:``).
+    statistics : dict or None
+        What a measured noise floor tested (:meth:`diagnose.VerdictStatistics.as_dict`: each of
+        :data:`STATISTIC_KEYS` as an ``(outputs, inputs)`` matrix, null where it does not apply)
+        and ``dc_change`` (null for an FOPTD model): with the study's floor they re-decide the run
+        under other levels or tolerances without re-running it.  None without a floor.
     timings : dict of str to float
         Seconds per stage and ``total``; the only part that differs between executors.
     """
@@ -134,6 +168,7 @@ class RunRecord:
     absent: dict[str, dict[str, Any]] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
+    statistics: dict[str, Any] | None = None
 
     @property
     def ok(self) -> bool:
@@ -161,6 +196,8 @@ class RunRecord:
             )
             if self.absent:
                 doc["absent"] = self.absent
+            if self.statistics is not None:
+                doc["statistics"] = self.statistics
         if timings:
             doc["timings"] = dict(self.timings)
         return doc
@@ -230,7 +267,9 @@ class RunRecord:
         )
         warns = doc["warnings"]
         _need(isinstance(warns, list) and all(isinstance(w, str) for w in warns), "warnings must be strings")
+        stats = doc.get("statistics")
         return cls(
+            statistics=None if stats is None else _statistics(stats),
             **common,
             channels=channels,
             h0_peak=peak,

@@ -71,8 +71,9 @@ __all__ = [
     "tool_version",
 ]
 
-# /2: the header binds the file to the resolved scenario's digest and the tool version
-FORMAT = "mpm-montecarlo/2"
+# /2: the header binds the file to the resolved scenario's digest and the tool version;
+# /3: a run tested against the study's noise floor keeps its verdict statistics (re-decidable offline)
+FORMAT = "mpm-montecarlo/3"
 
 
 def run_seeds(root: int, k: int) -> tuple[np.random.SeedSequence, np.random.SeedSequence]:
@@ -202,7 +203,23 @@ def _record(head: dict[str, Any], scn: Scenario, res, t0: float) -> RunRecord:
         absent={name: a.as_dict() for name, a in diag.absent_channels.items()},
         warnings=warns,
         timings=timings,
+        statistics=_floor_statistics(scn, res),
     )
+
+
+def _floor_statistics(scn: Scenario, res) -> dict[str, Any] | None:
+    """What the floor verdicts of ``res`` tested (None when the paper's levels I decided)."""
+    if res.diagnosis.null is None or res.statistics is None:
+        return None
+    from ..run import structure_hints
+
+    dc = structure_hints(scn.model, np.asarray(res.estimate.h)).get("dc_change")
+    listed = None if dc is None else [[_finite(x) for x in row] for row in np.asarray(dc, float)]
+    return {**res.statistics.as_dict(), "dc_change": listed}
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
 
 
 def null_one(scenario_path: str, k: int, root_seed: int, method: str | None = None) -> dict[str, Any]:
@@ -526,6 +543,9 @@ class Study:
         Wall-clock seconds of this call.
     path : Path or None
         The record file.
+    null : dict or None
+        The study's measured noise floor (:meth:`diagnose.NullSpread.to_dict`; None: the paper's
+        levels I decided), the one every run was tested against.
     """
 
     scenario: Scenario
@@ -535,6 +555,7 @@ class Study:
     computed: int
     elapsed: float
     path: Path | None = None
+    null: dict[str, Any] | None = None
 
     @property
     def errors(self) -> list[RunRecord]:
@@ -618,7 +639,7 @@ def run_study(
             bar.close()
     records = [done[k] for k in sorted(done)]
     elapsed = time.perf_counter() - t_start
-    return Study(scn, root, meth, records, len(todo), elapsed, None if rf is None else rf.path)
+    return Study(scn, root, meth, records, len(todo), elapsed, None if rf is None else rf.path, null)
 
 
 def _execute(executor, todo, path, root, method, mismatch, null):
