@@ -62,7 +62,10 @@ def _thresholds(args) -> int:
         nominal = calibrate_nominal(
             args.scenarios, study, false_alarm=args.false_alarm, tolerance=dict(args.tolerance)
         )
+        if nominal.floor is not None:
+            return _floor_thresholds(args, nominal, study, out, report)
         cal, origin, spec = nominal.calibration, nominal.origin, nominal.spec
+        assert cal is not None  # a study without a noise floor has its levels-I calibration
         say("")
         say(f"Calibrated on {origin}:")
         say(cal.to_toml(origin))
@@ -107,6 +110,70 @@ def _thresholds(args) -> int:
     say(f"wrote {', '.join(written)} to {out}/")
     print("\n".join(report))
     return 0
+
+
+def _floor_thresholds(args, nominal, study, out: Path, report: list[str]) -> int:
+    """``mpm thresholds`` on a study with a measured noise floor: critical values and the level's ROC."""
+    from ..montecarlo.thresholds import sweep_changes
+    from ..report.files import atomic_write, write_json
+    from ..report.mc_plots import plot_floor_roc, plot_power
+    from ..report.plots import have_matplotlib
+
+    say = report.append
+    floor, origin, spec = nominal.floor, nominal.origin, nominal.spec
+    say("")
+    say(f"Critical values q against the noise floor, calibrated on {origin}:")
+    report += ["  " + ln for ln in floor.lines()]
+    sizes = {"gain": args.gain_sizes, "time_constant": args.tc_sizes, "delay": args.delay_sizes}
+    sweep = sweep_changes(nominal, args.scenarios[0], study, sizes=sizes, power=args.power)
+    say("")
+    what = "the calibrated critical values" if floor.critical_values else "the family-wise levels"
+    say(f"Power against the floor with {what} (tolerance {spec.gain:g} gain, {spec.time_constant:g} τ):")
+    report += _power_lines(sweep.power, args.power)
+    say("")
+    report += _roc_lines(sweep.roc)
+    doc = {"floor_calibration": floor.as_dict(), "tolerance": spec.as_dict(), "toml": floor.to_toml(origin)}
+    write_json(out / "thresholds.json", doc)
+    atomic_write(out / "critical_values.toml", floor.to_toml(origin))
+    write_json(out / "power.json", sweep.power)
+    write_json(out / "roc.json", sweep.roc)
+    written = ["thresholds.json", "critical_values.toml", "power.json", "roc.json"]
+    if have_matplotlib():
+        plot_power(sweep.power, out / "power.png")
+        plot_floor_roc(sweep.roc, out / "roc.png")
+        written += ["power.png", "roc.png"]
+    say(f"wrote {', '.join(written)} to {out}/ (critical_values.toml: a [diagnosis.thresholds] table)")
+    print("\n".join(report))
+    return 0
+
+
+def _roc_lines(roc) -> list[str]:
+    """The ROC curves as text: per tolerance scale, the per-run false-alarm and detection rates."""
+    what = ", ".join(f"{p} +{v:g}" for p, v in roc["positives"].items())
+    lines = [
+        f"ROC of the level q (per-run false-alarm setting swept; {roc['nominal_runs']} nominal runs;"
+        f" detection: right verdict on every channel of {what}):"
+    ]
+    d = roc["default"]
+    if "false_alarm" in d:
+        lines.append(
+            f"  defaults (setting {d['setting']:g}, tolerance 1x): false alarm {d['false_alarm']:.1%}"
+            f" per run, detection {d['detection']:.1%}"
+        )
+    if "calibrated" in roc:
+        c = roc["calibrated"]
+        lines.append(
+            f"  calibrated critical values: false alarm {c['false_alarm']:.1%},"
+            f" detection {c['detection']:.1%}"
+        )
+    last = len(roc["settings"]) - 1
+    idx = sorted({*range(0, last, 3), last, d["index"]})
+    lines.append(f"  {'setting':<14}" + " ".join(f"{roc['settings'][k]:>8.2g}" for k in idx))
+    lines.append(f"  {'q (ν = B-1)':<14}" + " ".join(f"{roc['level'][k]:>8.2f}" for k in idx))
+    for scale, c in roc["curves"].items():
+        lines.append(f"  {scale + 'x tol: FA':<14}" + " ".join(f"{c['false_alarm'][k]:>8.1%}" for k in idx))
+        lines.append(f"  {'   detection':<14}" + " ".join(f"{c['detection'][k]:>8.1%}" for k in idx))
+    return lines
 
 
 def _power_lines(power, want: float) -> list[str]:

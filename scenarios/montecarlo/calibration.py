@@ -51,6 +51,7 @@ __all__ = [
     "calibrate_bands",
     "flag_rates",
     "power_table",
+    "StoredRun",
     "rediagnose",
     "roc_curves",
     "scenario_thresholds",
@@ -105,22 +106,42 @@ def rediagnose(
     ScenarioError
         A failed run, or a floor given for a record that kept no verdict statistics.
     """
-    shape = scenario.model.shape
-    if record.channels is None or record.h0_peak is None:
-        raise ScenarioError(f"run {record.run} failed ({record.error}); it has no signatures to diagnose")
-    sig = _signatures(record.channels, record.h0_peak, shape)
-    base = None if record.baseline is None else _signatures(record.baseline, record.h0_peak, shape)
-    if null is None:
-        return diagnose.diagnose(sig, baseline=base, tolerance=tolerance, thresholds=thresholds)
-    floor = null if isinstance(null, diagnose.NullSpread) else diagnose.NullSpread.from_dict(null)
-    return diagnose.diagnose(
-        sig,
-        baseline=base,
-        tolerance=tolerance,
-        thresholds=thresholds,
-        null=floor,
-        **_floor_inputs(record, scenario),
-    )
+    return StoredRun(record, scenario, floor=null is not None).decide(thresholds, tolerance, null)
+
+
+class StoredRun:
+    """A stored run read once, to be decided again under many settings (a sweep re-decides each run
+    hundreds of times).  ``floor``: also read what the floor path needs (see :func:`rediagnose`)."""
+
+    def __init__(self, record: RunRecord, scenario: Scenario, *, floor: bool) -> None:
+        shape = scenario.model.shape
+        if record.channels is None or record.h0_peak is None:
+            raise ScenarioError(f"run {record.run} failed ({record.error}); it has no signatures to diagnose")
+        self.record = record
+        self.sig = _signatures(record.channels, record.h0_peak, shape)
+        self.base = None if record.baseline is None else _signatures(record.baseline, record.h0_peak, shape)
+        self.inputs = _floor_inputs(record, scenario) if floor else None
+
+    def decide(
+        self,
+        thresholds: diagnose.Thresholds,
+        tolerance: diagnose.Tolerance,
+        null: diagnose.NullSpread | Mapping[str, Any] | None = None,
+    ) -> diagnose.Diagnosis:
+        """The diagnosis under these settings (the floor path when ``null`` is given)."""
+        if null is None:
+            return diagnose.diagnose(self.sig, baseline=self.base, tolerance=tolerance, thresholds=thresholds)
+        if self.inputs is None:
+            raise ScenarioError(f"run {self.record.run}: read without its floor inputs (floor=True)")
+        floor = null if isinstance(null, diagnose.NullSpread) else diagnose.NullSpread.from_dict(null)
+        return diagnose.diagnose(
+            self.sig,
+            baseline=self.base,
+            tolerance=tolerance,
+            thresholds=thresholds,
+            null=floor,
+            **self.inputs,
+        )
 
 
 def _floor_inputs(record: RunRecord, scenario: Scenario) -> dict[str, Any]:
@@ -324,12 +345,16 @@ def flag_rates(
     thresholds: diagnose.Thresholds,
     tolerance: diagnose.Tolerance,
     want: Mapping[str, Any] | None = None,
+    null: diagnose.NullSpread | Mapping[str, Any] | None = None,
 ) -> dict[str, dict[str, float]]:
-    """Share of runs per channel and verdict whose verdict is ``want[verdict]`` (default: any change)."""
+    """Share of runs per channel and verdict whose verdict is ``want[verdict]`` (default: any change);
+    decided against the noise floor ``null`` when given (see :func:`rediagnose`)."""
     ok = [r for r in records if r.error is None]
     counts: dict[str, dict[str, int]] = {}
+    if null is not None and not isinstance(null, diagnose.NullSpread):
+        null = diagnose.NullSpread.from_dict(null)
     for rec in ok:
-        diag = rediagnose(rec, scenario, thresholds=thresholds, tolerance=tolerance)
+        diag = rediagnose(rec, scenario, thresholds=thresholds, tolerance=tolerance, null=null)
         for name, v in diag.channels.items():
             c = counts.setdefault(name, dict.fromkeys(VERDICTS, 0))
             d = v.as_dict()
@@ -350,6 +375,7 @@ def power_table(
     thresholds: diagnose.Thresholds,
     tolerance: diagnose.Tolerance,
     power: float = 0.95,
+    null: diagnose.NullSpread | Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Detection probability against change size, per swept parameter and channel.
 
@@ -357,7 +383,8 @@ def power_table(
     ``size`` (relative for gain and time constant, samples for delay).  A run
     detects a change when its verdict for that parameter reads it ("increased"
     gain, "changed" time constant, "increased" delay).  ``smallest`` is the
-    smallest size from which the power stays >= ``power``.
+    smallest size from which the power stays >= ``power``.  ``null``: decide against that noise
+    floor (the study's) instead of the levels I.
     """
     out: dict[str, Any] = {}
     for param, by_size in variants.items():
@@ -371,6 +398,7 @@ def power_table(
                 thresholds=thresholds,
                 tolerance=tolerance,
                 want=_want(verdict, value),
+                null=null,
             )
             for c, r in rates.items():
                 curve.setdefault(c, []).append(r[verdict])

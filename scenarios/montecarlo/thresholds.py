@@ -12,6 +12,12 @@ curves smooth in the change size):
 
 The runs themselves come from a ``study(path, mismatch=..., tag=...)`` callable, so the
 caller decides where they execute and where their records are kept.
+
+A study with a measured noise floor (``[diagnosis] null_runs`` > 0) is decided by the floor's
+levels q, not by the levels I: its calibration is :func:`.floor_levels.calibrate_floor` (per run and
+per channel critical values), its power curves are decided against the floor, and its ROC curves
+sweep q (:func:`.floor_levels.floor_roc`).  The levels-I calibration and detection limits are
+computed only for studies without a floor.
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ from .calibration import (
     scenario_thresholds,
     scenario_tolerance,
 )
+from .floor_levels import FloorCalibration, calibrate_floor, floor_roc
 from .record import RunRecord
 
 __all__ = ["NominalCalibration", "ThresholdSweep", "calibrate_nominal", "nominal_key", "sweep_changes"]
@@ -81,27 +88,37 @@ class NominalCalibration:
         The first scenario's nominal variant (its model, lags and method are used throughout).
     spec, tolerance : ParameterChange, diagnose.Tolerance
         The maintenance tolerance (the scenario's, overridden) and its signature-space bounds.
-    calibration : Calibration
-        Thresholds reaching ``false_alarm`` per channel.
+    calibration : Calibration or None
+        Levels I reaching ``false_alarm`` per channel (None for a floor study).
     records : list of RunRecord
         Every nominal run record.
     false_alarm : float
+    null : dict or None
+        The first study's measured noise floor (None: the paper's levels I decide).
+    floor : FloorCalibration or None
+        Its critical values per run and per channel (a floor study only).
     """
 
     scenario: Scenario
     spec: ParameterChange
     tolerance: diagnose.Tolerance
-    calibration: Calibration
+    calibration: Calibration | None
     records: list[RunRecord]
     false_alarm: float
+    null: dict[str, Any] | None = None
+    floor: FloorCalibration | None = None
 
     @property
     def origin(self) -> str:
         """One line saying what the thresholds were calibrated on."""
-        return (
-            f"{self.calibration.runs} nominal runs, {self.scenario.method},"
-            f" {self.false_alarm:g} false alarm per channel"
-        )
+        if self.floor is not None:
+            return (
+                f"{self.floor.runs} nominal runs of {self.scenario.name}, {self.scenario.method},"
+                f" floor of {self.null['draws'] if self.null else 0} records,"
+                f" {self.false_alarm:g} false alarm per run"
+            )
+        runs = self.calibration.runs if self.calibration is not None else len(self.records)
+        return f"{runs} nominal runs, {self.scenario.method}, {self.false_alarm:g} false alarm per channel"
 
 
 def calibrate_nominal(
@@ -125,7 +142,9 @@ def calibrate_nominal(
         seen.add(key)
         st = _measured(study(path, mismatch={}, tag="-nominal"), "nominal")
         first = first or st
-        records += st.records
+        # a floor study's runs are each decided against their own study's floor: only the first's pool
+        if first.null is None or st is first:
+            records += st.records
     if first is None:
         raise ScenarioError("calibrate_nominal: give at least one scenario file")
     scn = first.scenario
@@ -133,6 +152,9 @@ def calibrate_nominal(
     # nominal runs past it, and the thresholds must then be higher for the same rate
     spec = scn.tolerance.replace(dict(tolerance or {}), where="--tolerance")
     tol = scenario_tolerance(scn, spec)
+    if first.null is not None:
+        floor = calibrate_floor(records, scn, first.null, false_alarm=false_alarm, tolerance=tol)
+        return NominalCalibration(scn, spec, tol, None, records, false_alarm, first.null, floor)
     cal = calibrate(records, scn, false_alarm=false_alarm, tolerance=tol)
     return NominalCalibration(scn, spec, tol, cal, records, false_alarm)
 
@@ -173,7 +195,6 @@ def sweep_changes(
     ``sizes`` maps ``gain`` and ``time_constant`` (relative) and ``delay`` (samples) to the sizes.
     """
     scn, cal, spec, tol = nominal.scenario, nominal.calibration, nominal.spec, nominal.tolerance
-    thr = scenario_thresholds(scn, **cal.thresholds)
     variants: dict[str, dict[float, list]] = {}
     for param, grid in sizes.items():
         variants[param] = {}
@@ -184,7 +205,16 @@ def sweep_changes(
             st = _measured(
                 study(path, mismatch={_VARIANT[param]: value}, tag=f"-{param}{value:g}"), f"{param} {value:g}"
             )
+            if st.null != nominal.null:
+                raise ScenarioError(
+                    f"{path} ({param} {value:g}): its runs were tested against another noise floor than the"
+                    " nominal runs (a record file of another version?); use another --out"
+                )
             variants[param][value] = st.records
+    if nominal.floor is not None:
+        return _floor_sweep(nominal, variants, spec, power)
+    assert cal is not None  # a study without a floor has its levels-I calibration
+    thr = scenario_thresholds(scn, **cal.thresholds)
     records = nominal.records
     pw = power_table(variants, scn, thresholds=thr, tolerance=tol, power=power)
     bands = calibrate_bands(records, scn, false_alarm=nominal.false_alarm)
@@ -205,3 +235,32 @@ def sweep_changes(
     b = bands.broadcast(scn.model.shape)
     limits["bands"] = {k: v.tolist() for k, v in b.items()}
     return ThresholdSweep(pw, limits, roc, b)
+
+
+def _floor_sweep(
+    nominal: NominalCalibration, variants, spec: ParameterChange, power: float
+) -> ThresholdSweep:
+    """Power against the floor (at the calibrated critical values) and the ROC curves of its level."""
+    scn, floor = nominal.scenario, nominal.floor
+    assert floor is not None
+    thr = scenario_thresholds(scn, critical_values=floor.critical_values or None)
+    pw = power_table(
+        variants, scn, thresholds=thr, tolerance=nominal.tolerance, power=power, null=nominal.null
+    )
+    g = _roc_size(variants["gain"], spec.gain)
+    t = _roc_size(variants["time_constant"], spec.time_constant)
+    d = min(variants["delay"]) if variants.get("delay") else None
+    pos = {"gain": variants["gain"][g], "time_constant": variants["time_constant"][t]}
+    sizes = {"gain": g, "time_constant": t}
+    if d is not None:
+        pos["delay"], sizes["delay"] = variants["delay"][d], d
+    roc = floor_roc(
+        nominal.records,
+        pos,
+        scn,
+        nominal.null,
+        spec=spec,
+        calibrated=floor.critical_values or None,
+        sizes=sizes,
+    )
+    return ThresholdSweep(pw, {}, roc, {})

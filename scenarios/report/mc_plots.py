@@ -8,7 +8,9 @@ from typing import Any
 
 from .plots import pyplot, save_png
 
-__all__ = ["plot_power", "plot_roc"]
+__all__ = ["plot_floor_roc", "plot_power", "plot_roc"]
+
+FA_FLOOR = 1e-3  # the false-alarm axis starts at 0.1 %: a rate of 0 is drawn on that edge
 
 
 def plot_power(power: Mapping[str, Any], path: str | Path) -> None:
@@ -46,6 +48,59 @@ def plot_roc(roc: Mapping[str, Any], path: str | Path) -> None:
         ax.set_xlim(-0.02, 1.02)
         ax.set_ylim(-0.02, 1.02)
         ax.legend(fontsize=8)
+    fig.tight_layout()
+    save_png(fig, Path(path))
+    plt.close(fig)
+
+
+def plot_floor_roc(roc: Mapping[str, Any], path: str | Path) -> None:
+    """Detection (right verdict) against the per-run false-alarm rate as the level q sweeps, one
+    curve per maintenance-tolerance scale; logarithmic false-alarm axis from 0.1 % to 100 % (a rate
+    of 0 sits on its left edge, hollow); the defaults' and the calibrated operating points marked."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.0, 4.4))
+    for scale, c in roc["curves"].items():
+        fa = [max(x, FA_FLOOR) for x in c["false_alarm"]]
+        line = ax.plot(fa, c["detection"], marker=".", label=f"tolerance {scale}x")[0]
+        zero = [k for k, x in enumerate(c["false_alarm"]) if x == 0]
+        ax.plot(
+            [FA_FLOOR] * len(zero),
+            [c["detection"][k] for k in zero],
+            ls="none",
+            marker="o",
+            mfc="none",
+            color=line.get_color(),
+        )
+    d = roc.get("default", {})
+    if "false_alarm" in d:
+        ax.plot(
+            max(d["false_alarm"], FA_FLOOR),
+            d["detection"],
+            marker="*",
+            ms=14,
+            color="k",
+            ls="none",
+            label=f"defaults (false_alarm {d['setting']:g})",
+        )
+    if "calibrated" in roc:
+        c = roc["calibrated"]
+        ax.plot(
+            max(c["false_alarm"], FA_FLOOR),
+            c["detection"],
+            marker="D",
+            ms=8,
+            color="tab:red",
+            ls="none",
+            label="calibrated critical values",
+        )
+    ax.set_xscale("log")
+    ax.set_xlim(FA_FLOOR, 1.0)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel(f"per-run false-alarm rate (any flag, {roc['nominal_runs']} nominal runs)")
+    ax.set_ylabel("injected changes read right")
+    what = ", ".join(f"{p} +{v:g}" for p, v in roc.get("positives", {}).items())
+    ax.set_title(f"level q swept against the noise floor ({what})", fontsize=9)
+    ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     save_png(fig, Path(path))
     plt.close(fig)
