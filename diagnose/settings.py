@@ -96,7 +96,7 @@ class Thresholds:
     attribution: bool = True
     false_alarm: float = 0.01
     power: float = 0.95
-    critical_values: Mapping[str, Mapping[str, float]] | None = None
+    critical_values: Mapping[str, Any] | None = None  # {channel: q or {statistic: q}}; stored spread out
 
     def __post_init__(self) -> None:
         for name in ("relative_to_baseline", "attribution"):

@@ -22,6 +22,7 @@ if TYPE_CHECKING:
         scenario_tolerance,
     )
     from .executors import open_executor
+    from .floor_levels import FloorCalibration, calibrate_floor, floor_roc, read_critical_values
     from .golden import check_golden, golden_doc, read_golden, save_golden
     from .rates import format_rates, study_rates, wilson_interval
     from .record import RecordError, RunRecord
@@ -32,6 +33,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "Calibration",
+    "FloorCalibration",
     "NominalCalibration",
     "RecordError",
     "RunRecord",
@@ -40,11 +42,13 @@ __all__ = [
     "ThresholdSweep",
     "calibrate",
     "calibrate_bands",
+    "calibrate_floor",
     "calibrate_nominal",
     "check_golden",
     "expected_conclusions",
     "expected_verdicts",
     "flag_rates",
+    "floor_roc",
     "format_rates",
     "golden_doc",
     "load_suite",
@@ -52,6 +56,7 @@ __all__ = [
     "open_executor",
     "plant_summary",
     "power_table",
+    "read_critical_values",
     "read_golden",
     "roc_curves",
     "run_one",

@@ -104,7 +104,8 @@ def rediagnose(
     Raises
     ------
     ScenarioError
-        A failed run, or a floor given for a record that kept no verdict statistics.
+        A failed run, a floor given for a record that kept no verdict statistics, or none given for
+        one that did (it was decided on the floor, and the levels I would give other verdicts).
     """
     return StoredRun(record, scenario, floor=null is not None).decide(thresholds, tolerance, null)
 
@@ -130,6 +131,11 @@ class StoredRun:
     ) -> diagnose.Diagnosis:
         """The diagnosis under these settings (the floor path when ``null`` is given)."""
         if null is None:
+            if self.record.statistics is not None:
+                raise ScenarioError(
+                    f"run {self.record.run} was decided against its study's noise floor; give that floor"
+                    " (Study.null, the record file's first line) to re-decide it, not the levels I"
+                )
             return diagnose.diagnose(self.sig, baseline=self.base, tolerance=tolerance, thresholds=thresholds)
         if self.inputs is None:
             raise ScenarioError(f"run {self.record.run}: read without its floor inputs (floor=True)")

@@ -443,7 +443,8 @@ def floor_roc(
         if change is None:
             continue
         tol = scenario_tolerance(scenario, change)
-        fa, det, any_flag, by = [], [], [], {p: [] for p in pos}
+        fa, det, any_flag = [], [], []
+        by: dict[str, list[float]] = {p: [] for p in pos}
         for lv in levels:
             thr = replace(base, critical_values=lv)
             f, d = _point(nom, pos, thr, tol, floor)

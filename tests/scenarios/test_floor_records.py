@@ -73,6 +73,13 @@ def test_a_record_without_statistics_is_refused_on_the_floor_in_one_line(study):
         rediagnose(old, st.scenario, thresholds=st.scenario.thresholds, tolerance=tol, null=st.null)
 
 
+def test_a_floor_record_is_not_re_decided_on_the_levels_i(study):
+    st, _ = study
+    tol = scenario_tolerance(st.scenario)
+    with pytest.raises(ScenarioError, match=r"run 0 was decided against its study's noise floor; give that"):
+        rediagnose(st.records[0], st.scenario, thresholds=st.scenario.thresholds, tolerance=tol)
+
+
 def test_a_file_of_the_previous_format_is_refused_on_resume(study, tmp_path):
     _, out = study
     lines = out.read_text().splitlines()
