@@ -128,6 +128,15 @@ class Thresholds:
         """Build from a mapping such as ``{"eta": 0.2}``; unknown keys raise :class:`DiagnoseError`."""
         return _from_dict(cls, mapping)
 
+    def as_dict(self) -> dict[str, Any]:
+        """Plain values :meth:`from_dict` reads back (``critical_values`` only when given)."""
+        out: dict[str, Any] = {
+            f.name: getattr(self, f.name) for f in fields(self) if f.name != "critical_values"
+        }
+        if self.critical_values is not None:
+            out["critical_values"] = {c: dict(v) for c, v in self.critical_values.items()}
+        return out
+
 
 _CHANNEL = re.compile(r"p([1-9])([1-9])|p([1-9][0-9]*)_([1-9][0-9]*)")
 

@@ -35,6 +35,12 @@ def add_parser(subparsers) -> None:
     th.add_argument("--tc-sizes", type=sizes, default=(0.05, 0.1, 0.2, 0.5), help="relative")
     th.add_argument("--delay-sizes", type=whole_sizes, default=(1, 2), help="whole samples")
     th.add_argument("--power", type=fraction, default=0.95, help="power of the smallest change (0.95)")
+    th.add_argument(
+        "--roc-tolerances",
+        type=sizes,
+        default=(0.5, 1.0, 2.0),
+        help="tolerance multiples, one ROC curve each, on a noise-floor study (0.5,1,2)",
+    )
 
 
 def run(args) -> int:
@@ -125,7 +131,9 @@ def _floor_thresholds(args, nominal, study, out: Path, report: list[str]) -> int
     say(f"Critical values q against the noise floor, calibrated on {origin}:")
     report += ["  " + ln for ln in floor.lines()]
     sizes = {"gain": args.gain_sizes, "time_constant": args.tc_sizes, "delay": args.delay_sizes}
-    sweep = sweep_changes(nominal, args.scenarios[0], study, sizes=sizes, power=args.power)
+    sweep = sweep_changes(
+        nominal, args.scenarios[0], study, sizes=sizes, power=args.power, roc_scales=args.roc_tolerances
+    )
     say("")
     what = "the calibrated critical values" if floor.critical_values else "the family-wise levels"
     say(f"Power against the floor with {what} (tolerance {spec.gain:g} gain, {spec.time_constant:g} τ):")

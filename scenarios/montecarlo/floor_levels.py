@@ -307,6 +307,8 @@ def calibrate_floor(
             f" (needs at least {math.ceil(1 / false_alarm - 1e-9)} runs); the parametric family-wise"
             " level stays (none written)"
         )
+    gated = int((q.max(axis=1) == 0).sum())
+    written, source = _identified(written, source, f"{gated} of {n}", warns)
     if any(not np.isfinite(v) for v in written.values()):
         bad = [k for k, v in written.items() if not np.isfinite(v)]
         warns.append(f"{', '.join(bad)}: flagged at any level on nominal runs; no level holds the rate there")
@@ -324,9 +326,29 @@ def calibrate_floor(
         critical_values=written,
         parametric=parametric,
         flagged=flagged,
-        gated=int((q.max(axis=1) == 0).sum()),
+        gated=gated,
         warnings=tuple(warns),
     )
+
+
+def _identified(written: dict[str, float], source: str, gated: str, warns: list[str]):
+    """Leave out the levels the runs do not identify: a quantile of 0 means (nearly) every run flags at
+    no level (the tolerance gate decides them), so any level gives the same in-sample rate and the
+    smallest, 0, would drop the statistical test for nothing; the family-wise level stays there."""
+    zero = [k for k, v in written.items() if v == 0]
+    if not zero:
+        return written, source
+    if source == "per run":
+        warns.append(
+            f"the tolerance gate decides: {gated} nominal runs flag at no level, so the runs identify no"
+            " level; the parametric family-wise level stays (none written)"
+        )
+        return {}, "parametric"
+    warns.append(
+        f"{', '.join(zero)}: the tolerance gate decides their runs (quantile 0, no level identified);"
+        " they keep the family-wise level"
+    )
+    return {k: v for k, v in written.items() if v != 0}, source
 
 
 def read_critical_values(path: str | Path) -> diagnose.Thresholds:
@@ -440,26 +462,9 @@ def floor_roc(
     curves: dict[str, Any] = {}
     for k in scales:
         change = _scaled(spec, k)
-        if change is None:
-            continue
-        tol = scenario_tolerance(scenario, change)
-        fa, det, any_flag = [], [], []
-        by: dict[str, list[float]] = {p: [] for p in pos}
-        for lv in levels:
-            thr = replace(base, critical_values=lv)
-            f, d = _point(nom, pos, thr, tol, floor)
-            fa.append(f)
-            det.append(d["all"])
-            any_flag.append(d["flagged"])
-            for p in pos:
-                by[p].append(d[p])
-        curves[f"{k:g}"] = {
-            "false_alarm": fa,
-            "detection": det,
-            "flagged": any_flag,
-            "by_parameter": by,
-            "tolerance": change.as_dict(),
-        }
+        if change is not None:
+            tol = scenario_tolerance(scenario, change)
+            curves[f"{k:g}"] = {**_curve(nom, pos, base, levels, tol, floor), "tolerance": change.as_dict()}
     idx = settings.index(float(base.false_alarm))
     out: dict[str, Any] = {
         "settings": settings,
@@ -480,6 +485,20 @@ def floor_roc(
         f, d = _point(nom, pos, replace(base, critical_values=dict(calibrated)), tol, floor)
         out["calibrated"] = {"false_alarm": f, "detection": d["all"]}
     return out
+
+
+def _curve(nom, pos, base, levels, tol, floor) -> dict[str, Any]:
+    """One ROC curve: at each set of levels, the false-alarm and the detection shares."""
+    fa, det, any_flag = [], [], []
+    by: dict[str, list[float]] = {p: [] for p in pos}
+    for lv in levels:
+        f, d = _point(nom, pos, replace(base, critical_values=lv), tol, floor)
+        fa.append(f)
+        det.append(d["all"])
+        any_flag.append(d["flagged"])
+        for p in pos:
+            by[p].append(d[p])
+    return {"false_alarm": fa, "detection": det, "flagged": any_flag, "by_parameter": by}
 
 
 def _point(nom, pos, thr, tol, floor) -> tuple[float, dict[str, float]]:

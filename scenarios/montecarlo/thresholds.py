@@ -189,10 +189,12 @@ def sweep_changes(
     *,
     sizes: Mapping[str, Sequence[float]],
     power: float,
+    roc_scales: Sequence[float] = (0.5, 1.0, 2.0),
 ) -> ThresholdSweep:
     """Run ``path`` with each channel's parameter changed by each size and tabulate the curves.
 
-    ``sizes`` maps ``gain`` and ``time_constant`` (relative) and ``delay`` (samples) to the sizes.
+    ``sizes`` maps ``gain`` and ``time_constant`` (relative) and ``delay`` (samples) to the sizes;
+    ``roc_scales``: the tolerance multiples of the floor's ROC curves (a floor study only).
     """
     scn, cal, spec, tol = nominal.scenario, nominal.calibration, nominal.spec, nominal.tolerance
     variants: dict[str, dict[float, list]] = {}
@@ -212,7 +214,7 @@ def sweep_changes(
                 )
             variants[param][value] = st.records
     if nominal.floor is not None:
-        return _floor_sweep(nominal, variants, spec, power)
+        return _floor_sweep(nominal, variants, spec, power, roc_scales)
     assert cal is not None  # a study without a floor has its levels-I calibration
     thr = scenario_thresholds(scn, **cal.thresholds)
     records = nominal.records
@@ -238,7 +240,7 @@ def sweep_changes(
 
 
 def _floor_sweep(
-    nominal: NominalCalibration, variants, spec: ParameterChange, power: float
+    nominal: NominalCalibration, variants, spec: ParameterChange, power: float, scales: Sequence[float]
 ) -> ThresholdSweep:
     """Power against the floor (at the calibrated critical values) and the ROC curves of its level."""
     scn, floor = nominal.scenario, nominal.floor
@@ -260,6 +262,7 @@ def _floor_sweep(
         scn,
         nominal.null,
         spec=spec,
+        scales=scales,
         calibrated=floor.critical_values or None,
         sizes=sizes,
     )

@@ -7,7 +7,6 @@ takes it as it is: diagnose tomorrow's record against today's plant.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -43,7 +42,7 @@ def refit_model_document(mf: ModelFile, fit, *, name: str | None = None) -> dict
             "delay": delay.tolist(),
         },
         "identification": {"method": mf.method, "lags": mf.lags, "options": dict(mf.identification_options)},
-        "diagnosis": {"thresholds": dataclasses.asdict(mf.thresholds), "tolerance": mf.tolerance.as_dict()},
+        "diagnosis": {"thresholds": mf.thresholds.as_dict(), "tolerance": mf.tolerance.as_dict()},
         "columns": {
             "time": mf.columns.time or "",
             "setpoints": list(mf.columns.setpoints),

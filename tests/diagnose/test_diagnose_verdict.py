@@ -307,7 +307,7 @@ def test_absent_channel_is_not_diagnosed():
         (
             {"gamma": 0.1},
             r"Thresholds: unknown key 'gamma'; allowed keys: eta, alpha, beta, relative_to_baseline,"
-            r" attribution, false_alarm, power$",
+            r" attribution, false_alarm, power, critical_values$",
         ),
         ({"eta": 1.0}, r"thresholds.eta = 1.0; it must be a number in \[0, 1\)"),
         ({"beta": "x"}, r"thresholds.beta = 'x'; it must be a number in \[0, 1\)"),

@@ -131,27 +131,35 @@ def test_each_channel_statistic_is_the_level_where_its_flag_appears(studies):
     assert np.all((q >= 0) & (q <= np.inf)) and np.all(q[np.isfinite(q)] <= Q_MAX)
 
 
+def _half(scn):
+    return scn.tolerance.replace({"gain": 0.05, "time_constant": 0.125})
+
+
 def test_a_rate_the_runs_can_support_is_calibrated_per_run_and_per_channel(studies):
     nominal, _ = studies
     scn = nominal.scenario
-    tol = scenario_tolerance(scn)
-    cal = calibrate_floor(nominal.records, scn, nominal.null, false_alarm=0.5)
-    # 0.5 / 4 channels * 10 runs >= 1: every channel its own quantile, at most 1 run above each
-    assert cal.source == "per channel" and cal.per_channel_supported and not cal.warnings
-    assert cal.critical_values == cal.per_channel
+    tol = scenario_tolerance(scn, _half(scn))
+    cal = calibrate_floor(nominal.records, scn, nominal.null, false_alarm=0.5, tolerance=tol)
+    # 0.5 / 4 channels * 10 runs >= 1: every channel its own quantile, at most 1 run above each;
+    # a channel whose quantile is 0 (the gate decides) keeps the family-wise level
+    assert cal.source == "per channel" and cal.per_channel_supported
+    assert cal.critical_values == {k: v for k, v in cal.per_channel.items() if v > 0}
+    assert cal.critical_values, "no channel flags on the nominal runs: the test checks nothing"
+    assert bool(cal.warnings) == (len(cal.critical_values) < 4)
     thr = replace(scn.thresholds, critical_values=cal.critical_values)
     diags = [rediagnose(r, scn, thresholds=thr, tolerance=tol, null=nominal.null) for r in nominal.records]
     for name in cal.critical_values:
         assert sum(name in flagged_channels(d) for d in diags) <= 1
-    assert cal.flagged == sum(bool(flagged_channels(d)) for d in diags) <= 5
+    assert cal.flagged == sum(bool(flagged_channels(d)) for d in diags)
 
 
 def test_a_rate_too_small_for_the_runs_falls_back_with_a_warning(studies):
     nominal, _ = studies
     scn = nominal.scenario
-    per_run = calibrate_floor(nominal.records, scn, nominal.null, false_alarm=0.2)
+    tol = scenario_tolerance(scn, _half(scn))
+    per_run = calibrate_floor(nominal.records, scn, nominal.null, false_alarm=0.2, tolerance=tol)
     assert per_run.source == "per run" and per_run.per_run_supported and not per_run.per_channel_supported
-    assert set(per_run.critical_values.values()) == {per_run.per_run}
+    assert per_run.per_run > 0 and set(per_run.critical_values.values()) == {per_run.per_run}
     assert "needs at least 20 runs" in per_run.warnings[0]
     assert per_run.flagged <= 2  # floor(0.2 * 10) runs above the per-run quantile
     para = calibrate_floor(nominal.records, scn, nominal.null, false_alarm=0.01)
@@ -162,9 +170,24 @@ def test_a_rate_too_small_for_the_runs_falls_back_with_a_warning(studies):
     assert any("[not supported]" in ln for ln in para.lines())
 
 
+def test_a_level_the_tolerance_gate_leaves_unidentified_is_not_written(studies, roc):
+    nominal, _ = studies
+    scn = nominal.scenario
+    double = scn.tolerance.replace({"gain": 0.2, "time_constant": 0.5, "delay": 2})
+    assert roc["curves"]["2"]["false_alarm"][-1] == 0.0  # no nominal run flags even at level 0
+    cal = calibrate_floor(
+        nominal.records, scn, nominal.null, false_alarm=0.2, tolerance=scenario_tolerance(scn, double)
+    )
+    assert cal.gated == NOMINAL and cal.per_run == 0.0 and cal.per_run_supported
+    assert cal.source == "parametric" and cal.critical_values == {}
+    assert "the tolerance gate decides: 10 of 10 nominal runs flag at no level" in cal.warnings[-1]
+
+
 def test_the_written_table_is_read_by_thresholds_and_by_a_scenario(studies, tmp_path):
     nominal, _ = studies
-    cal = calibrate_floor(nominal.records, nominal.scenario, nominal.null, false_alarm=0.5)
+    tol = scenario_tolerance(nominal.scenario, _half(nominal.scenario))
+    cal = calibrate_floor(nominal.records, nominal.scenario, nominal.null, false_alarm=0.5, tolerance=tol)
+    assert cal.critical_values
     path = tmp_path / "critical_values.toml"
     path.write_text(cal.to_toml("test"))
     thr = read_critical_values(path)
@@ -210,6 +233,7 @@ def test_thresholds_command_on_the_floor_writes_per_channel_values(tmp_path, cap
     out = tmp_path / "th"
     argv = ["thresholds", ROC, "--runs", "5", "--workers", "0", "--out", str(out), "--no-progress"]
     argv += ["--false-alarm", "0.25", "--gain-sizes", "0.3", "--tc-sizes", "0.5", "--delay-sizes", "1"]
+    argv += ["--tolerance", "gain=0.05", "--tolerance", "time_constant=0.125", "--roc-tolerances", "1,2"]
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "Critical values q against the noise floor" in text and "ROC of the level q" in text
@@ -218,7 +242,7 @@ def test_thresholds_command_on_the_floor_writes_per_channel_values(tmp_path, cap
     assert doc["floor_calibration"]["source"] == "per run"  # 5 runs: 1 per run, not 0.25 / 4 per channel
     assert set(thr.critical_values) == {"p11", "p12", "p21", "p22"}
     roc = json.loads((out / "roc.json").read_text())
-    assert set(roc["curves"]) == {"0.5", "1", "2"} and roc["positives"] == {
+    assert set(roc["curves"]) == {"1", "2"} and roc["positives"] == {
         "gain": 0.3,
         "time_constant": 0.5,
         "delay": 1,
