@@ -205,22 +205,27 @@ class RunResult:
         if null is None:
             return None
         thr = self.diagnosis.thresholds
-        return {
+        out: dict[str, Any] = {
             "records": null.draws,
             "tests": null.tests(),
             "false_alarm": thr.false_alarm,
             "power": thr.power,
             "level": diagnose.family_level(thr.false_alarm, null.tests(), null.draws),
         }
+        if thr.critical_values:  # they replace the family-wise level for these channels
+            out["critical_values"] = {c: dict(v) for c, v in thr.critical_values.items()}
+        return out
 
     def noise_floor_description(self) -> str:
         """The noise floor in words (printed by ``mpm run``)."""
         nf = self.noise_floor()
         if nf is None:
             return "the paper's levels I against the baseline (false alarms not held per run)"
+        given = nf.get("critical_values")
+        what = f"; critical values given for {', '.join(given)}" if given else ""
         return (
             f"{nf['records']} independent nominal records; any false alarm in a run"
-            f" <= {nf['false_alarm']:.1%} ({nf['tests']} tests at {nf['level']:.2f} spreads);"
+            f" <= {nf['false_alarm']:.1%} ({nf['tests']} tests at {nf['level']:.2f} spreads{what});"
             f" detectability at {nf['power']:.0%} power"
         )
 

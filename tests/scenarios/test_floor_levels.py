@@ -249,3 +249,22 @@ def test_thresholds_command_on_the_floor_writes_per_channel_values(tmp_path, cap
     }
     assert (out / "roc.png").stat().st_size > 0
     assert load_variant(ROC).thresholds.critical_values is None
+
+
+def test_a_scenario_run_tests_at_its_critical_values_and_says_so():
+    from mpm_testbed.scenarios.run import run_scenario
+
+    scn = load_variant(ROC).with_overrides(seed=3)
+    high = replace(scn, thresholds=replace(scn.thresholds, critical_values={"p12": 1000.0}))
+    base, res = run_scenario(scn), run_scenario(high)
+    assert "p12" in base.diagnosis.conclusions()  # table 8's changed channel (delay 64 spreads out)
+    assert "p12" not in res.diagnosis.conclusions()
+    assert {k: v for k, v in res.diagnosis.conclusions().items()} == {
+        k: v for k, v in base.diagnosis.conclusions().items() if k != "p12"
+    }
+    nf = res.to_json()["noise_floor"]
+    assert (
+        nf["critical_values"]["p12"]["gain"] == 1000.0
+        and "critical_values" not in base.to_json()["noise_floor"]
+    )
+    assert "critical values given for p12" in res.noise_floor_description()
