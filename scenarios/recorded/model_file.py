@@ -243,6 +243,11 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
 
     dg = check_keys(f"{w}: [diagnosis]", doc.get("diagnosis", {}), {"thresholds", "tolerance"})
     thr, tol = parse_diagnosis(f"{w}: [diagnosis]", dg)
+    if thr.critical_values:
+        raise ScenarioError(
+            f"{w}: [diagnosis] thresholds.critical_values: they test against a measured noise floor, which"
+            " a recorded-data diagnosis does not have; remove them"
+        )
 
     cols = _column_map(f"{w}: [columns]", doc.get("columns", {}), model)
     limits = _limits(f"{w}: [limits]", doc.get("limits", {}), nu)

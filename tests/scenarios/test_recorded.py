@@ -216,6 +216,10 @@ def test_parquet_without_pyarrow_says_so(tmp_path, monkeypatch):
         ({"limits": {"u_min": [1, 2], "u_max": 0}}, r"\[limits\] need u_min <= u_max per input"),
         ({"limits": {"u_min": "low"}}, r"\[limits\] u_min: expected a number or 2 numbers"),
         ({"data": {"nan": "drop"}}, r"\[data\] nan = 'drop'; use 'split' or 'refuse'"),
+        (
+            {"diagnosis": {"thresholds": {"critical_values": {"p11": 3.0}}}},
+            r"critical_values: they test against a measured noise floor, which a recorded-data",
+        ),
         ({"data": {"max_quiet": 10}}, r"\[data\] max_quiet = 10 is shorter than 2 \* lags = 40"),
         (
             {"data": {"min_setpoint_changes": 0}},
@@ -244,6 +248,7 @@ def test_parquet_without_pyarrow_says_so(tmp_path, monkeypatch):
         "limits-order",
         "limits-type",
         "nan-policy",
+        "critical-values",
         "max-quiet",
         "min-changes",
         "quiet-bool",
