@@ -51,6 +51,7 @@ __all__ = [
     "calibrate_bands",
     "flag_rates",
     "power_table",
+    "StoredRun",
     "rediagnose",
     "roc_curves",
     "scenario_thresholds",
@@ -92,17 +93,86 @@ def rediagnose(
     *,
     thresholds: diagnose.Thresholds,
     tolerance: diagnose.Tolerance,
+    null: diagnose.NullSpread | Mapping[str, Any] | None = None,
 ) -> diagnose.Diagnosis:
     """Diagnose a stored run again with other ``thresholds`` and ``tolerance``.
 
-    With the scenario's own settings this returns the record's verdicts.
+    With the study's noise floor ``null`` (:attr:`.study.Study.null`) the floor path decides, from
+    the run's stored verdict statistics; without it the paper's levels I.  With the scenario's own
+    settings (and the study's floor, if it had one) this returns the record's verdicts.
+
+    Raises
+    ------
+    ScenarioError
+        A failed run, a floor given for a record that kept no verdict statistics, or none given for
+        one that did (it was decided on the floor, and the levels I would give other verdicts).
     """
-    shape = scenario.model.shape
-    if record.channels is None or record.h0_peak is None:
-        raise ScenarioError(f"run {record.run} failed ({record.error}); it has no signatures to diagnose")
-    sig = _signatures(record.channels, record.h0_peak, shape)
-    base = None if record.baseline is None else _signatures(record.baseline, record.h0_peak, shape)
-    return diagnose.diagnose(sig, baseline=base, tolerance=tolerance, thresholds=thresholds)
+    return StoredRun(record, scenario, floor=null is not None).decide(thresholds, tolerance, null)
+
+
+class StoredRun:
+    """A stored run read once, to be decided again under many settings (a sweep re-decides each run
+    hundreds of times).  ``floor``: also read what the floor path needs (see :func:`rediagnose`)."""
+
+    def __init__(self, record: RunRecord, scenario: Scenario, *, floor: bool) -> None:
+        shape = scenario.model.shape
+        if record.channels is None or record.h0_peak is None:
+            raise ScenarioError(f"run {record.run} failed ({record.error}); it has no signatures to diagnose")
+        self.record = record
+        self.sig = _signatures(record.channels, record.h0_peak, shape)
+        self.base = None if record.baseline is None else _signatures(record.baseline, record.h0_peak, shape)
+        self.inputs = _floor_inputs(record, scenario) if floor else None
+
+    def decide(
+        self,
+        thresholds: diagnose.Thresholds,
+        tolerance: diagnose.Tolerance,
+        null: diagnose.NullSpread | Mapping[str, Any] | None = None,
+    ) -> diagnose.Diagnosis:
+        """The diagnosis under these settings (the floor path when ``null`` is given)."""
+        if null is None:
+            if self.record.statistics is not None:
+                raise ScenarioError(
+                    f"run {self.record.run} was decided against its study's noise floor; give that floor"
+                    " (Study.null, the record file's first line) to re-decide it, not the levels I"
+                )
+            return diagnose.diagnose(self.sig, baseline=self.base, tolerance=tolerance, thresholds=thresholds)
+        if self.inputs is None:
+            raise ScenarioError(f"run {self.record.run}: read without its floor inputs (floor=True)")
+        floor = null if isinstance(null, diagnose.NullSpread) else diagnose.NullSpread.from_dict(null)
+        return diagnose.diagnose(
+            self.sig,
+            baseline=self.base,
+            tolerance=tolerance,
+            thresholds=thresholds,
+            null=floor,
+            **self.inputs,
+        )
+
+
+def _floor_inputs(record: RunRecord, scenario: Scenario) -> dict[str, Any]:
+    """The stored statistics, absent-channel names and structure hints a floor verdict needs."""
+    if record.statistics is None:
+        raise ScenarioError(
+            f"run {record.run}: its record keeps no verdict statistics (a study without a noise floor,"
+            " or a record file of an older version); run the study again to re-decide it on the floor"
+        )
+    from ..run import structure_hints
+
+    st = diagnose.VerdictStatistics.from_dict(record.statistics)
+    h0 = scenario.model.markov(scenario.lags)
+    stats = replace(st, model_gain=h0.sum(axis=0))
+    hints = structure_hints(scenario.model, None)
+    dc = record.statistics.get("dc_change")
+    if dc is not None:
+        hints["dc_change"] = np.array([[np.nan if x is None else x for x in row] for row in dc], dtype=float)
+    tests = {
+        name: diagnose.AbsentChannel(
+            name, diagnose.ChannelStatus(a["status"]), np.nan, np.nan, np.nan, np.nan, np.nan
+        )
+        for name, a in record.absent.items()
+    }
+    return {"statistics": stats, "absent_tests": tests or None, **hints}
 
 
 def _all_failed(records: Sequence[RunRecord]) -> str:
@@ -281,12 +351,16 @@ def flag_rates(
     thresholds: diagnose.Thresholds,
     tolerance: diagnose.Tolerance,
     want: Mapping[str, Any] | None = None,
+    null: diagnose.NullSpread | Mapping[str, Any] | None = None,
 ) -> dict[str, dict[str, float]]:
-    """Share of runs per channel and verdict whose verdict is ``want[verdict]`` (default: any change)."""
+    """Share of runs per channel and verdict whose verdict is ``want[verdict]`` (default: any change);
+    decided against the noise floor ``null`` when given (see :func:`rediagnose`)."""
     ok = [r for r in records if r.error is None]
     counts: dict[str, dict[str, int]] = {}
+    if null is not None and not isinstance(null, diagnose.NullSpread):
+        null = diagnose.NullSpread.from_dict(null)
     for rec in ok:
-        diag = rediagnose(rec, scenario, thresholds=thresholds, tolerance=tolerance)
+        diag = rediagnose(rec, scenario, thresholds=thresholds, tolerance=tolerance, null=null)
         for name, v in diag.channels.items():
             c = counts.setdefault(name, dict.fromkeys(VERDICTS, 0))
             d = v.as_dict()
@@ -307,6 +381,7 @@ def power_table(
     thresholds: diagnose.Thresholds,
     tolerance: diagnose.Tolerance,
     power: float = 0.95,
+    null: diagnose.NullSpread | Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Detection probability against change size, per swept parameter and channel.
 
@@ -314,7 +389,8 @@ def power_table(
     ``size`` (relative for gain and time constant, samples for delay).  A run
     detects a change when its verdict for that parameter reads it ("increased"
     gain, "changed" time constant, "increased" delay).  ``smallest`` is the
-    smallest size from which the power stays >= ``power``.
+    smallest size from which the power stays >= ``power``.  ``null``: decide against that noise
+    floor (the study's) instead of the levels I.
     """
     out: dict[str, Any] = {}
     for param, by_size in variants.items():
@@ -328,6 +404,7 @@ def power_table(
                 thresholds=thresholds,
                 tolerance=tolerance,
                 want=_want(verdict, value),
+                null=null,
             )
             for c, r in rates.items():
                 curve.setdefault(c, []).append(r[verdict])
