@@ -22,7 +22,7 @@ from ._significance import significance
 from .absent import AbsentChannel, ChannelStatus, absent_channels
 from .delay_fit import delay_shift, foptd_changes, foptd_parameters
 from .errors import DiagnoseError
-from .lag import first_nonzero_lag, shift_by_fit
+from .lag import FractionalShift, first_nonzero_lag, fractional_shift, shift_by_fit
 from .null import NullSpread, VerdictStatistics, family_level, verdict_statistics
 from .refit import FOPTDFit, foptd_markov, refit_foptd
 from .refit_structure import StructureFit, refit_structure
@@ -36,6 +36,8 @@ __all__ = [
     "significance",
     "first_nonzero_lag",
     "shift_by_fit",
+    "fractional_shift",
+    "FractionalShift",
     "LagRule",
     "Thresholds",
     "Tolerance",

@@ -46,7 +46,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.stats import t as student_t
 
 from ._signatures import Signatures
-from ._statistics import beta_shape
+from ._statistics import alpha_to_dc, beta_shape
 from ._validate import finite_or_none
 from .errors import DiagnoseError
 
@@ -54,8 +54,20 @@ __all__ = ["STATISTICS", "NullSpread", "VerdictStatistics", "family_level", "ver
 
 # gain: α; time_constant: β / ((1 + α) max|h0|); fitted_time_constant, delay: the FOPTD refit's
 # log time-constant ratio log(T̂/T0) (a ratio's scatter is log-symmetric) and delay change (NaN where
-# the model channel is not FOPTD); sigma: σ; eta: η; absent_gain: Σ_k h_k of channels absent from the model
-STATISTICS = ("gain", "time_constant", "fitted_time_constant", "delay", "sigma", "eta", "absent_gain")
+# the model channel is not FOPTD); sigma: σ; eta: η; absent_gain: Σ_k h_k of channels absent from the
+# model; dc_gap: α relative to the DC gain, (1 + α) Σh0 / Σh - 1 (a shape change moves α, not Σh)
+STATISTICS = (
+    "gain",
+    "time_constant",
+    "fitted_time_constant",
+    "delay",
+    "sigma",
+    "eta",
+    "absent_gain",
+    "dc_gap",
+)
+# statistics a document written before they existed may lack: read as NaN (their test is skipped)
+_OPTIONAL = ("dc_gap",)
 MIN_DRAWS = 5
 
 
@@ -75,7 +87,10 @@ class VerdictStatistics:
     sigma: NDArray[np.float64]
     eta: NDArray[np.float64]
     absent_gain: NDArray[np.float64]
-    model_gain: NDArray[np.float64] | None = None  # Σ_k h0_k, the model's DC gain (a reference, not tested)
+    dc_gap: NDArray[np.float64]
+    model_gain: NDArray[np.float64] | None = None
+    # the delay's standard error from this record's own fit (a lower bound; NaN or None: not known)
+    delay_stderr: NDArray[np.float64] | None = None  # Σ_k h0_k, the model's DC gain (a reference, not tested)
 
     def as_dict(self) -> dict[str, list]:
         """Nested lists (NaN as None) for JSON; :meth:`from_dict` reads them back exactly."""
@@ -84,9 +99,17 @@ class VerdictStatistics:
     @classmethod
     def from_dict(cls, doc: Mapping[str, Any]) -> VerdictStatistics:
         try:
-            return cls(**{k: _array(doc[k]) for k in STATISTICS})
+            return cls(**_read_statistics(doc))
         except (KeyError, TypeError, ValueError) as exc:
             raise DiagnoseError(f"statistics: not a VerdictStatistics document ({exc})") from None
+
+
+def _read_statistics(doc: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """Every statistic of ``doc`` as an array; one of :data:`_OPTIONAL` it lacks as NaN."""
+    out = {k: _array(doc[k]) for k in STATISTICS if k in doc or k not in _OPTIONAL}
+    for k in _OPTIONAL:
+        out.setdefault(k, np.full(out["gain"].shape, np.nan))
+    return out
 
 
 def _listed(a: np.ndarray) -> list:
@@ -102,11 +125,14 @@ def verdict_statistics(
 ) -> VerdictStatistics:
     """The statistics of one record: from its signatures ``sig``, its estimate ``h`` (for the
     response of absent channels), the FOPTD refit's changes ``fitted``
-    (:func:`diagnose.foptd_changes`; its ``time_constant`` and ``delay``) and the model's ``h0``
-    (its DC gains are the scale an appeared coupling is judged against)."""
+    (:func:`diagnose.foptd_changes`; its ``time_constant`` and ``delay``, and ``delay_stderr`` when
+    the record's own fit gives the delay's standard error) and the model's ``h0``
+    (its DC gains are the scale an appeared coupling is judged against, and the reference of the
+    DC-gain change in ``dc_gap``; without ``h0`` that statistic is NaN)."""
     ha = np.asarray(h, dtype=float)
     present = sig.present
     nan = np.full(sig.shape, np.nan)
+    gap = nan if h0 is None else np.where(present, alpha_to_dc(sig.alpha, ha, h0), np.nan)
     d = nan if fitted is None else np.asarray(fitted["delay"], dtype=float)
     tc = nan if fitted is None else np.log1p(np.asarray(fitted["time_constant"], dtype=float))
     return VerdictStatistics(
@@ -117,8 +143,14 @@ def verdict_statistics(
         sigma=np.where(present, sig.sigma.astype(float), np.nan),
         eta=np.where(present, sig.eta, np.nan),
         absent_gain=np.where(present, np.nan, ha.sum(axis=0)),
+        dc_gap=gap,
         model_gain=None if h0 is None else np.asarray(h0, dtype=float).sum(axis=0),
+        delay_stderr=None if fitted is None or "delay_stderr" not in fitted else _present(fitted, present),
     )
+
+
+def _present(fitted: Mapping[str, ArrayLike], present: np.ndarray) -> NDArray[np.float64]:
+    return np.where(present, np.asarray(fitted["delay_stderr"], dtype=float), np.nan)
 
 
 def family_level(false_alarm: float, tests: int, draws: int) -> float:
@@ -220,10 +252,10 @@ class NullSpread:
     @classmethod
     def from_dict(cls, doc: Mapping[str, Any]) -> NullSpread:
         try:
-            mean = {k: _array(doc["mean"][k]) for k in STATISTICS}
-            spread = {k: _array(doc["spread"][k]) for k in STATISTICS}
+            mean = _read_statistics(doc["mean"])
+            spread = _read_statistics(doc["spread"])
             draws = int(doc["draws"])
-            dof = {k: _array(doc["dof"][k]) for k in STATISTICS} if "dof" in doc else None
+            dof = _read_statistics(doc["dof"]) if "dof" in doc else None
         except (KeyError, TypeError, ValueError) as exc:
             raise DiagnoseError(f"null: not a NullSpread document ({exc})") from None
         for a in (*mean.values(), *spread.values(), *(dof or {}).values()):

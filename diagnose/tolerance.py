@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._signatures import signatures
-from ._statistics import beta_shape
+from ._statistics import alpha_to_dc, beta_shape
 from ._validate import channel_name, markov_array, real_number
 from .errors import DiagnoseError
 
@@ -91,6 +91,13 @@ class Tolerance:
         The relative time-constant change the β bounds stand for (set by
         :meth:`from_model`); it converts a detectability figure on the β
         statistic into a relative time-constant change.
+    dc_hi, dc_lo : float or (outputs, inputs) array_like, optional
+        > 0 and < 0, on α relative to the DC gain, ``(1 + α) Σh0 / Σh - 1`` (0 for
+        a pure gain change of any size; a shape change moves it): a gain verdict
+        whose value of it lies outside [``dc_lo``, ``dc_hi``] is a shape change (see
+        :func:`diagnose.diagnose`'s ``dc_change``).  Set by :meth:`from_markov` from
+        the time-constant perturbations; None: the gain tolerance bounds the plain
+        difference α - (Σh / Σh0 - 1) instead.
 
     Examples
     --------
@@ -104,6 +111,8 @@ class Tolerance:
     beta_lo: np.ndarray
     delay: int = 1
     time_constant_change: float | None = None
+    dc_hi: np.ndarray | None = None
+    dc_lo: np.ndarray | None = None
 
     def __init__(
         self,
@@ -114,9 +123,18 @@ class Tolerance:
         beta_lo: ArrayLike,
         delay: int = 1,
         time_constant_change: float | None = None,
+        dc_hi: ArrayLike | None = None,
+        dc_lo: ArrayLike | None = None,
     ) -> None:
         given = dict(eta=(eta, 1), alpha_hi=(alpha_hi, 1), alpha_lo=(alpha_lo, -1))
         given.update(beta_hi=(beta_hi, 1), beta_lo=(beta_lo, -1))
+        if (dc_hi is None) != (dc_lo is None):
+            raise DiagnoseError("tolerance: give both dc_hi and dc_lo, or neither")
+        if dc_hi is not None:
+            given.update(dc_hi=(dc_hi, 1), dc_lo=(dc_lo, -1))
+        else:
+            object.__setattr__(self, "dc_hi", None)
+            object.__setattr__(self, "dc_lo", None)
         for name, (value, sign) in given.items():
             object.__setattr__(self, name, _bound(name, value, sign))
         d = delay
@@ -135,9 +153,11 @@ class Tolerance:
         object.__setattr__(self, "time_constant_change", time_constant_change)
 
     def broadcast(self, shape: tuple[int, int]) -> dict[str, NDArray[np.float64]]:
-        """The five bounds as ``(outputs, inputs)`` arrays; raises if a matrix has another shape."""
+        """The five bounds (and ``dc_hi``/``dc_lo`` when set) as ``(outputs, inputs)`` arrays; raises if a
+        matrix has another shape."""
         out = {}
-        for name in ("eta", "alpha_hi", "alpha_lo", "beta_hi", "beta_lo"):
+        names = ("eta", "alpha_hi", "alpha_lo", "beta_hi", "beta_lo")
+        for name in names + (("dc_hi", "dc_lo") if self.dc_hi is not None else ()):
             a = getattr(self, name)
             if a.ndim == 2 and a.shape != shape:
                 raise DiagnoseError(
@@ -252,9 +272,11 @@ class Tolerance:
             ``eta``: the smallest η among the perturbations (the least change that
             matters); ``alpha_hi/lo``: α of the gain perturbations; ``beta_hi/lo``:
             the time-constant statistic β / ((1 + α) max|h0|) of the time-constant
-            perturbations (its sign follows the gain's sign and the direction).  A
-            bound with one side missing (only ``gain_up`` given, say) is mirrored.
-            Channels absent from the model (h0 ≡ 0) get infinite bounds.
+            perturbations (its sign follows the gain's sign and the direction);
+            ``dc_hi/lo``: α relative to the DC gain of the time-constant perturbations
+            (infinite where they leave it at 0).  A bound with one side missing (only
+            ``gain_up`` given, say) is mirrored.  Channels absent from the model
+            (h0 ≡ 0) get infinite bounds.
 
         Raises
         ------
@@ -289,6 +311,9 @@ class Tolerance:
             "gain", [given[k].alpha for k in ("gain_up", "gain_down") if k in given], present
         )
         b_lo, b_hi = _interval("tc", [_shape(given[k]) for k in ("tc_up", "tc_down") if k in given], present)
+        pert = {"tc_up": tc_up, "tc_down": tc_down}
+        dc = [_alpha_to_dc(given[k], markov_array(k, pert[k], h0a.shape), h0a) for k in pert if k in given]
+        d_lo, d_hi = _dc_interval(dc, present)
         return cls(
             eta=np.where(present, eta, np.inf),
             alpha_hi=a_hi,
@@ -296,7 +321,28 @@ class Tolerance:
             beta_hi=b_hi,
             beta_lo=b_lo,
             delay=delay,
+            dc_hi=d_hi,
+            dc_lo=d_lo,
         )
+
+
+def _alpha_to_dc(sig, h: np.ndarray, h0: np.ndarray) -> NDArray[np.float64]:
+    return alpha_to_dc(sig.alpha, h, h0)
+
+
+def _dc_interval(values: list[np.ndarray], present: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Like :func:`_interval`, but a channel the perturbations leave at 0 (an integrator, whose
+    response has no shape parameter) gets infinite bounds instead of an error."""
+    v = np.stack(values)
+    lo = np.full(present.shape, -np.inf)
+    hi = np.full(present.shape, np.inf)
+    for i, j in np.argwhere(present):
+        c = v[:, i, j]
+        pos, neg = c[c > _ZERO], c[c < -_ZERO]
+        if pos.size or neg.size:
+            hi[i, j] = pos.min() if pos.size else -neg.max()
+            lo[i, j] = neg.max() if neg.size else -pos.min()
+    return lo, hi
 
 
 def _shape(sig) -> NDArray[np.float64]:

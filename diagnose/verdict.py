@@ -376,9 +376,7 @@ def _channel_verdicts(
         tc_beyond = bool(i_beta[i, j] > thresholds.beta and outside)
         gain_up = bool(i_alpha[i, j] > thresholds.alpha and a > tol["alpha_hi"][i, j])
         gain_down = bool(i_alpha[i, j] > thresholds.alpha and a < tol["alpha_lo"][i, j])
-        if (gain_up or gain_down) and abs(a - dc_change[i, j]) > max(
-            tol["alpha_hi"][i, j], -tol["alpha_lo"][i, j]
-        ):
+        if (gain_up or gain_down) and _dc_disagrees(sig.alpha[i, j], a, dc_change[i, j], tol, i, j):
             tc_beyond = True  # α disagrees with the DC gain: the shape changed, not the gain
         mismatch, tc, gain = _parameter_verdicts(
             delay, bool(eta_sig), tc_beyond, gain_up, gain_down, thresholds.attribution
@@ -387,6 +385,17 @@ def _channel_verdicts(
         v = _verdict(sig, levels, i, j, a, b, mismatch=mismatch, delay=delay, time_constant=tc, gain=gain)
         channels[v.channel] = v
     return channels
+
+
+def _dc_disagrees(alpha: float, alpha_change: float, dc: float, tol: dict, i: int, j: int) -> bool:
+    """Without a measured floor: α change and DC-gain change ``dc`` more than the gain tolerance apart
+    and, with the tolerance's [``dc_lo``, ``dc_hi``] set, the shape-not-gain test of
+    :func:`_shape_not_gain` on α relative to the DC gain.  NaN ``dc``: no check."""
+    if np.isnan(dc) or abs(alpha_change - dc) <= max(tol["alpha_hi"][i, j], -tol["alpha_lo"][i, j]):
+        return False
+    if "dc_hi" not in tol or dc <= -1.0:
+        return True
+    return _shape_not_gain(alpha_change, (1.0 + alpha) / (1.0 + dc) - 1.0, tol, i, j)
 
 
 @dataclass(frozen=True, eq=False)
@@ -402,6 +411,8 @@ class _Floor:
     tc: NDArray[np.float64]  # fitted time constant against its nominal geometric mean, relative (NaN: β)
     delay: NDArray[np.float64]  # fitted delay change - μ (NaN: use σ)
     sigma: NDArray[np.int_]  # σ - round(μ_σ)
+    dc_gap: NDArray[np.float64]  # α relative to the DC gain, against its nominal mean (NaN: no check)
+    delay_se: NDArray[np.float64]  # the delay's standard error from the record's own fit (NaN: none)
     detectable: dict[str, NDArray[np.float64]]
     limits: dict[str, NDArray[np.float64]]  # each parameter's tolerance, in the figure's units
     resolvable: dict[str, NDArray[np.bool_]]  # figure <= limit: a tolerance-sized change would show
@@ -451,13 +462,16 @@ def _floor(
         tc=np.expm1(stats.fitted_time_constant - m["fitted_time_constant"]),
         delay=stats.delay - m["delay"],
         sigma=(np.nan_to_num(stats.sigma) - np.rint(np.nan_to_num(m["sigma"]))).astype(int),
+        dc_gap=stats.dc_gap - m["dc_gap"],
+        delay_se=np.full(null.shape, np.nan) if stats.delay_stderr is None else stats.delay_stderr,
         detectable=detectable,
     )
 
 
 def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
     """The delay test against the floor: the fitted delay change beyond ``tol_delay - 1/2`` samples and
-    beyond q spreads; σ (whole samples) where no delay was fitted."""
+    beyond q spreads (and beyond q of the record's own standard error, where known: else
+    inconclusive); σ (whole samples) where no delay was fitted."""
     d = fl.delay[i, j]
     if np.isfinite(d):
         if not fl.resolvable["delay"][i, j]:
@@ -467,6 +481,10 @@ def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
             return DelayVerdict.UNCHANGED
         if abs(fl.z["delay"][i, j]) <= fl.q["delay"][i, j] or abs(d) < tol_delay - 0.5:
             return DelayVerdict.UNCHANGED
+        if abs(d) <= fl.q["delay"][i, j] * fl.delay_se[i, j]:
+            # this record's own fit cannot place the delay that well (its misfit is large whatever
+            # the shift): the nominal spread does not describe it, so no change is claimed
+            return DelayVerdict.INCONCLUSIVE
         return DelayVerdict.INCREASED if d > 0 else DelayVerdict.DECREASED
     if abs(fl.z["sigma"][i, j]) <= fl.q["sigma"][i, j]:
         return DelayVerdict.UNCHANGED
@@ -496,6 +514,42 @@ def _reason(fl: _Floor, i: int, j: int, unresolved: list[str]) -> str:
     )
 
 
+def _floor_dc_disagrees(fl: _Floor, tol: dict, dc_change, i: int, j: int) -> bool:
+    """Whether a gain verdict is a shape change, tested against the floor.
+
+    A pure gain change moves α and the DC gain alike; a shape change (a moved zero) moves α alone.
+    α relative to the DC gain (``dc_gap``, ``(1 + α) Σh0 / Σh - 1``) is read against its nominal
+    mean and spread: the estimator biases α and Σh differently (a regularised tail shrinks Σh) and
+    estimation error scatters their ratio on every record.  It is a shape change when that ratio is
+    beyond q spreads **and** either outside the tolerance's [``dc_lo``, ``dc_hi``] (the ratio a
+    time-constant change at the maintenance tolerance gives on this channel; the gain tolerance
+    where those are not set) or the DC-gain change it implies does not itself pass the gain
+    tolerance in the verdict's direction (α moved, the gain did not).  ``dc_change`` NaN (not asked
+    for) or no nominal value: no check."""
+    g = fl.dc_gap[i, j]
+    if np.isnan(dc_change[i, j]) or not np.isfinite(g):
+        return False
+    if abs(fl.z["dc_gap"][i, j]) <= fl.q["dc_gap"][i, j]:
+        return False
+    return _shape_not_gain(fl.gain[i, j], g, tol, i, j)
+
+
+def _shape_not_gain(alpha_change: float, ratio: float, tol: dict, i: int, j: int) -> bool:
+    """Given a gain verdict from ``alpha_change`` and α relative to the DC gain ``ratio``: whether
+    ``ratio`` lies outside [``dc_lo``, ``dc_hi``] (the gain tolerance without those) or the
+    DC-gain change ``(1 + alpha_change) / (1 + ratio) - 1`` fails the gain tolerance in the
+    direction of ``alpha_change``."""
+    lo, hi = (
+        (tol["dc_lo"][i, j], tol["dc_hi"][i, j])
+        if "dc_hi" in tol
+        else (tol["alpha_lo"][i, j], tol["alpha_hi"][i, j])
+    )
+    if not lo <= ratio <= hi:
+        return True
+    dc = (1.0 + alpha_change) / (1.0 + ratio) - 1.0
+    return bool(dc <= tol["alpha_hi"][i, j] if alpha_change > 0 else dc >= tol["alpha_lo"][i, j])
+
+
 def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, dc_change, i: int, j: int):
     """Verdicts of one channel against a measured noise floor (see :func:`diagnose`)."""
     delay = _floor_delay(fl, i, j, tolerance.delay)
@@ -509,9 +563,7 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
     else:
         outside = not np.isnan(b) and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
         tc_beyond = bool(abs(fl.z["time_constant"][i, j]) > fl.q["time_constant"][i, j] and outside)
-    if (gain_up or gain_down) and abs(sig.alpha[i, j] - dc_change[i, j]) > max(
-        tol["alpha_hi"][i, j], -tol["alpha_lo"][i, j]
-    ):
+    if (gain_up or gain_down) and _floor_dc_disagrees(fl, tol, dc_change, i, j):
         tc_beyond = True  # α disagrees with the DC gain: the shape changed, not the gain
     # with attribution the calibrated parameter tests decide (η's nominal spread on a weak channel
     # would hide a change they find); without it η alone, against its own spread

@@ -322,7 +322,7 @@ def model_signatures(model, h, h0, stderr) -> diagnose.Signatures:
     smooth = model.active & (model.kinds != "foptd")
     if not np.any(smooth):
         return sig
-    shift = diagnose.shift_by_fit(h, h0, max_shift=max(1, h0.shape[0] // 8))
+    shift = diagnose.shift_by_fit(h, h0, max_shift=_max_shift(h0))
     sigma = np.where(smooth, shift, sig.sigma)
     return diagnose.Signatures(
         eta=sig.eta,
@@ -369,9 +369,31 @@ def diagnose_signatures(
 
 
 def record_statistics(model, h, h0, stderr) -> tuple[diagnose.Signatures, diagnose.VerdictStatistics]:
-    """The signatures of one estimate ``h`` against ``h0`` and the statistics its verdicts test."""
+    """The signatures of one estimate ``h`` against ``h0`` and the statistics its verdicts test.
+
+    The delay statistic of a channel the FOPTD refit does not cover (a smooth channel of a
+    :class:`sim.ChannelModel`, whose σ comes from :func:`diagnose.shift_by_fit`) is that shift
+    refined between samples (:func:`diagnose.fractional_shift`), with the standard error of this
+    record's own fit: the whole-sample σ is the same integer on almost every nominal record, so
+    its measured spread is 0 and the floor could not tell an estimate tipped by a sample from a
+    delay change."""
     sig = model_signatures(model, h, h0, stderr)
-    return sig, diagnose.verdict_statistics(sig, h, diagnose.foptd_changes(h, h0), h0)
+    fitted = diagnose.foptd_changes(h, h0)
+    if isinstance(model, sim.ChannelModel):
+        smooth = model.active & (model.kinds != "foptd") & np.isnan(fitted["delay"])
+        if np.any(smooth):
+            frac = diagnose.fractional_shift(h, h0, max_shift=_max_shift(h0))
+            fitted = {
+                **fitted,
+                "delay": np.where(smooth, frac.shift, fitted["delay"]),
+                "delay_stderr": np.where(smooth, frac.stderr, np.nan),
+            }
+    return sig, diagnose.verdict_statistics(sig, h, fitted, h0)
+
+
+def _max_shift(h0: np.ndarray) -> int:
+    """Largest delay shift :func:`diagnose.shift_by_fit` searches: an eighth of the lags, at least 1."""
+    return max(1, h0.shape[0] // 8)
 
 
 def null_seed(seed: Seed, k: int) -> np.random.SeedSequence:
