@@ -88,9 +88,9 @@ class VerdictStatistics:
     eta: NDArray[np.float64]
     absent_gain: NDArray[np.float64]
     dc_gap: NDArray[np.float64]
-    model_gain: NDArray[np.float64] | None = None
+    model_gain: NDArray[np.float64] | None = None  # Σ_k h0_k, the model's DC gain (a reference, not tested)
     # the delay's standard error from this record's own fit (a lower bound; NaN or None: not known)
-    delay_stderr: NDArray[np.float64] | None = None  # Σ_k h0_k, the model's DC gain (a reference, not tested)
+    delay_stderr: NDArray[np.float64] | None = None
 
     def as_dict(self) -> dict[str, list]:
         """Nested lists (NaN as None) for JSON; :meth:`from_dict` reads them back exactly."""
