@@ -128,10 +128,10 @@ class Tolerance:
     ) -> None:
         given = dict(eta=(eta, 1), alpha_hi=(alpha_hi, 1), alpha_lo=(alpha_lo, -1))
         given.update(beta_hi=(beta_hi, 1), beta_lo=(beta_lo, -1))
-        if (dc_hi is None) != (dc_lo is None):
-            raise DiagnoseError("tolerance: give both dc_hi and dc_lo, or neither")
-        if dc_hi is not None:
+        if dc_hi is not None and dc_lo is not None:
             given.update(dc_hi=(dc_hi, 1), dc_lo=(dc_lo, -1))
+        elif dc_hi is not None or dc_lo is not None:
+            raise DiagnoseError("tolerance: give both dc_hi and dc_lo, or neither")
         else:
             object.__setattr__(self, "dc_hi", None)
             object.__setattr__(self, "dc_lo", None)
@@ -311,9 +311,7 @@ class Tolerance:
             "gain", [given[k].alpha for k in ("gain_up", "gain_down") if k in given], present
         )
         b_lo, b_hi = _interval("tc", [_shape(given[k]) for k in ("tc_up", "tc_down") if k in given], present)
-        pert = {"tc_up": tc_up, "tc_down": tc_down}
-        dc = [_alpha_to_dc(given[k], markov_array(k, pert[k], h0a.shape), h0a) for k in pert if k in given]
-        d_lo, d_hi = _dc_interval(dc, present)
+        d_lo, d_hi = _dc_interval(given, {"tc_up": tc_up, "tc_down": tc_down}, h0a, present)
         return cls(
             eta=np.where(present, eta, np.inf),
             alpha_hi=a_hi,
@@ -326,14 +324,15 @@ class Tolerance:
         )
 
 
-def _alpha_to_dc(sig, h: np.ndarray, h0: np.ndarray) -> NDArray[np.float64]:
-    return alpha_to_dc(sig.alpha, h, h0)
-
-
-def _dc_interval(values: list[np.ndarray], present: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Like :func:`_interval`, but a channel the perturbations leave at 0 (an integrator, whose
-    response has no shape parameter) gets infinite bounds instead of an error."""
-    v = np.stack(values)
+def _dc_interval(
+    given: dict, pert: dict, h0: np.ndarray, present: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(dc_lo, dc_hi)``: α relative to the DC gain of the time-constant perturbations ``pert`` (their
+    signatures in ``given``), bounded like :func:`_interval`, but a channel they leave at 0 (an
+    integrator, whose response has no shape parameter) gets infinite bounds instead of an error."""
+    v = np.stack(
+        [alpha_to_dc(given[k].alpha, markov_array(k, h, h0.shape), h0) for k, h in pert.items() if k in given]
+    )
     lo = np.full(present.shape, -np.inf)
     hi = np.full(present.shape, np.inf)
     for i, j in np.argwhere(present):

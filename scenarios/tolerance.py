@@ -182,6 +182,6 @@ class ParameterChange:
             beta_hi=np.where(same, np.inf, tol.beta_hi),
             beta_lo=np.where(same, -np.inf, tol.beta_lo),
             delay=tol.delay,
-            dc_hi=np.where(same, np.inf, tol.dc_hi),
-            dc_lo=np.where(same, -np.inf, tol.dc_lo),
+            dc_hi=None if tol.dc_hi is None else np.where(same, np.inf, tol.dc_hi),
+            dc_lo=None if tol.dc_lo is None else np.where(same, -np.inf, tol.dc_lo),
         )

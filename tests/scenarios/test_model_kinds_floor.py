@@ -131,3 +131,12 @@ def test_a_floor_document_without_the_dc_statistic_still_reads():
     back = diagnose.NullSpread.from_dict(doc)
     assert np.isnan(back.mean["dc_gap"]).all()
     np.testing.assert_array_equal(back.mean["gain"], null.mean["gain"])
+
+
+def test_tolerance_dc_bounds_come_in_pairs_and_an_integrator_has_none():
+    with pytest.raises(diagnose.DiagnoseError, match="give both dc_hi and dc_lo"):
+        diagnose.Tolerance(eta=0.1, alpha_hi=0.1, alpha_lo=-0.1, beta_hi=0.02, beta_lo=-0.02, dc_hi=0.1)
+    model = sim.ChannelModel([[sim.Integrating(0.1, delay=2.0), sim.FOPTD(2.0, 12.0, delay=2.0)]])
+    tol = ParameterChange().tolerance(model, N)
+    assert (tol.dc_lo[0, 0], tol.dc_hi[0, 0]) == (-np.inf, np.inf)  # no shape parameter to change
+    assert -1 < tol.dc_lo[0, 1] < 0 < tol.dc_hi[0, 1] < 1
