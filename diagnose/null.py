@@ -157,10 +157,10 @@ def family_level(false_alarm: float, tests: int, draws: int) -> float:
     """The multiple q of the prediction spread that keeps the chance of any of ``tests`` two-sided
     tests firing on a nominal record at ``false_alarm`` (Bonferroni, Student's t with ``draws - 1``
     degrees of freedom)."""
-    return float(student_t.ppf(_family_quantile(false_alarm, tests), draws - 1))
+    return float(student_t.ppf(family_quantile(false_alarm, tests), draws - 1))
 
 
-def _family_quantile(false_alarm: float, tests: int) -> float:
+def family_quantile(false_alarm: float, tests: int) -> float:
     """The two-sided Bonferroni quantile ``1 - false_alarm / (2 m)`` of ``m = tests`` tests."""
     if not 0 < false_alarm < 1:
         raise DiagnoseError(f"false_alarm = {false_alarm}; it must be in (0, 1)")
@@ -225,7 +225,7 @@ class NullSpread:
     def levels(self, false_alarm: float) -> dict[str, NDArray[np.float64]]:
         """Per statistic and channel, the multiple q of the spread a flag must exceed: Student's t at
         ``false_alarm / (2 m)`` with the entry's degrees of freedom (:attr:`dof`)."""
-        p = _family_quantile(false_alarm, self.tests())
+        p = family_quantile(false_alarm, self.tests())
         dof = self.dof or {k: np.full(self.shape, self.draws - 1.0) for k in STATISTICS}
         return {k: student_t.ppf(p, np.nan_to_num(dof[k], nan=self.draws - 1.0)) for k in STATISTICS}
 

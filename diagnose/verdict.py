@@ -46,6 +46,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
+from statistics import NormalDist
 from types import MappingProxyType
 from typing import Any
 
@@ -58,7 +59,7 @@ from ._statistics import beta_shape
 from ._validate import channel_name, finite_or_none
 from .absent import AbsentChannel, ChannelStatus
 from .errors import DiagnoseError
-from .null import NullSpread, VerdictStatistics, power_level, z_scores
+from .null import NullSpread, VerdictStatistics, family_quantile, power_level, z_scores
 from .settings import Thresholds
 from .tolerance import Tolerance
 
@@ -417,6 +418,7 @@ class _Floor:
     limits: dict[str, NDArray[np.float64]]  # each parameter's tolerance, in the figure's units
     resolvable: dict[str, NDArray[np.bool_]]  # figure <= limit: a tolerance-sized change would show
     tc_size: float  # the relative time-constant change the tolerance stands for
+    z_family: float = np.inf  # the normal quantile at the family-wise level (for model-based errors)
     attribution: bool = True
 
 
@@ -450,6 +452,7 @@ def _floor(
         "delay": np.full(null.shape, float(tolerance.delay)),
     }
     return _Floor(
+        z_family=NormalDist().inv_cdf(family_quantile(thresholds.false_alarm, null.tests())),
         attribution=thresholds.attribution,
         limits=limits,
         resolvable={p: detectable[p] <= limits[p] for p in limits},  # NaN figure: not resolvable
@@ -470,8 +473,8 @@ def _floor(
 
 def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
     """The delay test against the floor: the fitted delay change beyond ``tol_delay - 1/2`` samples and
-    beyond q spreads (and beyond q of the record's own standard error, where known: else
-    inconclusive); σ (whole samples) where no delay was fitted."""
+    beyond q spreads (and beyond the normal family-wise quantile times the record's own standard
+    error, where known: else inconclusive); σ (whole samples) where no delay was fitted."""
     d = fl.delay[i, j]
     if np.isfinite(d):
         if not fl.resolvable["delay"][i, j]:
@@ -481,9 +484,11 @@ def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
             return DelayVerdict.UNCHANGED
         if abs(fl.z["delay"][i, j]) <= fl.q["delay"][i, j] or abs(d) < tol_delay - 0.5:
             return DelayVerdict.UNCHANGED
-        if abs(d) <= fl.q["delay"][i, j] * fl.delay_se[i, j]:
+        if abs(d) <= fl.z_family * fl.delay_se[i, j]:
             # this record's own fit cannot place the delay that well (its misfit is large whatever
-            # the shift): the nominal spread does not describe it, so no change is claimed
+            # the shift): the nominal spread does not describe it, so no change is claimed.  Its
+            # error is a model-based (least-squares) one, so the normal quantile at the same
+            # family-wise level applies, not the nominal draws' tail-matched t
             return DelayVerdict.INCONCLUSIVE
         return DelayVerdict.INCREASED if d > 0 else DelayVerdict.DECREASED
     if abs(fl.z["sigma"][i, j]) <= fl.q["sigma"][i, j]:
