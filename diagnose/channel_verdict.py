@@ -37,6 +37,7 @@ __all__ = [
     "delay_verdict",
     "levels",
     "parameter_verdicts",
+    "shape_not_gain",
 ]
 
 
@@ -281,3 +282,19 @@ def levels(sig: Signatures, nominal: Nominal) -> dict[str, NDArray[np.float64]]:
         k: significance(np.where(p, getattr(sig, k), 0), np.where(p, getattr(nominal, k), 0))
         for k in ("eta", "alpha", "beta")
     }
+
+
+def shape_not_gain(alpha_change: float, ratio: float, tol: dict, i: int, j: int) -> bool:
+    """Given a gain verdict from ``alpha_change`` and α relative to the DC gain ``ratio``: whether
+    ``ratio`` lies outside [``dc_lo``, ``dc_hi``] (the gain tolerance without those) or the
+    DC-gain change ``(1 + alpha_change) / (1 + ratio) - 1`` fails the gain tolerance in the
+    direction of ``alpha_change``."""
+    lo, hi = (
+        (tol["dc_lo"][i, j], tol["dc_hi"][i, j])
+        if "dc_hi" in tol
+        else (tol["alpha_lo"][i, j], tol["alpha_hi"][i, j])
+    )
+    if not lo <= ratio <= hi:
+        return True
+    dc = (1.0 + alpha_change) / (1.0 + ratio) - 1.0
+    return bool(dc <= tol["alpha_hi"][i, j] if alpha_change > 0 else dc >= tol["alpha_lo"][i, j])

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from statistics import NormalDist
 from types import MappingProxyType
 
 import numpy as np
@@ -28,10 +29,11 @@ from .channel_verdict import (
     delay_verdict,
     levels,
     parameter_verdicts,
+    shape_not_gain,
 )
 from .critical import floor_levels
 from .errors import DiagnoseError
-from .null import NullSpread, VerdictStatistics, power_level, z_scores
+from .null import NullSpread, VerdictStatistics, family_quantile, power_level, z_scores
 from .settings import Thresholds
 from .tolerance import Tolerance
 
@@ -51,10 +53,13 @@ class _Floor:
     tc: NDArray[np.float64]  # fitted time constant against its nominal geometric mean, relative (NaN: β)
     delay: NDArray[np.float64]  # fitted delay change - μ (NaN: use σ)
     sigma: NDArray[np.int_]  # σ - round(μ_σ)
+    dc_gap: NDArray[np.float64]  # α relative to the DC gain, against its nominal mean (NaN: no check)
+    delay_se: NDArray[np.float64]  # the delay's standard error from the record's own fit (NaN: none)
     detectable: dict[str, NDArray[np.float64]]
     limits: dict[str, NDArray[np.float64]]  # each parameter's tolerance, in the figure's units
     resolvable: dict[str, NDArray[np.bool_]]  # figure <= limit: a tolerance-sized change would show
     tc_size: float  # the relative time-constant change the tolerance stands for
+    z_family: float = np.inf  # the normal quantile at the family-wise level (for model-based errors)
     attribution: bool = True
 
 
@@ -88,6 +93,7 @@ def _floor(
         "delay": np.full(null.shape, float(tolerance.delay)),
     }
     return _Floor(
+        z_family=NormalDist().inv_cdf(family_quantile(thresholds.false_alarm, null.tests())),
         attribution=thresholds.attribution,
         limits=limits,
         resolvable={p: detectable[p] <= limits[p] for p in limits},  # NaN figure: not resolvable
@@ -100,13 +106,16 @@ def _floor(
         tc=np.expm1(stats.fitted_time_constant - m["fitted_time_constant"]),
         delay=stats.delay - m["delay"],
         sigma=(np.nan_to_num(stats.sigma) - np.rint(np.nan_to_num(m["sigma"]))).astype(int),
+        dc_gap=stats.dc_gap - m["dc_gap"],
+        delay_se=np.full(null.shape, np.nan) if stats.delay_stderr is None else stats.delay_stderr,
         detectable=detectable,
     )
 
 
 def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
     """The delay test against the floor: the fitted delay change beyond ``tol_delay - 1/2`` samples and
-    beyond q spreads; σ (whole samples) where no delay was fitted."""
+    beyond q spreads (and beyond the normal family-wise quantile times the record's own standard
+    error, where known: else inconclusive); σ (whole samples) where no delay was fitted."""
     d = fl.delay[i, j]
     if np.isfinite(d):
         if not fl.resolvable["delay"][i, j]:
@@ -116,6 +125,12 @@ def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
             return DelayVerdict.UNCHANGED
         if abs(fl.z["delay"][i, j]) <= fl.q["delay"][i, j] or abs(d) < tol_delay - 0.5:
             return DelayVerdict.UNCHANGED
+        if abs(d) <= fl.z_family * fl.delay_se[i, j]:
+            # this record's own fit cannot place the delay that well (its misfit is large whatever
+            # the shift): the nominal spread does not describe it, so no change is claimed.  Its
+            # error is a model-based (least-squares) one, so the normal quantile at the same
+            # family-wise level applies, not the nominal draws' tail-matched t
+            return DelayVerdict.INCONCLUSIVE
         return DelayVerdict.INCREASED if d > 0 else DelayVerdict.DECREASED
     if abs(fl.z["sigma"][i, j]) <= fl.q["sigma"][i, j]:
         return DelayVerdict.UNCHANGED
@@ -145,6 +160,26 @@ def _reason(fl: _Floor, i: int, j: int, unresolved: list[str]) -> str:
     )
 
 
+def _floor_dc_disagrees(fl: _Floor, tol: dict, dc_change, i: int, j: int) -> bool:
+    """Whether a gain verdict is a shape change, tested against the floor.
+
+    A pure gain change moves α and the DC gain alike; a shape change (a moved zero) moves α alone.
+    α relative to the DC gain (``dc_gap``, ``(1 + α) Σh0 / Σh - 1``) is read against its nominal
+    mean and spread: the estimator biases α and Σh differently (a regularised tail shrinks Σh) and
+    estimation error scatters their ratio on every record.  It is a shape change when that ratio is
+    beyond q spreads **and** either outside the tolerance's [``dc_lo``, ``dc_hi``] (the ratio a
+    time-constant change at the maintenance tolerance gives on this channel; the gain tolerance
+    where those are not set) or the DC-gain change it implies does not itself pass the gain
+    tolerance in the verdict's direction (α moved, the gain did not).  ``dc_change`` NaN (not asked
+    for) or no nominal value: no check."""
+    g = fl.dc_gap[i, j]
+    if np.isnan(dc_change[i, j]) or not np.isfinite(g):
+        return False
+    if abs(fl.z["dc_gap"][i, j]) <= fl.q["dc_gap"][i, j]:
+        return False
+    return shape_not_gain(fl.gain[i, j], g, tol, i, j)
+
+
 def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, dc_change, i: int, j: int):
     """Verdicts of one channel against a measured noise floor (see :func:`diagnose`)."""
     delay = _floor_delay(fl, i, j, tolerance.delay)
@@ -158,9 +193,7 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
     else:
         outside = not np.isnan(b) and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
         tc_beyond = bool(abs(fl.z["time_constant"][i, j]) > fl.q["time_constant"][i, j] and outside)
-    if (gain_up or gain_down) and abs(sig.alpha[i, j] - dc_change[i, j]) > max(
-        tol["alpha_hi"][i, j], -tol["alpha_lo"][i, j]
-    ):
+    if (gain_up or gain_down) and _floor_dc_disagrees(fl, tol, dc_change, i, j):
         tc_beyond = True  # α disagrees with the DC gain: the shape changed, not the gain
     # with attribution the calibrated parameter tests decide (η's nominal spread on a weak channel
     # would hide a change they find); without it η alone, against its own spread

@@ -69,6 +69,7 @@ from .channel_verdict import (
     delay_verdict,
     levels,
     parameter_verdicts,
+    shape_not_gain,
 )
 from .errors import DiagnoseError
 from .floor_verdict import floor_diagnosis
@@ -157,9 +158,7 @@ def _channel_verdicts(
         tc_beyond = bool(i_beta[i, j] > thresholds.beta and outside)
         gain_up = bool(i_alpha[i, j] > thresholds.alpha and a > tol["alpha_hi"][i, j])
         gain_down = bool(i_alpha[i, j] > thresholds.alpha and a < tol["alpha_lo"][i, j])
-        if (gain_up or gain_down) and abs(a - dc_change[i, j]) > max(
-            tol["alpha_hi"][i, j], -tol["alpha_lo"][i, j]
-        ):
+        if (gain_up or gain_down) and _dc_disagrees(sig.alpha[i, j], a, dc_change[i, j], tol, i, j):
             tc_beyond = True  # α disagrees with the DC gain: the shape changed, not the gain
         mismatch, tc, gain = parameter_verdicts(
             delay, bool(eta_sig), tc_beyond, gain_up, gain_down, thresholds.attribution
@@ -168,6 +167,17 @@ def _channel_verdicts(
         v = channel_record(sig, lv, i, j, a, b, mismatch=mismatch, delay=delay, time_constant=tc, gain=gain)
         channels[v.channel] = v
     return channels
+
+
+def _dc_disagrees(alpha: float, alpha_change: float, dc: float, tol: dict, i: int, j: int) -> bool:
+    """Without a measured floor: α change and DC-gain change ``dc`` more than the gain tolerance apart
+    and, with the tolerance's [``dc_lo``, ``dc_hi``] set, the shape-not-gain test of
+    :func:`diagnose.channel_verdict.shape_not_gain` on α relative to the DC gain.  NaN ``dc``: no check."""
+    if np.isnan(dc) or abs(alpha_change - dc) <= max(tol["alpha_hi"][i, j], -tol["alpha_lo"][i, j]):
+        return False
+    if "dc_hi" not in tol or dc <= -1.0:
+        return True
+    return shape_not_gain(alpha_change, (1.0 + alpha) / (1.0 + dc) - 1.0, tol, i, j)
 
 
 def diagnose(

@@ -16,6 +16,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from mpm_testbed.diagnose.null import STATISTICS
+
 from ..errors import ScenarioError
 
 __all__ = ["BASELINE_KEY", "CHANNEL_KEYS", "SIGNATURE_KEYS", "STATISTIC_KEYS", "RecordError", "RunRecord"]
@@ -28,7 +30,9 @@ SIGNATURE_KEYS = ("eta", "sigma", "alpha", "beta")
 CHANNEL_KEYS = (*SIGNATURE_KEYS, "I_eta", "I_alpha", "I_beta", "mismatch", "delay", "time_constant", "gain")
 _VERDICT_KEYS = ("mismatch", "delay", "time_constant", "gain")
 # what diagnose.VerdictStatistics.as_dict() writes (each an (outputs, inputs) matrix, NaN as null)
-STATISTIC_KEYS = ("gain", "time_constant", "fitted_time_constant", "delay", "sigma", "eta", "absent_gain")
+STATISTIC_KEYS = STATISTICS
+# written only where they apply: the DC-gain change of the structure check, the record's own delay error
+_OPTIONAL_STATISTICS = ("dc_change", "delay_stderr")
 
 
 class RecordError(ScenarioError):
@@ -103,14 +107,15 @@ def _statistics(v: Any) -> dict[str, Any]:
     _need(isinstance(v, dict), "statistics must be an object")
     missing = [k for k in STATISTIC_KEYS if k not in v]
     _need(not missing, f"statistics lacks {', '.join(missing)}")
-    extra = [k for k in v if k not in (*STATISTIC_KEYS, "dc_change")]
+    extra = [k for k in v if k not in (*STATISTIC_KEYS, *_OPTIONAL_STATISTICS)]
     if extra:
         raise RecordError(f"statistics has unknown key {extra[0]!r}")
     shape = None
     for k in STATISTIC_KEYS:
         shape = _matrix(f"statistics.{k}", v[k], shape)
-    if v.get("dc_change") is not None:
-        _matrix("statistics.dc_change", v["dc_change"], shape)
+    for k in _OPTIONAL_STATISTICS:
+        if v.get(k) is not None:
+            _matrix(f"statistics.{k}", v[k], shape)
     return dict(v)
 
 
