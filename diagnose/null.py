@@ -248,7 +248,9 @@ def _tail_dof(x: np.ndarray, b: int) -> np.ndarray:
         d = x - x.mean(axis=0)
         m2 = (d * d).mean(axis=0)
         k = np.where(m2 > 0, (d**4).mean(axis=0) / np.where(m2 > 0, m2 * m2, 1.0) - 3.0, 0.0)
-        nu = np.where(k > 6.0 / (b - 5.0), 4.0 + 6.0 / np.where(k > 0, k, 1.0), b - 1.0)
+        # with B = 5 the t law of B - 1 = 4 degrees of freedom already has infinite kurtosis
+        heavy = k > 6.0 / (b - 5.0) if b > 5 else np.zeros(k.shape, dtype=bool)
+        nu = np.where(heavy, 4.0 + 6.0 / np.where(k > 0, k, 1.0), b - 1.0)
     return np.clip(nu, 5.0, b - 1.0)
 
 

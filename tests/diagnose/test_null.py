@@ -204,3 +204,14 @@ def test_a_pruned_absent_channel_needs_a_coupling_beyond_the_gain_tolerance_of_i
         tests = diagnose.absent_channels(h, _h(), None)
         diag = diagnose.diagnose(sig, tolerance=_tolerance(), null=null, statistics=stats, absent_tests=tests)
         assert diag.appeared == want
+
+
+def test_the_fewest_records_allowed_give_a_floor_of_their_own_degrees_of_freedom():
+    # five records (the least a scenario may ask for) include heavy-looking tails by chance; the
+    # level then stays that of t with B - 1 = 4 degrees of freedom, not a division by zero
+    rng = np.random.default_rng(3)
+    null = _floor(rng, 5, 0.01)
+    assert null.draws == 5
+    for k, nu in null.dof.items():
+        finite = nu[np.isfinite(null.spread[k])]
+        assert np.all(finite == 4.0), k
