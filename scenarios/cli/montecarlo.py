@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .argtypes import add_report, positive_number, require_matplotlib, setting
+from .argtypes import add_null_runs, add_report, positive_number, require_matplotlib, setting
 from .output import Output, add_output_arguments
 from .studies import add_study_arguments, cli_study, open_study_executor, report_errors, run_study_command
 
@@ -16,6 +16,7 @@ COMMANDS = {"montecarlo"}
 def add_parser(subparsers) -> None:
     mc = subparsers.add_parser("montecarlo", help="detection and false-alarm rates over N noisy runs")
     add_study_arguments(mc, "mpm-montecarlo")
+    add_null_runs(mc)
     mc.add_argument(
         "--truth",
         type=setting,

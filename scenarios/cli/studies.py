@@ -98,6 +98,7 @@ def cli_study(args, ex, path, *, mismatch=None, tag="", method=None):
         method=method or args.method,
         mismatch=mismatch,
         progress=not args.no_progress,
+        null_runs=getattr(args, "null_runs", None),
     )
 
 

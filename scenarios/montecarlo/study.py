@@ -33,8 +33,6 @@ scenario) stay in the file and are left out of the result.
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import json
 import os
 import time
@@ -51,6 +49,7 @@ import numpy as np
 from mpm_testbed import diagnose
 from mpm_testbed._warnings import MPMWarning
 
+from ..digest import digest, floor_parts, scenario_digest, tool_version
 from ..errors import FLOATING_POINT_WARNINGS, ScenarioError
 from ..schema import Scenario, scenario_from_dict
 from ..toml_io import read_toml
@@ -119,6 +118,7 @@ def run_one(
     method: str | None = None,
     mismatch: Mapping[str, Any] | None = None,
     null: Mapping[str, Any] | None = None,
+    null_runs: int | None = None,
 ) -> RunRecord:
     """Run ``run_index`` of a study: simulate, identify, diagnose; its :class:`.record.RunRecord`.
 
@@ -141,6 +141,8 @@ def run_one(
         The study's measured noise floor (:meth:`diagnose.NullSpread.to_dict`, from
         :func:`study_null`); None measures it here (once per process) unless the
         scenario's ``null_runs`` is 0 (then the paper's levels I decide).
+    null_runs : int, optional
+        Override of the scenario's ``[diagnosis] null_runs`` (``mpm montecarlo --null-runs``).
 
     Returns
     -------
@@ -160,14 +162,14 @@ def run_one(
         "method": method,
     }
     try:
-        scn = load_variant(scenario_path, mismatch).with_overrides(method=method)
+        scn = load_variant(scenario_path, mismatch).with_overrides(method=method, null_runs=null_runs)
         head.update(scenario=scn.name, method=scn.method)
         with warnings.catch_warnings():
             # inf or NaN out of arithmetic: a failed run, the same on every executor
             warnings.filterwarnings("error", message=FLOATING_POINT_WARNINGS, category=RuntimeWarning)
             warnings.simplefilter("ignore", MPMWarning)  # the record keeps them as its warnings
             if null is None:  # a run recomputed alone measures the study's floor (cached per process)
-                null = study_null(scenario_path, seed=root_seed, method=scn.method)
+                null = study_null(scenario_path, seed=root_seed, method=scn.method, null_runs=null_runs)
             floor = None if null is None else diagnose.NullSpread.from_dict(null)
             res = run_scenario(scn, seed=ss, baseline_seed=bs, null=floor)
         return _record(head, scn, res, t0)
@@ -225,19 +227,24 @@ _NULLS: dict[str, dict[str, Any]] = {}
 
 
 def _null_key(scn: Scenario, root: int, method: str) -> str:
-    parts = {k: v for k, v in _resolved_parts(scn).items() if k not in ("mismatch", "diagnosis", "seed")}
-    return _sha({"parts": parts, "root": root, "method": method, "runs": scn.null_runs})
+    return digest(floor_parts(scn, root, method))
 
 
 def study_null(
-    scenario_path: str | Path, *, executor: Executor | None = None, seed: int | None = None, method=None
+    scenario_path: str | Path,
+    *,
+    executor: Executor | None = None,
+    seed: int | None = None,
+    method=None,
+    null_runs: int | None = None,
 ) -> dict[str, Any] | None:
     """The measured noise floor of a study (:meth:`diagnose.NullSpread.to_dict`), None without one.
 
     ``[diagnosis] null_runs`` nominal records, spread over ``executor``; shared by every run of the
-    study (the floor is a property of the control loop and the estimator, not of a run)."""
+    study (the floor is a property of the control loop and the estimator, not of a run).
+    ``null_runs`` overrides the scenario's."""
     path = str(Path(scenario_path).resolve())
-    scn = load_variant(path).with_overrides(seed=seed, method=method)
+    scn = load_variant(path).with_overrides(seed=seed, method=method, null_runs=null_runs)
     if scn.null_runs == 0:
         return None
     key = _null_key(scn, scn.seed, scn.method)
@@ -260,97 +267,6 @@ def _num(v) -> float | int:
 def strip_timings(record: RunRecord) -> dict[str, Any]:
     """``record``'s JSON without its ``timings`` (the part that must be identical across executors)."""
     return record.to_json(timings=False)
-
-
-def tool_version() -> str:
-    """The installed ``mpm-testbed`` version (``0+unknown`` from a bare source tree)."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("mpm-testbed")
-    except PackageNotFoundError:
-        return "0+unknown"
-
-
-def _canon(v: Any) -> Any:
-    """``v`` as plain JSON values: arrays to lists, dataclasses to dicts, tuples to lists."""
-    if dataclasses.is_dataclass(v) and not isinstance(v, type):
-        return {f.name: _canon(getattr(v, f.name)) for f in dataclasses.fields(v)}
-    if isinstance(v, np.ndarray):
-        return _canon(v.tolist())
-    if isinstance(v, np.generic):
-        return v.item()
-    if isinstance(v, Mapping):
-        return {str(k): _canon(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_canon(x) for x in v]
-    if isinstance(v, float) and not np.isfinite(v):
-        return repr(v)
-    return v
-
-
-def _model(m) -> dict[str, Any] | None:
-    if m is None:
-        return None
-    if not hasattr(m, "gain"):  # a sim.ChannelModel: every channel's type and parameters
-        chans = [[None if c is None else {"kind": c.kind, **_canon(c)} for c in row] for row in m.entries]
-        keys: tuple[str, ...] = ("sample_time", "input_names", "output_names")
-        return {"channels": chans, **{k: _canon(getattr(m, k)) for k in keys}}
-    keys = ("gain", "time_constant", "delay", "sample_time", "input_names", "output_names")
-    return {k: _canon(getattr(m, k)) for k in keys}
-
-
-def _resolved_parts(scn: Scenario) -> dict[str, Any]:
-    """What a run of ``scn`` depends on, part by part, with every default filled in.
-
-    ``excitation`` is a part only when the scenario has one, so the digests of scenarios
-    without a dither are those they had before the table existed.
-    """
-    sig = scn.disturbance_signal
-    parts: dict[str, Any] = {
-        "seed": scn.seed,
-        "samples": scn.samples,
-        "model": _model(scn.model),
-        "mismatch": _canon(scn.mismatch),
-        "disturbance": {
-            "model": _model(scn.disturbance_model),
-            "signal": None if sig is None else {"kind": sig.kind, **_canon(sig.params)},
-        },
-        "noise": _canon(scn.noise_std),
-        "setpoints": {"kind": scn.setpoints.kind, **_canon(scn.setpoints.params)},
-        "mpc": _canon(scn.mpc),
-        "identification": {
-            "method": scn.method,
-            "lags": scn.lags,
-            "options": _canon(scn.identification_options),
-        },
-        "diagnosis": {
-            "baseline": scn.baseline,
-            "thresholds": _canon(scn.thresholds),
-            "tolerance": _canon(scn.tolerance),
-        },
-    }
-    ex = scn.excitation
-    if ex is not None:
-        parts["excitation"] = {"kind": ex.signal.kind, "inputs": list(ex.inputs), **_canon(ex.signal.params)}
-    return parts
-
-
-def _sha(doc: Any) -> str:
-    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=repr).encode()).hexdigest()
-
-
-def scenario_digest(scn: Scenario) -> dict[str, Any]:
-    """Digests of the resolved scenario: ``{"sha256": whole, "parts": {part: first 16 hex digits}}``.
-
-    Resolved: after ``extends`` and the mismatch variant, with the MPC, threshold and
-    tolerance defaults filled in, so two files that describe the same runs have the
-    same digest and an edit of anything a run depends on changes it (the name and
-    description do not count).  The parts are the tables of a scenario file plus
-    ``seed`` and ``samples``.
-    """
-    parts = _resolved_parts(scn)
-    return {"sha256": _sha(parts), "parts": {k: _sha(v)[:16] for k, v in parts.items()}}
 
 
 def _changed(old: Any, new: Mapping[str, Any]) -> str:
@@ -396,10 +312,11 @@ def study_header(
     seed: int | None = None,
     method: str | None = None,
     mismatch: Mapping[str, Any] | None = None,
+    null_runs: int | None = None,
 ) -> dict[str, Any]:
     """The header line a study of these arguments writes (and expects on resume)."""
     path = str(Path(scenario_path).resolve())
-    scn = load_variant(path, mismatch).with_overrides(seed=seed, method=method)
+    scn = load_variant(path, mismatch).with_overrides(seed=seed, method=method, null_runs=null_runs)
     return {"format": FORMAT, **_header(scn, path, mismatch)}
 
 
@@ -553,6 +470,7 @@ def run_study(
     method: str | None = None,
     mismatch: Mapping[str, Any] | None = None,
     progress: bool = False,
+    null_runs: int | None = None,
 ) -> Study:
     """Runs ``0 .. runs-1`` of a scenario, in parallel on ``executor`` (None: in this process).
 
@@ -574,6 +492,8 @@ def run_study(
         Replace the scenario's ``[mismatch]`` table.
     progress : bool
         Show a tqdm progress bar on stderr.
+    null_runs : int, optional
+        Override ``[diagnosis] null_runs`` (in the file's digest: a resume with another is refused).
 
     Returns
     -------
@@ -588,7 +508,7 @@ def run_study(
     if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
         raise ScenarioError(f"runs = {runs!r}; give a whole number >= 1")
     path = str(Path(scenario_path).resolve())
-    scn = load_variant(path, mismatch).with_overrides(seed=seed, method=method)
+    scn = load_variant(path, mismatch).with_overrides(seed=seed, method=method, null_runs=null_runs)
     root, meth = scn.seed, scn.method
     done: dict[int, RunRecord] = {}
     rf = None if out is None else RecordFile(out, _header(scn, path, mismatch))
@@ -600,14 +520,14 @@ def run_study(
     null = None if rf is None else rf.null
     if null is None and todo:
         try:
-            null = study_null(path, executor=executor, seed=root, method=meth)
+            null = study_null(path, executor=executor, seed=root, method=meth, null_runs=scn.null_runs)
         except Exception:
             null = None
     if rf is not None and not rf.path.exists():
         rf.start(null)
     bar = _bar(progress, int(runs), len(done), scn.name)
     try:
-        for rec in _execute(executor, todo, path, root, meth, mismatch, null):
+        for rec in _execute(executor, todo, path, root, meth, mismatch, null, scn.null_runs):
             if rf is not None:
                 rf.append(rec)
             done[rec.run] = rec
@@ -621,15 +541,15 @@ def run_study(
     return Study(scn, root, meth, records, len(todo), elapsed, None if rf is None else rf.path)
 
 
-def _execute(executor, todo, path, root, method, mismatch, null):
+def _execute(executor, todo, path, root, method, mismatch, null, null_runs):
     if executor is None:
         for k in todo:
-            yield run_one(path, k, root, method, mismatch, null)
+            yield run_one(path, k, root, method, mismatch, null, null_runs)
         return
     # Each future is let go as soon as its record is out: a Dask worker keeps a result in its
     # memory while any reference to its future lives, so holding them all would grow every
     # worker by one record per run until the study ends.
-    pending = {executor.submit(run_one, path, k, root, method, mismatch, null) for k in todo}
+    pending = {executor.submit(run_one, path, k, root, method, mismatch, null, null_runs) for k in todo}
     try:
         for fut in as_completed(pending):
             pending.discard(fut)
