@@ -21,6 +21,6 @@ try:
 except PackageNotFoundError:  # a source tree that was never installed
     __version__ = "0+unknown"
 
-from ._warnings import EstimateWarning, MPMWarning, RecordWarning
+from ._warnings import EstimateWarning, FloorCacheWarning, MPMWarning, RecordWarning
 
-__all__ = ["EstimateWarning", "MPMWarning", "RecordWarning", "__version__"]
+__all__ = ["EstimateWarning", "FloorCacheWarning", "MPMWarning", "RecordWarning", "__version__"]

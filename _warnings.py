@@ -7,7 +7,7 @@ notebook or a logging set-up.
 
 from __future__ import annotations
 
-__all__ = ["EstimateWarning", "MPMWarning", "RecordWarning"]
+__all__ = ["EstimateWarning", "FloorCacheWarning", "MPMWarning", "RecordWarning"]
 
 
 class MPMWarning(UserWarning):
@@ -20,3 +20,7 @@ class RecordWarning(MPMWarning):
 
 class EstimateWarning(MPMWarning):
     """An estimate to distrust in part (e.g. the controller sat on its input bounds)."""
+
+
+class FloorCacheWarning(MPMWarning):
+    """A cached noise floor could not be read, trusted or written; it was measured again instead."""

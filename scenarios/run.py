@@ -16,23 +16,29 @@ The noise floor.  With ``[diagnosis] null_runs = B`` (default 30) the verdicts a
 tested against the spread of their statistics over B further nominal records
 (:func:`null_spread`; seeds ``SeedSequence(s, spawn_key=(NULL_KEY, k))``, k < B),
 which holds the chance of any false alarm in a run at ``thresholds.false_alarm``
-and gives every channel its detectability (see :mod:`diagnose.null`).
+and gives every channel its detectability (see :mod:`diagnose.null`).  The floor does
+not depend on the mismatch: :func:`run_scenario` reads it from a
+:class:`.floor_cache.FloorCache` when given one that holds it (and stores it there
+otherwise), and measures its records on an ``executor`` when given one, each record in
+one BLAS thread wherever it runs, so the floor is the same bits on any number of workers.
 """
 
 from __future__ import annotations
 
 import time
 import warnings
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
 from mpm_testbed import diagnose, identify, sim
-from mpm_testbed._warnings import EstimateWarning
+from mpm_testbed._warnings import EstimateWarning, FloorCacheWarning
 from mpm_testbed.mpc import MPC
 
 from .errors import ScenarioError
+from .floor_cache import FloorCache, FloorOrigin, floor_key
 from .schema import Scenario
 from .tolerance import ParameterChange
 
@@ -186,6 +192,7 @@ class RunResult:
     baseline_signatures: Any = None
     timings: dict[str, float] = field(default_factory=dict)
     baseline_seed: Seed | None = None
+    floor_origin: FloorOrigin | None = None
 
     def baseline_description(self) -> str:
         """Which baseline the diagnosis used, in words (printed by ``mpm run`` and kept in its JSON)."""
@@ -210,6 +217,7 @@ class RunResult:
             "false_alarm": thr.false_alarm,
             "power": thr.power,
             "level": diagnose.family_level(thr.false_alarm, null.tests(), null.draws),
+            "origin": None if self.floor_origin is None else self.floor_origin.as_dict(),
         }
 
     def noise_floor_description(self) -> str:
@@ -221,6 +229,7 @@ class RunResult:
             f"{nf['records']} independent nominal records; any false alarm in a run"
             f" <= {nf['false_alarm']:.1%} ({nf['tests']} tests at {nf['level']:.2f} spreads);"
             f" detectability at {nf['power']:.0%} power"
+            + ("" if self.floor_origin is None else f"; {self.floor_origin.describe()}")
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -394,6 +403,7 @@ def null_spread(
     seed: Seed | None = None,
     runs: int | None = None,
     method: str | None = None,
+    executor: Executor | None = None,
 ) -> diagnose.NullSpread | None:
     """The measured noise floor of ``scenario``: its verdict statistics over ``runs`` nominal records.
 
@@ -405,6 +415,10 @@ def null_spread(
         Default ``scenario.null_runs``; 0 gives None (no measured floor).
     method : str, optional
         Identification method (default the scenario's): the floor is that of the estimator used.
+    executor : concurrent.futures.Executor, optional
+        Where the records are simulated and estimated (workers with one BLAS thread, as
+        :func:`.montecarlo.executors.open_executor` starts them); None: here, in one BLAS thread.
+        The floor is the same on any executor.
 
     Returns
     -------
@@ -415,8 +429,76 @@ def null_spread(
     method = scenario.method if method is None else method
     if runs == 0:
         return None
-    draws = [null_draw(scenario, null_seed(seed, k), method) for k in range(runs)]
-    return diagnose.NullSpread.from_statistics(draws)
+    return _spread_of(_collect(_submit(scenario, seed, method, runs, executor), scenario, seed, method, runs))
+
+
+def _submit(scenario: Scenario, seed: Seed, method: str, runs: int, executor: Executor | None):
+    """The futures of the floor's ``runs`` records on ``executor`` (None without one: computed later)."""
+    if executor is None:
+        return None
+    return [executor.submit(null_draw, scenario, null_seed(seed, k), method) for k in range(runs)]
+
+
+def _collect(futures: list[Future] | None, scenario: Scenario, seed: Seed, method: str, runs: int):
+    """The floor's records, in order: from ``futures``, or computed here in one BLAS thread (the bits
+    a pinned worker computes)."""
+    if futures is not None:
+        try:
+            return [f.result() for f in futures]
+        finally:
+            for f in futures:
+                f.cancel()
+    from .montecarlo.executors import single_blas_thread_here
+
+    with single_blas_thread_here():
+        return [null_draw(scenario, null_seed(seed, k), method) for k in range(runs)]
+
+
+def _spread_of(draws: list[diagnose.VerdictStatistics]) -> diagnose.NullSpread:
+    """The spread of ``draws`` as its JSON form reads back (infinities as NaN), so a floor computed
+    here and one read from a file or a study's record give the same verdicts."""
+    return diagnose.NullSpread.from_dict(diagnose.NullSpread.from_statistics(draws).to_dict())
+
+
+class _FloorJob:
+    """The noise floor of one run being obtained: read from ``cache``, or measured (on ``executor``,
+    started at once so it overlaps the run's own records) and then stored in ``cache``."""
+
+    def __init__(
+        self, scenario: Scenario, seed: Seed, method: str, cache: FloorCache | None, executor: Executor | None
+    ) -> None:
+        self.scenario, self.seed, self.method, self.cache = scenario, seed, method, cache
+        self.null: diagnose.NullSpread | None = None
+        self.notes: list[str] = []
+        self.futures: list[Future] | None = None
+        self.key: str = ""
+        self.parts: dict[str, str] = {}
+        if cache is not None:
+            root = seed.entropy if isinstance(seed, np.random.SeedSequence) else seed
+            self.key, self.parts = floor_key(scenario, root, method)
+            m = scenario.model
+            self.null, why = cache.load(
+                self.key, self.parts, shape=(m.n_outputs, m.n_inputs), draws=scenario.null_runs
+            )
+            self.notes += [why] if why else []
+        if self.null is None:
+            self.futures = _submit(scenario, seed, method, scenario.null_runs, executor)
+
+    def result(self) -> tuple[diagnose.NullSpread, FloorOrigin]:
+        if self.null is not None and self.cache is not None:
+            return self.null, FloorOrigin("loaded", str(self.cache.path(self.key)), tuple(self.notes))
+        scn = self.scenario
+        draws = _collect(self.futures, scn, self.seed, self.method, scn.null_runs)
+        null, path = _spread_of(draws), None
+        if self.cache is not None:
+            about = {"scenario": scn.name, "method": self.method, "null_runs": scn.null_runs}
+            try:
+                path = str(self.cache.store(self.key, self.parts, null, about))
+            except ScenarioError as exc:
+                why = f"noise floor not cached: {exc}"
+                warnings.warn(why, FloorCacheWarning, stacklevel=3)
+                self.notes.append(why)
+        return null, FloorOrigin("computed", path, tuple(self.notes))
 
 
 def _warn(reasons, prefix: str = "") -> None:
@@ -438,6 +520,38 @@ def _baseline(scenario: Scenario, seed: Seed, baseline_seed: Seed | None, baseli
     return b_rec, b_est, b_seed
 
 
+def _start_floor(scenario: Scenario, seed: Seed, method: str, null, cache, executor) -> _FloorJob | None:
+    """The job of obtaining the floor when ``run_scenario`` must (``null=True``, ``null_runs > 0``)."""
+    return _FloorJob(scenario, seed, method, cache, executor) if null is True and scenario.null_runs else None
+
+
+def _given_floor(null) -> tuple[diagnose.NullSpread | None, FloorOrigin | None]:
+    """A floor passed to ``run_scenario``, or none (``null_runs = 0``, ``null=None``: levels I)."""
+    if isinstance(null, diagnose.NullSpread):
+        return null, FloorOrigin("given")
+    return None, None
+
+
+def _diagnosis(scenario: Scenario, est, h0: np.ndarray, b_est, null: diagnose.NullSpread | None):
+    """``(signatures, baseline signatures, diagnosis)`` of the estimate ``est`` (baseline ``b_est``)."""
+    sig, stats = record_statistics(scenario.model, est.h, h0, noise_level(est))
+    absent = diagnose.absent_channels(est.h, h0, noise_level(est))
+    b_sig = None if b_est is None else model_signatures(scenario.model, b_est.h, h0, noise_level(b_est))
+    diag = diagnose_signatures(
+        scenario.model,
+        scenario.lags,
+        sig,
+        b_sig,
+        tolerance=scenario.tolerance,
+        thresholds=scenario.thresholds,
+        absent_tests=absent,
+        h=est.h,
+        null=null,
+        statistics=stats,
+    )
+    return sig, b_sig, diag
+
+
 def run_scenario(
     scenario: Scenario,
     *,
@@ -447,6 +561,8 @@ def run_scenario(
     baseline: tuple | None = None,
     record: sim.ClosedLoopResult | None = None,
     null: diagnose.NullSpread | bool | None = True,
+    floor_cache: FloorCache | None = None,
+    executor: Executor | None = None,
 ) -> RunResult:
     """Simulate, identify and diagnose ``scenario``.
 
@@ -464,10 +580,20 @@ def run_scenario(
         The measured noise floor: one already computed (a Monte Carlo study shares one across
         its runs), True (default) to compute it here from ``scenario.null_runs`` nominal
         records (:func:`null_spread`, seeded from ``seed``), or None for the paper's levels I.
+    floor_cache : FloorCache, optional
+        With ``null=True``: read the floor from this cache when it holds it (the floor does not
+        depend on the mismatch or the diagnosis settings; :func:`.digest.floor_parts`), store it
+        there when measured.  None: always measured, never stored.
+    executor : concurrent.futures.Executor, optional
+        With ``null=True``: measure the floor's records there (started first, so they overlap the
+        run's own records); the floor is the same as without.
     """
     seed = scenario.seed if seed is None else seed
     method = scenario.method if method is None else method
     t = {}
+    t0 = time.perf_counter()
+    job = _start_floor(scenario, seed, method, null, floor_cache, executor)
+    t_floor = time.perf_counter() - t0
     t0 = time.perf_counter()
     h0 = scenario.model.markov(scenario.lags)
     rec = simulate_record(scenario, seed) if record is None else record
@@ -480,25 +606,10 @@ def run_scenario(
     b_rec, b_est, b_seed = _baseline(scenario, seed, baseline_seed, baseline, method)
     t["baseline"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    if null is True:
-        null = null_spread(scenario, seed=seed, method=method)
-    t["null"] = time.perf_counter() - t0
+    null, origin = job.result() if job is not None else _given_floor(null)
+    t["null"] = t_floor + time.perf_counter() - t0
     t0 = time.perf_counter()
-    sig, stats = record_statistics(scenario.model, est.h, h0, noise_level(est))
-    absent = diagnose.absent_channels(est.h, h0, noise_level(est))
-    b_sig = None if b_est is None else model_signatures(scenario.model, b_est.h, h0, noise_level(b_est))
-    diag = diagnose_signatures(
-        scenario.model,
-        scenario.lags,
-        sig,
-        b_sig,
-        tolerance=scenario.tolerance,
-        thresholds=scenario.thresholds,
-        absent_tests=absent,
-        h=est.h,
-        null=null or None,
-        statistics=stats,
-    )
+    sig, b_sig, diag = _diagnosis(scenario, est, h0, b_est, null)
     t["diagnose"] = time.perf_counter() - t0
     return RunResult(
         scenario=scenario,
@@ -514,4 +625,5 @@ def run_scenario(
         baseline_signatures=b_sig,
         timings=t,
         baseline_seed=b_seed,
+        floor_origin=origin,
     )

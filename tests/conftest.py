@@ -9,3 +9,12 @@ import os
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _own_floor_cache(tmp_path_factory, monkeypatch):
+    """Every test's ``mpm run`` keeps its noise floors in a directory of its own, never the user's
+    cache (nor another test's: a test that patches the estimator must not get a floor from before)."""
+    monkeypatch.setenv("MPM_FLOOR_CACHE", str(tmp_path_factory.mktemp("floors")))

@@ -37,6 +37,7 @@ def add_parser(subparsers) -> None:
         " replays the same setpoints, disturbance and noise)",
     )
     add_null_runs(r)
+    add_floor_arguments(r)
     add_output_arguments(r)
     r.add_argument("--plot", metavar="DIR", help="write figures into DIR")
     add_report(r)
@@ -44,7 +45,50 @@ def add_parser(subparsers) -> None:
     add_save_markov(r)
 
 
+def add_floor_arguments(r) -> None:
+    """``--floor-cache DIR`` / ``--no-floor-cache`` and ``--workers N`` of the measured noise floor."""
+    cache = r.add_mutually_exclusive_group()
+    cache.add_argument(
+        "--floor-cache",
+        metavar="DIR",
+        help="where measured noise floors are kept and reused (they do not depend on the mismatch;"
+        " default $MPM_FLOOR_CACHE, else $XDG_CACHE_HOME/mpm-testbed/floors or ~/.cache/mpm-testbed/floors)",
+    )
+    cache.add_argument(
+        "--no-floor-cache", action="store_true", help="measure the noise floor, neither read nor keep it"
+    )
+    r.add_argument(
+        "--workers",
+        type=nonneg_int,
+        default=0,
+        metavar="N",
+        help="worker processes measuring the noise floor's records (default 0: in this process);"
+        " the floor is the same for any N",
+    )
+
+
+def floor_cache(args):
+    """The :class:`FloorCache` the arguments ask for (None: ``--no-floor-cache``, or the default
+    directory cannot be written, which is then said on stderr); a bad ``--floor-cache`` is a
+    one-line error before any work."""
+    from ..floor_cache import FloorCache, default_cache_dir
+    from ..report.files import check_output_dir
+
+    if args.no_floor_cache:
+        return None
+    if args.floor_cache is not None:
+        check_output_dir(args.floor_cache, "--floor-cache")
+        return FloorCache(args.floor_cache)
+    try:
+        check_output_dir(default_cache_dir(), "floor cache")
+    except ValueError as exc:
+        print(f"mpm: warning: {exc}; the noise floor is not cached (--floor-cache DIR)", file=sys.stderr)
+        return None
+    return FloorCache(default_cache_dir())
+
+
 def run(args) -> int:
+    from ..montecarlo.executors import open_executor
     from ..packaged import resolve_scenario
     from ..report.files import check_output_dir
     from ..report.plots import plot_markov, plot_signals
@@ -61,9 +105,11 @@ def run(args) -> int:
         check_markov_path(args.save_markov)
     if args.null_runs is not None:
         scn = scn.with_overrides(null_runs=args.null_runs)
-    res = run_scenario(scn, baseline_seed=args.baseline_seed)
+    cache = floor_cache(args)
+    with open_executor(args.workers) as ex:
+        res = run_scenario(scn, baseline_seed=args.baseline_seed, floor_cache=cache, executor=ex)
     doc = res.to_json()
-    for w in doc["estimate_warnings"]:
+    for w in doc["estimate_warnings"] + list(res.floor_origin.notes if res.floor_origin else ()):
         print(f"mpm: warning: {w}", file=sys.stderr)
     out.table(render(doc, out.format))
     out.say(conclusions_line(doc["conclusions"]))
