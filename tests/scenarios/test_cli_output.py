@@ -29,7 +29,8 @@ def _json_only(stdout: str) -> dict:
 
 @pytest.fixture(scope="module")
 def tall_json():
-    p = mpm("run", TALL, "--json", "-")
+    # no floor cache: the second run of the same scenario would say "loaded from" where this says "computed"
+    p = mpm("run", TALL, "--json", "-", "--no-floor-cache")
     assert p.returncode == 0, p.stderr
     return p
 
@@ -54,7 +55,7 @@ def test_an_11x2_run_names_and_labels_every_channel(tall_json):
 
 def test_text_past_four_channels_is_long_and_json_file_is_the_same(tmp_path, tall_json):
     out = tmp_path / "r.json"
-    p = mpm("run", TALL, "--json", out)
+    p = mpm("run", TALL, "--json", out, "--no-floor-cache")
     assert p.returncode == 0, p.stderr
     assert p.stdout == tall_json.stderr  # the same table, now on standard output
     a, b = json.loads(out.read_text()), _json_only(tall_json.stdout)
