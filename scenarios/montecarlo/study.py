@@ -527,7 +527,7 @@ def run_study(
         rf.start(null)
     bar = _bar(progress, int(runs), len(done), scn.name)
     try:
-        for rec in _execute(executor, todo, path, root, meth, mismatch, null, scn.null_runs):
+        for rec in _execute(executor, todo, path, root, meth, mismatch, null, null_runs):
             if rf is not None:
                 rf.append(rec)
             done[rec.run] = rec
@@ -541,15 +541,17 @@ def run_study(
     return Study(scn, root, meth, records, len(todo), elapsed, None if rf is None else rf.path)
 
 
-def _execute(executor, todo, path, root, method, mismatch, null, null_runs):
+def _execute(executor, todo, path, root, method, mismatch, null, null_runs=None):
+    # the override of null_runs is passed only when given: without one, the calls are as before it existed
+    kw = {} if null_runs is None else {"null_runs": null_runs}
     if executor is None:
         for k in todo:
-            yield run_one(path, k, root, method, mismatch, null, null_runs)
+            yield run_one(path, k, root, method, mismatch, null, **kw)
         return
     # Each future is let go as soon as its record is out: a Dask worker keeps a result in its
     # memory while any reference to its future lives, so holding them all would grow every
     # worker by one record per run until the study ends.
-    pending = {executor.submit(run_one, path, k, root, method, mismatch, null, null_runs) for k in todo}
+    pending = {executor.submit(run_one, path, k, root, method, mismatch, null, **kw) for k in todo}
     try:
         for fut in as_completed(pending):
             pending.discard(fut)
