@@ -67,7 +67,7 @@ def test_text_past_four_channels_is_long_and_json_file_is_the_same(tmp_path, tal
 @pytest.mark.parametrize("fmt", ["long", "markdown", "csv", "json"])
 def test_every_format_of_run_parses_back(fmt, tall_json):
     doc = _json_only(tall_json.stdout)
-    p = mpm("run", TALL, "--format", fmt)
+    p = mpm("run", TALL, "--format", fmt, "--no-floor-cache")  # as tall_json: its floor computed, not loaded
     assert p.returncode == 0, p.stderr
     if fmt == "long":
         assert p.stdout.splitlines()[2:24] == tall_json.stderr.splitlines()[2:24]
