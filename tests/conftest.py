@@ -13,6 +13,15 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import pytest  # noqa: E402
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _session_floor_cache(tmp_path_factory):
+    """A floor cache for the fixtures of wider scope too (they run before a test's own fixtures):
+    no ``mpm run`` of the tests ever writes to the user's cache."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MPM_FLOOR_CACHE", str(tmp_path_factory.mktemp("session-floors")))
+        yield
+
+
 @pytest.fixture(autouse=True)
 def _own_floor_cache(tmp_path_factory, monkeypatch):
     """Every test's ``mpm run`` keeps its noise floors in a directory of its own, never the user's
