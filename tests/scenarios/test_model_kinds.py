@@ -195,6 +195,7 @@ def test_shipped_step_model_is_wood_berry_coefficients():
         ("level_inverse_gain.toml", {"p11": ["gain"]}),
         ("level_inverse_zero.toml", {"p21": ["dynamics"]}),
         ("level_inverse_delay.toml", {"p11": ["delay"], "p21": ["delay"]}),
+        ("osc_lag_delay.toml", {"p11": ["delay"], "p22": ["delay"]}),
         ("soptd3_tc2.toml", {"p11": ["time_constant"], "p22": ["time_constant"]}),
         ("step_tables/table3.toml", {"p12": ["dynamics"]}),
     ],
