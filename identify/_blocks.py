@@ -28,7 +28,7 @@ from scipy.linalg.lapack import dtrtrs
 from ._tc import Marginal, fit_hyper
 from ._triangular import inv_upper
 
-__all__ = ["BlockProblem", "block_search", "earlier_starts", "runs", "take", "cols"]
+__all__ = ["BlockProblem", "best_start", "block_search", "earlier_starts", "runs", "take", "cols"]
 
 
 def _visits(ny: int) -> list[int]:
@@ -66,27 +66,38 @@ def cols(rr) -> np.ndarray:
     return np.concatenate([np.arange(r.start, r.stop) for r in rr])
 
 
+def best_start(value_at, best: float, skip: np.ndarray, ch: int, starts):
+    """Among ``starts`` of channel ``ch`` (tried in that order), the one of least objective below ``best``.
+
+    ``value_at(starts)`` is the objective with the priors starting at ``starts`` (at fixed
+    hyperparameters).  Every candidate is evaluated (a profile, not a walk that stops at the
+    first rise).  Returns ``(starts, objective, moved)``: ``skip`` itself and ``best`` when none
+    is lower.
+    """
+    chosen, moved = skip, False
+    for start in starts:
+        trial = skip.copy()
+        trial[ch] = start
+        val = value_at(trial)
+        if val < best:
+            best, chosen, moved = val, trial, True
+    return chosen, best, moved
+
+
 def earlier_starts(value_at, best: float, skip: np.ndarray, lo: np.ndarray, chans):
     """The delay search: per channel in ``chans``, the earlier prior start of least objective.
 
     ``value_at(starts)`` is ``-2 log L / N`` with the priors starting at ``starts``
     (at fixed hyperparameters), ``best`` its value at ``skip``; channel ``ch`` may
     start as early as ``lo[ch]``.  Every start in ``lo[ch] .. skip[ch] - 1`` is
-    evaluated (a profile, not a walk that stops at the first rise: a weak
-    channel's first significant stage-1 coefficient can lie several lags past its
-    dead time, with noise-sized coefficients between that a one-step walk cannot
-    cross).  Returns the new starts and whether any moved.
+    evaluated (:func:`best_start`: a weak channel's first significant stage-1
+    coefficient can lie several lags past its dead time, with noise-sized coefficients
+    between that a one-step walk cannot cross).  Returns the new starts and whether any moved.
     """
     moved = False
     for ch in chans:
-        chosen = skip
-        for start in range(skip[ch] - 1, lo[ch] - 1, -1):
-            trial = skip.copy()
-            trial[ch] = start
-            val = value_at(trial)
-            if val < best:
-                best, chosen, moved = val, trial, True
-        skip = chosen
+        skip, best, m = best_start(value_at, best, skip, ch, range(skip[ch] - 1, lo[ch] - 1, -1))
+        moved = moved or m
     return skip, moved
 
 

@@ -54,7 +54,7 @@ import numpy as np
 from scipy.linalg.lapack import dpotrf, dtrtrs
 from scipy.signal import lfilter
 
-from ._blocks import earlier_starts, take
+from ._blocks import best_start, earlier_starts, take
 from ._gram import gram_parts, is_long, lag_gram, past_blocks, qr_parts, qr_parts_blocked
 from ._tc import Marginal, fit_hyper
 from ._triangular import inv_upper
@@ -263,7 +263,7 @@ def _visit(T: np.ndarray, pr: OutputProblem, st: _State, b: int, kern: str, max_
         at0[b] = 0
         res0, parts0 = tune(at0, res.x)
         # and from the zero start's hyperparameters, the profile of the starts between
-        at0, _ = later_start(lambda sk: reduced(sk).value(res0.x), float(res0.fun), at0, skip[b], b)
+        at0, *_ = best_start(lambda sk: reduced(sk).value(res0.x), float(res0.fun), at0, b, range(1, skip[b]))
         if at0[b] > 0:
             res0, parts0 = tune(at0, res0.x)
         if res0.fun < res.fun:
@@ -274,19 +274,6 @@ def _visit(T: np.ndarray, pr: OutputProblem, st: _State, b: int, kern: str, max_
     st.shape[:, b] = res.x[1:-1]
     L, theta = parts[3], parts[4]  # L L' = S + K_b^{-1} on the active lags, theta its posterior mean
     return np.asfortranarray(L.T), L.T @ theta
-
-
-def later_start(value_at, best: float, sk: np.ndarray, until: int, b: int):
-    """The start of channel ``b`` in ``sk[b] + 1 .. until - 1`` of least objective below ``best``
-    (at fixed hyperparameters), or ``sk`` unchanged; returns ``(starts, objective)``."""
-    chosen = sk
-    for start in range(int(sk[b]) + 1, int(until)):
-        trial = sk.copy()
-        trial[b] = start
-        val = value_at(trial)
-        if val < best:
-            best, chosen = val, trial
-    return chosen, best
 
 
 def _sweep(
