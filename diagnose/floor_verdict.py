@@ -224,11 +224,8 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
     return mismatch, delay, tc, gain, status, detectable, _reason(fl, i, j, unresolved)
 
 
-def _floor_verdicts(
-    sig, stats, null, tolerance, thresholds, dynamics, dc_change, nominal
-) -> dict[str, ChannelVerdict]:
-    """Every present channel's verdicts against a measured noise floor, in row-major order."""
-    fl = _floor(stats, null, tolerance, thresholds)
+def _floor_verdicts(sig, fl: _Floor, tolerance, dynamics, dc_change, nominal) -> dict[str, ChannelVerdict]:
+    """Every present channel's verdicts against the floor applied to this record, in row-major order."""
     lv = levels(sig, nominal)
     tol = tolerance.broadcast(sig.shape)
     channels: dict[str, ChannelVerdict] = {}
@@ -256,13 +253,18 @@ def _floor_verdicts(
 
 
 def _floor_absent(
-    tests: Mapping[str, AbsentChannel], stats, null: NullSpread, thresholds: Thresholds, tolerance: Tolerance
+    tests: Mapping[str, AbsentChannel],
+    fl: _Floor,
+    stats,
+    null: NullSpread,
+    thresholds: Thresholds,
+    tolerance: Tolerance,
 ):
     """The absent channels' response test against the floor: appeared when the identified gain Σh is
     more than q spreads from its nominal mean **and** beyond the gain tolerance times the largest
     model gain of its output (a coupling smaller than that is a model error of the size the tolerance
     accepts on that output; a closed loop that changed leaks that much into a pruned channel)."""
-    q = floor_levels(null, thresholds)["absent_gain"]
+    q = fl.q["absent_gain"]
     tol = tolerance.broadcast(null.shape)
     size = np.where(np.isfinite(tol["alpha_hi"]), np.minimum(tol["alpha_hi"], -tol["alpha_lo"]), np.nan)
     # per output: the gain tolerance times its largest model gain (0 for an output with none present;
@@ -271,7 +273,7 @@ def _floor_absent(
     if stats.model_gain is not None:
         scaled = np.where(np.isfinite(size), size, 0.0) * np.abs(stats.model_gain)
         floor = np.where(np.isfinite(size), scaled, 0.0).max(axis=1)
-    z = z_scores(stats, null)["absent_gain"]
+    z = fl.z["absent_gain"]
     out = {}
     fa = thresholds.false_alarm / max(null.tests(), 1)
     for i, j in np.argwhere(np.isfinite(stats.absent_gain)):
@@ -291,8 +293,9 @@ def _floor_absent(
 def floor_diagnosis(sig, statistics, null, nominal, tests, tolerance, thresholds, dyn, dc):
     """The channels' verdicts and the absent channels' tests against a measured noise floor."""
     _check_floor(sig, null, statistics)
-    channels = _floor_verdicts(sig, statistics, null, tolerance, thresholds, dyn, dc, nominal)
-    return channels, (_floor_absent(tests, statistics, null, thresholds, tolerance) if tests else tests)
+    fl = _floor(statistics, null, tolerance, thresholds)  # z-scores and levels, once for both
+    channels = _floor_verdicts(sig, fl, tolerance, dyn, dc, nominal)
+    return channels, (_floor_absent(tests, fl, statistics, null, thresholds, tolerance) if tests else tests)
 
 
 def _check_floor(sig: Signatures, null, statistics) -> None:
