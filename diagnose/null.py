@@ -231,7 +231,11 @@ class NullSpread:
     def levels(self, false_alarm: float) -> dict[str, NDArray[np.float64]]:
         """Per statistic and channel, the multiple q of the spread a flag must exceed: Student's t at
         ``false_alarm / (2 m)`` with the entry's degrees of freedom (:attr:`dof`)."""
-        p = family_quantile(false_alarm, self.tests())
+        return self.quantiles(family_quantile(false_alarm, self.tests()))
+
+    def quantiles(self, p: float) -> dict[str, NDArray[np.float64]]:
+        """Per statistic and channel, Student's t quantile ``p`` at the entry's degrees of freedom
+        (:attr:`dof`; ``draws - 1`` where none): the levels of :meth:`levels` at any quantile."""
         dof = self.dof or {k: np.full(self.shape, self.draws - 1.0) for k in STATISTICS}
         return {k: student_t.ppf(p, np.nan_to_num(dof[k], nan=self.draws - 1.0)) for k in STATISTICS}
 

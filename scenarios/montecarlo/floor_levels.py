@@ -376,9 +376,7 @@ def setting_levels(null: diagnose.NullSpread, setting: float) -> dict[str, dict[
     m = null.tests()
     if not 0 < setting <= m:
         raise ScenarioError(f"setting = {setting!r}; give a number in (0, {m}] (m = {m} tests)")
-    p = 1.0 - setting / (2 * max(m, 1))
-    dof = null.dof or {k: np.full(null.shape, null.draws - 1.0) for k in diagnose.null.STATISTICS}
-    q = {k: np.maximum(student_t.ppf(p, np.nan_to_num(dof[k], nan=null.draws - 1.0)), 0.0) for k in dof}
+    q = {k: np.maximum(v, 0.0) for k, v in null.quantiles(1.0 - setting / (2 * max(m, 1))).items()}
     return {
         sim.channel_name(i, j): {k: float(v[i, j]) for k, v in q.items()} for i, j in np.ndindex(null.shape)
     }
