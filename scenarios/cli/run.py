@@ -60,10 +60,10 @@ def add_floor_arguments(r) -> None:
     r.add_argument(
         "--workers",
         type=nonneg_int,
-        default=0,
+        default=None,
         metavar="N",
-        help="worker processes measuring the noise floor's records (default 0: in this process);"
-        " the floor is the same for any N",
+        help="worker processes measuring the noise floor's records (default the CPU count, started only"
+        " when the floor is measured; 0: in this process); the floor is the same for any N",
     )
 
 
@@ -88,7 +88,7 @@ def floor_cache(args):
 
 
 def run(args) -> int:
-    from ..montecarlo.executors import open_executor
+    from ..montecarlo.executors import open_executor, single_blas_thread_here
     from ..packaged import resolve_scenario
     from ..report.files import check_output_dir
     from ..report.plots import plot_markov, plot_signals
@@ -106,7 +106,9 @@ def run(args) -> int:
     if args.null_runs is not None:
         scn = scn.with_overrides(null_runs=args.null_runs)
     cache = floor_cache(args)
-    with open_executor(args.workers) as ex:
+    # this process computes its records in one BLAS thread too, so the run's bits do not depend on
+    # --workers (the workers start only if the floor is measured, and overlap the run's own records)
+    with open_executor(args.workers) as ex, single_blas_thread_here():
         res = run_scenario(scn, baseline_seed=args.baseline_seed, floor_cache=cache, executor=ex)
     doc = res.to_json()
     for w in doc["estimate_warnings"] + list(res.floor_origin.notes if res.floor_origin else ()):

@@ -207,6 +207,15 @@ def test_mpm_run_says_where_its_floor_came_from(tmp_path, capsys):
     assert b["noise_floor"]["origin"] == {**stored, "how": "loaded"}
     a = json.loads((tmp_path / "a.json").read_text())
     assert a["channels"] == b["channels"]
+    # the first run measured its floor on the default workers (the CPU count); in this process it is
+    # the same floor and the same verdicts
+    here = ["run", FLOOR, "--no-floor-cache", "--workers", "0", "--json", str(tmp_path / "c.json")]
+    assert main(here) == 0
+    c = json.loads((tmp_path / "c.json").read_text())
+    assert c["channels"] == a["channels"]
+    assert {k: v for k, v in c["noise_floor"].items() if k != "origin"} == {
+        k: v for k, v in a["noise_floor"].items() if k != "origin"
+    }
 
 
 def test_mpm_run_uses_the_environments_cache_and_no_floor_cache_leaves_it_alone(
