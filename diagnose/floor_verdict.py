@@ -180,19 +180,35 @@ def _floor_dc_disagrees(fl: _Floor, tol: dict, dc_change, i: int, j: int) -> boo
     return shape_not_gain(fl.gain[i, j], g, tol, i, j)
 
 
+def _beyond(fl: _Floor, statistic: str, parameter: str, i: int, j: int) -> bool:
+    """Whether ``statistic`` is beyond what this record resolves of ``parameter``: more than q spreads
+    from its nominal mean where the parameter is resolvable, more than ``q + z_power`` (its
+    detectability figure) where it is not.
+
+    On a resolvable parameter the tolerance gate already asks for that much (the tolerance is at
+    least the figure).  Where the figure exceeds the tolerance, q spreads alone would make the
+    noisiest estimates the easiest to flag, and there the floor's few draws say least about the
+    tail: on a weak channel the spread of 30 nominal records errs by up to half, so a nominal
+    record beyond q spreads turns up in a few runs in a hundred.  A change beyond the figure is
+    still found (a vanished weak channel, a doubled time constant); a smaller one is inconclusive.
+    """
+    level = fl.q[statistic][i, j] + (0.0 if fl.resolvable[parameter][i, j] else fl.zp)
+    return bool(abs(fl.z[statistic][i, j]) > level)
+
+
 def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, dc_change, i: int, j: int):
     """Verdicts of one channel against a measured noise floor (see :func:`diagnose`)."""
     delay = _floor_delay(fl, i, j, tolerance.delay)
     a, b, t = fl.gain[i, j], fl.shape[i, j], fl.tc[i, j]
-    sig_gain = abs(fl.z["gain"][i, j]) > fl.q["gain"][i, j]
+    sig_gain = _beyond(fl, "gain", "gain", i, j)
     gain_up = bool(sig_gain and a > tol["alpha_hi"][i, j])
     gain_down = bool(sig_gain and a < tol["alpha_lo"][i, j])
     if np.isfinite(t):  # an FOPTD channel: the refit's time constant, in relative units
         big = abs(t) > fl.tc_size
-        tc_beyond = bool(abs(fl.z["fitted_time_constant"][i, j]) > fl.q["fitted_time_constant"][i, j] and big)
+        tc_beyond = bool(_beyond(fl, "fitted_time_constant", "time_constant", i, j) and big)
     else:
         outside = not np.isnan(b) and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
-        tc_beyond = bool(abs(fl.z["time_constant"][i, j]) > fl.q["time_constant"][i, j] and outside)
+        tc_beyond = bool(_beyond(fl, "time_constant", "time_constant", i, j) and outside)
     if (gain_up or gain_down) and _floor_dc_disagrees(fl, tol, dc_change, i, j):
         tc_beyond = True  # α disagrees with the DC gain: the shape changed, not the gain
     # with attribution the calibrated parameter tests decide (η's nominal spread on a weak channel

@@ -215,3 +215,26 @@ def test_the_fewest_records_allowed_give_a_floor_of_their_own_degrees_of_freedom
     for k, nu in null.dof.items():
         finite = nu[np.isfinite(null.spread[k])]
         assert np.all(finite == 4.0), k
+
+
+def test_a_parameter_the_record_cannot_resolve_is_flagged_only_beyond_its_figure():
+    """Where a tolerance-sized change would not show, q spreads alone would make the noisiest estimate
+    the easiest to flag: a change between q and q + z spreads is inconclusive, one beyond its
+    detectability figure is still found."""
+    rng = np.random.default_rng(5)
+    null = _floor(rng, 60, 0.02)
+    tol = _tolerance()
+    sig, stats = _stats(_h())
+    nominal = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=stats).channels["p11"]
+    assert nominal.detectable["gain"] > 0.1 and nominal.gain == "inconclusive"  # not resolvable
+    assert nominal.status == diagnose.ChannelStatus.DIAGNOSED  # its delay is
+    mu, s = null.mean["gain"][0, 0], null.spread["gain"][0, 0]
+    q, zp = null.levels(0.01)["gain"][0, 0], power_level(0.95)
+    for z, want in ((q + zp / 2, "inconclusive"), (q + zp + 0.5, "increased")):
+        g = mu + z * (1 + mu) * s  # α of a noise-free response is its relative gain change
+        assert g > 0.1  # beyond the gain tolerance either way: q and the figure decide
+        gain = K.copy()
+        gain[0, 0] *= 1 + g
+        sig, stats = _stats(_h(gain=gain))
+        v = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=stats).channels["p11"]
+        assert v.gain == want, (z, q, zp)
