@@ -41,6 +41,13 @@ PLANTS = [
     ("s14_8x8", 8, 8, 114, {}),
 ]
 
+# Industrial sizes, in scenarios/suite/large.toml (benchmarks/plant_suite.py --suite ...): the same
+# generator and defaults, so the verdicts' rules are checked where an estimate costs seconds
+LARGE_PLANTS = [
+    ("s15_10x10", 10, 10, 115, {}),
+    ("s16_15x15", 15, 15, 116, {}),
+]
+
 # the changes of a mismatch variant, in the order they are assigned: (kind of channel, parameter, change)
 CHANGES = [
     ("strong", "gain", 0.3),
@@ -122,7 +129,7 @@ def mismatch_table(plant: sim.GeneratedPlant, seed: int) -> dict[str, dict[str, 
         if not pool or len(out) >= budget:
             continue
         i, j = pool.pop(0)
-        out[f"p{i + 1}{j + 1}"] = {param: change}
+        out[sim.channel_name(int(i), int(j))] = {param: change}
     return out
 
 
@@ -143,11 +150,18 @@ def mismatch_text(name: str, table: dict) -> str:
 
 def main() -> int:
     SUITE.mkdir(exist_ok=True)
+    write_suite("suite.toml", "The plant suite", PLANTS)
+    write_suite("large.toml", "The plant suite at industrial size", LARGE_PLANTS)
+    return 0
+
+
+def write_suite(index_name: str, title: str, plants: list) -> None:
+    """Each plant's nominal and mismatch scenario, and the index ``index_name`` listing them."""
     index = [
-        "# The plant suite: every plant's nominal and mismatch scenario (benchmarks/plant_suite.py).",
+        f"# {title}: every plant's nominal and mismatch scenario (benchmarks/plant_suite.py).",
         "",
     ]
-    for name, ny, nu, seed, opts in PLANTS:
+    for name, ny, nu, seed, opts in plants:
         plant = sim.random_plant(
             ny, nu, seed, **{k: tuple(v) if isinstance(v, list) else v for k, v in opts.items()}
         )
@@ -164,8 +178,7 @@ def main() -> int:
             f"{name}: {ny}x{nu}, condition {plant.condition:.1f}, weak {int(plant.weak.sum())},"
             f" absent {int(plant.absent.sum())}, lags {plant.lags}, horizon {plant.prediction_horizon}"
         )
-    (SUITE / "suite.toml").write_text("\n".join(index))
-    return 0
+    (SUITE / index_name).write_text("\n".join(index))
 
 
 if __name__ == "__main__":

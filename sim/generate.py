@@ -37,8 +37,9 @@ from .signals import as_generator
 
 __all__ = ["GeneratedPlant", "random_plant"]
 
-# Largest side of a generated plant: channel names p{i}{j} stay unambiguous up to 9 x 9.
-_MAX_SIDE = 9
+# Largest side of a generated plant: beyond the 20-80 outputs of industrial MPCs, so a typo cannot ask
+# for millions of channels (names are unambiguous at any size: p{i}{j} below 10, p{i}_{j} beyond).
+_MAX_SIDE = 100
 # Points of the mixing weight searched for the wanted condition number.
 _MIX_GRID = np.linspace(0.0, 0.995, 200)
 

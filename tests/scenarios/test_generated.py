@@ -51,7 +51,7 @@ def test_file_tables_override_the_generated_keys():
         ({"colour": 1}, r"\[plant\]: unknown key 'colour'"),
         ({"time_constant": [9.0, 2.0]}, r"\[plant\] time_constant = \[9.0, 2.0\]; give finite low <= high"),
         ({"absent_share": 0.9}, r"\[plant\] absent_share = 0.9; give a fraction|leaves"),
-        ({"outputs": 10}, r"\[plant\] outputs = 10; give a whole number from 1 to 9"),
+        ({"outputs": 101}, r"\[plant\] outputs = 101; give a whole number from 1 to 100"),
     ],
     ids=["generator", "seed", "unknown-key", "range", "share", "size"],
 )
@@ -72,11 +72,10 @@ def test_missing_plant_key_and_model_with_plant_are_errors():
         scenario_from_dict(doc)
 
 
-def test_suite_lists_twelve_or_more_plants_from_2x2_to_8x8():
-    plants = load_suite(SUITE / "suite.toml")
-    assert len(plants) >= 12
+def _suite_shapes(index: str) -> set[tuple[int, int]]:
+    """The plant shapes of a suite index, checking each plant's two variants on the way."""
     shapes = set()
-    for p in plants:
+    for p in load_suite(SUITE / index):
         nom, mis = load_scenario(p.nominal), load_scenario(p.mismatch)
         shapes.add(nom.model.shape)
         np.testing.assert_array_equal(nom.model.gain, mis.model.gain)  # same plant, changed variant
@@ -84,11 +83,20 @@ def test_suite_lists_twelve_or_more_plants_from_2x2_to_8x8():
         assert changed and not any(e["mismatch"] for e in expected_verdicts(nom).values())
         # the changes reach weak channels too wherever the plant has some
         gp = sim.random_plant(*nom.model.shape, int(_plant_seed(p.nominal)), **_plant_options(p.nominal))
-        weak = {f"p{i + 1}{j + 1}" for i, j in np.argwhere(gp.weak)}
+        weak = {sim.channel_name(int(i), int(j)) for i, j in np.argwhere(gp.weak)}
         if weak:
             assert changed & weak, p.name
         assert changed - weak, p.name
-    assert {(2, 2), (3, 5), (5, 3), (8, 8)} <= shapes
+    return shapes
+
+
+def test_suite_lists_twelve_or_more_plants_from_2x2_to_8x8():
+    assert len(load_suite(SUITE / "suite.toml")) >= 12
+    assert {(2, 2), (3, 5), (5, 3), (8, 8)} <= _suite_shapes("suite.toml")
+
+
+def test_the_large_suite_holds_10x10_and_15x15_plants_named_past_9():
+    assert _suite_shapes("large.toml") == {(10, 10), (15, 15)}
 
 
 def _plant_table(path):

@@ -61,8 +61,8 @@ def test_setpoints_ask_for_the_designed_input_rms():
 @pytest.mark.parametrize(
     ("kwargs", "rx"),
     [
-        ({"outputs": 0}, r"outputs = 0; give a whole number from 1 to 9"),
-        ({"inputs": 12}, r"inputs = 12; give a whole number from 1 to 9"),
+        ({"outputs": 0}, r"outputs = 0; give a whole number from 1 to 100"),
+        ({"inputs": 101}, r"inputs = 101; give a whole number from 1 to 100"),
         ({"time_constant": (30.0, 3.0)}, r"time_constant = \[30.0, 3.0\]; give finite low <= high"),
         ({"time_constant": (0.0, 3.0)}, r"time_constant = .*low > 0"),
         ({"delay": (0.5, 3)}, r"delay = .*whole samples"),
