@@ -180,37 +180,35 @@ def _floor_dc_disagrees(fl: _Floor, tol: dict, dc_change, i: int, j: int) -> boo
     return shape_not_gain(fl.gain[i, j], g, tol, i, j)
 
 
-def _beyond(fl: _Floor, statistic: str, parameter: str, i: int, j: int) -> bool:
-    """Whether ``statistic`` is beyond what this record resolves of ``parameter``: more than q spreads
-    from its nominal mean where the parameter is resolvable, more than ``q + z_power`` (its
-    detectability figure) where it is not.
-
-    On a resolvable parameter the tolerance gate already asks for that much (the tolerance is at
-    least the figure).  Where the figure exceeds the tolerance, q spreads alone would make the
-    noisiest estimates the easiest to flag, and there the floor's few draws say least about the
-    tail: on a weak channel the spread of 30 nominal records errs by up to half, so a nominal
-    record beyond q spreads turns up in a few runs in a hundred.  A change beyond the figure is
-    still found (a vanished weak channel, a doubled time constant); a smaller one is inconclusive.
-    """
-    level = fl.q[statistic][i, j] + (0.0 if fl.resolvable[parameter][i, j] else fl.zp)
+def _beyond(fl: _Floor, statistic: str, parameter: str, i: int, j: int, strict: bool) -> bool:
+    """Whether ``statistic`` is more than q spreads from its nominal mean; ``strict``: more than
+    ``q + z_power`` spreads (its detectability figure) where ``parameter`` is not resolvable."""
+    level = fl.q[statistic][i, j] + (fl.zp if strict and not fl.resolvable[parameter][i, j] else 0.0)
     return bool(abs(fl.z[statistic][i, j]) > level)
+
+
+def _parameter_tests(fl: _Floor, tol: dict, dc_change, i: int, j: int, strict: bool):
+    """``(gain_up, gain_down, tc_beyond)`` of one channel: each statistic beyond its level (see
+    :func:`_beyond`) and its change beyond the tolerance."""
+    a, b, t = fl.gain[i, j], fl.shape[i, j], fl.tc[i, j]
+    sig_gain = _beyond(fl, "gain", "gain", i, j, strict)
+    gain_up = bool(sig_gain and a > tol["alpha_hi"][i, j])
+    gain_down = bool(sig_gain and a < tol["alpha_lo"][i, j])
+    if np.isfinite(t):  # an FOPTD channel: the refit's time constant, in relative units
+        big = abs(t) > fl.tc_size
+        tc_beyond = bool(_beyond(fl, "fitted_time_constant", "time_constant", i, j, strict) and big)
+    else:
+        outside = not np.isnan(b) and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
+        tc_beyond = bool(_beyond(fl, "time_constant", "time_constant", i, j, strict) and outside)
+    if (gain_up or gain_down) and _floor_dc_disagrees(fl, tol, dc_change, i, j):
+        tc_beyond = True  # α disagrees with the DC gain: the shape changed, not the gain
+    return gain_up, gain_down, tc_beyond
 
 
 def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, dc_change, i: int, j: int):
     """Verdicts of one channel against a measured noise floor (see :func:`diagnose`)."""
     delay = _floor_delay(fl, i, j, tolerance.delay)
-    a, b, t = fl.gain[i, j], fl.shape[i, j], fl.tc[i, j]
-    sig_gain = _beyond(fl, "gain", "gain", i, j)
-    gain_up = bool(sig_gain and a > tol["alpha_hi"][i, j])
-    gain_down = bool(sig_gain and a < tol["alpha_lo"][i, j])
-    if np.isfinite(t):  # an FOPTD channel: the refit's time constant, in relative units
-        big = abs(t) > fl.tc_size
-        tc_beyond = bool(_beyond(fl, "fitted_time_constant", "time_constant", i, j) and big)
-    else:
-        outside = not np.isnan(b) and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
-        tc_beyond = bool(_beyond(fl, "time_constant", "time_constant", i, j) and outside)
-    if (gain_up or gain_down) and _floor_dc_disagrees(fl, tol, dc_change, i, j):
-        tc_beyond = True  # α disagrees with the DC gain: the shape changed, not the gain
+    gain_up, gain_down, tc_beyond = _parameter_tests(fl, tol, dc_change, i, j, strict=False)
     # with attribution the calibrated parameter tests decide (η's nominal spread on a weak channel
     # would hide a change they find); without it η alone, against its own spread
     attribution = fl.attribution
@@ -219,6 +217,21 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
     if tc == TimeConstantVerdict.CHANGED and dynamics[i, j]:
         tc = TimeConstantVerdict.DYNAMICS
     ok = {p: bool(r[i, j]) for p, r in fl.resolvable.items()}
+    moved = delay in (DelayVerdict.INCREASED, DelayVerdict.DECREASED)
+    if (
+        fl.attribution
+        and mismatch
+        and not moved
+        and not any(_parameter_tests(fl, tol, dc_change, i, j, strict=True))
+    ):
+        # A channel is flagged only by a parameter beyond what the record resolves of it: on a
+        # resolvable one the tolerance gate already asks for its figure, (q + z) spreads; on one whose
+        # figure exceeds its tolerance, q spreads alone would make the noisiest estimates the easiest
+        # to flag, and there the floor's few records say least about the tail (on a weak channel the
+        # spread of 30 records errs by up to half).  Once flagged, the parameters beyond q share the
+        # blame: a +60 % time constant at 5 spreads beside an α 12 spreads out is a time-constant
+        # change, not a gain one.
+        mismatch, tc, gain = False, TimeConstantVerdict.UNCHANGED, GainVerdict.UNCHANGED
     if not any(ok.values()):
         # the whole channel is within the noise: its statistics' tails are not to be trusted (a weak
         # channel's refit now and then collapses its time constant 11 spreads out), so no flag

@@ -238,3 +238,31 @@ def test_a_parameter_the_record_cannot_resolve_is_flagged_only_beyond_its_figure
         sig, stats = _stats(_h(gain=gain))
         v = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=stats).channels["p11"]
         assert v.gain == want, (z, q, zp)
+
+
+def test_once_flagged_a_parameter_beyond_q_takes_the_blame_even_where_it_is_not_resolvable():
+    """A slower time constant lowers α too: with α far out (beyond its figure) and the time constant
+    between q and q + z spreads, the channel is flagged and the blame is the time constant's (as
+    without the strict level), not a gain change; the time constant alone there flags nothing."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(5)
+    null = _floor(rng, 60, 0.02)
+    tol = _tolerance()
+    sig, stats = _stats(_h())
+    q, zp = null.levels(0.01), power_level(0.95)
+    m, s = null.mean, null.spread
+
+    def at(key, z):
+        x = np.array(getattr(stats, key), dtype=float)
+        x[0, 0] = m[key][0, 0] + z * s[key][0, 0]
+        return x
+
+    tc_z = q["fitted_time_constant"][0, 0] + zp / 2
+    assert np.expm1(tc_z * s["fitted_time_constant"][0, 0]) > 0.25  # beyond the time-constant tolerance
+    slow = replace(stats, fitted_time_constant=at("fitted_time_constant", tc_z))
+    both = replace(slow, gain=at("gain", -(q["gain"][0, 0] + zp + 2)))
+    v = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=both).channels["p11"]
+    assert v.mismatch and v.time_constant == "changed" and v.gain == "undetermined"
+    v = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=slow).channels["p11"]
+    assert not v.mismatch and v.time_constant == "inconclusive"
