@@ -55,9 +55,10 @@ class _Floor:
     sigma: NDArray[np.int_]  # σ - round(μ_σ)
     dc_gap: NDArray[np.float64]  # α relative to the DC gain, against its nominal mean (NaN: no check)
     delay_se: NDArray[np.float64]  # the delay's standard error from the record's own fit (NaN: none)
-    detectable: dict[str, NDArray[np.float64]]
+    detectable: dict[str, NDArray[np.float64]]  # the change found with the power asked for
     limits: dict[str, NDArray[np.float64]]  # each parameter's tolerance, in the figure's units
     resolvable: dict[str, NDArray[np.bool_]]  # figure <= limit: a tolerance-sized change would show
+    figure: dict[str, NDArray[np.float64]]  # (q + z_power) spreads: what more data must bring under limit
     tc_size: float  # the relative time-constant change the tolerance stands for
     z_family: float = np.inf  # the normal quantile at the family-wise level (for model-based errors)
     attribution: bool = True
@@ -74,29 +75,24 @@ def _floor(
         tol = tolerance.broadcast(null.shape)
         bound = np.minimum(tol["beta_hi"], -tol["beta_lo"])
         tc_size = 1.0 if tolerance.time_constant_change is None else tolerance.time_constant_change
-        sigma_sp = np.where(sp["sigma"] > 0, sp["sigma"], 0.0)
-        fitted = np.isfinite(stats.fitted_time_constant)
-        detectable = {
-            "gain": (q["gain"] + zp) * sp["gain"],
-            "time_constant": np.where(
-                fitted,
-                np.expm1((q["fitted_time_constant"] + zp) * sp["fitted_time_constant"]),
-                (q["time_constant"] + zp) * sp["time_constant"] / bound * tc_size,
-            ),
-            "delay": np.where(
-                np.isfinite(stats.delay), (q["delay"] + zp) * sp["delay"], (q["sigma"] + zp) * sigma_sp
-            ),
-        }
+        figure = _figures(stats, q, sp, zp, bound, tc_size)
+        beyond = _figures(stats, q, sp, 2 * zp, bound, tc_size)
     limits = {
         "gain": np.minimum(tol["alpha_hi"], -tol["alpha_lo"]),
         "time_constant": np.full(null.shape, tc_size),
         "delay": np.full(null.shape, float(tolerance.delay)),
     }
+    resolvable = {p: figure[p] <= limits[p] for p in limits}  # NaN figure: not resolvable
+    # what a flag needs where the figure exceeds the tolerance (see _beyond): (q + z) spreads, so 95 %
+    # power takes (q + 2 z); a refitted delay there is never flagged
+    detectable = {p: np.where(resolvable[p], figure[p], beyond[p]) for p in limits}
+    detectable["delay"] = np.where(resolvable["delay"] | np.isnan(stats.delay), detectable["delay"], np.inf)
     return _Floor(
         z_family=NormalDist().inv_cdf(family_quantile(thresholds.false_alarm, null.tests())),
         attribution=thresholds.attribution,
         limits=limits,
-        resolvable={p: detectable[p] <= limits[p] for p in limits},  # NaN figure: not resolvable
+        resolvable=resolvable,
+        figure=figure,
         tc_size=tc_size,
         z=z_scores(stats, null),
         q=q,
@@ -110,6 +106,24 @@ def _floor(
         delay_se=np.full(null.shape, np.nan) if stats.delay_stderr is None else stats.delay_stderr,
         detectable=detectable,
     )
+
+
+def _figures(stats: VerdictStatistics, q, sp, z: float, bound, tc_size: float) -> dict[str, np.ndarray]:
+    """``(q + z)`` spreads of each parameter's statistic, in the parameter's units (relative gain and
+    time-constant change, samples of delay)."""
+    fitted = np.isfinite(stats.fitted_time_constant)
+    sigma_sp = np.where(sp["sigma"] > 0, sp["sigma"], 0.0)
+    return {
+        "gain": (q["gain"] + z) * sp["gain"],
+        "time_constant": np.where(
+            fitted,
+            np.expm1((q["fitted_time_constant"] + z) * sp["fitted_time_constant"]),
+            (q["time_constant"] + z) * sp["time_constant"] / bound * tc_size,
+        ),
+        "delay": np.where(
+            np.isfinite(stats.delay), (q["delay"] + z) * sp["delay"], (q["sigma"] + z) * sigma_sp
+        ),
+    }
 
 
 def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
@@ -145,7 +159,7 @@ def _reason(fl: _Floor, i: int, j: int, unresolved: list[str]) -> str:
     if not unresolved:
         return ""
     limits = {p: float(fl.limits[p][i, j]) for p in unresolved}
-    ratio = {p: fl.detectable[p][i, j] / limits[p] for p in unresolved}
+    ratio = {p: fl.figure[p][i, j] / limits[p] for p in unresolved}
     worst = max(ratio, key=lambda p: ratio[p] if np.isfinite(ratio[p]) else np.inf)
     r = ratio[worst]
     what = ", ".join(_TOL_NAMES[p] for p in unresolved)

@@ -23,8 +23,9 @@ the share of nominal runs with any flag on any channel against the share of inje
 with the right verdict.  The false-alarm share only grows as the level falls; the right-verdict share
 can fall again at low levels (a spurious time-constant flag makes a gain change "undetermined"), so
 each curve also keeps the share of changed channels flagged at all, which only grows.  Neither need
-reach 100 % at q = 0: a flag still needs a change beyond the tolerance and a parameter the data
-resolve at it, so where the curve ends the tolerance gate decides, not the level.
+reach 100 % at q = 0: a flag still needs a change beyond the tolerance, a parameter the data
+resolve at it, and z spreads (the power quantile) where that parameter is not resolvable at its
+tolerance, so where the curve ends those decide, not the level.
 """
 
 from __future__ import annotations

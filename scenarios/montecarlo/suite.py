@@ -101,8 +101,10 @@ def _resolvability(scenario, channel: str, expected: Mapping[str, Any], records)
     else:
         param, size = "gain", float(abs(scenario.mismatch["gain"][i, j]))
     raw = [(r.channels[channel].get("detectable") or {}).get(param) for r in records]
-    figs: list[float] = [float(f) for f in raw if f is not None]
-    figure = float(np.median(figs)) if figs else None
+    # None: no figure (no floor), or none finite (a delay that is never flagged there): infinite
+    figs = [np.inf if f is None else float(f) for f in raw]
+    median = float(np.median(figs)) if figs else np.inf
+    figure = median if np.isfinite(median) else None
     return {
         "parameter": param,
         "size": size,

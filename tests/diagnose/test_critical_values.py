@@ -44,9 +44,10 @@ def test_the_family_wise_values_given_per_channel_change_nothing(floor):
 def test_a_channel_given_a_high_level_loses_its_flag_and_the_others_keep_theirs(floor):
     d = _diag(floor, critical_values={"p11": 1e6})
     assert d.conclusions() == {"p22": ["gain"]}
-    # the detectability figure follows the level the channel is tested at
+    # the detectability figure follows the level the channel is tested at; the gain is then not
+    # resolvable, so a flag needs (q + z) spreads and 95 % power (q + 2 z)
     null = floor[0]
-    want = (1e6 + power_level(0.95)) * null.spread["gain"][0, 0]
+    want = (1e6 + 2 * power_level(0.95)) * null.spread["gain"][0, 0]
     assert d.channels["p11"].detectable["gain"] == pytest.approx(want)
     assert d.channels["p11"].gain == "inconclusive"  # no tolerance-sized change shows at that level
 

@@ -69,7 +69,7 @@ def test_detectable_gain_matches_the_closed_form_of_white_coefficient_errors():
     """α is the slope of a least-squares fit on the aligned window, so with white errors of known
     standard deviation e its spread is e / sqrt(Sxx) (Sxx the window's centred sum of squares)."""
     rng = np.random.default_rng(2)
-    e, b = 0.01, 400
+    e, b = 0.008, 400  # a figure well inside the 10 % gain tolerance (resolvable: (q + z) spreads)
     null = _floor(rng, b, e)
     sig, stats = _stats(_h())
     h0 = _h()[:, 0, 0]
@@ -230,6 +230,8 @@ def test_a_parameter_the_record_cannot_resolve_is_flagged_only_beyond_its_figure
     assert nominal.status == diagnose.ChannelStatus.DIAGNOSED  # its delay is
     mu, s = null.mean["gain"][0, 0], null.spread["gain"][0, 0]
     q, zp = null.levels(0.01)["gain"][0, 0], power_level(0.95)
+    assert (q + zp) * s > 0.1  # what makes it not resolvable
+    assert nominal.detectable["gain"] == pytest.approx((q + 2 * zp) * s)  # 95 % power beyond q + z
     for z, want in ((q + zp / 2, "inconclusive"), (q + zp + 0.5, "increased")):
         g = mu + z * (1 + mu) * s  # α of a noise-free response is its relative gain change
         assert g > 0.1  # beyond the gain tolerance either way: q and the figure decide

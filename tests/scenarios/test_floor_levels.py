@@ -99,7 +99,7 @@ def test_the_default_setting_gives_the_family_wise_levels_bit_for_bit(studies):
         setting_levels(null, 0)
 
 
-def test_at_level_zero_the_tolerance_gate_alone_decides(studies, roc):
+def test_at_level_zero_the_tolerance_gate_and_the_power_quantile_decide(studies, roc):
     nominal, _ = studies
     scn = nominal.scenario
     zero = replace(scn.thresholds, critical_values=dict.fromkeys(["p11", "p12", "p21", "p22"], 0.0))
@@ -110,9 +110,10 @@ def test_at_level_zero_the_tolerance_gate_alone_decides(studies, roc):
         fa, _ = _rates(nominal.records, scn, nominal.null, zero, scenario_tolerance(scn, spec))
         curve = roc["curves"][scale]["false_alarm"]
         assert curve[-1] == fa == max(curve)
-    # the false-alarm rate climbs from 0 at high levels to its most at level 0, highest for the tightest gate
+    # the false-alarm rate climbs from 0 at high levels to its most at level 0, highest for the tightest
+    # gate (a parameter not resolvable at its tolerance still needs z_power spreads to flag at level 0)
     half = roc["curves"]["0.5"]["false_alarm"]
-    assert half[0] == 0.0 and half[-1] >= 0.5
+    assert half[0] == 0.0 and half[-1] >= 0.25
 
 
 def test_each_channel_statistic_is_the_level_where_its_flag_appears(studies):
