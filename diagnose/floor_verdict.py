@@ -84,9 +84,12 @@ def _floor(
     }
     resolvable = {p: figure[p] <= limits[p] for p in limits}  # NaN figure: not resolvable
     # what a flag needs where the figure exceeds the tolerance (see _beyond): (q + z) spreads, so 95 %
-    # power takes (q + 2 z); a refitted delay there is never flagged
+    # power takes (q + 2 z); a refitted delay there is never flagged (no figure: infinite)
     detectable = {p: np.where(resolvable[p], figure[p], beyond[p]) for p in limits}
     detectable["delay"] = np.where(resolvable["delay"] | np.isnan(stats.delay), detectable["delay"], np.inf)
+    # a channel with no parameter resolvable is never flagged (see _floor_channel): no change shows
+    some = resolvable["gain"] | resolvable["time_constant"] | resolvable["delay"]
+    detectable = {p: np.where(some, v, np.inf) for p, v in detectable.items()}
     return _Floor(
         z_family=NormalDist().inv_cdf(family_quantile(thresholds.false_alarm, null.tests())),
         attribution=thresholds.attribution,

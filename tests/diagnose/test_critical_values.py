@@ -42,7 +42,7 @@ def test_the_family_wise_values_given_per_channel_change_nothing(floor):
 
 
 def test_a_channel_given_a_high_level_loses_its_flag_and_the_others_keep_theirs(floor):
-    d = _diag(floor, critical_values={"p11": 1e6})
+    d = _diag(floor, critical_values={"p11": {"gain": 1e6}})
     assert d.conclusions() == {"p22": ["gain"]}
     # the detectability figure follows the level the channel is tested at; the gain is then not
     # resolvable, so a flag needs (q + z) spreads and 95 % power (q + 2 z)

@@ -116,6 +116,7 @@ def test_nominal_records_raise_no_alarm_and_a_weak_channel_is_inconclusive():
     v = diag.channels["p12"]
     assert v.status == diagnose.ChannelStatus.INCONCLUSIVE
     assert v.gain == "inconclusive" and v.delay == "inconclusive" and "samples" in v.reason
+    assert all(f is None for f in v.detectable.values())  # never flagged: no change would show
     assert (
         diag.channels["p11"].status == diagnose.ChannelStatus.DIAGNOSED
         and diag.channels["p11"].gain == "unchanged"
