@@ -59,6 +59,7 @@ class _Floor:
     limits: dict[str, NDArray[np.float64]]  # each parameter's tolerance, in the figure's units
     resolvable: dict[str, NDArray[np.bool_]]  # figure <= limit: a tolerance-sized change would show
     figure: dict[str, NDArray[np.float64]]  # (q + z_power) spreads: what more data must bring under limit
+    diagnosable: NDArray[np.bool_]  # some parameter resolvable; a channel that is not is never flagged
     tc_size: float  # the relative time-constant change the tolerance stands for
     z_family: float = np.inf  # the normal quantile at the family-wise level (for model-based errors)
     attribution: bool = True
@@ -88,14 +89,15 @@ def _floor(
     detectable = {p: np.where(resolvable[p], figure[p], beyond[p]) for p in limits}
     detectable["delay"] = np.where(resolvable["delay"] | np.isnan(stats.delay), detectable["delay"], np.inf)
     # a channel with no parameter resolvable is never flagged (see _floor_channel): no change shows
-    some = resolvable["gain"] | resolvable["time_constant"] | resolvable["delay"]
-    detectable = {p: np.where(some, v, np.inf) for p, v in detectable.items()}
+    diagnosable = resolvable["gain"] | resolvable["time_constant"] | resolvable["delay"]
+    detectable = {p: np.where(diagnosable, v, np.inf) for p, v in detectable.items()}
     return _Floor(
         z_family=NormalDist().inv_cdf(family_quantile(thresholds.false_alarm, null.tests())),
         attribution=thresholds.attribution,
         limits=limits,
         resolvable=resolvable,
         figure=figure,
+        diagnosable=diagnosable,
         tc_size=tc_size,
         z=z_scores(stats, null),
         q=q,
@@ -249,7 +251,7 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
         # blame: a +60 % time constant at 5 spreads beside an α 12 spreads out is a time-constant
         # change, not a gain one.
         mismatch, tc, gain = False, TimeConstantVerdict.UNCHANGED, GainVerdict.UNCHANGED
-    if not any(ok.values()):
+    if not fl.diagnosable[i, j]:
         # the whole channel is within the noise: its statistics' tails are not to be trusted (a weak
         # channel's refit now and then collapses its time constant 11 spreads out), so no flag
         mismatch, delay, tc, gain = (

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -247,8 +248,6 @@ def test_once_flagged_a_parameter_beyond_q_takes_the_blame_even_where_it_is_not_
     """A slower time constant lowers α too: with α far out (beyond its figure) and the time constant
     between q and q + z spreads, the channel is flagged and the blame is the time constant's (as
     without the strict level), not a gain change; the time constant alone there flags nothing."""
-    from dataclasses import replace
-
     rng = np.random.default_rng(5)
     null = _floor(rng, 60, 0.02)
     tol = _tolerance()
