@@ -66,6 +66,13 @@ STATISTICS = (
     "absent_gain",
     "dc_gap",
 )
+# Two statistics of one parameter read from the same estimate: β's shape statistic and the FOPTD
+# refit's time constant.  Their tails are those of the estimate's shape errors, and 30 draws show a
+# heavy tail in one and none in the other by chance (on a 10x10 plant β's floor showed a t tail of 5
+# degrees of freedom while the refit's looked normal, and the refit's spread over 100 further nominal
+# records was 1.9 times its floor's), so the heavier tail found (the fewer degrees of freedom) sets
+# the level of both.
+_SAME_PARAMETER = ("time_constant", "fitted_time_constant")
 # statistics a document written before they existed may lack: read as NaN (their test is skipped)
 _OPTIONAL = ("dc_gap",)
 MIN_DRAWS = 5
@@ -235,9 +242,13 @@ class NullSpread:
 
     def quantiles(self, p: float) -> dict[str, NDArray[np.float64]]:
         """Per statistic and channel, Student's t quantile ``p`` at the entry's degrees of freedom
-        (:attr:`dof`; ``draws - 1`` where none): the levels of :meth:`levels` at any quantile."""
+        (:attr:`dof`; ``draws - 1`` where none; the fewer of the two time-constant statistics, see
+        ``_SAME_PARAMETER``): the levels of :meth:`levels` at any quantile."""
         dof = self.dof or {k: np.full(self.shape, self.draws - 1.0) for k in STATISTICS}
-        return {k: student_t.ppf(p, np.nan_to_num(dof[k], nan=self.draws - 1.0)) for k in STATISTICS}
+        nu = {k: np.nan_to_num(dof[k], nan=self.draws - 1.0) for k in STATISTICS}
+        shared = np.minimum(*(nu[k] for k in _SAME_PARAMETER))
+        nu.update({k: shared for k in _SAME_PARAMETER})
+        return {k: student_t.ppf(p, nu[k]) for k in STATISTICS}
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -268,3 +268,25 @@ def test_once_flagged_a_parameter_beyond_q_takes_the_blame_even_where_it_is_not_
     assert v.mismatch and v.time_constant == "changed" and v.gain == "undetermined"
     v = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=slow).channels["p11"]
     assert not v.mismatch and v.time_constant == "inconclusive"
+
+
+def test_both_time_constant_statistics_take_the_heavier_tail_the_floor_shows_in_either():
+    """β's shape statistic and the refit's time constant read one parameter from the same estimate:
+    where the draws show a heavy tail in β alone (one record far out), the refit's level is β's,
+    not the normal-looking t_{B-1} level its own draws would give."""
+    rng = np.random.default_rng(7)
+    b = 30
+    draws = []
+    for k in range(b):
+        _, st = _stats(_estimate(rng, _h(), 0.01))
+        beta = np.array(st.time_constant, dtype=float)
+        if k == 0:
+            beta[0, 0] += 40 * 0.01  # an excursion of the estimate's shape on one nominal record
+        draws.append(replace(st, time_constant=beta))
+    null = diagnose.NullSpread.from_statistics(draws)
+    assert null.dof["time_constant"][0, 0] < b - 1  # the excursion shows in β's draws ...
+    assert null.dof["fitted_time_constant"][0, 0] == b - 1  # ... not in the refit's
+    q = null.levels(0.01)
+    assert q["fitted_time_constant"][0, 0] == pytest.approx(q["time_constant"][0, 0])
+    assert q["fitted_time_constant"][0, 0] > family_level(0.01, null.tests(), b)
+    assert q["fitted_time_constant"][1, 1] == pytest.approx(family_level(0.01, null.tests(), b))
