@@ -269,7 +269,12 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
     unresolved = [p for p in ("gain", "time_constant", "delay") if not ok[p]]
     status = ChannelStatus.INCONCLUSIVE if len(unresolved) == 3 else ChannelStatus.DIAGNOSED
     detectable = {p: finite_or_none(fl.detectable[p][i, j]) for p in ("gain", "time_constant", "delay")}
-    return mismatch, delay, tc, gain, status, detectable, _reason(fl, i, j, unresolved)
+    reason = _reason(fl, i, j, unresolved)
+    if gain in (GainVerdict.INCREASED, GainVerdict.DECREASED) and tc == TimeConstantVerdict.INCONCLUSIVE:
+        # Proposition 4: a time-constant change moves α too, and these data cannot rule one out
+        # (on the suite a +60 % time constant read so as a gain decrease in up to a quarter of runs)
+        reason = f"gain {gain.value} or time constant changed: the time constant is not resolved; {reason}"
+    return mismatch, delay, tc, gain, status, detectable, reason
 
 
 def _floor_verdicts(sig, fl: _Floor, tolerance, dynamics, dc_change, nominal) -> dict[str, ChannelVerdict]:

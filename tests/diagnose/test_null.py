@@ -268,6 +268,11 @@ def test_once_flagged_a_parameter_beyond_q_takes_the_blame_even_where_it_is_not_
     assert v.mismatch and v.time_constant == "changed" and v.gain == "undetermined"
     v = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=slow).channels["p11"]
     assert not v.mismatch and v.time_constant == "inconclusive"
+    # α far out alone: a gain decrease, said to be one a time-constant change could also explain
+    low = replace(stats, gain=at("gain", -(q["gain"][0, 0] + zp + 2)))
+    v = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=low).channels["p11"]
+    assert v.gain == "decreased" and v.time_constant == "inconclusive"
+    assert v.reason.startswith("gain decreased or time constant changed")
 
 
 def test_both_time_constant_statistics_take_the_heavier_tail_the_floor_shows_in_either():
