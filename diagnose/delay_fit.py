@@ -161,15 +161,17 @@ def foptd_changes(
     -------
     dict of (outputs, inputs) ndarrays
         ``gain`` ``K̂/K0 - 1``, ``time_constant`` ``T̂/T0 - 1``, ``delay`` ``θ̂ - θ0``
-        (samples); NaN for channels absent from the model or whose model response
-        is not exactly FOPTD (see :func:`foptd_parameters`).
+        (samples); ``delay_stderr`` inf where this fit has not located the delay (θ̂ at the edge of
+        the searched range, or T̂ at its upper bound), NaN otherwise (one fit does not give the
+        delay's spread; the measured floor does); NaN for channels absent from the model or whose
+        model response is not exactly FOPTD (see :func:`foptd_parameters`).
     """
     h0a = markov_array("h0", h0)
     ha = markov_array("h", h, h0a.shape)
     n = h0a.shape[0]
     span = max(2, n // 8) if max_shift is None else int(max_shift)
     K0, T0, th0 = foptd_parameters(h0a)
-    out = {k: np.full(K0.shape, np.nan) for k in ("gain", "time_constant", "delay")}
+    out = {k: np.full(K0.shape, np.nan) for k in ("gain", "time_constant", "delay", "delay_stderr")}
     idx = np.argwhere(np.isfinite(K0))
     if idx.size == 0:
         return out
@@ -184,4 +186,12 @@ def foptd_changes(
     out["gain"][ii, jj] = best[0] / k0 - 1.0
     out["time_constant"][ii, jj] = best[1] / t0 - 1.0
     out["delay"][ii, jj] = best[2] - d0
+    # A fit that ended at the edge of the searched delays (not at the physical bound 0), or with its
+    # time constant at the upper bound (a ramp that never settles within the lags), has not located
+    # the delay: a response near the noise lets θ run there (s15 10x10: a nominal record's refit at
+    # +9.95 of a 10-sample span, 162 spreads out, gain figure 1.7).  Its error is infinite, so the
+    # floor verdict calls that record's delay inconclusive rather than moved.
+    edge = ((best[2] >= hi - 1e-6) & (hi < n - 3.0)) | ((best[2] <= lo + 1e-6) & (lo > 0.0))
+    ramp = best[1] >= 10.0 * n * (1 - 1e-6)
+    out["delay_stderr"][ii, jj] = np.where(edge | ramp, np.inf, np.nan)
     return out

@@ -401,7 +401,7 @@ def record_statistics(model, h, h0, stderr) -> tuple[diagnose.Signatures, diagno
             fitted = {
                 **fitted,
                 "delay": np.where(smooth, frac.shift, fitted["delay"]),
-                "delay_stderr": np.where(smooth, frac.stderr, np.nan),
+                "delay_stderr": np.where(smooth, frac.stderr, fitted["delay_stderr"]),
             }
     return sig, diagnose.verdict_statistics(sig, h, fitted, h0)
 

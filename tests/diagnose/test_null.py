@@ -295,3 +295,31 @@ def test_both_time_constant_statistics_take_the_heavier_tail_the_floor_shows_in_
     assert q["fitted_time_constant"][0, 0] == pytest.approx(q["time_constant"][0, 0])
     assert q["fitted_time_constant"][0, 0] > family_level(0.01, null.tests(), b)
     assert q["fitted_time_constant"][1, 1] == pytest.approx(family_level(0.01, null.tests(), b))
+
+
+def test_a_refit_that_ends_at_the_edge_of_its_delay_search_has_not_located_the_delay():
+    """The refit searches ``lags // 8`` samples either side of the model's delay: a fit at that edge
+    carries an infinite delay error (one inside it none), and against the floor such a record's delay
+    is inconclusive where the same change from an interior fit is a delay increase."""
+    h0 = _h()
+    span = N // 8
+    far = diagnose.foptd_changes(_h(delay=D + (span + 5) * (D > 0)), h0)
+    assert far["delay"][0, 0] == pytest.approx(span) and far["delay_stderr"][0, 0] == np.inf
+    near = diagnose.foptd_changes(_h(delay=D + 1 * (D > 0)), h0)
+    assert np.all(np.isnan(near["delay_stderr"]))
+    rng = np.random.default_rng(5)
+    null = _floor(rng, 60, 0.02)
+    tol = _tolerance()
+    sig, stats = _stats(_h())
+    d = np.array(stats.delay, dtype=float)
+    d[0, 0] = null.mean["delay"][0, 0] + span
+    se = np.full(d.shape, np.nan)
+    interior = diagnose.diagnose(
+        sig, tolerance=tol, null=null, statistics=replace(stats, delay=d, delay_stderr=se)
+    )
+    assert interior.channels["p11"].delay == "increased"
+    se[0, 0] = np.inf
+    edge = diagnose.diagnose(
+        sig, tolerance=tol, null=null, statistics=replace(stats, delay=d, delay_stderr=se)
+    )
+    assert edge.channels["p11"].delay == "inconclusive"
