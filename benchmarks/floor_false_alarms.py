@@ -37,12 +37,6 @@ def _record(path: str, seed: int, k: int):
     return np.asarray(est.h), R.noise_level(est)
 
 
-def _flags(diag) -> list[str]:
-    out = [name for name, v in diag.channels.items() if v.mismatch]
-    out += [name for name, a in diag.absent_channels.items() if a.status == "appeared"]
-    return out
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenario")
@@ -72,21 +66,10 @@ def main(argv=None) -> int:
         flagged, inconclusive = [], []
         for k in (k for k in range(n) if not a <= k < a + args.floor):
             sig, stats = parts[k]
-            d = R.diagnose_signatures(
-                scn.model,
-                scn.lags,
-                sig,
-                None,
-                tolerance=scn.tolerance,
-                thresholds=scn.thresholds,
-                absent_tests=absent[k],
-                h=est[k][0],
-                null=null,
-                statistics=stats,
-            )
-            if f := _flags(d):
-                flagged.append(f"{k}:{'+'.join(f)}")
-            inconclusive.append(np.mean([v.status == "inconclusive" for v in d.channels.values()]))
+            d = R.diagnose_record(scn, est[k][0], sig, stats, absent[k], null)
+            if d.mismatched:
+                flagged.append(f"{k}:{'+'.join(d.mismatched)}")
+            inconclusive.append(len(d.inconclusive) / max(len(d.channels), 1))
         tested = n - args.floor
         rates.append(len(flagged) / tested)
         print(

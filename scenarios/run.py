@@ -566,19 +566,26 @@ def _diagnosis(scenario: Scenario, est, h0: np.ndarray, b_est, null: diagnose.Nu
     sig, stats = record_statistics(scenario.model, est.h, h0, noise_level(est))
     absent = diagnose.absent_channels(est.h, h0, noise_level(est))
     b_sig = None if b_est is None else model_signatures(scenario.model, b_est.h, h0, noise_level(b_est))
-    diag = diagnose_signatures(
+    return sig, b_sig, diagnose_record(scenario, est.h, sig, stats, absent, null, b_sig), stats
+
+
+def diagnose_record(scenario: Scenario, h, sig, stats, absent, null, baseline_sig=None) -> diagnose.Diagnosis:
+    """The diagnosis of one estimate ``h`` of ``scenario``, from its signatures ``sig``, verdict
+    statistics ``stats`` (:func:`record_statistics`) and absent-channel tests ``absent``, against the
+    floor ``null`` (or, with None, the levels I of ``baseline_sig``): the scenario's tolerance and
+    thresholds, as every run applies them."""
+    return diagnose_signatures(
         scenario.model,
         scenario.lags,
         sig,
-        b_sig,
+        baseline_sig,
         tolerance=scenario.tolerance,
         thresholds=scenario.thresholds,
         absent_tests=absent,
-        h=est.h,
+        h=h,
         null=null,
         statistics=stats,
     )
-    return sig, b_sig, diag, stats
 
 
 def run_scenario(
