@@ -1,6 +1,6 @@
 """Markov parameters of a plant from closed-loop routine data.
 
-Three estimators with one signature (plain arrays in, one
+Four estimators with one signature (plain arrays in, one
 :class:`MarkovEstimate` out; no simulator objects):
 
 - :func:`subspace` - the paper's closed-loop subspace method (Eqs. 8-14);
@@ -8,7 +8,9 @@ Three estimators with one signature (plain arrays in, one
 - :func:`kernel` - kernel-regularised estimates with hyperparameters by
   marginal likelihood: by default a VARX-prewhitened FIR of ``h`` under DC
   priors that start at each channel's dead time (``structure="varx"``: TC/DC
-  priors on the VARX predictor itself).
+  priors on the VARX predictor itself);
+- :func:`foptd` - a prediction-error fit of FOPTD channels started from a
+  given structure (the control model's gains, time constants and delays).
 
 ``fn(r, u, y, *, lags=80, measured=None, u_limits=None, **options)``.
 """
@@ -25,6 +27,7 @@ from .checks import check_excitation
 from .errors import IdentifyError, InsufficientExcitation
 from .kernel import kernel
 from .result import MarkovEstimate
+from .structured import foptd
 from .subspace import subspace
 from .varx import varx
 
@@ -32,6 +35,7 @@ __all__ = [
     "subspace",
     "varx",
     "kernel",
+    "foptd",
     "estimate",
     "resolve",
     "METHODS",
@@ -41,7 +45,12 @@ __all__ = [
     "check_excitation",
 ]
 
-METHODS: dict[str, Callable[..., MarkovEstimate]] = {"subspace": subspace, "varx": varx, "kernel": kernel}
+METHODS: dict[str, Callable[..., MarkovEstimate]] = {
+    "subspace": subspace,
+    "varx": varx,
+    "kernel": kernel,
+    "foptd": foptd,
+}
 
 
 def resolve(method: str) -> Callable[..., MarkovEstimate]:

@@ -59,7 +59,11 @@ def test_noise_free_fir_recovered(fn, tol, kw):
     assert est.n_samples == 600 and est.settings["lags"] == LAGS and est.elapsed > 0
 
 
-@pytest.mark.parametrize("method", sorted(METHODS))
+# the estimators that need nothing but the data (foptd refits a given structure: its own tests)
+STRUCTURE_FREE = {k: v for k, v in METHODS.items() if k != "foptd"}
+
+
+@pytest.mark.parametrize("method", sorted(STRUCTURE_FREE))
 def test_measured_disturbance_is_a_channel(method):
     u, m, y, h = fir_record(nm=1, seed=3)
     est = estimate(method, u, u, y, lags=LAGS, measured=m, measured_names=["F"])
@@ -78,7 +82,7 @@ def test_lags_longer_than_the_fir_give_zeros():
 def test_caller_arrays_untouched():
     u, _, y, _ = fir_record()
     u0, y0 = u.copy(), y.copy()
-    for fn in METHODS.values():
+    for fn in STRUCTURE_FREE.values():
         fn(u, u, y, lags=LAGS)
     np.testing.assert_array_equal(u, u0)
     np.testing.assert_array_equal(y, y0)
