@@ -39,6 +39,7 @@ def main(argv=None) -> int:
     ap.add_argument("--max-side", type=int, default=5, help="skip plants with more outputs or inputs")
     ap.add_argument("--only", nargs="*", help="plant names to run (default all)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--method", help="identification method for every plant (default: each scenario's)")
     ap.add_argument("--json", help="write the summaries here")
     args = ap.parse_args(argv)
     plants = load_suite(args.suite)
@@ -53,8 +54,8 @@ def main(argv=None) -> int:
                 print(f"{p.name} ({ny}x{nu}): skipped (--max-side {args.max_side})")
                 continue
             runs = args.runs if ny * nu <= 16 else args.large_runs
-            nom = run_study(p.nominal, runs, executor=ex)
-            mis = run_study(p.mismatch, runs, executor=ex)
+            nom = run_study(p.nominal, runs, executor=ex, method=args.method)
+            mis = run_study(p.mismatch, runs, executor=ex, method=args.method)
             s = plant_summary(nom, mis)
             out[p.name] = s
             _print(p.name, ny, nu, runs, s, _snr(p.nominal))

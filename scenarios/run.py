@@ -128,6 +128,8 @@ def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
         np.broadcast_to(np.asarray(settings.u_max, dtype=float), (nu,)),
     )
     opts = scenario.identification_options if method == scenario.method else {}
+    if method == "foptd":
+        opts = {**structure_options(scenario.model), **opts}
     ramps = integrating_outputs(scenario.model)
     y = rec.y
     if ramps.size:
@@ -146,6 +148,17 @@ def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
             f" expected {(scenario.lags, scenario.model.n_outputs, nu)}"
         )
     return est
+
+
+def structure_options(model) -> dict[str, np.ndarray]:
+    """The control model's channels as the structure :func:`identify.foptd` starts from (time
+    constants and delays in samples); the schema admits method "foptd" only for an FOPTD model."""
+    ts = model.sample_time
+    return {
+        "gain": np.asarray(model.gain, dtype=float),
+        "time_constant": np.asarray(model.time_constant, dtype=float) / ts,
+        "delay": np.asarray(model.delay, dtype=float) / ts,
+    }
 
 
 def integrating_outputs(model) -> np.ndarray:

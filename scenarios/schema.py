@@ -25,7 +25,7 @@ A scenario file has these tables (all keys are checked; unknown keys are errors)
                      or per channel: p12 = {time_constant = 0.5, delay_samples = 1}
                      (channels ``p12``, ``p10_3`` past 9, or tag names ``"R->yT"``)
     [mpc]            MPC settings (see mpc.MPCSettings)
-    [identification] method = "kernel", lags = 80, options = {...}
+    [identification] method = "kernel" (or "foptd" for an FOPTD model), lags = 80, options = {...}
     [diagnosis]      baseline = "nominal" | "model", thresholds = {...} (the noise floor,
                      diagnose.Thresholds), tolerance = {...} (a ParameterChange),
                      null_runs = 30 (nominal records that measure the noise floor, 0 = none;
@@ -231,6 +231,7 @@ class Scenario:
             kw["seed"] = _seed("--seed", seed)
         if method is not None:
             kw["method"] = parse_method("--method", method)
+            check_method_fits("--method", kw["method"], self.model)
         return replace(self, **kw)
 
 
@@ -562,9 +563,19 @@ def _mpc_settings(w: str, doc: dict, model: sim.FOPTDModel | sim.ChannelModel) -
     return settings
 
 
-def _identification(w: str, doc: dict, samples: int) -> tuple[str, int, dict[str, Any]]:
+def check_method_fits(where: str, method: str, model) -> None:
+    """ScenarioError when ``method`` is ``"foptd"`` and ``model`` is not an FOPTD matrix."""
+    if method == "foptd" and not isinstance(model, sim.FOPTDModel):
+        raise ScenarioError(
+            f"{where} = 'foptd' refits FOPTD channels and needs an FOPTD model ([model] gain,"
+            " time_constant, delay); this model has other channel kinds: use 'kernel'"
+        )
+
+
+def _identification(w: str, doc: dict, samples: int, model) -> tuple[str, int, dict[str, Any]]:
     it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
     method = parse_method(f"{w}: [identification] method", it.get("method", "kernel"))
+    check_method_fits(f"{w}: [identification] method", method, model)
     lags = it.get("lags", 80)
     if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= samples // 4:
         raise ScenarioError(
@@ -631,7 +642,7 @@ def scenario_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Scenar
     )
     excitation = _excitation(w, doc, model, samples)
     mpc = _mpc_settings(w, doc, model)
-    method, lags, opts = _identification(w, doc, samples)
+    method, lags, opts = _identification(w, doc, samples, model)
     check_response_within_lags(f"{w}: [model]", model, lags, "model")
     check_response_within_lags(f"{w}: [mismatch]", plant, lags, "plant")
     dg = check_keys(

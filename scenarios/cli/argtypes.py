@@ -113,7 +113,7 @@ def add_method_and_seed(sp: argparse.ArgumentParser) -> None:
     """The ``--method`` and ``--seed`` overrides of the scenario's settings."""
     sp.add_argument(
         "--method",
-        help="identification method: subspace, varx, kernel, or package.module:function "
+        help="identification method: subspace, varx, kernel, foptd, or package.module:function "
         "(default: the scenario's)",
     )
     sp.add_argument("--seed", type=nonneg_int, help="root seed (default: the scenario's)")

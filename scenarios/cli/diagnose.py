@@ -47,7 +47,7 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--baseline", metavar="FILE", help="an older, trusted record of the same plant")
     p.add_argument(
-        "--method", help="identification method: subspace, varx, kernel or package.module:function"
+        "--method", help="identification method: subspace, varx, kernel, foptd or package.module:function"
     )
     add_output_arguments(p)
     p.add_argument("--plot", metavar="DIR", help="write figures into DIR")

@@ -47,7 +47,7 @@ def add_study_arguments(sp, out_default: str) -> None:
     )
     sp.add_argument("--resume", action="store_true", help="complete the record files already in --out")
     sp.add_argument(
-        "--method", help="subspace, varx, kernel or package.module:function (default: the scenario's)"
+        "--method", help="subspace, varx, kernel, foptd or package.module:function (default: the scenario's)"
     )
     sp.add_argument("--seed", type=nonneg_int, help="root seed (default: the scenario's)")
     sp.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -39,10 +39,12 @@ class _Est:
 def _estimate(mf: ModelFile, rec: Recording) -> _Est:
     from mpm_testbed.identify.errors import IdentifyError
 
-    from ..run import integrated, integrating_outputs, resolve_method
+    from ..run import integrated, integrating_outputs, resolve_method, structure_options
 
     fn = resolve_method(mf.method)
     kw: dict[str, Any] = {"lags": mf.lags, "u_limits": mf.u_limits, **mf.identification_options}
+    if mf.method == "foptd":
+        kw = {**structure_options(mf.model), **kw}
     if rec.measured is not None:
         kw["measured"] = rec.measured
     where = f"{rec.source}: rows {rec.rows[0]}-{rec.rows[1]}"

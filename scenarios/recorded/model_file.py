@@ -38,6 +38,7 @@ from ..errors import ScenarioError
 from ..schema import (
     MODEL_KEYS,
     AnyKeys,
+    check_method_fits,
     check_response_within_lags,
     parse_diagnosis,
     parse_method,
@@ -130,7 +131,9 @@ class ModelFile:
 
         if method is None:
             return self
-        return replace(self, method=parse_method("--method", method), identification_options={})
+        chosen = parse_method("--method", method)
+        check_method_fits("--method", chosen, self.model)
+        return replace(self, method=chosen, identification_options={})
 
 
 def load_model_file(path: str | Path) -> ModelFile:
@@ -235,6 +238,7 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
 
     it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
     method = parse_method(f"{w}: [identification] method", it.get("method", "kernel"))
+    check_method_fits(f"{w}: [identification] method", method, model)
     lags = it.get("lags", 80)
     if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= 100_000:
         raise ScenarioError(f"{w}: [identification] lags = {lags!r}; give a whole number from 2 to 100000")

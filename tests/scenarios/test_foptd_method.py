@@ -1,0 +1,52 @@
+"""The structured estimator (method "foptd") through scenarios: it gets the control model's structure,
+finds injected changes against its own measured noise floor, and is refused where the model has no
+FOPTD structure to refit."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mpm_testbed.scenarios import ScenarioError, load_scenario, run_scenario
+from mpm_testbed.scenarios.cli import main
+from mpm_testbed.scenarios.run import estimate_markov, simulate_record
+
+ROOT = Path(__file__).resolve().parents[2]
+SUITE = ROOT / "scenarios" / "suite"
+SOPTD = ROOT / "scenarios" / "models" / "soptd3.toml"
+
+
+def test_the_estimate_starts_from_the_control_model_and_reaches_the_plant():
+    scn = load_scenario(SUITE / "s01_2x2_easy_mismatch.toml").with_overrides(method="foptd")
+    rec = simulate_record(scn, 4)
+    est = estimate_markov(scn, rec, "foptd")
+    plant, model = scn.plant, scn.model
+    # p11's gain was raised 30 % and p12's time constant 60 %: the fit lands on the plant's values
+    assert est.info["gain"][0, 0] == pytest.approx(plant.gain[0, 0], rel=0.05)
+    assert est.info["time_constant"][0, 1] == pytest.approx(plant.time_constant[0, 1], rel=0.1)
+    assert abs(est.info["gain"][0, 0] - model.gain[0, 0]) > 0.2 * abs(model.gain[0, 0])
+    h = plant.markov(scn.lags)
+    np.testing.assert_allclose(est.h, h, atol=0.05 * np.abs(h).max())
+
+
+@pytest.mark.filterwarnings("ignore::mpm_testbed.EstimateWarning")  # the MPC holds an input at a bound
+def test_a_run_finds_the_injected_changes_against_its_floor():
+    scn = load_scenario(SUITE / "s01_2x2_easy_mismatch.toml").with_overrides(method="foptd", null_runs=10)
+    res = run_scenario(scn, baseline_seed=7)
+    assert res.diagnosis.conclusions() == {"p11": ["gain"], "p12": ["time_constant"], "p22": ["delay"]}
+
+
+def test_a_model_without_foptd_structure_is_refused_in_one_line(tmp_path, capsys):
+    scn = load_scenario(SOPTD)
+    with pytest.raises(ScenarioError, match=r"--method = 'foptd' refits FOPTD channels") as exc:
+        scn.with_overrides(method="foptd")
+    assert "\n" not in str(exc.value)
+    rc = main(["run", str(SOPTD), "--method", "foptd"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "needs an FOPTD model" in err and "Traceback" not in err
+    bad = tmp_path / "bad.toml"
+    bad.write_text(f'extends = "{SOPTD.as_posix()}"\n[identification]\nmethod = "foptd"\n')
+    with pytest.raises(ScenarioError, match=r"\[identification\] method = 'foptd' refits FOPTD channels"):
+        load_scenario(bad)
