@@ -28,7 +28,7 @@ from statistics import NormalDist
 
 import numpy as np
 
-from mpm_testbed.identify.structured import foptd_response
+from mpm_testbed.identify.foptd_channel import foptd_response
 from mpm_testbed.scenarios.montecarlo import load_suite, load_variant
 from mpm_testbed.scenarios.run import simulate_record
 

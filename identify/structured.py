@@ -36,12 +36,13 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.signal import lfilter
 
 from ._common import Run, whole
 from .errors import IdentifyError, InsufficientExcitation
+from .foptd_channel import foptd_impulse, foptd_response, foptd_sensitivities, unit_pulse
+from .hankel import past
 
-__all__ = ["foptd", "foptd_impulse", "foptd_response"]
+__all__ = ["foptd"]
 
 _OPTIONS = {
     "gain": None,
@@ -58,71 +59,6 @@ _OPTIONS = {
 _MIN_TC = 0.05
 
 
-def _taps(k: float, t: float, theta: float) -> tuple[int, float, float, float]:
-    """``(d, b1, b2, a)``: ``k e^{-θ s}/(t s + 1)`` under a zero-order hold (sample time 1) is
-    ``(b1 q^-(d+1) + b2 q^-(d+2)) / (1 - a q^-1)``.
-
-    With ``θ = d + f`` (whole samples d, fraction f) the held input seen over ``[n, n+1)`` is
-    ``u[n-d-1]`` for the first f of the sample and ``u[n-d]`` for the rest, so
-    ``b1 = k (1 - a^{1-f})``, ``b2 = k (a^{1-f} - a)``, ``a = e^{-1/t}``: continuous in θ across
-    whole samples, and the exact discretisation at whole-sample delays."""
-    d = int(np.floor(theta))
-    f = theta - d
-    a = float(np.exp(-1.0 / t))
-    g = a ** (1 - f)
-    return d, k * (1 - g), k * (g - a), a
-
-
-def _delayed(u: np.ndarray, lag: int) -> np.ndarray:
-    """``u`` delayed by ``lag`` samples from rest (zeros first)."""
-    out = np.zeros_like(u)
-    if lag < u.shape[0]:
-        out[lag:] = u[: u.shape[0] - lag]
-    return out
-
-
-def foptd_response(u, k: float, t: float, theta: float) -> np.ndarray:
-    """Output of the channel ``k e^{-θ s}/(t s + 1)`` (t, θ in samples) to the held input ``u``,
-    from rest; ``u`` may be ``(samples,)`` or ``(samples, columns)``."""
-    d, b1, b2, a = _taps(k, t, theta)
-    u = np.asarray(u, dtype=float)
-    x = b1 * _delayed(u, d + 1) + b2 * _delayed(u, d + 2)
-    return lfilter([1.0], [1.0, -a], x, axis=0)
-
-
-def foptd_impulse(lags: int, k: float, t: float, theta: float) -> np.ndarray:
-    """Markov parameters ``h[0..lags-1]`` (coefficients of ``q^-1 .. q^-lags``) of the channel."""
-    pulse = np.zeros(lags + 1)
-    pulse[0] = 1.0
-    return foptd_response(pulse, k, t, theta)[1:]
-
-
-def _columns(u: np.ndarray, k: float, t: float, theta: float) -> tuple[np.ndarray, np.ndarray]:
-    """The response to the 1-D input ``u`` and its derivatives ``(samples, 3)`` in (k, log t, θ).
-
-    Analytic: with the taps of :func:`_taps`, ``∂/∂θ`` acts on b1, b2 through the fraction f (the
-    right derivative at whole samples, where the response has a kink) and ``∂/∂a`` on the taps and
-    the pole, ``∂y/∂a = (∂b/∂a)(q) u / (1 - a q^-1) + q^-1 y / (1 - a q^-1)``, ``∂a/∂log t = a/t``."""
-    d, b1, b2, a = _taps(k, t, theta)
-    f = theta - d
-    g = a ** (1 - f)
-    u1, u2 = _delayed(u, d + 1), _delayed(u, d + 2)
-    ln_a = -1.0 / t
-    af = a ** (-f)
-    x = np.column_stack(
-        [
-            b1 * u1 + b2 * u2,  # the response's numerator part
-            u1 * (1 - g) + u2 * (g - a),  # per unit gain
-            k * g * ln_a * (u1 - u2),  # d/dθ
-            -k * (1 - f) * af * u1 + k * ((1 - f) * af - 1) * u2,  # d/da, taps
-        ]
-    )
-    Y = lfilter([1.0], [1.0, -a], x, axis=0)
-    y = Y[:, 0]
-    da = Y[:, 3] + lfilter([0.0, 1.0], [1.0, -a], y)
-    return y, np.column_stack([Y[:, 1], da * a / t, Y[:, 2]])
-
-
 def _whiten(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``A(q) x`` for samples ``len(A)-1 ..`` (the FIR noise-model filter; x 1-D or 2-D)."""
     order = A.size - 1
@@ -135,12 +71,6 @@ def _whiten(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     return out
 
 
-def _lagged(v: np.ndarray, order: int) -> np.ndarray:
-    """``[v(t-1), .., v(t-order)]`` for ``t = order ..`` (columns lag-major; v 1-D or 2-D)."""
-    n = v.shape[0]
-    return np.column_stack([v[order - k : n - k] for k in range(1, order + 1)])
-
-
 def _others(v: np.ndarray, i: int, order: int) -> np.ndarray:
     """Orthonormal basis of the other outputs' past residuals and a constant, samples ``order ..``.
 
@@ -150,7 +80,7 @@ def _others(v: np.ndarray, i: int, order: int) -> np.ndarray:
     (biased gains and time constants)."""
     n = v.shape[0]
     rest = np.delete(v, i, axis=1)
-    cols = [_lagged(rest, order)] if rest.shape[1] else []
+    cols = [past(rest, order, order, n)] if rest.shape[1] else []
     F = np.column_stack([*cols, np.ones(n - order)])
     q, _ = np.linalg.qr(F)
     return q
@@ -160,7 +90,7 @@ class _Output:
     """The fit of one output: free parameters, their bounds and the whitened prediction error."""
 
     def __init__(self, u, y, gain, tc, delay, order: int, max_delay: float, prior: tuple[float, float]):
-        self.u, self.y, self.order, self.max_delay = u, y, order, max_delay
+        self.u, self.y, self.order = u, y, order
         self.present = np.flatnonzero(gain != 0)
         self.absent = np.flatnonzero(gain == 0)
         t_typ = float(np.median(tc[self.present])) if self.present.size else 10.0
@@ -203,7 +133,7 @@ class _Output:
         polynomial ``A(q)`` is kept for the Jacobian."""
         v = self.y - self.predict(p)
         t = v[self.order :]
-        own = _lagged(v, self.order)
+        own = past(v[:, None], self.order, self.order, v.shape[0])
         t = t - self.Q @ (self.Q.T @ t)
         own = own - self.Q @ (self.Q.T @ own)
         beta, *_ = np.linalg.lstsq(own, t, rcond=None)
@@ -223,7 +153,7 @@ class _Output:
         the own-past polynomial of the last :meth:`residual` call, the projection off :attr:`Q`)."""
         fo, _ = self._split(p)
         cols = [
-            _columns(self.u[:, j], k, np.exp(lt), th)[1]
+            foptd_sensitivities(self.u[:, j], k, np.exp(lt), th)[1]
             for (k, lt, th), j in zip(fo, self.present, strict=True)
         ]
         cols += [unit[:, None] for unit in self.absent_unit]
@@ -421,9 +351,7 @@ def _store(out: _Output, p, cov, i: int, h, se, fitted) -> None:
         h[:, i, j] = foptd_impulse(lags, k, np.exp(lt), th)
         fitted["gain"][i, j], fitted["time_constant"][i, j], fitted["delay"][i, j] = k, np.exp(lt), th
         if se is not None:
-            pulse = np.zeros(lags + 1)
-            pulse[0] = 1.0
-            G = _columns(pulse, k, np.exp(lt), th)[1][1:]
+            G = foptd_sensitivities(unit_pulse(lags), k, np.exp(lt), th)[1][1:]
             block = cov[3 * n : 3 * n + 3, 3 * n : 3 * n + 3]
             se[:, i, j] = np.sqrt(np.maximum(np.einsum("ka,ab,kb->k", G, block, G), 0.0))
     for n, j in enumerate(out.absent):

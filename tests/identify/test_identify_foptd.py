@@ -15,7 +15,7 @@ from records import closed_loop_record
 
 from mpm_testbed import identify, sim
 from mpm_testbed.identify import IdentifyError, InsufficientExcitation, foptd
-from mpm_testbed.identify.structured import foptd_impulse
+from mpm_testbed.identify.foptd_channel import foptd_impulse
 
 LAGS = 40
 
