@@ -10,16 +10,21 @@ structure separates them by their dynamics and comes close to the Cramér-Rao bo
 (a higher-order or inverse response) is fitted by the nearest FOPTD, so a change of shape shows
 only through the fitted parameters.
 
-Per output ``i`` the fit minimises the one-step prediction errors of ``v_i = y_i - Σ_j G_ij(q) u_j``
-under a VAR noise model (``v_i`` regressed on its own past, the other outputs' past residuals and a
-constant, of order ``noise_order``) over the channels' ``(K, log T, θ)``.  The noise model is
-profiled out: every evaluation refits it for the channels at hand (variable projection, with
-Kaufman's Jacobian), so it cannot absorb a misfit of the channels that a noise model fitted once,
-at the start, would take for noise.  The outputs are fitted in turn, each with the others' latest
-residuals, for ``sweeps`` passes (Gauss-Seidel).  This is the prediction-error method with an
-ARX-type noise model: consistent under feedback when the noise model can whiten the disturbance,
-which a high order does for a disturbance through stable dynamics; the other outputs' past is part
-of it because a disturbance they share moved the inputs through the controller.
+All outputs are fitted jointly: the fit minimises the one-step prediction errors of
+``v = y - G(q) u`` under a VAR noise model (``v`` regressed on the past of every output's ``v`` and a
+constant, of order ``noise_order``) over every channel's ``(K, log T, θ)``, weighted by the inverse
+of the innovations' covariance (the concentrated Gaussian likelihood, ``log det`` of that
+covariance, in ``passes`` reweighted fits).  The noise model is profiled out: every evaluation
+refits it for the channels at hand (variable projection, with Kaufman's Jacobian: output k's
+innovation moves with output i's channels through the VAR polynomial ``A_ki(q)``), so it cannot
+absorb a misfit that a noise model fitted once, at the start, would take for noise.  This is the
+prediction-error method with an ARX-type noise model: consistent under feedback when the noise
+model can whiten the disturbance, which a high order does for a disturbance through stable
+dynamics; every output's past is part of it because a disturbance the outputs share moved the
+inputs through the controller.  The outputs are not fitted one at a time: with the other outputs'
+residuals held, each output's best fit is not the joint one (on a 5x3 plant, 7 % of nominal
+records settled with a weak channel's time constant at half its value, 20 standard errors off,
+however many passes over the outputs were made).
 
 The fit starts from the given structure (the control model): the weakest channels then stay in the
 basin of the optimum rather than wandering to bounds.  A channel with model gain 0 (absent) gets one
@@ -35,9 +40,10 @@ Ljung, L. (1999). System Identification: Theory for the User, 2nd ed., chapters 
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.linalg import solve_triangular
 
 from ._common import Run, whole
+from ._lm import levenberg_marquardt
 from .errors import IdentifyError, InsufficientExcitation
 from .foptd_channel import foptd_impulse, foptd_response, foptd_sensitivities, unit_pulse
 from .hankel import past
@@ -50,7 +56,7 @@ _OPTIONS = {
     "delay": None,
     "noise_order": None,
     "max_delay": None,
-    "sweeps": 2,
+    "passes": 1,
     "prior_time_constant": 1.0,
     "prior_delay": 3.0,
     "stderr": True,
@@ -71,116 +77,148 @@ def _whiten(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     return out
 
 
-def _others(v: np.ndarray, i: int, order: int) -> np.ndarray:
-    """Orthonormal basis of the other outputs' past residuals and a constant, samples ``order ..``.
+class _Joint:
+    """The joint fit of every output: free parameters, their bounds and the whitened prediction errors.
 
-    Part of output i's noise model (see :meth:`_Output.residual`): under feedback a disturbance the
-    outputs share moved the inputs through the controller, so a noise model of output i's own past
-    alone leaves an innovation that the inputs' past can predict, and the fitted channels absorb it
-    (biased gains and time constants)."""
-    n = v.shape[0]
-    rest = np.delete(v, i, axis=1)
-    cols = [past(rest, order, order, n)] if rest.shape[1] else []
-    F = np.column_stack([*cols, np.ones(n - order)])
-    q, _ = np.linalg.qr(F)
-    return q
-
-
-class _Output:
-    """The fit of one output: free parameters, their bounds and the whitened prediction error."""
+    The parameters of output i's channels are ``(K, log T, θ)`` per present channel and one gain per
+    absent one, in blocks per output (:attr:`blocks`)."""
 
     def __init__(self, u, y, gain, tc, delay, order: int, max_delay: float, prior: tuple[float, float]):
         self.u, self.y, self.order = u, y, order
-        self.present = np.flatnonzero(gain != 0)
-        self.absent = np.flatnonzero(gain == 0)
-        t_typ = float(np.median(tc[self.present])) if self.present.size else 10.0
-        d_typ = float(np.min(delay[self.present])) if self.present.size else 0.0
-        self.fixed = (max(t_typ, _MIN_TC), min(d_typ, max_delay))  # the absent channels' dynamics
-        p0 = [[gain[j], np.log(max(tc[j], _MIN_TC)), min(delay[j], max_delay)] for j in self.present]
-        self.p0 = np.array([x for row in p0 for x in row] + [0.0] * self.absent.size)
-        m = self.present.size
+        ny = y.shape[1]
+        self.present = [np.flatnonzero(gain[i] != 0) for i in range(ny)]
+        self.absent = [np.flatnonzero(gain[i] == 0) for i in range(ny)]
+        p0, lo, hi, scale, self.fixed, self.blocks = [], [], [], [], [], []
         inf = np.inf
-        self.lo = np.array([-inf, np.log(_MIN_TC), 0.0] * m + [-inf] * self.absent.size)
-        self.hi = np.array([inf, np.log(100.0 * y.shape[0]), max_delay] * m + [inf] * self.absent.size)
-        scale = [[max(abs(gain[j]), 1e-12) * 0.1, 0.1, 0.5] for j in self.present]
-        spread = float(np.std(y)) / max(float(np.std(u)), 1e-12)
-        self.scale = np.array([x for row in scale for x in row] + [spread] * self.absent.size)
-        self.absent_unit = [foptd_response(u[:, j], 1.0, *self.fixed) for j in self.absent]
+        spread = np.std(y, axis=0) / max(float(np.max(np.std(u, axis=0))), 1e-12)
+        for i in range(ny):
+            pr, ab = self.present[i], self.absent[i]
+            t_typ = float(np.median(tc[i, pr])) if pr.size else 10.0
+            d_typ = float(np.min(delay[i, pr])) if pr.size else 0.0
+            self.fixed.append((max(t_typ, _MIN_TC), min(d_typ, max_delay)))  # absent channels' dynamics
+            first = len(p0)
+            for j in pr:
+                p0 += [gain[i, j], np.log(max(tc[i, j], _MIN_TC)), min(delay[i, j], max_delay)]
+                lo += [-inf, np.log(_MIN_TC), 0.0]
+                hi += [inf, np.log(100.0 * y.shape[0]), max_delay]
+                scale += [max(abs(gain[i, j]), 1e-12) * 0.1, 0.1, 0.5]
+            p0 += [0.0] * ab.size
+            lo += [-inf] * ab.size
+            hi += [inf] * ab.size
+            scale += [float(spread[i])] * ab.size
+            self.blocks.append(slice(first, len(p0)))
+        self.p0, self.lo, self.hi, self.scale = (np.array(x, dtype=float) for x in (p0, lo, hi, scale))
+        self.absent_unit = [
+            [foptd_response(u[:, j], 1.0, *self.fixed[i]) for j in self.absent[i]] for i in range(ny)
+        ]
         # the prior's rows: log T and θ of each present channel, in units of its width
-        self.prior_at = np.array([3 * n + c for n in range(m) for c in (1, 2)], dtype=int)
-        self.prior_width = np.array([prior[0], prior[1]] * m, dtype=float)
-        self.noise = 1.0  # the innovation scale the prior's rows are weighted by (set by residual)
-        self.A = np.r_[1.0, np.zeros(order)]
-        self.Q = np.full((y.shape[0] - order, 1), 1.0 / np.sqrt(y.shape[0] - order))
-
-    def _split(self, p: np.ndarray):
-        m = self.present.size
-        return p[: 3 * m].reshape(m, 3), p[3 * m :]
+        at = [
+            b.start + 3 * n + c
+            for b, pr in zip(self.blocks, self.present, strict=True)
+            for n in range(pr.size)
+            for c in (1, 2)
+        ]
+        self.prior_at = np.array(at, dtype=int)
+        self.prior_width = np.tile(np.array(prior, dtype=float), self.prior_at.size // 2)
+        self.W = np.eye(ny)  # innovations whitening (inverse Cholesky factor of their covariance)
+        self.Q = self.R = self.B = self.E = np.zeros((0, 0))
+        self.at = np.full(self.p0.shape, np.nan)
+        self.noise = 1.0  # the whitened innovations' scale the prior's rows are weighted by
 
     def predict(self, p: np.ndarray) -> np.ndarray:
-        fo, ab = self._split(p)
+        """``Σ_j G_ij u_j`` of every output, ``(samples, outputs)``."""
         out = np.zeros_like(self.y)
-        for (k, lt, th), j in zip(fo, self.present, strict=True):
-            out += foptd_response(self.u[:, j], k, np.exp(lt), th)
-        for g, unit in zip(ab, self.absent_unit, strict=True):
-            out += g * unit
+        for i, blk in enumerate(self.blocks):
+            q = p[blk]
+            for n, j in enumerate(self.present[i]):
+                out[:, i] += foptd_response(self.u[:, j], q[3 * n], np.exp(q[3 * n + 1]), q[3 * n + 2])
+            for g, unit in zip(q[3 * self.present[i].size :], self.absent_unit[i], strict=True):
+                out[:, i] += g * unit
         return out
 
-    def residual(self, p: np.ndarray) -> np.ndarray:
-        """The prediction errors of output i under its noise model, profiled: ``v = y - Σ G u``
-        regressed on its own past and on :attr:`Q` (the other outputs' past and a constant), so
-        the noise model is the best one for these channels (variable projection); its own-past
-        polynomial ``A(q)`` is kept for the Jacobian."""
+    def innovations(self, p: np.ndarray) -> np.ndarray:
+        """The one-step prediction errors ``(samples - order, outputs)``, profiled: ``v = y - Σ G u``
+        regressed on the past of every output's ``v`` and a constant (the VAR noise model, least
+        squares for these channels: variable projection); the regression is kept for the Jacobian."""
         v = self.y - self.predict(p)
+        n = v.shape[0]
+        F = np.column_stack([past(v, self.order, self.order, n), np.ones(n - self.order)])
+        self.Q, self.R = np.linalg.qr(F)
         t = v[self.order :]
-        own = past(v[:, None], self.order, self.order, v.shape[0])
-        t = t - self.Q @ (self.Q.T @ t)
-        own = own - self.Q @ (self.Q.T @ own)
-        beta, *_ = np.linalg.lstsq(own, t, rcond=None)
-        self.A = np.r_[1.0, -beta]
-        e = t - own @ beta
-        self.noise = float(np.sqrt(np.mean(e * e)))
-        return np.r_[e, self._prior(p)]
+        c = self.Q.T @ t
+        self.B = np.linalg.lstsq(self.R, c, rcond=None)[0]
+        self.E = t - self.Q @ c
+        self.at = p.copy()
+        return self.E
 
-    def _prior(self, p: np.ndarray) -> np.ndarray:
-        """The prior's residuals: each channel's log T and θ from the start, over the prior's width,
-        on the scale of the current innovations (so they add ``Σ (Δ/width)^2`` to the cost in units
-        of the noise variance, a Gaussian prior; on noise-free data it vanishes at the exact fit)."""
-        return self.noise * (p[self.prior_at] - self.p0[self.prior_at]) / self.prior_width
+    def residual(self, p: np.ndarray) -> np.ndarray:
+        """Whitened innovations (output-major) and the prior's rows: each channel's log T and θ from
+        the start over the prior's width, on the scale of the whitened innovations (so they add
+        ``Σ (Δ/width)^2`` to the cost in units of the innovations' variance, a Gaussian prior; on
+        noise-free data it vanishes at the exact fit)."""
+        e = self.innovations(p) @ self.W.T
+        self.noise = float(np.sqrt(np.mean(e * e)))
+        return np.r_[e.T.ravel(), self.noise * (p[self.prior_at] - self.p0[self.prior_at]) / self.prior_width]
+
+    def weigh(self, p: np.ndarray) -> None:
+        """Whiten by the innovations' covariance at ``p`` (the concentrated likelihood's weights)."""
+        e = self.innovations(p)
+        cov = e.T @ e / e.shape[0]
+        ridge = 1e-12 * max(float(np.trace(cov)), 1e-300)
+        self.W = np.linalg.inv(np.linalg.cholesky(cov + ridge * np.eye(cov.shape[0])))
 
     def jacobian(self, p: np.ndarray) -> np.ndarray:
-        """d residual / d p with the noise model held (Kaufman's variable-projection approximation:
-        the own-past polynomial of the last :meth:`residual` call, the projection off :attr:`Q`)."""
-        fo, _ = self._split(p)
-        cols = [
-            foptd_sensitivities(self.u[:, j], k, np.exp(lt), th)[1]
-            for (k, lt, th), j in zip(fo, self.present, strict=True)
-        ]
-        cols += [unit[:, None] for unit in self.absent_unit]
-        D = _whiten(self.A, np.hstack(cols))
+        """d residual / d p, the variable projection's exact derivative (Golub and Pereyra): output
+        k's innovation moves with output i's channels through the VAR polynomial ``A_ki(q)``
+        projected off the regressors, and through the regression itself (the regressors are the
+        outputs' past, which the channels move; Kaufman's approximation drops this part, and where
+        the noise model can predict a misfit, on records with little noise, that stalls the fit)."""
+        if not np.array_equal(p, self.at):
+            self.innovations(p)
+        ny, order = self.y.shape[1], self.order
+        rows = self.y.shape[0] - order
+        J = np.zeros((ny, rows, p.size))
+        Z = np.zeros((self.Q.shape[1], ny, p.size))  # (d regressors)^T E, per parameter
+        for i, blk in enumerate(self.blocks):
+            S = self._sensitivities(p, i)
+            if S is None:
+                continue
+            for k in range(ny):
+                taps = np.r_[float(k == i), -self.B[i : order * ny : ny, k]]
+                J[k, :, blk] = -_whiten(taps, S)
+            X = (past(S, order, order, S.shape[0]).T @ self.E).reshape(order, S.shape[1], ny)
+            Z[i : order * ny : ny, :, blk] = np.swapaxes(X, 1, 2)
+        # with J holding -D: -P⊥ D + Q G = J + Q (G - Q^T J), G = R^-T (d regressors)^T E
+        G = solve_triangular(self.R, Z.reshape(Z.shape[0], -1), trans="T").reshape(Z.shape)
+        C = G - np.swapaxes(self.Q.T @ J, 0, 1)  # (regressors, outputs, parameters)
+        J += np.swapaxes((self.Q @ C.reshape(C.shape[0], -1)).reshape(rows, ny, p.size), 0, 1)
+        J = np.tensordot(self.W, J, axes=(1, 0)).reshape(-1, p.size)
         P = np.zeros((self.prior_at.size, p.size))
         P[np.arange(self.prior_at.size), self.prior_at] = self.noise / self.prior_width
-        return np.vstack([-(D - self.Q @ (self.Q.T @ D)), P])
+        return np.vstack([J, P])
 
-    def fit(self, p: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Refit the channels from ``p`` with the other outputs' past residuals ``Q`` (:func:`_others`)."""
-        self.Q = Q
-        self.residual(p)  # the noise model and scale at the start, for the first Jacobian
-        sol = least_squares(
-            self.residual, p, jac=self.jacobian, bounds=(self.lo, self.hi), x_scale=self.scale, method="trf"
-        )
-        return sol.x, bool(sol.status > 0)
+    def _sensitivities(self, p: np.ndarray, i: int) -> np.ndarray | None:
+        """d (Σ_j G_ij u_j) / d (output i's parameters), ``(samples, parameters)``; None: none."""
+        q = p[self.blocks[i]]
+        cols = [
+            foptd_sensitivities(self.u[:, j], q[3 * n], np.exp(q[3 * n + 1]), q[3 * n + 2])[1]
+            for n, j in enumerate(self.present[i])
+        ]
+        cols += [unit[:, None] for unit in self.absent_unit[i]]
+        return np.hstack(cols) if cols else None
+
+    def fit(self, p: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Refit every channel from ``p`` under the current weights."""
+        return levenberg_marquardt(self.residual, self.jacobian, p, self.lo, self.hi, self.scale)
 
     def covariance(self, p: np.ndarray) -> np.ndarray:
-        """Gauss-Newton covariance of ``p`` under the current noise model."""
-        r = self.data_residual(p)
+        """Gauss-Newton covariance of ``p`` under the noise model at ``p``."""
+        e = self.residual(p)
         J = self.jacobian(p)
-        dof = max(r.size - p.size - self.order - self.Q.shape[1], 1)
-        return np.linalg.pinv(J.T @ J) * float(r @ r) / dof
-
-    def data_residual(self, p: np.ndarray) -> np.ndarray:
-        """The prediction errors alone (without the prior's rows)."""
-        return self.residual(p)[: self.y.shape[0] - self.order]
+        ny = self.y.shape[1]
+        data = e[: ny * (self.y.shape[0] - self.order)]
+        dof = max(data.size - p.size - ny * self.Q.shape[1], 1)
+        return np.linalg.pinv(J.T @ J) * max(float(data @ data) / dof, 1e-300)
 
 
 # Rows per fitted number (noise-model coefficients and channel parameters of one output).
@@ -261,8 +299,8 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
         constant and delay in samples): the structure the fit starts from, normally the control
         model's (gain 0 marks an absent channel); ``noise_order`` (int, default: up to 20 while
         every output keeps 5 samples per fitted number: the order of the VAR noise model);
-        ``max_delay`` (samples, default ``lags - 1``); ``sweeps`` (int, default 2: passes over the
-        outputs after a first fit of each alone); ``prior_time_constant`` (default 1.0) and
+        ``max_delay`` (samples, default ``lags - 1``); ``passes`` (int, default 1: fits, each weighted by
+        the innovations' covariance where the last ended); ``prior_time_constant`` (default 1.0) and
         ``prior_delay`` (default 3.0 samples): the widths of a Gaussian prior on each channel's
         log time constant and delay around the start (None: none), which keeps a channel whose
         response is within the noise from wandering to the bounds while the data move the others;
@@ -275,7 +313,7 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
         ``h`` the fitted channels' impulse responses; ``stderr`` by the delta method from the
         Gauss-Newton covariance of each output's parameters; ``info`` holds the fitted ``gain``,
         ``time_constant``, ``delay`` (NaN time constant and delay where the channel is absent)
-        and ``converged`` per output.
+        and ``converged`` per output (the joint fit's flag for every output).
 
     Raises
     ------
@@ -293,7 +331,7 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
     tc = _structure("time_constant", o["time_constant"], shape, positive=True)
     delay = _structure("delay", o["delay"], shape, positive=True)
     order = _noise_order(o["noise_order"], rec.n, rec.ny, rec.nu)
-    sweeps = whole("foptd", "sweeps", o["sweeps"])
+    passes = whole("foptd", "passes", o["passes"])
     max_delay = float(run.lags - 1 if o["max_delay"] is None else o["max_delay"])
     if not max_delay >= 0:
         raise IdentifyError(f"foptd: max_delay = {o['max_delay']!r}; give a number of samples >= 0")
@@ -301,63 +339,61 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
     se = np.zeros_like(h) if o["stderr"] else None
     fitted = {k: np.full(shape, np.nan) for k in ("gain", "time_constant", "delay")}
     prior = (_width("prior_time_constant", o["prior_time_constant"]), _width("prior_delay", o["prior_delay"]))
-    outs = [
-        _Output(rec.u, rec.y[:, i], gain[i], tc[i], delay[i], order, max_delay, prior) for i in range(rec.ny)
-    ]
-    params, converged, v = _fit_outputs(outs, order, sweeps)
-    resid = np.zeros(rec.ny)
-    for i, out in enumerate(outs):
-        out.Q = _others(v, i, order)
-        resid[i] = float(np.std(out.data_residual(params[i])))
-        _store(out, params[i], out.covariance(params[i]), i, h, se, fitted)
-    if not all(converged):
-        bad = ", ".join(rec.output_names[i] for i, ok in enumerate(converged) if not ok)
-        run.warnings.append(f"foptd: the fit of {bad} did not converge; its channels may be off")
+    start = _Joint(rec.u, rec.y, gain, tc, delay, 0, max_delay, prior)
+    joint = _Joint(rec.u, rec.y, gain, tc, delay, order, max_delay, prior)
+    p, converged = _fit(joint, passes, start)
+    cov = joint.covariance(p)
+    resid = np.std(joint.innovations(p), axis=0)
+    for i in range(rec.ny):
+        _store(joint, p, cov, i, h, se, fitted)
+    if not converged:
+        run.warnings.append("foptd: the fit did not converge; the channels may be off")
     return run.result(
         h,
         se,
-        {"noise_order": order, "sweeps": sweeps, "max_delay": max_delay},
+        {"noise_order": order, "passes": passes, "max_delay": max_delay},
         residual_std=resid,
-        info={**fitted, "converged": converged},
+        info={**fitted, "converged": [converged] * rec.ny},
     )
 
 
-def _fit_outputs(outs: list[_Output], order: int, sweeps: int):
-    """``(params, converged, residuals)`` of every output's fit.
+def _fit(joint: _Joint, passes: int, start: _Joint) -> tuple[np.ndarray, bool]:
+    """``(params, converged)``: an output-error fit from the given structure (``start``, no noise
+    model but a constant), then ``passes`` fits of the prediction error, each weighted by the
+    innovations' covariance where the last one ended.
 
-    First each output alone (its own past and a constant as noise model: the other outputs'
-    residuals at the start still hold their channels' misfit, which the inputs drove, and would
-    explain this output's misfit away), then ``sweeps`` Gauss-Seidel passes, each output refitted
-    with the other outputs' latest residuals in its noise model."""
-    params = [np.clip(o.p0, o.lo, o.hi) for o in outs]
-    v = np.column_stack([o.y - o.predict(p) for o, p in zip(outs, params, strict=True)])
-    converged = [True] * len(outs)
-    for i, out in enumerate(outs):
-        params[i], converged[i] = out.fit(params[i], _others(v[:, [i]], 0, order))
-    v = np.column_stack([o.y - o.predict(p) for o, p in zip(outs, params, strict=True)])
-    for _ in range(sweeps):
-        for i, out in enumerate(outs):
-            params[i], converged[i] = out.fit(params[i], _others(v, i, order))
-            v[:, i] = out.y - out.predict(params[i])
-    return params, converged, v
+    The output-error fit finds the basin: from a start far from the data (a changed plant, a noise
+    model that can predict the misfit from the outputs' past) the prediction error's profile is flat
+    along the channels the noise model explains, and on records with little noise its fit stalls
+    there.  Output error is biased under feedback by the disturbance the controller fed back, which
+    the prediction-error passes then remove."""
+    p = np.clip(start.p0, start.lo, start.hi)
+    start.weigh(p)
+    p, converged = start.fit(p)
+    for _ in range(passes):
+        joint.weigh(p)
+        p, converged = joint.fit(p)
+    return p, converged
 
 
-def _store(out: _Output, p, cov, i: int, h, se, fitted) -> None:
+def _store(joint: _Joint, p, cov, i: int, h, se, fitted) -> None:
     """Write output ``i``'s fitted impulse responses, their delta-method errors and parameters."""
     lags = h.shape[0]
-    m = out.present.size
-    for n, j in enumerate(out.present):
-        k, lt, th = p[3 * n : 3 * n + 3]
+    blk = joint.blocks[i]
+    q, c = p[blk], cov[blk, blk]
+    m = joint.present[i].size
+    for n, j in enumerate(joint.present[i]):
+        k, lt, th = q[3 * n : 3 * n + 3]
         h[:, i, j] = foptd_impulse(lags, k, np.exp(lt), th)
         fitted["gain"][i, j], fitted["time_constant"][i, j], fitted["delay"][i, j] = k, np.exp(lt), th
         if se is not None:
             G = foptd_sensitivities(unit_pulse(lags), k, np.exp(lt), th)[1][1:]
-            block = cov[3 * n : 3 * n + 3, 3 * n : 3 * n + 3]
+            block = c[3 * n : 3 * n + 3, 3 * n : 3 * n + 3]
             se[:, i, j] = np.sqrt(np.maximum(np.einsum("ka,ab,kb->k", G, block, G), 0.0))
-    for n, j in enumerate(out.absent):
-        g = p[3 * m + n]
-        unit = foptd_impulse(lags, 1.0, *out.fixed)
+    for n, j in enumerate(joint.absent[i]):
+        g = q[3 * m + n]
+        unit = foptd_impulse(lags, 1.0, *joint.fixed[i])
         h[:, i, j] = g * unit
         fitted["gain"][i, j] = g
         if se is not None:
-            se[:, i, j] = np.sqrt(max(cov[3 * m + n, 3 * m + n], 0.0)) * np.abs(unit)
+            se[:, i, j] = np.sqrt(max(c[3 * m + n, 3 * m + n], 0.0)) * np.abs(unit)
