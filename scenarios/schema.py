@@ -25,7 +25,8 @@ A scenario file has these tables (all keys are checked; unknown keys are errors)
                      or per channel: p12 = {time_constant = 0.5, delay_samples = 1}
                      (channels ``p12``, ``p10_3`` past 9, or tag names ``"R->yT"``)
     [mpc]            MPC settings (see mpc.MPCSettings)
-    [identification] method = "kernel" (or "foptd" for an FOPTD model), lags = 80, options = {...}
+    [identification] method = default_method(model) ("foptd" for FOPTD models of up to 64
+                     channels, else "kernel"), lags = 80, options = {...}
     [diagnosis]      baseline = "nominal" | "model", thresholds = {...} (the noise floor,
                      diagnose.Thresholds), tolerance = {...} (a ParameterChange),
                      null_runs = 30 (nominal records that measure the noise floor, 0 = none;
@@ -572,9 +573,29 @@ def check_method_fits(where: str, method: str, model) -> None:
         )
 
 
+# The most present channels an FOPTD model may have for foptd to be its default estimator.  The joint
+# fit's cost per step grows with samples x outputs x (3 x channels)^2 (an estimate of 3000 samples on
+# one core: 1.4 s at 5x3, 7 s at 8x8, 11 s at 10x10, against kernel's 3 s at 10x10), so beyond 8x8
+# the default is kernel; either can be named at any size.
+FOPTD_DEFAULT_CHANNELS = 64
+
+
+def default_method(model) -> str:
+    """The identification method of a scenario or model file that names none.
+
+    ``"foptd"`` for an FOPTD matrix of at most :data:`FOPTD_DEFAULT_CHANNELS` present channels: it
+    refits the model's own structure and comes close to the Cramér-Rao bound of the record
+    (``benchmarks/oracle_bound.py``), where the structure-free ``kernel`` loses most on plants whose
+    inputs the MPC moves together.  ``"kernel"`` for other channel kinds (foptd has no structure to
+    fit) and for larger FOPTD plants (its cost)."""
+    if isinstance(model, sim.FOPTDModel) and int(np.count_nonzero(model.gain)) <= FOPTD_DEFAULT_CHANNELS:
+        return "foptd"
+    return "kernel"
+
+
 def _identification(w: str, doc: dict, samples: int, model) -> tuple[str, int, dict[str, Any]]:
     it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
-    method = parse_method(f"{w}: [identification] method", it.get("method", "kernel"))
+    method = parse_method(f"{w}: [identification] method", it.get("method", default_method(model)))
     check_method_fits(f"{w}: [identification] method", method, model)
     lags = it.get("lags", 80)
     if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= samples // 4:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..errors import ScenarioError
 from .argtypes import add_null_runs, add_report, positive_number, require_matplotlib, setting
 from .output import Output, add_output_arguments
 from .studies import add_study_arguments, cli_study, open_study_executor, report_errors, run_study_command
@@ -39,6 +40,22 @@ def run(args) -> int:
     return run_study_command(_montecarlo, args)
 
 
+def _check_golden_method(args, golden) -> None:
+    """ScenarioError (before any run) when a study would run another estimator than the golden file's:
+    its rates would be checked against bounds that say nothing about it."""
+    from ..montecarlo.study import load_variant
+    from ..packaged import resolve_scenario
+
+    for path in args.scenarios:
+        scn = load_variant(str(Path(resolve_scenario(path)).resolve())).with_overrides(method=args.method)
+        if scn.method != golden["method"]:
+            raise ScenarioError(
+                f"--check {args.check}: the golden file holds rates of method '{golden['method']}' and"
+                f" {scn.name} runs '{scn.method}'; pass --method {golden['method']} or a golden file of"
+                f" '{scn.method}'"
+            )
+
+
 def _montecarlo(args) -> int:
     from ..montecarlo.golden import check_golden, golden_doc, read_golden, save_golden
     from ..montecarlo.rates import RATES_CSV_KEYS, rates_csv_rows, render_rates, study_rates
@@ -52,6 +69,8 @@ def _montecarlo(args) -> int:
     csv_rows: list[dict] = []
     ParameterChange.from_dict(dict(args.truth), where="--truth")  # a bad flag fails before any run
     golden = read_golden(args.check) if args.check else None
+    if golden is not None:
+        _check_golden_method(args, golden)
     check_output_dir(args.out, "--out")
     if args.save_golden:
         check_output_file(args.save_golden, "--save-golden")

@@ -40,6 +40,7 @@ from ..schema import (
     AnyKeys,
     check_method_fits,
     check_response_within_lags,
+    default_method,
     parse_diagnosis,
     parse_method,
     parse_model,
@@ -237,7 +238,7 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
     nu = model.n_inputs
 
     it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
-    method = parse_method(f"{w}: [identification] method", it.get("method", "kernel"))
+    method = parse_method(f"{w}: [identification] method", it.get("method", default_method(model)))
     check_method_fits(f"{w}: [identification] method", method, model)
     lags = it.get("lags", 80)
     if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= 100_000:

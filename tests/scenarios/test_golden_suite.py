@@ -1,11 +1,12 @@
-"""Regression test of detection on two plant-suite plants (not Wood-Berry), against a golden file.
+"""Regression test of detection on two plant-suite plants (not Wood-Berry), against golden files.
 
-The golden file ``tests/data/golden_suite_kernel.json`` (default estimator, the measured noise floor
-of each scenario's ``null_runs``) was written by::
+The golden files ``tests/data/golden_suite_kernel.json`` and ``golden_suite_foptd.json`` (the
+default estimator of these FOPTD plants, ``foptd``, and ``kernel``, each with the measured noise
+floor of each scenario's ``null_runs``) were written by::
 
     mpm montecarlo scenarios/suite/s01_2x2_easy.toml scenarios/suite/s01_2x2_easy_mismatch.toml \\
         scenarios/suite/s04_3x2.toml scenarios/suite/s04_3x2_mismatch.toml --runs 20 --workers 2 \\
-        --save-golden tests/data/golden_suite_kernel.json
+        --method M --save-golden tests/data/golden_suite_M.json
 
 s01 is an easy 2x2; s04 a 3x2 (non-square, more outputs than inputs) whose mismatch variant
 changes a weak channel's gain (p22, per-sample response below the noise), a strong gain, a time
@@ -26,16 +27,18 @@ from mpm_testbed.scenarios.montecarlo.golden import read_golden
 from mpm_testbed.scenarios.montecarlo.rates import wilson_interval
 
 ROOT = Path(__file__).resolve().parents[2]
-GOLDEN = Path(__file__).parents[1] / "data" / "golden_suite_kernel.json"
+DATA = Path(__file__).parents[1] / "data"
+GOLDEN = {m: DATA / f"golden_suite_{m}.json" for m in ("kernel", "foptd")}
 NAMES = ("s01_2x2_easy", "s01_2x2_easy_mismatch", "s04_3x2", "s04_3x2_mismatch")
 SCENARIOS = [str(ROOT / "scenarios" / "suite" / f"{n}.toml") for n in NAMES]
 
 
-def test_suite_golden_file_is_honest():
+@pytest.mark.parametrize("method", sorted(GOLDEN))
+def test_suite_golden_file_is_honest(method):
     """The bounds are the Wilson bounds of the stored observations, and the mismatch variants hold
     detections of every injected change (a golden file of false alarms only would guard nothing)."""
-    doc = read_golden(GOLDEN)
-    assert doc["method"] == "kernel" and doc["check_runs"] == 20 and set(doc["tables"]) == set(NAMES)
+    doc = read_golden(GOLDEN[method])
+    assert doc["method"] == method and doc["check_runs"] == 20 and set(doc["tables"]) == set(NAMES)
     kinds = {"detection": 0, "false_alarm": 0}
     for t in doc["tables"].values():
         eff = t["runs"] / 2
@@ -50,12 +53,23 @@ def test_suite_golden_file_is_honest():
     assert s04["p22"]["gain"]["kind"] == "detection"  # the weak channel's gain change is guarded
 
 
+def test_a_golden_file_of_another_method_is_refused_before_any_run(tmp_path, capsys):
+    argv = ["montecarlo", *SCENARIOS, "--runs", "2", "--out", str(tmp_path / "out")]
+    rc = main([*argv, "--no-progress", "--method", "kernel", "--check", str(GOLDEN["foptd"])])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "method 'foptd'" in err and "runs 'kernel'" in err and "--method foptd" in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.slow
-def test_suite_detection_has_not_regressed(tmp_path, capsys):
+@pytest.mark.parametrize("method", sorted(GOLDEN))
+def test_suite_detection_has_not_regressed(tmp_path, capsys, method):
     argv = ["montecarlo", *SCENARIOS, "--runs", "20", "--workers", "2", "--out", str(tmp_path)]
-    rc = main([*argv, "--no-progress", "--check", str(GOLDEN)])
+    rc = main([*argv, "--no-progress", "--method", method, "--check", str(GOLDEN[method])])
     out = capsys.readouterr().out
     assert rc == 0, out
-    assert f"no regression against {GOLDEN}" in out
+    assert f"no regression against {GOLDEN[method]}" in out
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert set(summary["studies"]) == set(NAMES)
