@@ -50,3 +50,22 @@ def test_a_model_without_foptd_structure_is_refused_in_one_line(tmp_path, capsys
     bad.write_text(f'extends = "{SOPTD.as_posix()}"\n[identification]\nmethod = "foptd"\n')
     with pytest.raises(ScenarioError, match=r"\[identification\] method = 'foptd' refits FOPTD channels"):
         load_scenario(bad)
+
+
+def test_the_default_is_foptd_for_fopdt_models_up_to_the_size_limit_and_kernel_otherwise(tmp_path):
+    from mpm_testbed import sim
+    from mpm_testbed.scenarios.schema import FOPTD_DEFAULT_CHANNELS, default_method
+
+    assert load_scenario(SUITE / "s04_3x2.toml").method == "foptd"  # names no method
+    assert load_scenario(ROOT / "scenarios" / "paper" / "table2.toml").method == "kernel"  # names kernel
+    assert load_scenario(SOPTD).method == "kernel"  # other channel kinds: nothing to refit
+
+    def square(n, zeros=0):
+        gain = np.ones((n, n))
+        gain.flat[:zeros] = 0.0
+        return sim.FOPTDModel(gain=gain, time_constant=np.full((n, n), 5.0), delay=np.zeros((n, n)))
+
+    n = int(np.ceil(np.sqrt(FOPTD_DEFAULT_CHANNELS + 1)))
+    extra = n * n - FOPTD_DEFAULT_CHANNELS  # zeros that leave exactly the limit present
+    assert default_method(square(n, zeros=extra)) == "foptd"
+    assert default_method(square(n, zeros=extra - 1)) == "kernel"  # one present channel more
