@@ -13,18 +13,22 @@ only through the fitted parameters.
 All outputs are fitted jointly: the fit minimises the one-step prediction errors of
 ``v = y - G(q) u`` under a VAR noise model (``v`` regressed on the past of every output's ``v`` and a
 constant, of order ``noise_order``) over every channel's ``(K, log T, θ)``, weighted by the inverse
-of the innovations' covariance (the concentrated Gaussian likelihood, ``log det`` of that
-covariance, in ``passes`` reweighted fits).  The noise model is profiled out: every evaluation
-refits it for the channels at hand (variable projection, with Kaufman's Jacobian: output k's
-innovation moves with output i's channels through the VAR polynomial ``A_ki(q)``), so it cannot
-absorb a misfit that a noise model fitted once, at the start, would take for noise.  This is the
-prediction-error method with an ARX-type noise model: consistent under feedback when the noise
-model can whiten the disturbance, which a high order does for a disturbance through stable
-dynamics; every output's past is part of it because a disturbance the outputs share moved the
-inputs through the controller.  The outputs are not fitted one at a time: with the other outputs'
-residuals held, each output's best fit is not the joint one (on a 5x3 plant, 7 % of nominal
-records settled with a weak channel's time constant at half its value, 20 standard errors off,
-however many passes over the outputs were made).
+of the innovations' covariance (the concentrated Gaussian likelihood, ``log det`` of that covariance;
+:mod:`identify._foptd_joint`).  The noise model is profiled out: every evaluation refits it for the
+channels at hand (variable projection), so it cannot absorb a misfit that a noise model fitted once,
+at the start, would take for noise.  This is the prediction-error method with an ARX-type noise
+model: consistent under feedback when the noise model can whiten the disturbance, which a high order
+does for a disturbance through stable dynamics; every output's past is part of it because a
+disturbance the outputs share moved the inputs through the controller.
+
+The joint fit starts where each output's own fit in turn settles (:mod:`identify._foptd_outputs`:
+each output alone, then ``sweeps`` Gauss-Seidel passes with the other outputs' latest residuals in
+its noise model).  Each alone is not enough: such passes stop where no output can improve its own fit
+with the others held, not at the joint optimum (on a 5x3 plant 7 % of nominal records held a weak
+channel's time constant at half its value, 20 standard errors off, however many passes were made).
+The joint fit alone is not enough either: from the control model, a changed strong channel's misfit
+that the noise model predicts from the outputs' past can take it to a local optimum (a weak
+neighbour's gain with its sign flipped), where the passes over the outputs find the basin.
 
 The fit starts from the given structure (the control model): the weakest channels then stay in the
 basin of the optimum rather than wandering to bounds.  A channel with model gain 0 (absent) gets one
@@ -40,13 +44,12 @@ Ljung, L. (1999). System Identification: Theory for the User, 2nd ed., chapters 
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import solve_triangular
 
 from ._common import Run, whole
-from ._lm import levenberg_marquardt
+from ._foptd_joint import JointFit, criterion, refine
+from ._foptd_outputs import OutputFit, fit_outputs
 from .errors import IdentifyError, InsufficientExcitation
-from .foptd_channel import foptd_impulse, foptd_response, foptd_sensitivities, unit_pulse
-from .hankel import past
+from .foptd_channel import foptd_impulse, foptd_sensitivities, unit_pulse
 
 __all__ = ["foptd"]
 
@@ -56,171 +59,12 @@ _OPTIONS = {
     "delay": None,
     "noise_order": None,
     "max_delay": None,
+    "sweeps": 2,
     "passes": 1,
     "prior_time_constant": 1.0,
     "prior_delay": 3.0,
     "stderr": True,
 }
-# Bounds of the time constant, in samples: below 0.05 a channel is a pure gain and delay.
-_MIN_TC = 0.05
-
-
-def _whiten(A: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """``A(q) x`` for samples ``len(A)-1 ..`` (the FIR noise-model filter; x 1-D or 2-D)."""
-    order = A.size - 1
-    n = x.shape[0]
-    out = A[0] * x[order:]
-    tmp = np.empty_like(out)
-    for k in range(1, order + 1):
-        np.multiply(x[order - k : n - k], A[k], out=tmp)
-        out += tmp
-    return out
-
-
-class _Joint:
-    """The joint fit of every output: free parameters, their bounds and the whitened prediction errors.
-
-    The parameters of output i's channels are ``(K, log T, θ)`` per present channel and one gain per
-    absent one, in blocks per output (:attr:`blocks`)."""
-
-    def __init__(self, u, y, gain, tc, delay, order: int, max_delay: float, prior: tuple[float, float]):
-        self.u, self.y, self.order = u, y, order
-        ny = y.shape[1]
-        self.present = [np.flatnonzero(gain[i] != 0) for i in range(ny)]
-        self.absent = [np.flatnonzero(gain[i] == 0) for i in range(ny)]
-        p0, lo, hi, scale, self.fixed, self.blocks = [], [], [], [], [], []
-        inf = np.inf
-        spread = np.std(y, axis=0) / max(float(np.max(np.std(u, axis=0))), 1e-12)
-        for i in range(ny):
-            pr, ab = self.present[i], self.absent[i]
-            t_typ = float(np.median(tc[i, pr])) if pr.size else 10.0
-            d_typ = float(np.min(delay[i, pr])) if pr.size else 0.0
-            self.fixed.append((max(t_typ, _MIN_TC), min(d_typ, max_delay)))  # absent channels' dynamics
-            first = len(p0)
-            for j in pr:
-                p0 += [gain[i, j], np.log(max(tc[i, j], _MIN_TC)), min(delay[i, j], max_delay)]
-                lo += [-inf, np.log(_MIN_TC), 0.0]
-                hi += [inf, np.log(100.0 * y.shape[0]), max_delay]
-                scale += [max(abs(gain[i, j]), 1e-12) * 0.1, 0.1, 0.5]
-            p0 += [0.0] * ab.size
-            lo += [-inf] * ab.size
-            hi += [inf] * ab.size
-            scale += [float(spread[i])] * ab.size
-            self.blocks.append(slice(first, len(p0)))
-        self.p0, self.lo, self.hi, self.scale = (np.array(x, dtype=float) for x in (p0, lo, hi, scale))
-        self.absent_unit = [
-            [foptd_response(u[:, j], 1.0, *self.fixed[i]) for j in self.absent[i]] for i in range(ny)
-        ]
-        # the prior's rows: log T and θ of each present channel, in units of its width
-        at = [
-            b.start + 3 * n + c
-            for b, pr in zip(self.blocks, self.present, strict=True)
-            for n in range(pr.size)
-            for c in (1, 2)
-        ]
-        self.prior_at = np.array(at, dtype=int)
-        self.prior_width = np.tile(np.array(prior, dtype=float), self.prior_at.size // 2)
-        self.W = np.eye(ny)  # innovations whitening (inverse Cholesky factor of their covariance)
-        self.Q = self.R = self.B = self.E = np.zeros((0, 0))
-        self.at = np.full(self.p0.shape, np.nan)
-        self.noise = 1.0  # the whitened innovations' scale the prior's rows are weighted by
-
-    def predict(self, p: np.ndarray) -> np.ndarray:
-        """``Σ_j G_ij u_j`` of every output, ``(samples, outputs)``."""
-        out = np.zeros_like(self.y)
-        for i, blk in enumerate(self.blocks):
-            q = p[blk]
-            for n, j in enumerate(self.present[i]):
-                out[:, i] += foptd_response(self.u[:, j], q[3 * n], np.exp(q[3 * n + 1]), q[3 * n + 2])
-            for g, unit in zip(q[3 * self.present[i].size :], self.absent_unit[i], strict=True):
-                out[:, i] += g * unit
-        return out
-
-    def innovations(self, p: np.ndarray) -> np.ndarray:
-        """The one-step prediction errors ``(samples - order, outputs)``, profiled: ``v = y - Σ G u``
-        regressed on the past of every output's ``v`` and a constant (the VAR noise model, least
-        squares for these channels: variable projection); the regression is kept for the Jacobian."""
-        v = self.y - self.predict(p)
-        n = v.shape[0]
-        F = np.column_stack([past(v, self.order, self.order, n), np.ones(n - self.order)])
-        self.Q, self.R = np.linalg.qr(F)
-        t = v[self.order :]
-        c = self.Q.T @ t
-        self.B = np.linalg.lstsq(self.R, c, rcond=None)[0]
-        self.E = t - self.Q @ c
-        self.at = p.copy()
-        return self.E
-
-    def residual(self, p: np.ndarray) -> np.ndarray:
-        """Whitened innovations (output-major) and the prior's rows: each channel's log T and θ from
-        the start over the prior's width, on the scale of the whitened innovations (so they add
-        ``Σ (Δ/width)^2`` to the cost in units of the innovations' variance, a Gaussian prior; on
-        noise-free data it vanishes at the exact fit)."""
-        e = self.innovations(p) @ self.W.T
-        self.noise = float(np.sqrt(np.mean(e * e)))
-        return np.r_[e.T.ravel(), self.noise * (p[self.prior_at] - self.p0[self.prior_at]) / self.prior_width]
-
-    def weigh(self, p: np.ndarray) -> None:
-        """Whiten by the innovations' covariance at ``p`` (the concentrated likelihood's weights)."""
-        e = self.innovations(p)
-        cov = e.T @ e / e.shape[0]
-        ridge = 1e-12 * max(float(np.trace(cov)), 1e-300)
-        self.W = np.linalg.inv(np.linalg.cholesky(cov + ridge * np.eye(cov.shape[0])))
-
-    def jacobian(self, p: np.ndarray) -> np.ndarray:
-        """d residual / d p, the variable projection's exact derivative (Golub and Pereyra): output
-        k's innovation moves with output i's channels through the VAR polynomial ``A_ki(q)``
-        projected off the regressors, and through the regression itself (the regressors are the
-        outputs' past, which the channels move; Kaufman's approximation drops this part, and where
-        the noise model can predict a misfit, on records with little noise, that stalls the fit)."""
-        if not np.array_equal(p, self.at):
-            self.innovations(p)
-        ny, order = self.y.shape[1], self.order
-        rows = self.y.shape[0] - order
-        J = np.zeros((ny, rows, p.size))
-        Z = np.zeros((self.Q.shape[1], ny, p.size))  # (d regressors)^T E, per parameter
-        for i, blk in enumerate(self.blocks):
-            S = self._sensitivities(p, i)
-            if S is None:
-                continue
-            for k in range(ny):
-                taps = np.r_[float(k == i), -self.B[i : order * ny : ny, k]]
-                J[k, :, blk] = -_whiten(taps, S)
-            X = (past(S, order, order, S.shape[0]).T @ self.E).reshape(order, S.shape[1], ny)
-            Z[i : order * ny : ny, :, blk] = np.swapaxes(X, 1, 2)
-        # with J holding -D: -P⊥ D + Q G = J + Q (G - Q^T J), G = R^-T (d regressors)^T E
-        G = solve_triangular(self.R, Z.reshape(Z.shape[0], -1), trans="T").reshape(Z.shape)
-        C = G - np.swapaxes(self.Q.T @ J, 0, 1)  # (regressors, outputs, parameters)
-        J += np.swapaxes((self.Q @ C.reshape(C.shape[0], -1)).reshape(rows, ny, p.size), 0, 1)
-        J = np.tensordot(self.W, J, axes=(1, 0)).reshape(-1, p.size)
-        P = np.zeros((self.prior_at.size, p.size))
-        P[np.arange(self.prior_at.size), self.prior_at] = self.noise / self.prior_width
-        return np.vstack([J, P])
-
-    def _sensitivities(self, p: np.ndarray, i: int) -> np.ndarray | None:
-        """d (Σ_j G_ij u_j) / d (output i's parameters), ``(samples, parameters)``; None: none."""
-        q = p[self.blocks[i]]
-        cols = [
-            foptd_sensitivities(self.u[:, j], q[3 * n], np.exp(q[3 * n + 1]), q[3 * n + 2])[1]
-            for n, j in enumerate(self.present[i])
-        ]
-        cols += [unit[:, None] for unit in self.absent_unit[i]]
-        return np.hstack(cols) if cols else None
-
-    def fit(self, p: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Refit every channel from ``p`` under the current weights."""
-        return levenberg_marquardt(self.residual, self.jacobian, p, self.lo, self.hi, self.scale)
-
-    def covariance(self, p: np.ndarray) -> np.ndarray:
-        """Gauss-Newton covariance of ``p`` under the noise model at ``p``."""
-        e = self.residual(p)
-        J = self.jacobian(p)
-        ny = self.y.shape[1]
-        data = e[: ny * (self.y.shape[0] - self.order)]
-        dof = max(data.size - p.size - ny * self.Q.shape[1], 1)
-        return np.linalg.pinv(J.T @ J) * max(float(data @ data) / dof, 1e-300)
-
-
 # Rows per fitted number (noise-model coefficients and channel parameters of one output).
 _ROWS_PER_PARAM = 5
 # The noise model's largest default order: enough to whiten a disturbance through lags of tens of
@@ -299,8 +143,10 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
         constant and delay in samples): the structure the fit starts from, normally the control
         model's (gain 0 marks an absent channel); ``noise_order`` (int, default: up to 20 while
         every output keeps 5 samples per fitted number: the order of the VAR noise model);
-        ``max_delay`` (samples, default ``lags - 1``); ``passes`` (int, default 1: fits, each weighted by
-        the innovations' covariance where the last ended); ``prior_time_constant`` (default 1.0) and
+        ``max_delay`` (samples, default ``lags - 1``); ``sweeps`` (int, default 2: Gauss-Seidel passes
+        over the outputs after a first fit of each alone, the joint fit's start); ``passes`` (int,
+        default 1: joint fits, each weighted by the innovations' covariance where the last ended);
+        ``prior_time_constant`` (default 1.0) and
         ``prior_delay`` (default 3.0 samples): the widths of a Gaussian prior on each channel's
         log time constant and delay around the start (None: none), which keeps a channel whose
         response is within the noise from wandering to the bounds while the data move the others;
@@ -331,6 +177,7 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
     tc = _structure("time_constant", o["time_constant"], shape, positive=True)
     delay = _structure("delay", o["delay"], shape, positive=True)
     order = _noise_order(o["noise_order"], rec.n, rec.ny, rec.nu)
+    sweeps = whole("foptd", "sweeps", o["sweeps"])
     passes = whole("foptd", "passes", o["passes"])
     max_delay = float(run.lags - 1 if o["max_delay"] is None else o["max_delay"])
     if not max_delay >= 0:
@@ -339,9 +186,12 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
     se = np.zeros_like(h) if o["stderr"] else None
     fitted = {k: np.full(shape, np.nan) for k in ("gain", "time_constant", "delay")}
     prior = (_width("prior_time_constant", o["prior_time_constant"]), _width("prior_delay", o["prior_delay"]))
-    start = _Joint(rec.u, rec.y, gain, tc, delay, 0, max_delay, prior)
-    joint = _Joint(rec.u, rec.y, gain, tc, delay, order, max_delay, prior)
-    p, converged = _fit(joint, passes, start)
+    outs = [
+        OutputFit(rec.u, rec.y[:, i], gain[i], tc[i], delay[i], order, max_delay, prior)
+        for i in range(rec.ny)
+    ]
+    joint = JointFit(rec.u, rec.y, gain, tc, delay, order, max_delay, prior)
+    p, converged = _fit(outs, joint, order, sweeps, passes)
     cov = joint.covariance(p)
     resid = np.std(joint.innovations(p), axis=0)
     for i in range(rec.ny):
@@ -351,32 +201,28 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
     return run.result(
         h,
         se,
-        {"noise_order": order, "passes": passes, "max_delay": max_delay},
+        {"noise_order": order, "sweeps": sweeps, "passes": passes, "max_delay": max_delay},
         residual_std=resid,
         info={**fitted, "converged": [converged] * rec.ny},
     )
 
 
-def _fit(joint: _Joint, passes: int, start: _Joint) -> tuple[np.ndarray, bool]:
-    """``(params, converged)``: an output-error fit from the given structure (``start``, no noise
-    model but a constant), then ``passes`` fits of the prediction error, each weighted by the
-    innovations' covariance where the last one ended.
-
-    The output-error fit finds the basin: from a start far from the data (a changed plant, a noise
-    model that can predict the misfit from the outputs' past) the prediction error's profile is flat
-    along the channels the noise model explains, and on records with little noise its fit stalls
-    there.  Output error is biased under feedback by the disturbance the controller fed back, which
-    the prediction-error passes then remove."""
-    p = np.clip(start.p0, start.lo, start.hi)
-    start.weigh(p)
-    p, converged = start.fit(p)
-    for _ in range(passes):
-        joint.weigh(p)
-        p, converged = joint.fit(p)
-    return p, converged
+def _fit(outs: list[OutputFit], joint: JointFit, order: int, sweeps: int, passes: int):
+    """``(params, converged)``: the Gauss-Seidel start (:func:`fit_outputs`, each output in turn, which
+    lands in the optimum's basin), refined by ``passes`` joint fits (:func:`refine`, the joint
+    optimum, which the passes over the outputs do not reach)."""
+    params, converged, _ = fit_outputs(outs, order, sweeps)
+    p0 = np.concatenate(params)
+    p0 = np.clip(p0, joint.lo, joint.hi)
+    p, ok = refine(joint, p0, passes)
+    if not criterion(joint, p) <= criterion(joint, p0):
+        # the joint fit lowers its cost under the weights of its start; should the likelihood itself
+        # be lower at the start (the weights moved), the start is the better estimate
+        p, ok = p0, True
+    return p, ok and all(converged)
 
 
-def _store(joint: _Joint, p, cov, i: int, h, se, fitted) -> None:
+def _store(joint: JointFit, p, cov, i: int, h, se, fitted) -> None:
     """Write output ``i``'s fitted impulse responses, their delta-method errors and parameters."""
     lags = h.shape[0]
     blk = joint.blocks[i]
