@@ -32,7 +32,12 @@ class JointFit:
         ny = y.shape[1]
         self.present = [np.flatnonzero(gain[i] != 0) for i in range(ny)]
         self.absent = [np.flatnonzero(gain[i] == 0) for i in range(ny)]
-        p0, lo, hi, scale, self.fixed, self.blocks = [], [], [], [], [], []
+        p0: list[float] = []
+        lo: list[float] = []
+        hi: list[float] = []
+        scale: list[float] = []
+        self.fixed: list[tuple[float, float]] = []
+        self.blocks: list[slice] = []
         inf = np.inf
         spread = np.std(y, axis=0) / max(float(np.max(np.std(u, axis=0))), 1e-12)
         for i in range(ny):

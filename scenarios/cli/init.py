@@ -34,7 +34,8 @@ outputs = ["y_yT", "y_yB"]                   # measurements, one per output
 measured = []                                # measured disturbances, if any
 
 [identification]
-method = "kernel"                            # subspace | varx | kernel | package.module:function
+# method = "kernel"                          # default: foptd (FOPTD models up to 64 channels without
+                                             # measured disturbances), else kernel; or subspace | varx
 lags = 80                                    # Markov parameters per channel (a few settling times)
 
 [diagnosis]

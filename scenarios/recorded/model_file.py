@@ -134,6 +134,10 @@ class ModelFile:
             return self
         chosen = parse_method("--method", method)
         check_method_fits("--method", chosen, self.model)
+        if chosen == "foptd" and self.columns.measured:
+            raise ScenarioError(
+                "--method = 'foptd' does not take measured disturbances ([columns] measured); use 'kernel'"
+            )
         return replace(self, method=chosen, identification_options={})
 
 
@@ -237,9 +241,17 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
     )
     nu = model.n_inputs
 
+    cols = _column_map(f"{w}: [columns]", doc.get("columns", {}), model)
     it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
-    method = parse_method(f"{w}: [identification] method", it.get("method", default_method(model)))
+    # foptd has no structure for measured disturbances: a record with them defaults to kernel
+    default = "kernel" if cols.measured else default_method(model)
+    method = parse_method(f"{w}: [identification] method", it.get("method", default))
     check_method_fits(f"{w}: [identification] method", method, model)
+    if method == "foptd" and cols.measured:
+        raise ScenarioError(
+            f"{w}: [identification] method = 'foptd' does not take measured disturbances ([columns]"
+            " measured); use 'kernel', or drop the measured columns"
+        )
     lags = it.get("lags", 80)
     if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= 100_000:
         raise ScenarioError(f"{w}: [identification] lags = {lags!r}; give a whole number from 2 to 100000")
@@ -254,7 +266,6 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
             " a recorded-data diagnosis does not have; remove them"
         )
 
-    cols = _column_map(f"{w}: [columns]", doc.get("columns", {}), model)
     limits = _limits(f"{w}: [limits]", doc.get("limits", {}), nu)
 
     dt = check_keys(f"{w}: [data]", doc.get("data", {}), _DATA)

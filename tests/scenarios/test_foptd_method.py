@@ -69,3 +69,26 @@ def test_the_default_is_foptd_for_fopdt_models_up_to_the_size_limit_and_kernel_o
     extra = n * n - FOPTD_DEFAULT_CHANNELS  # zeros that leave exactly the limit present
     assert default_method(square(n, zeros=extra)) == "foptd"
     assert default_method(square(n, zeros=extra - 1)) == "kernel"  # one present channel more
+
+
+def test_a_model_file_with_measured_disturbances_defaults_to_kernel_and_refuses_foptd():
+    from mpm_testbed.scenarios.recorded.model_file import model_file_from_dict
+
+    doc = {
+        "model": {
+            "gain": [[1.0]],
+            "time_constant": [[5.0]],
+            "delay": [[1.0]],
+            "inputs": ["u"],
+            "outputs": ["y"],
+        },
+        "columns": {"setpoints": ["r"], "inputs": ["u"], "outputs": ["y"]},
+    }
+    assert model_file_from_dict(doc).method == "foptd"
+    doc["columns"]["measured"] = ["F"]
+    mf = model_file_from_dict(doc)
+    assert mf.method == "kernel"
+    with pytest.raises(ScenarioError, match="measured disturbances"):
+        mf.with_method("foptd")
+    with pytest.raises(ScenarioError, match=r"\[identification\] method = 'foptd' does not take measured"):
+        model_file_from_dict({**doc, "identification": {"method": "foptd"}})
