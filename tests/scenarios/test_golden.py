@@ -114,6 +114,7 @@ def test_check_exits_1_on_a_regression(tmp_path, capsys):
     doc = read_golden(GOLDEN)
     doc["tables"] = {"table4": doc["tables"]["table4"]}
     doc["tables"]["table4"]["channels"]["p12"]["delay"]["min"] = 1.01  # unreachable: must be reported
+    doc["method"] = "varx"  # the fast estimator this check runs (another method's file is refused)
     g = tmp_path / "g.json"
     g.write_text(json.dumps(doc))
     rc = main(
