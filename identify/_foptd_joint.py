@@ -10,12 +10,13 @@ weighted by the inverse innovation covariance.  The Jacobian is the variable pro
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 from scipy.linalg import solve_triangular
 
-from ._foptd_outputs import MIN_TC, whiten
+from ._foptd_outputs import OutputFit, whiten
 from ._lm import levenberg_marquardt
-from .foptd_channel import foptd_response, foptd_sensitivities
 from .hankel import past
 
 __all__ = ["JointFit", "criterion", "refine"]
@@ -24,66 +25,32 @@ __all__ = ["JointFit", "criterion", "refine"]
 class JointFit:
     """The joint fit of every output: free parameters, their bounds and the whitened prediction errors.
 
-    The parameters of output i's channels are ``(K, log T, θ)`` per present channel and one gain per
-    absent one, in blocks per output (:attr:`blocks`)."""
+    Built from the per-output fits of :mod:`identify._foptd_outputs` (the same parameters, bounds,
+    scales, prior and absent-channel responses, output by output): the parameters of output i's
+    channels are ``(K, log T, θ)`` per present channel and one gain per absent one, in blocks per
+    output (:attr:`blocks`)."""
 
-    def __init__(self, u, y, gain, tc, delay, order: int, max_delay: float, prior: tuple[float, float]):
-        self.u, self.y, self.order = u, y, order
-        ny = y.shape[1]
-        self.present = [np.flatnonzero(gain[i] != 0) for i in range(ny)]
-        self.absent = [np.flatnonzero(gain[i] == 0) for i in range(ny)]
-        p0: list[float] = []
-        lo: list[float] = []
-        hi: list[float] = []
-        scale: list[float] = []
-        self.fixed: list[tuple[float, float]] = []
-        self.blocks: list[slice] = []
-        inf = np.inf
-        spread = np.std(y, axis=0) / max(float(np.max(np.std(u, axis=0))), 1e-12)
-        for i in range(ny):
-            pr, ab = self.present[i], self.absent[i]
-            t_typ = float(np.median(tc[i, pr])) if pr.size else 10.0
-            d_typ = float(np.min(delay[i, pr])) if pr.size else 0.0
-            self.fixed.append((max(t_typ, MIN_TC), min(d_typ, max_delay)))  # absent channels' dynamics
-            first = len(p0)
-            for j in pr:
-                p0 += [gain[i, j], np.log(max(tc[i, j], MIN_TC)), min(delay[i, j], max_delay)]
-                lo += [-inf, np.log(MIN_TC), 0.0]
-                hi += [inf, np.log(100.0 * y.shape[0]), max_delay]
-                scale += [max(abs(gain[i, j]), 1e-12) * 0.1, 0.1, 0.5]
-            p0 += [0.0] * ab.size
-            lo += [-inf] * ab.size
-            hi += [inf] * ab.size
-            scale += [float(spread[i])] * ab.size
-            self.blocks.append(slice(first, len(p0)))
-        self.p0, self.lo, self.hi, self.scale = (np.array(x, dtype=float) for x in (p0, lo, hi, scale))
-        self.absent_unit = [
-            [foptd_response(u[:, j], 1.0, *self.fixed[i]) for j in self.absent[i]] for i in range(ny)
-        ]
+    def __init__(self, y: np.ndarray, outs: list[OutputFit], order: int):
+        self.y, self.order, self.outs = y, order, outs
+        self.present = [o.present for o in outs]
+        self.absent = [o.absent for o in outs]
+        self.fixed = [o.fixed for o in outs]  # each output's absent channels' dynamics
+        sizes = np.cumsum([0] + [o.p0.size for o in outs])
+        self.blocks = [slice(int(a), int(b)) for a, b in pairwise(sizes)]
+        self.p0, self.lo, self.hi, self.scale = (
+            np.concatenate([getattr(o, k) for o in outs]) for k in ("p0", "lo", "hi", "scale")
+        )
         # the prior's rows: log T and θ of each present channel, in units of its width
-        at = [
-            b.start + 3 * n + c
-            for b, pr in zip(self.blocks, self.present, strict=True)
-            for n in range(pr.size)
-            for c in (1, 2)
-        ]
-        self.prior_at = np.array(at, dtype=int)
-        self.prior_width = np.tile(np.array(prior, dtype=float), self.prior_at.size // 2)
-        self.W = np.eye(ny)  # innovations whitening (inverse Cholesky factor of their covariance)
+        self.prior_at = np.concatenate([o.prior_at + b.start for o, b in zip(outs, self.blocks, strict=True)])
+        self.prior_width = np.concatenate([o.prior_width for o in outs])
+        self.W = np.eye(y.shape[1])  # innovations whitening (inverse Cholesky factor of their covariance)
         self.Q = self.R = self.B = self.E = np.zeros((0, 0))
         self.at = np.full(self.p0.shape, np.nan)
         self.noise = 1.0  # the whitened innovations' scale the prior's rows are weighted by
 
     def predict(self, p: np.ndarray) -> np.ndarray:
         """``Σ_j G_ij u_j`` of every output, ``(samples, outputs)``."""
-        out = np.zeros_like(self.y)
-        for i, blk in enumerate(self.blocks):
-            q = p[blk]
-            for n, j in enumerate(self.present[i]):
-                out[:, i] += foptd_response(self.u[:, j], q[3 * n], np.exp(q[3 * n + 1]), q[3 * n + 2])
-            for g, unit in zip(q[3 * self.present[i].size :], self.absent_unit[i], strict=True):
-                out[:, i] += g * unit
-        return out
+        return np.column_stack([o.predict(p[blk]) for o, blk in zip(self.outs, self.blocks, strict=True)])
 
     def innovations(self, p: np.ndarray) -> np.ndarray:
         """The one-step prediction errors ``(samples - order, outputs)``, profiled: ``v = y - Σ G u``
@@ -111,10 +78,7 @@ class JointFit:
 
     def weigh(self, p: np.ndarray) -> None:
         """Whiten by the innovations' covariance at ``p`` (the concentrated likelihood's weights)."""
-        e = self.innovations(p)
-        cov = e.T @ e / e.shape[0]
-        ridge = 1e-12 * max(float(np.trace(cov)), 1e-300)
-        self.W = np.linalg.inv(np.linalg.cholesky(cov + ridge * np.eye(cov.shape[0])))
+        self.W = np.linalg.inv(np.linalg.cholesky(_covariance(self.innovations(p))))
 
     def jacobian(self, p: np.ndarray) -> np.ndarray:
         """d residual / d p, the variable projection's exact derivative (Golub and Pereyra): output
@@ -129,8 +93,8 @@ class JointFit:
         J = np.zeros((ny, rows, p.size))
         Z = np.zeros((self.Q.shape[1], ny, p.size))  # (d regressors)^T E, per parameter
         for i, blk in enumerate(self.blocks):
-            S = self._sensitivities(p, i)
-            if S is None:
+            S = self.outs[i].sensitivities(p[blk])
+            if not S.shape[1]:
                 continue
             for k in range(ny):
                 taps = np.r_[float(k == i), -self.B[i : order * ny : ny, k]]
@@ -145,16 +109,6 @@ class JointFit:
         P = np.zeros((self.prior_at.size, p.size))
         P[np.arange(self.prior_at.size), self.prior_at] = self.noise / self.prior_width
         return np.vstack([J, P])
-
-    def _sensitivities(self, p: np.ndarray, i: int) -> np.ndarray | None:
-        """d (Σ_j G_ij u_j) / d (output i's parameters), ``(samples, parameters)``; None: none."""
-        q = p[self.blocks[i]]
-        cols = [
-            foptd_sensitivities(self.u[:, j], q[3 * n], np.exp(q[3 * n + 1]), q[3 * n + 2])[1]
-            for n, j in enumerate(self.present[i])
-        ]
-        cols += [unit[:, None] for unit in self.absent_unit[i]]
-        return np.hstack(cols) if cols else None
 
     def fit(self, p: np.ndarray) -> tuple[np.ndarray, bool]:
         """Refit every channel from ``p`` under the current weights."""
@@ -184,8 +138,13 @@ def criterion(joint: JointFit, p: np.ndarray) -> float:
     """The negative log likelihood the fit minimises, concentrated (up to a constant): samples x
     ``log det`` of the innovations' covariance, plus the prior's ``Σ (Δ/width)^2``."""
     e = joint.innovations(p)
-    cov = e.T @ e / e.shape[0]
-    ridge = max(1e-12 * float(np.trace(cov)), 1e-300)
-    logdet = np.linalg.slogdet(cov + ridge * np.eye(cov.shape[0]))[1]
+    logdet = np.linalg.slogdet(_covariance(e))[1]
     prior = (p[joint.prior_at] - joint.p0[joint.prior_at]) / joint.prior_width
     return float(e.shape[0] * logdet + prior @ prior)
+
+
+def _covariance(e: np.ndarray) -> np.ndarray:
+    """The innovations' sample covariance, with a ridge of 1e-12 of its trace (so an exact fit of
+    noise-free data still factors)."""
+    cov = e.T @ e / e.shape[0]
+    return cov + max(1e-12 * float(np.trace(cov)), 1e-300) * np.eye(cov.shape[0])

@@ -83,6 +83,7 @@ class OutputFit:
         return p[: 3 * m].reshape(m, 3), p[3 * m :]
 
     def predict(self, p: np.ndarray) -> np.ndarray:
+        """``Σ_j G_ij u_j``: this output's channels' response to the inputs."""
         fo, ab = self._split(p)
         out = np.zeros_like(self.y)
         for (k, lt, th), j in zip(fo, self.present, strict=True):
@@ -90,6 +91,16 @@ class OutputFit:
         for g, unit in zip(ab, self.absent_unit, strict=True):
             out += g * unit
         return out
+
+    def sensitivities(self, p: np.ndarray) -> np.ndarray:
+        """d :meth:`predict` / d ``p``, ``(samples, parameters)``."""
+        fo, _ = self._split(p)
+        cols = [
+            foptd_sensitivities(self.u[:, j], k, np.exp(lt), th)[1]
+            for (k, lt, th), j in zip(fo, self.present, strict=True)
+        ]
+        cols += [unit[:, None] for unit in self.absent_unit]
+        return np.hstack(cols) if cols else np.zeros((self.y.shape[0], 0))
 
     def residual(self, p: np.ndarray) -> np.ndarray:
         """The prediction errors of output i under its noise model, profiled: ``v = y - Σ G u``
@@ -116,13 +127,7 @@ class OutputFit:
     def jacobian(self, p: np.ndarray) -> np.ndarray:
         """d residual / d p with the noise model held (Kaufman's variable-projection approximation:
         the own-past polynomial of the last :meth:`residual` call, the projection off :attr:`Q`)."""
-        fo, _ = self._split(p)
-        cols = [
-            foptd_sensitivities(self.u[:, j], k, np.exp(lt), th)[1]
-            for (k, lt, th), j in zip(fo, self.present, strict=True)
-        ]
-        cols += [unit[:, None] for unit in self.absent_unit]
-        D = whiten(self.A, np.hstack(cols))
+        D = whiten(self.A, self.sensitivities(p))
         P = np.zeros((self.prior_at.size, p.size))
         P[np.arange(self.prior_at.size), self.prior_at] = self.noise / self.prior_width
         return np.vstack([-(D - self.Q @ (self.Q.T @ D)), P])

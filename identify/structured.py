@@ -190,7 +190,7 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
         OutputFit(rec.u, rec.y[:, i], gain[i], tc[i], delay[i], order, max_delay, prior)
         for i in range(rec.ny)
     ]
-    joint = JointFit(rec.u, rec.y, gain, tc, delay, order, max_delay, prior)
+    joint = JointFit(rec.y, outs, order)
     p, converged = _fit(outs, joint, order, sweeps, passes)
     cov = joint.covariance(p)
     resid = np.std(joint.innovations(p), axis=0)
