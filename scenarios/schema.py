@@ -25,8 +25,8 @@ A scenario file has these tables (all keys are checked; unknown keys are errors)
                      or per channel: p12 = {time_constant = 0.5, delay_samples = 1}
                      (channels ``p12``, ``p10_3`` past 9, or tag names ``"R->yT"``)
     [mpc]            MPC settings (see mpc.MPCSettings)
-    [identification] method = default_method(model) ("foptd" for FOPTD models of up to 64
-                     channels, else "kernel"), lags = 80, options = {...}
+    [identification] method = methods.default_method(model) ("foptd" for FOPTD models of up to
+                     64 channels, else "kernel"), lags = 80, options = {...}
     [diagnosis]      baseline = "nominal" | "model", thresholds = {...} (the noise floor,
                      diagnose.Thresholds), tolerance = {...} (a ParameterChange),
                      null_runs = 30 (nominal records that measure the noise floor, 0 = none;
@@ -38,7 +38,6 @@ Every value is checked when the file loads, against the checks declared once per
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -51,6 +50,7 @@ from mpm_testbed.mpc import MPC, MPCSettings
 
 from .checks import Number, Numbers, Whole, check_table, no_bools, size_limit
 from .errors import ScenarioError
+from .methods import choose_method
 from .tolerance import ParameterChange
 from .toml_io import check_keys, read_toml, show
 
@@ -231,8 +231,7 @@ class Scenario:
         if seed is not None:
             kw["seed"] = _seed("--seed", seed)
         if method is not None:
-            kw["method"] = parse_method("--method", method)
-            check_method_fits("--method", kw["method"], self.model)
+            kw["method"] = choose_method("--method", method, self.model)
         return replace(self, **kw)
 
 
@@ -256,17 +255,6 @@ def _seed(where: str, v) -> int:
     if isinstance(v, bool) or not isinstance(v, int) or v < 0:
         raise ScenarioError(f"{where}: expected a whole number >= 0, got {show(v)}")
     return int(v)
-
-
-def parse_method(where: str, v) -> str:
-    """``v`` if it names an identification method (built in, or ``package.module:function``)."""
-    from mpm_testbed.identify import METHODS
-
-    if not isinstance(v, str) or not (v in METHODS or re.fullmatch(r"[\w.]+:\w+", v)):
-        raise ScenarioError(
-            f"{where}: unknown method {show(v)}; use one of {', '.join(METHODS)} or package.module:function"
-        )
-    return v
 
 
 def state_count(delay_samples: np.ndarray, active: np.ndarray) -> float:
@@ -564,39 +552,9 @@ def _mpc_settings(w: str, doc: dict, model: sim.FOPTDModel | sim.ChannelModel) -
     return settings
 
 
-def check_method_fits(where: str, method: str, model) -> None:
-    """ScenarioError when ``method`` is ``"foptd"`` and ``model`` is not an FOPTD matrix."""
-    if method == "foptd" and not isinstance(model, sim.FOPTDModel):
-        raise ScenarioError(
-            f"{where} = 'foptd' refits FOPTD channels and needs an FOPTD model ([model] gain,"
-            " time_constant, delay); this model has other channel kinds: use 'kernel'"
-        )
-
-
-# The most present channels an FOPTD model may have for foptd to be its default estimator.  The joint
-# fit's cost per step grows with samples x outputs x (3 x channels)^2 (an estimate of 3000 samples on
-# one core: 1.4 s at 5x3, 7 s at 8x8, 11 s at 10x10, against kernel's 3 s at 10x10), so beyond 8x8
-# the default is kernel; either can be named at any size.
-FOPTD_DEFAULT_CHANNELS = 64
-
-
-def default_method(model) -> str:
-    """The identification method of a scenario or model file that names none.
-
-    ``"foptd"`` for an FOPTD matrix of at most :data:`FOPTD_DEFAULT_CHANNELS` present channels: it
-    refits the model's own structure and comes close to the Cramér-Rao bound of the record
-    (``benchmarks/oracle_bound.py``), where the structure-free ``kernel`` loses most on plants whose
-    inputs the MPC moves together.  ``"kernel"`` for other channel kinds (foptd has no structure to
-    fit) and for larger FOPTD plants (its cost)."""
-    if isinstance(model, sim.FOPTDModel) and int(np.count_nonzero(model.gain)) <= FOPTD_DEFAULT_CHANNELS:
-        return "foptd"
-    return "kernel"
-
-
 def _identification(w: str, doc: dict, samples: int, model) -> tuple[str, int, dict[str, Any]]:
     it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
-    method = parse_method(f"{w}: [identification] method", it.get("method", default_method(model)))
-    check_method_fits(f"{w}: [identification] method", method, model)
+    method = choose_method(f"{w}: [identification] method", it.get("method"), model)
     lags = it.get("lags", 80)
     if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= samples // 4:
         raise ScenarioError(

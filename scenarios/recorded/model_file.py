@@ -35,14 +35,12 @@ from mpm_testbed import diagnose, sim
 
 from ..checks import Whole
 from ..errors import ScenarioError
+from ..methods import choose_method
 from ..schema import (
     MODEL_KEYS,
     AnyKeys,
-    check_method_fits,
     check_response_within_lags,
-    default_method,
     parse_diagnosis,
-    parse_method,
     parse_model,
     parse_name_and_description,
 )
@@ -132,12 +130,7 @@ class ModelFile:
 
         if method is None:
             return self
-        chosen = parse_method("--method", method)
-        check_method_fits("--method", chosen, self.model)
-        if chosen == "foptd" and self.columns.measured:
-            raise ScenarioError(
-                "--method = 'foptd' does not take measured disturbances ([columns] measured); use 'kernel'"
-            )
+        chosen = choose_method("--method", method, self.model, measured=bool(self.columns.measured))
         return replace(self, method=chosen, identification_options={})
 
 
@@ -243,15 +236,8 @@ def model_file_from_dict(doc: dict[str, Any], *, source: str = "<dict>") -> Mode
 
     cols = _column_map(f"{w}: [columns]", doc.get("columns", {}), model)
     it = check_keys(f"{w}: [identification]", doc.get("identification", {}), {"method", "lags", "options"})
-    # foptd has no structure for measured disturbances: a record with them defaults to kernel
-    default = "kernel" if cols.measured else default_method(model)
-    method = parse_method(f"{w}: [identification] method", it.get("method", default))
-    check_method_fits(f"{w}: [identification] method", method, model)
-    if method == "foptd" and cols.measured:
-        raise ScenarioError(
-            f"{w}: [identification] method = 'foptd' does not take measured disturbances ([columns]"
-            " measured); use 'kernel', or drop the measured columns"
-        )
+    where = f"{w}: [identification] method"
+    method = choose_method(where, it.get("method"), model, measured=bool(cols.measured))
     lags = it.get("lags", 80)
     if isinstance(lags, bool) or not isinstance(lags, int) or not 2 <= lags <= 100_000:
         raise ScenarioError(f"{w}: [identification] lags = {lags!r}; give a whole number from 2 to 100000")

@@ -54,7 +54,7 @@ def test_a_model_without_foptd_structure_is_refused_in_one_line(tmp_path, capsys
 
 def test_the_default_is_foptd_for_fopdt_models_up_to_the_size_limit_and_kernel_otherwise(tmp_path):
     from mpm_testbed import sim
-    from mpm_testbed.scenarios.schema import FOPTD_DEFAULT_CHANNELS, default_method
+    from mpm_testbed.scenarios.methods import FOPTD_DEFAULT_CHANNELS, default_method
 
     assert load_scenario(SUITE / "s04_3x2.toml").method == "foptd"  # names no method
     assert load_scenario(ROOT / "scenarios" / "paper" / "table2.toml").method == "kernel"  # names kernel
