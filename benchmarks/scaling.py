@@ -3,7 +3,9 @@
 Per plant size (outputs x inputs), one ``mpm run`` pipeline through the library
 (:func:`mpm_testbed.scenarios.run.run_scenario`: the monitored closed loop with a
 +60 % time-constant change on channel p11, the nominal baseline loop, both
-estimates with the default ``kernel`` estimator, the diagnosis), 3000 samples,
+estimates with the estimator a scenario naming none gets at that size
+(``scenarios.methods.default_method``: ``foptd`` up to 64 channels, ``kernel`` beyond), the
+diagnosis), 3000 samples,
 80 lags, MPC (move weight 0.05, inputs within ±5, moves within ±1: the
 defaults suit Wood-Berry's gains of 6-19, these gains of 1-2), measurement noise 0.03, random-step
 setpoints (amplitude 1, dwell 30-90).
@@ -29,13 +31,14 @@ parameters over all channels, over the channels whose response is above the nois
 |gain| at least 5x the noise std), over the dominant channels and over the channels whose status
 with the floor is not ``inconclusive``; whether the +60 % time constant on p11 was found, and how
 many other channels the diagnosis flags as mismatched (false alarms: only p11 changed).  Last, the
-exponent ``b`` of a least-squares fit ``CPU time per estimate ~ a n^b`` over the square sizes 4..20
-(CPU time: the exponent should not depend on what else the machine runs).
+exponent ``b`` of a least-squares fit ``CPU time per estimate ~ a n^b`` over the square sizes 4..20,
+one per estimator that ran (a fit across the switch from ``foptd`` to ``kernel`` would mix two
+estimators' costs; CPU time: the exponent should not depend on what else the machine runs).
 
 BLAS runs single-threaded (the 2-core machine is shared) unless
 OPENBLAS_NUM_THREADS / OMP_NUM_THREADS are set.
 
-    python benchmarks/scaling.py [--sizes 2 4 6 8 10 15 20 5x20] [--seed 1] [--method kernel]
+    python benchmarks/scaling.py [--sizes 2 4 6 8 10 15 20 5x20] [--seed 1] [--method default|kernel|foptd|...]
                                  [--route auto|coupled|per_output] [--null-runs 30] [--workers 2]
 
 A size is ``n`` (n x n) or ``INPUTSxOUTPUTS`` (``5x20``: 5 inputs, 20 outputs).
@@ -96,7 +99,11 @@ def scenario_doc(n_out: int, n_in: int, seed: int, method: str, options: dict | 
         "noise": {"std": NOISE},
         "setpoints": {"kind": "random_steps", "amplitude": 1.0, "dwell": [30, 90]},
         "mpc": dict(MPC),
-        "identification": {"method": method, "lags": LAGS, "options": dict(options or {})},
+        "identification": {
+            **({} if method == "default" else {"method": method}),
+            "lags": LAGS,
+            "options": dict(options or {}),
+        },
         "diagnosis": {"baseline": "nominal"},
         "mismatch": {"time_constant": tc.tolist()},
     }
@@ -222,22 +229,29 @@ def _parse_size(s: str) -> tuple[int, int]:
     return n_out, n_in
 
 
-def fitted_exponent(rows: list[dict]) -> float | None:
-    """``b`` of ``time ~ a n^b`` (least squares in logs) over the square sizes 4 <= n <= 20."""
-    pts = [
-        (r["n_out"], r["estimate_cpu_s"]) for r in rows if r["n_out"] == r["n_in"] and 4 <= r["n_out"] <= 20
-    ]
-    if len(pts) < 2:
-        return None
-    n, t = np.log(np.array(pts, dtype=float)).T
-    return float(np.polyfit(n, t, 1)[0])
+def fitted_exponents(rows: list[dict]) -> dict[str, float]:
+    """Per estimator (the ``route`` column), ``b`` of ``time ~ a n^b`` (least squares in logs) over
+    its square sizes 4 <= n <= 20; estimators with fewer than two such sizes are left out."""
+    out = {}
+    for route in dict.fromkeys(r["route"] for r in rows):
+        pts = [
+            (r["n_out"], r["estimate_cpu_s"])
+            for r in rows
+            if r["route"] == route and r["n_out"] == r["n_in"] and 4 <= r["n_out"] <= 20
+        ]
+        if len(pts) >= 2:
+            n, t = np.log(np.array(pts, dtype=float)).T
+            out[route] = float(np.polyfit(n, t, 1)[0])
+    return out
 
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", nargs="+", default=list(DEFAULT_SIZES))
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--method", default="kernel")
+    p.add_argument(
+        "--method", default="default", help="estimator (default: the one a scenario naming none gets)"
+    )
     p.add_argument(
         "--route", choices=("auto", "coupled", "per_output"), help="kernel's stage-2 route (default: auto)"
     )
@@ -273,9 +287,8 @@ def main(argv=None) -> None:
             f" {r['run_s']:12.1f} {r['run_cpu_s']:12.1f} {r['maxrss_gb']:7.2f}",
             flush=True,
         )
-    b = fitted_exponent(rows)
-    if b is not None:
-        print(f"fitted exponent of CPU s/estimate vs n over the square sizes 4..20: {b:.2f}")
+    for route, b in fitted_exponents(rows).items():
+        print(f"fitted exponent of CPU s/estimate vs n over the square sizes 4..20, {route}: {b:.2f}")
     print("\naccuracy (eta0 of the nominal estimate against the true plant; verdicts with the floor)")
     print(
         f"{'plant':>6} {'eta0 all':>8} {'above noise':>11} {'dominant':>8} {'not inconclusive':>16}"
