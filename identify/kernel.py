@@ -65,8 +65,9 @@ Gram's first block row is summed directly over blocks of rows, the QR fallbacks
 update the triangular factor of ``[X | y]`` block by block, and the stage-1
 filtered outputs are built block by block, so the extra memory is a few
 ``(samples, channels)`` arrays whatever the record length (the results equal the
-in-memory route's up to rounding).  The hyperparameter search
-starts from the stage-1 Markov estimate (:func:`_start`) with ``σ²`` profiled out.
+in-memory route's up to rounding).  The hyperparameter search starts from the
+stage-1 Markov estimate (:func:`identify._kernel_stage1.hyper_start`) with ``σ²``
+profiled out; stage 1 itself is :mod:`identify._kernel_stage1`.
 """
 
 from __future__ import annotations
@@ -74,31 +75,27 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import cholesky, qr, solve_triangular
+from scipy.linalg import cholesky, solve_triangular
 from scipy.signal import lfilter
 
-from . import predictor
 from ._blocks import BlockProblem, block_search, cols, earlier_starts, runs, take
 from ._common import Run, whole
 from ._decoupled import ZERO_START, output_problem, plugin_noise, tune_output
-from ._gram import block_rows, gram_parts, is_long, lag_gram, past_blocks, qr_parts, qr_parts_blocked
+from ._gram import gram_parts, is_long, lag_gram, past_blocks, qr_parts, qr_parts_blocked
+from ._kernel_stage1 import SE1_LAGS, Stage1, hyper_start, stage1
 from ._tc import KERNELS, Marginal, fit_hyper
 from ._triangular import inv_upper
 from .checks import check_rank
-from .errors import IdentifyError, InsufficientExcitation
-from .hankel import past
+from .errors import IdentifyError
 from .kernel_varx import kernel_varx
 from .result import MarkovEstimate
-from .varx import DEFAULT_MAX_ORDER, fit_orders, select_order
+from .varx import DEFAULT_MAX_ORDER
 
 __all__ = ["kernel"]
 
 MAX_ITER = 200
 STRUCTURES = ("fir", "varx")
 ROUTES = ("auto", "coupled", "per_output")
-# A stage-1 Markov coefficient is "significant" beyond this many standard errors.
-SIGNIFICANT = 4.0
-
 _OPTIONS = {
     "structure": "fir",
     "order": None,
@@ -120,234 +117,9 @@ _OPTIONS = {
 # at lag 80), 6 seeds: β of p12 -0.023..-0.043 at 80 internal lags, -0.062..-0.074
 # at 120 (noise-free -0.069); nominal η0 unchanged.
 FIR_LAG_FACTOR = 1.5
-# Hyperparameter start (see _start): λ range for the stage-1 decay, and ρ.
-START_LAMBDA = (0.6, 0.99)
-START_RHO = 0.999
-# Stage-1 standard errors are first computed for this many lags (see _stage1_stderr).
-SE1_LAGS = 30
-# Stage-1 Jacobians larger than this many entries are built one input column at a time.
-SE1_MAX_ENTRIES = 4_000_000
 # route="auto": the coupled stage 2 while it has at most this many parameters
 # (outputs x inputs x fir_lags), the per-output stage 2 beyond (see the module doc).
 COUPLED_MAX = 1200
-
-
-def _order(y: np.ndarray, u: np.ndarray, cap: int) -> int:
-    """The BIC order of :func:`identify.varx.fit_orders` from the lag Gram instead of a QR.
-
-    Falls back to ``fit_orders`` itself where the Gram route is inexact (that
-    includes every record whose residual is rounding error, so its exact-fit rule
-    never applies here).
-    """
-    w = y.shape[1] + u.shape[1]
-    Y = y[cap:]
-    blocked = is_long(y.shape[0])
-    x = np.hstack([y, u])
-    gram = gram_parts(*lag_gram(x, cap, cap, Y, blocked), Y.T @ Y)
-    if gram is None:
-        if not blocked:
-            return fit_orders(y, u, cap, "bic")[0]
-        _, Z, perp = qr_parts_blocked(past_blocks(x, cap, cap, y.shape[0], Y), cap * w)
-        return select_order(Z, perp, Y.shape[0], w, cap, "bic", scale=float(np.sum(Y * Y)))[0]
-    _, Z, perp = gram
-    return select_order(Z, perp, Y.shape[0], w, cap, "bic")[0]
-
-
-def _start(h1: np.ndarray, skip: np.ndarray, nu: int, s2: float, kern: str) -> np.ndarray:
-    """Hyperparameter start from the stage-1 Markov estimate ``h1 (lags, outputs, inputs)``.
-
-    Per channel the decay ``a`` of ``h1`` past its dead time gives ``λ = a²`` (the
-    DC optimum for a first-order tail), ``c`` matches ``Σ h_k² = c Σ λ^k``, and ``ρ``
-    starts at its upper bound, where ML puts it for such tails.
-    """
-    c, lam = [], []
-    for ch, sk in enumerate(skip):
-        hk = h1[sk:, ch // nu, ch % nu]
-        a = float(hk[1:] @ hk[:-1]) / max(float(hk[:-1] @ hk[:-1]), 1e-300)
-        lam.append(float(np.clip(max(a, 0.0) ** 2, *START_LAMBDA)))
-        c.append(max(float(hk @ hk) / float(np.sum(lam[-1] ** np.arange(1, hk.size + 1))), 1e-300))
-    x0 = [np.log(c), lam] + ([np.full(len(c), START_RHO)] if kern == "dc" else [])
-    return np.concatenate([*x0, [np.log(s2)]])
-
-
-@dataclass(frozen=True, eq=False)
-class Stage1:
-    """The least-squares VARX prewhitening stage of the "fir" structure and what stage 2 needs of it.
-
-    Attributes
-    ----------
-    order : int
-        VARX order ``n``.
-    t0, rows : int
-        First equation row (``n_fir + order``) and the number of rows.
-    A : (order, outputs, outputs) ndarray
-        The VARX's output polynomial ``Â``.
-    Sigma : (outputs, outputs) ndarray
-        Innovation covariance.
-    yF : (rows, outputs) ndarray
-        ``(I - Â(q)) y`` on the equation rows.
-    h1, se1 : (n_fir, outputs, inputs) ndarray
-        The VARX's Markov parameters and their standard errors (``inf`` beyond the
-        lags examined).
-    skip, lo : (channels,) ndarray of int
-        Channel-major start of each prior (the first significant lag less ``lead``)
-        and the earliest start the delay search may try.
-    """
-
-    order: int
-    t0: int
-    rows: int
-    A: np.ndarray
-    Sigma: np.ndarray
-    yF: np.ndarray
-    h1: np.ndarray
-    se1: np.ndarray
-    skip: np.ndarray
-    lo: np.ndarray
-
-
-def _stage1(rec, order, max_order, n_fir, shift, lead, search, se_lags=None) -> Stage1:
-    """Stage 1: the least-squares VARX on the rows stage 2 uses, its Markov estimate and the prior starts.
-
-    ``se_lags``: examine only this many lags for each channel's first significant
-    coefficient (default: as many as it takes, up to ``n_fir``).
-    """
-    N, ny, nu = n_fir, rec.ny, rec.nu
-    w = ny + nu
-    if order is None:
-        cap = min(max_order, rec.n // (1 + 3 * w) - 1)
-        if cap < 1:
-            raise InsufficientExcitation(f"kernel: {rec.n} samples are too few for a VARX prewhitening stage")
-        order = _order(rec.y, rec.u, cap)
-    n = order
-    t0 = N + n
-    rows = rec.n - t0
-    if ny * rows <= ny * nu * N:
-        raise InsufficientExcitation(
-            f"kernel: {rec.n} samples are too few for lags = {N} with a prewhitening order {n};"
-            f" at least {t0 + nu * N + 1} needed"
-        )
-    Y = rec.y[t0:]
-    x = np.hstack([rec.y, rec.u])
-    blocked = is_long(rec.n)
-    # the lagged regressor itself only for short records (long ones: blocks, see _gram.LONG_RECORD)
-    Phi = None if blocked else past(x, n, t0, rec.n)
-    parts1 = gram_parts(*lag_gram(x, n, t0, Y, blocked), Y.T @ Y)
-    if parts1 is None and blocked:
-        R1, Z1, EE1 = qr_parts_blocked(past_blocks(x, n, t0, rec.n, Y), n * w)
-    elif parts1 is None:
-        assert Phi is not None  # built above for every record that is not blocked
-        R1, Z1, _ = qr_parts(Phi, Y)
-    else:
-        R1, Z1, EE1 = parts1
-    check_rank("kernel", R1, f"order-{n} VARX regressor matrix")
-    theta1 = solve_triangular(R1, Z1, check_finite=False)
-    if parts1 is None and not blocked:
-        assert Phi is not None
-        E1 = Y - Phi @ theta1
-        EE1 = E1.T @ E1
-    Sigma = EE1 / max(rows - n * w, 1)
-    A, B1 = predictor.split(theta1, ny, nu)
-    # filtered outputs yF_i = y_i - Σ_j A_j[i,:] y_{t-j}
-    Acat = np.concatenate([A[j].T for j in range(n)])
-    if blocked:
-        yF = _filtered_blocked(x, n, t0, Y, ny, Acat)
-    else:
-        assert Phi is not None
-        yF = Y - Phi.reshape(rows, n, w)[:, :, :ny].reshape(rows, n * ny) @ Acat
-    h1 = predictor.markov(A, B1, N)
-    se1 = _stage1_stderr(A, B1, h1, R1, Sigma, se_lags)
-    skip, lo = _starts(h1, se1, shift, lead, search)
-    return Stage1(n, t0, rows, A, Sigma, yF, h1, se1, skip, lo)
-
-
-def _filtered_blocked(x, n, t0, Y, ny, Acat) -> np.ndarray:
-    """``Y - [y_{t-1} .. y_{t-n}] Acat`` on the rows ``t0 ..``, one block of lagged outputs at a time."""
-    rows = Y.shape[0]
-    yF = np.empty_like(Y)
-    step = block_rows(n * ny)
-    for a in range(0, rows, step):
-        b = min(a + step, rows)
-        yF[a:b] = Y[a:b] - past(x[:, :ny], n, t0 + a, t0 + b) @ Acat
-    return yF
-
-
-def _stage1_stderr(A, B1, h1, R1, Sigma, se_lags=None) -> np.ndarray:
-    """Stage-1 standard errors, only as far as the prior starts need them.
-
-    Only the lags up to each channel's first significant one are ever used (the
-    start test, and the skipped lags' reported errors), so they are computed for
-    ``SE1_LAGS`` lags first, for all lags only when some channel has none there
-    (and ``se_lags`` is None).
-    """
-    N = h1.shape[0]
-    se1 = np.full_like(h1, np.inf)
-    passes = (min(SE1_LAGS, N), N) if se_lags is None else (min(se_lags, N),)
-    for upto in passes:
-        se1[:upto] = _markov_stderr(A, B1, h1[:upto], R1, Sigma)
-        if np.all(np.any(np.abs(h1[:upto]) > SIGNIFICANT * se1[:upto], axis=0)) or upto == passes[-1]:
-            break
-    return se1
-
-
-def _markov_stderr(A, B1, h, R1, Sigma) -> np.ndarray:
-    """Delta-method standard errors of the VARX Markov parameters ``h (lags, outputs, inputs)``.
-
-    The Jacobian has ``lags x outputs x inputs x outputs x params`` entries; beyond
-    ``SE1_MAX_ENTRIES`` it is built one input column at a time (column ``j`` of ``h``
-    depends on ``Â`` and column ``j`` of ``B̂`` only, ``p = order x (outputs + 1)``
-    parameters per equation).  With ``cov(θ[:, a], θ[:, b]) = Σ_ab (R'R)^{-1}`` the
-    variance of ``h_k[i, j]`` is ``||V' J_kij L_Σ||²_F``, where ``J_kij (p, outputs)``
-    holds its derivatives by equation, ``V V'`` is the ``(p, p)`` block of ``(R'R)^{-1}``
-    on those parameters and ``L_Σ L_Σ' = Σ``: products with ``p``- and ``outputs``-sized
-    factors instead of solves with ``R`` for every derivative.
-    """
-    lags, ny, nu = h.shape
-    n = A.shape[0]
-    w = ny + nu
-    if lags * ny * nu * ny * n * w <= SE1_MAX_ENTRIES:
-        return predictor.stderr_shared(predictor.markov_jacobian(A, B1, h), R1, Sigma)
-    Rinv = solve_triangular(R1, np.eye(n * w), check_finite=False)  # (R'R)^{-1} = Rinv Rinv'
-    try:
-        Ls = cholesky(Sigma, lower=True, check_finite=False)
-    except np.linalg.LinAlgError:  # a singular innovation covariance: its square root by eigenvalues
-        ev, Q = np.linalg.eigh(Sigma)
-        Ls = Q * np.sqrt(np.maximum(ev, 0.0))
-    se = np.empty_like(h)
-    for j in range(nu):
-        # (lags, ny, ny, p): column j's parameter layout [y lags, u_j] per lag ...
-        Jj = predictor.markov_jacobian(A, B1[:, :, j : j + 1], h[:, :, j : j + 1])[:, :, 0]
-        # ... within the full layout [y lags, u] per lag
-        idx = (np.arange(n)[:, None] * w + np.r_[np.arange(ny), ny + j][None, :]).ravel()
-        # V V' = Ri Ri' from the triangular factor of Ri' (no squared condition number)
-        V = qr(Rinv[idx].T, mode="r", check_finite=False)[0][: idx.size].T
-        p = idx.size
-        JV = (Jj.reshape(-1, p) @ V).reshape(lags * ny, ny, p)  # rows (k, i, a): J_kij' V
-        T = (JV.transpose(0, 2, 1).reshape(-1, ny) @ Ls).reshape(lags * ny, -1)  # (V' J_kij L_Σ) flattened
-        se[:, :, j] = np.sqrt(np.einsum("xq,xq->x", T, T)).reshape(lags, ny)
-    return se
-
-
-def _starts(h1, se1, shift, lead, search):
-    """``(skip, lo)``: channel-major prior starts and the earliest starts the delay search may try.
-
-    Leading lags that stage 1 finds insignificant get no parameter: a TC/DC prior
-    decays from its first lag and fights a dead time.  Starting it ``lead`` lags
-    before the first significant one costs accuracy: the prior then has to fit a
-    jump from 0 to the peak, which drives ML to a too-fast decay λ.  A weak first
-    coefficient can miss the threshold (on a weak channel the first one beyond it can
-    lie several lags past the dead time), so the earlier starts of each channel, all
-    of them down to lag 0 (``search`` None) or ``search`` of them, are compared by
-    marginal likelihood (at the fitted hyperparameters; refitted when a start moves).
-    """
-    _, ny, nu = h1.shape
-    skip = np.zeros(ny * nu, dtype=int)
-    if shift:
-        for ch in range(ny * nu):
-            sig = np.flatnonzero(np.abs(h1[:, ch // nu, ch % nu]) > SIGNIFICANT * se1[:, ch // nu, ch % nu])
-            skip[ch] = max(0, int(sig[0]) - lead) if sig.size else 0
-    lo = (np.zeros_like(skip) if search is None else np.maximum(skip - search, 0)) if shift else skip
-    return skip, lo
 
 
 @dataclass(frozen=True, eq=False)
@@ -459,7 +231,7 @@ def _coupled(rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool) -
         return Marginal(take(Gk, rr, rr), bk[cols(rr)], zz, perp, n_eq, N - sk, kern)
 
     s2_ls = max(perp / max(n_eq - int(np.sum(N - s1.skip)), 1), 1e-12)
-    x0 = _start(s1.h1, s1.skip, nu, s2_ls, kern)
+    x0 = hyper_start(s1.h1, s1.skip, nu, s2_ls, kern)
     if ny > 1:  # outputs one at a time, the rest integrated out (identify._blocks); then the joint posterior
         prob = BlockProblem(Gk, bk, zz, perp, n_eq, N, offs, nu, kern)
         res, skip, post = block_search(prob, s1.skip, lo, x0, max_iter, want_se)
@@ -496,7 +268,7 @@ def _per_output(rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool
         lo = np.zeros(nu, dtype=int) if ZERO_START else s1.lo[chans]
         pr = output_problem(rec.y, rec.u, s1.A, s1.Sigma, vhat, i, s1.t0, N, lo)
         s2_ls = max(pr.perp / max(pr.n_eq - int(np.sum(N - s1.skip[chans])), 1), 1e-12)
-        x0 = _start(s1.h1[:, i : i + 1], s1.skip[chans], nu, s2_ls, kern)
+        x0 = hyper_start(s1.h1[:, i : i + 1], s1.skip[chans], nu, s2_ls, kern)
         out = tune_output(pr, s1.skip[chans], s1.lo[chans], x0, kern, max_iter, want_se)
         th.append(out["theta"])
         pinv.append(out["pinv"])
@@ -523,7 +295,7 @@ def _fir(run: Run, o: dict, n_fir: int):
     route = _route(o["route"], ny, nu, N)
     # per-output route: starts searched over SE1_LAGS lags only (see the module Notes)
     se_lags = None if route == "coupled" else SE1_LAGS
-    s1 = _stage1(rec, o["order"], o["max_order"], N, shift, o["lead"], o["delay_search"], se_lags)
+    s1 = stage1(rec, o["order"], o["max_order"], N, shift, o["lead"], o["delay_search"], se_lags)
     stage2 = _coupled if route == "coupled" else _per_output
     post = stage2(rec, s1, N, kern, o["max_iter"], o["stderr"])
     skip = post.skip

@@ -26,6 +26,7 @@ from mpm_testbed.identify._tc import Marginal
 from mpm_testbed.identify.hankel import past
 
 kmod = sys.modules["mpm_testbed.identify.kernel"]  # the module (the package re-exports the function)
+s1mod = sys.modules["mpm_testbed.identify._kernel_stage1"]  # stage 1, where the lagged regressors are built
 
 
 @settings(max_examples=60, deadline=None)
@@ -92,13 +93,13 @@ def _spy(monkeypatch) -> list:
 
 
 def _stage1_spy(monkeypatch) -> list:
-    seen, stage1 = [], kmod._stage1
+    seen, stage1 = [], kmod.stage1
 
     def spy(*a, **k):
         seen.append(stage1(*a, **k))
         return seen[-1]
 
-    monkeypatch.setattr(kmod, "_stage1", spy)
+    monkeypatch.setattr(kmod, "stage1", spy)  # kernel calls stage 1 by this name
     return seen
 
 
@@ -160,8 +161,8 @@ def test_long_records_take_the_blocked_route(monkeypatch):
     """The switch is by record length: the one-piece lagged regressor is never built beyond LONG_RECORD."""
     r, u, y = _record()
     calls = []
-    real = kmod.past
-    monkeypatch.setattr(kmod, "past", lambda x, lags, a, b: calls.append(b - a) or real(x, lags, a, b))
+    real = s1mod.past
+    monkeypatch.setattr(s1mod, "past", lambda x, lags, a, b: calls.append(b - a) or real(x, lags, a, b))
     monkeypatch.setattr(gram, "LONG_RECORD", 0)
     monkeypatch.setattr(gram, "BLOCK_ENTRIES", 500)  # <= 250 rows per block of 2 or more columns
     identify.kernel(r, u, y, lags=20)

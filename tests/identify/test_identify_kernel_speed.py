@@ -32,6 +32,7 @@ from mpm_testbed.identify.hankel import past
 from mpm_testbed.identify.varx import fit_orders
 
 kmod = sys.modules["mpm_testbed.identify.kernel"]  # the module (the package re-exports the function)
+s1mod = sys.modules["mpm_testbed.identify._kernel_stage1"]
 
 
 def _record(plant, ctrl, n, seed, dwell):
@@ -86,7 +87,7 @@ def reference_fir(r, u, y, lags):
     se1 = predictor.stderr_shared(predictor.markov_jacobian(A, B1, h1), R1, Sigma)
     skip = np.zeros(nb, dtype=int)
     for ch in range(nb):
-        sig = np.flatnonzero(np.abs(h1[:, ch // nu, ch % nu]) > kmod.SIGNIFICANT * se1[:, ch // nu, ch % nu])
+        sig = np.flatnonzero(np.abs(h1[:, ch // nu, ch % nu]) > s1mod.SIGNIFICANT * se1[:, ch // nu, ch % nu])
         skip[ch] = int(sig[0]) if sig.size else 0
     lo = np.zeros_like(skip)  # delay_search None (default): every earlier start, the regressor from lag 0
     keep_lo = np.concatenate([ch * N + np.arange(lo[ch], N) for ch in range(nb)])

@@ -23,6 +23,7 @@ from mpm_testbed.identify._tc import Marginal, fit_hyper
 from mpm_testbed.identify.priors import dc_kernel
 
 kmod = sys.modules["mpm_testbed.identify.kernel"]
+s1mod = sys.modules["mpm_testbed.identify._kernel_stage1"]  # stage 1 of the kernel estimate
 LAGS = 16
 
 
@@ -46,7 +47,7 @@ def _three_by_three_record(seed: int = 4, disturbance: bool = True):
 def _stage1(r, u, y):
     run = Run("kernel", r, u, y, LAGS, None, None, {}, kmod._OPTIONS)
     n_fir = int(np.ceil(kmod.FIR_LAG_FACTOR * LAGS))
-    return run.rec, kmod._stage1(run.rec, None, kmod.DEFAULT_MAX_ORDER, n_fir, True, 0, 1), n_fir
+    return run.rec, s1mod.stage1(run.rec, None, kmod.DEFAULT_MAX_ORDER, n_fir, True, 0, 1), n_fir
 
 
 def _problem(rec, s1, n_fir, i):
@@ -133,7 +134,7 @@ def searched():
     ch = slice(i * nu, (i + 1) * nu)
     pr = _problem(rec, s1, n_fir, i)
     s2 = pr.perp / (pr.n_eq - int(np.sum(n_fir - s1.skip[ch])))
-    x0 = kmod._start(s1.h1[:, i : i + 1], s1.skip[ch], nu, s2, "dc")
+    x0 = s1mod.hyper_start(s1.h1[:, i : i + 1], s1.skip[ch], nu, s2, "dc")
     out = _decoupled.tune_output(pr, s1.skip[ch], s1.lo[ch], x0, "dc", 200, True)
     return pr, out, n_fir
 
@@ -168,7 +169,7 @@ def _five_input_output_problem():
     rec, s1, n_fir = _stage1(u, u, y)  # open loop: the inputs are the excitation
     pr = _problem(rec, s1, n_fir, 0)
     s2 = pr.perp / (pr.n_eq - int(np.sum(n_fir - s1.skip)))
-    return pr, s1.skip, s1.lo, kmod._start(s1.h1, s1.skip, nu, s2, "dc")
+    return pr, s1.skip, s1.lo, s1mod.hyper_start(s1.h1, s1.skip, nu, s2, "dc")
 
 
 @pytest.mark.parametrize("which", ["three inputs", "five inputs"])
@@ -181,7 +182,7 @@ def test_every_visit_sees_the_others_integrated_out_at_their_current_values(whic
         ch = slice(rec.nu, 2 * rec.nu)
         pr = _problem(rec, s1, n_fir, 1)
         s2 = pr.perp / (pr.n_eq - int(np.sum(n_fir - s1.skip[ch])))
-        skip, lo, x0 = s1.skip[ch], s1.lo[ch], kmod._start(s1.h1[:, 1:2], s1.skip[ch], rec.nu, s2, "dc")
+        skip, lo, x0 = s1.skip[ch], s1.lo[ch], s1mod.hyper_start(s1.h1[:, 1:2], s1.skip[ch], rec.nu, s2, "dc")
     else:
         pr, skip, lo, x0 = _five_input_output_problem()
     seen = []
@@ -261,13 +262,13 @@ def test_columnwise_stage1_stderr_equals_the_joint_one(monkeypatch):
     _, r, u, y = _three_by_three_record()
     rec, s1, _ = _stage1(r, u, y)
     order = s1.order
-    parts = kmod.qr_parts(kmod.past(np.hstack([rec.y, rec.u]), order, s1.t0, rec.n), rec.y[s1.t0 :])
-    theta = kmod.solve_triangular(parts[0], parts[1])
-    A, B1 = kmod.predictor.split(theta, rec.ny, rec.nu)
-    h1 = kmod.predictor.markov(A, B1, 20)
-    joint = kmod._markov_stderr(A, B1, h1, parts[0], s1.Sigma)
-    monkeypatch.setattr(kmod, "SE1_MAX_ENTRIES", 0)
-    cols = kmod._markov_stderr(A, B1, h1, parts[0], s1.Sigma)
+    parts = s1mod.qr_parts(s1mod.past(np.hstack([rec.y, rec.u]), order, s1.t0, rec.n), rec.y[s1.t0 :])
+    theta = s1mod.solve_triangular(parts[0], parts[1])
+    A, B1 = s1mod.predictor.split(theta, rec.ny, rec.nu)
+    h1 = s1mod.predictor.markov(A, B1, 20)
+    joint = s1mod.markov_stderr(A, B1, h1, parts[0], s1.Sigma)
+    monkeypatch.setattr(s1mod, "SE1_MAX_ENTRIES", 0)
+    cols = s1mod.markov_stderr(A, B1, h1, parts[0], s1.Sigma)
     np.testing.assert_allclose(cols, joint, rtol=1e-10)
 
 
