@@ -38,8 +38,9 @@ estimators' costs; CPU time: the exponent should not depend on what else the mac
 BLAS runs single-threaded (the 2-core machine is shared) unless
 OPENBLAS_NUM_THREADS / OMP_NUM_THREADS are set.
 
-    python benchmarks/scaling.py [--sizes 2 4 6 8 10 15 20 5x20] [--seed 1] [--method default|kernel|foptd|...]
-                                 [--route auto|coupled|per_output] [--null-runs 30] [--workers 2]
+    python benchmarks/scaling.py [--sizes 2 4 6 8 10 15 20 5x20] [--seed 1]
+                                 [--method default|kernel|foptd|...] [--route auto|coupled|per_output]
+                                 [--null-runs 30] [--workers 2]
 
 A size is ``n`` (n x n) or ``INPUTSxOUTPUTS`` (``5x20``: 5 inputs, 20 outputs).
 """

@@ -1,6 +1,6 @@
 """Measured noise floors kept on disk, keyed by a digest of exactly what they depend on.
 
-The noise floor of a scenario (:func:`mpm_testbed.scenarios.run.null_spread`) is the
+The noise floor of a scenario (:func:`mpm_testbed.scenarios.floor.null_spread`) is the
 spread of the verdict statistics over ``null_runs`` nominal records: the control model as
 the plant, the scenario's controller, setpoints, disturbance, noise and excitation, its
 samples and lags, the estimator and its options, the root seed.  It does not depend on

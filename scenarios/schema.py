@@ -30,7 +30,7 @@ A scenario file has these tables (all keys are checked; unknown keys are errors)
     [diagnosis]      baseline = "nominal" | "model", thresholds = {...} (the noise floor,
                      diagnose.Thresholds), tolerance = {...} (a ParameterChange),
                      null_runs = 30 (nominal records that measure the noise floor, 0 = none;
-                     see scenarios.run.null_spread)
+                     see scenarios.floor.null_spread)
 
 Every value is checked when the file loads, against the checks declared once per table
 (:mod:`.checks`); a scenario that loads simulates.

@@ -157,7 +157,7 @@ def _floor_inputs(record: RunRecord, scenario: Scenario) -> dict[str, Any]:
             f"run {record.run}: its record keeps no verdict statistics (a study without a noise floor,"
             " or a record file of an older version); run the study again to re-decide it on the floor"
         )
-    from ..run import structure_hints
+    from ..record import structure_hints
 
     st = diagnose.VerdictStatistics.from_dict(record.statistics)
     h0 = scenario.model.markov(scenario.lags)

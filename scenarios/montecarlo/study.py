@@ -213,7 +213,7 @@ def _floor_statistics(scn: Scenario, res) -> dict[str, Any] | None:
     """What the floor verdicts of ``res`` tested (None when the paper's levels I decided)."""
     if res.diagnosis.null is None or res.statistics is None:
         return None
-    from ..run import structure_hints
+    from ..record import structure_hints
 
     dc = structure_hints(scn.model, np.asarray(res.estimate.h)).get("dc_change")
     listed = None if dc is None else [[_finite(x) for x in row] for row in np.asarray(dc, float)]
@@ -228,8 +228,8 @@ def null_one(scenario_path: str, k: int, root_seed: int, method: str | None = No
     """Nominal record ``k`` of a study's noise floor: its verdict statistics, as JSON-able lists.
 
     A top-level function of plain arguments, so it pickles to any worker; seeded by
-    :func:`..run.null_seed` from the study's root seed, so every executor gives the same floor."""
-    from ..run import null_draw, null_seed
+    :func:`..floor.null_seed` from the study's root seed, so every executor gives the same floor."""
+    from ..floor import null_draw, null_seed
 
     scn = load_variant(scenario_path).with_overrides(method=method)
     with warnings.catch_warnings():

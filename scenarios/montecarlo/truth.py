@@ -20,7 +20,7 @@ from mpm_testbed import sim
 from mpm_testbed.diagnose.verdict import delay_verdict
 from mpm_testbed.sim import ChannelModel
 
-from ..run import DYNAMICS_KINDS
+from ..record import DYNAMICS_KINDS
 from ..schema import Scenario
 from ..tolerance import ParameterChange
 

@@ -39,7 +39,7 @@ class _Est:
 def _estimate(mf: ModelFile, rec: Recording) -> _Est:
     from mpm_testbed.identify.errors import IdentifyError
 
-    from ..run import integrated, integrating_outputs, resolve_method, structure_options
+    from ..record import integrated, integrating_outputs, resolve_method, structure_options
 
     fn = resolve_method(mf.method)
     kw: dict[str, Any] = {"lags": mf.lags, "u_limits": mf.u_limits, **mf.identification_options}
@@ -276,7 +276,8 @@ def diagnose_recording(mf: ModelFile, rec: Recording, baseline: Recording | None
     ScenarioError
         The estimator refused the record, or returned Markov parameters of the wrong shape.
     """
-    from ..run import diagnose_signatures, model_signatures
+    from ..record import model_signatures
+    from ..run import diagnose_signatures
 
     m, lags, t = mf.model, mf.lags, {}
     t0 = time.perf_counter()

@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 
 from mpm_testbed import identify, sim
-from mpm_testbed.scenarios import run as run_mod
 from mpm_testbed.scenarios.errors import ScenarioError
 from mpm_testbed.scenarios.montecarlo import scenario_digest
 from mpm_testbed.scenarios.run import estimate_markov, simulate_record
@@ -171,7 +170,7 @@ def test_the_estimate_gets_the_dither_as_more_columns_of_r(dithered, monkeypatch
         seen["r"] = r
         return real(method, r, u, y, **kw)
 
-    monkeypatch.setattr(run_mod.identify, "estimate", spy)
+    monkeypatch.setattr(identify, "estimate", spy)
     estimate_markov(scn, rec, "varx")
     np.testing.assert_array_equal(seen["r"], np.hstack([rec.r, rec.dither[:, [1, 2]]]))
 

@@ -218,7 +218,7 @@ def test_zero_moved_truth_leaves_the_gain_undetermined():
 # ------------------------------------------------------------------ pipeline pieces
 def test_integrated_recovers_markov_parameters_of_an_integrating_output():
     from mpm_testbed.identify import MarkovEstimate
-    from mpm_testbed.scenarios.run import integrated
+    from mpm_testbed.scenarios.record import integrated
 
     h = np.stack([np.r_[0.0, np.full(9, 0.2)], np.r_[0.0, 0.5 * 0.8 ** np.arange(9)]], axis=1)[:, None, :]
     g = np.diff(h, axis=0, prepend=0.0)  # what an estimator of Δy's response sees
