@@ -29,6 +29,15 @@ channel's time constant at half its value, 20 standard errors off, however many 
 The joint fit alone is not enough either: from the control model, a changed strong channel's misfit
 that the noise model predicts from the outputs' past can take it to a local optimum (a weak
 neighbour's gain with its sign flipped), where the passes over the outputs find the basin.
+Nor do the passes always find it for a weak channel beside changed ones: their misfit, not yet
+fitted, can take the weak channel's time constant to a few percent of its start, a collapsed
+response the joint fit then keeps (on a 4x4 plant, 3 of 100 mismatch records put an unchanged weak
+channel's gain at -0.03 for 0.48, T at 0.6 for 15).  So a channel the joint fit leaves more than
+``RESET_WIDTHS`` prior widths from its start, in log time constant or delay, is fitted once more
+jointly from its own start with the others where they are, and the higher likelihood kept: a large
+real change comes back to itself, a collapsed channel returns to its basin (those three records:
+gain 0.45-0.47, T 14.0-15.0, the criterion 600-660 lower).  A change within the widths never pays
+for it.
 
 The fit starts from the given structure (the control model): the weakest channels then stay in the
 basin of the optimum rather than wandering to bounds.  A channel with model gain 0 (absent) gets one
@@ -67,6 +76,10 @@ _OPTIONS = {
 }
 # Rows per fitted number (noise-model coefficients and channel parameters of one output).
 _ROWS_PER_PARAM = 5
+# A fit this many prior widths from its start (log time constant or delay) is refitted from the
+# start once (see the module doc): twice the prior's width is beyond any change a maintenance
+# tolerance is about (a time constant 7.4 times or 0.14 times its start at the default width 1).
+RESET_WIDTHS = 2.0
 # The noise model's largest default order: enough to whiten a disturbance through lags of tens of
 # samples (the high-order VARX of :mod:`identify.varx` rarely chooses more).
 _MAX_NOISE_ORDER = 20
@@ -210,7 +223,8 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
 def _fit(outs: list[OutputFit], joint: JointFit, order: int, sweeps: int, passes: int):
     """``(params, converged)``: the Gauss-Seidel start (:func:`fit_outputs`, each output in turn, which
     lands in the optimum's basin), refined by ``passes`` joint fits (:func:`refine`, the joint
-    optimum, which the passes over the outputs do not reach)."""
+    optimum, which the passes over the outputs do not reach), then any channel left far from its
+    start refitted from there (:func:`_restart_far`)."""
     params, converged, _ = fit_outputs(outs, order, sweeps)
     p0 = np.concatenate(params)
     p0 = np.clip(p0, joint.lo, joint.hi)
@@ -219,7 +233,32 @@ def _fit(outs: list[OutputFit], joint: JointFit, order: int, sweeps: int, passes
         # the joint fit lowers its cost under the weights of its start; should the likelihood itself
         # be lower at the start (the weights moved), the start is the better estimate
         p, ok = p0, True
+    p, ok = _restart_far(joint, p, ok, passes)
     return p, ok and all(converged)
+
+
+def _far(joint: JointFit, p: np.ndarray) -> np.ndarray:
+    """Per present channel (in the order of ``joint.prior_at``'s pairs), whether its log time constant
+    or delay lies more than ``RESET_WIDTHS`` prior widths from its start (never without a prior)."""
+    dist = np.abs(p[joint.prior_at] - joint.p0[joint.prior_at]) / joint.prior_width
+    return (dist[0::2] > RESET_WIDTHS) | (dist[1::2] > RESET_WIDTHS)
+
+
+def _restart_far(joint: JointFit, p: np.ndarray, ok: bool, passes: int) -> tuple[np.ndarray, bool]:
+    """Each channel still far from its start refitted jointly from its start (the other channels where
+    they are); the result of higher likelihood (lower :func:`criterion`) kept, channel by channel."""
+    best = criterion(joint, p)
+    firsts = joint.prior_at[0::2] - 1  # each present channel's gain: the index before its log T
+    for n, k in enumerate(firsts):
+        if not _far(joint, p)[n]:
+            continue
+        q0 = p.copy()
+        q0[k : k + 3] = joint.p0[k : k + 3]
+        q, ok_q = refine(joint, np.clip(q0, joint.lo, joint.hi), passes)
+        c = criterion(joint, q)
+        if c < best:
+            p, ok, best = q, ok_q, c
+    return p, ok
 
 
 def _store(joint: JointFit, p, cov, i: int, h, se, fitted) -> None:
