@@ -89,6 +89,19 @@ def test_a_changed_plant_is_found_from_the_models_structure_under_noise():
     assert all(est.info["converged"])
 
 
+def test_a_change_beyond_the_restart_widths_is_kept():
+    # p11's time constant 8 times the model's (log ratio 2.1 prior widths): the fit ends far from the
+    # start, the restart from the model's value finds a lower likelihood there, and the change stays
+    plant = two_by_two(with_zero=False)
+    model = sim.FOPTDModel(
+        gain=plant.gain, time_constant=[[4.0 / 8.0, 7.0], [3.0, 2.5]], delay=plant.delay, sample_time=1.0
+    )
+    res = closed_loop_record(plant, PI(), 3000, seed=5)
+    est = foptd(res.r, res.u, res.y, lags=LAGS, **structure(model))
+    assert np.log(est.info["time_constant"][0, 0] / 0.5) > 2.0  # beyond RESET_WIDTHS of the start
+    assert est.info["time_constant"][0, 0] == pytest.approx(4.0, rel=0.15)
+
+
 def test_standard_errors_match_the_spread_over_independent_records():
     plant = two_by_two(with_zero=False)
     h0 = plant.markov(LAGS)

@@ -31,6 +31,18 @@ def test_the_estimate_starts_from_the_control_model_and_reaches_the_plant():
     np.testing.assert_allclose(est.h, h, atol=0.05 * np.abs(h).max())
 
 
+def test_a_weak_channel_collapsed_by_its_changed_neighbours_is_refitted_from_its_start():
+    # s09's mismatch record 7: the passes over the outputs, with six channels changed around it, left the
+    # unchanged weak p34 (gain 0.48, T 15, delay 6) at gain -0.03, T 0.6, a confident "gain decreased";
+    # refitted from its own start it returns to the plant's values
+    scn = load_scenario(SUITE / "s09_4x4_mismatch.toml")
+    assert scn.method == "foptd"
+    rec = simulate_record(scn, np.random.SeedSequence(1, spawn_key=(7,)))
+    est = estimate_markov(scn, rec, "foptd")
+    assert est.info["gain"][2, 3] == pytest.approx(scn.plant.gain[2, 3], rel=0.15)
+    assert est.info["time_constant"][2, 3] == pytest.approx(scn.plant.time_constant[2, 3], rel=0.25)
+
+
 @pytest.mark.filterwarnings("ignore::mpm_testbed.EstimateWarning")  # the MPC holds an input at a bound
 def test_a_run_finds_the_injected_changes_against_its_floor():
     scn = load_scenario(SUITE / "s01_2x2_easy_mismatch.toml").with_overrides(method="foptd", null_runs=10)
