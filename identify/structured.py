@@ -229,11 +229,12 @@ def _fit(outs: list[OutputFit], joint: JointFit, order: int, sweeps: int, passes
     p0 = np.concatenate(params)
     p0 = np.clip(p0, joint.lo, joint.hi)
     p, ok = refine(joint, p0, passes)
-    if not criterion(joint, p) <= criterion(joint, p0):
+    c, c0 = criterion(joint, p), criterion(joint, p0)
+    if not c <= c0:
         # the joint fit lowers its cost under the weights of its start; should the likelihood itself
         # be lower at the start (the weights moved), the start is the better estimate
-        p, ok = p0, True
-    p, ok = _restart_far(joint, p, ok, passes)
+        p, ok, c = p0, True, c0
+    p, ok = _restart_far(joint, p, ok, passes, c)
     return p, ok and all(converged)
 
 
@@ -244,10 +245,12 @@ def _far(joint: JointFit, p: np.ndarray) -> np.ndarray:
     return (dist[0::2] > RESET_WIDTHS) | (dist[1::2] > RESET_WIDTHS)
 
 
-def _restart_far(joint: JointFit, p: np.ndarray, ok: bool, passes: int) -> tuple[np.ndarray, bool]:
+def _restart_far(
+    joint: JointFit, p: np.ndarray, ok: bool, passes: int, best: float
+) -> tuple[np.ndarray, bool]:
     """Each channel still far from its start refitted jointly from its start (the other channels where
-    they are); the result of higher likelihood (lower :func:`criterion`) kept, channel by channel."""
-    best = criterion(joint, p)
+    they are); the result of higher likelihood (lower :func:`criterion`; ``best`` at ``p``) kept,
+    channel by channel."""
     firsts = joint.prior_at[0::2] - 1  # each present channel's gain: the index before its log T
     for n, k in enumerate(firsts):
         if not _far(joint, p)[n]:
