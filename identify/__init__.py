@@ -25,6 +25,7 @@ import numpy as np
 
 from .checks import check_excitation
 from .errors import IdentifyError, InsufficientExcitation
+from .kernel import holds as _kernel_holds
 from .kernel import kernel
 from .result import MarkovEstimate
 from .structured import foptd
@@ -37,6 +38,7 @@ __all__ = [
     "kernel",
     "foptd",
     "estimate",
+    "holds",
     "resolve",
     "METHODS",
     "MarkovEstimate",
@@ -51,6 +53,13 @@ METHODS: dict[str, Callable[..., MarkovEstimate]] = {
     "kernel": kernel,
     "foptd": foptd,
 }
+
+
+def holds(method: str, ny: int, nu: int, lags: int, **options) -> bool:
+    """Whether ``method`` with these options returns ``info["hold"]``, settings another record's
+    estimate can take back as option ``hold`` to be the same estimator (:func:`.kernel.holds`:
+    the kernel's per-output route); False for every other method."""
+    return method == "kernel" and _kernel_holds(ny, nu, lags, **options)
 
 
 def resolve(method: str) -> Callable[..., MarkovEstimate]:

@@ -61,7 +61,7 @@ from ._triangular import inv_upper
 from .checks import check_rank
 from .priors import precision_parts
 
-__all__ = ["OutputProblem", "plugin_noise", "output_problem", "tune_output", "SWEEPS"]
+__all__ = ["OutputProblem", "plugin_noise", "output_problem", "tune_output", "held_output", "SWEEPS"]
 
 # Gauss-Seidel sweeps over an output's channels.  The start (from the stage-1
 # estimate) is close: the second sweep moves -2 log L by little (see the tests).
@@ -371,3 +371,29 @@ def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_
         "nit": st.nit,
         "success": st.ok,
     }
+
+
+def held_output(pr: OutputProblem, gam, shape, skip, kern: str, want_se: bool):
+    """The posterior of one output under held hyperparameters: no search, one Cholesky factor.
+
+    ``gam`` (inputs,) ``log(c / σ²)``, ``shape`` (shapes, inputs) and ``skip`` (inputs,) are
+    another record's tuned values (``info["hold"]`` of :func:`identify.kernel`); the
+    posterior mean depends on ``c`` only through ``c / σ²``, so ``σ²`` is profiled on this
+    record (its marginal-likelihood optimum at the held ratios, :meth:`Marginal.profiled`)
+    and scales the standard errors.  Returns the dict of :func:`tune_output` (``nit`` 0).
+    """
+    skip = np.asarray(skip, dtype=int)
+    runs = [pr.active(b, int(skip[b])) for b in range(skip.size)]
+    cols = np.concatenate([np.arange(r.start, r.stop) for r in runs])
+    obj = Marginal(take(pr.G, runs, runs), pr.g[cols], pr.zz, pr.perp, pr.n_eq, pr.n_fir - skip, kern)
+    xr = np.concatenate([np.asarray(gam, dtype=float), np.asarray(shape, dtype=float).ravel()])
+    fun, _, x = obj.profiled(xr, grad=False)
+    if not np.isfinite(fun):
+        raise np.linalg.LinAlgError("P is not positive definite at the held hyperparameters")
+    _, s2, _, L, theta, _ = obj.parts(x)
+    pinv = None
+    if want_se:
+        Ui = inv_upper(L.T)[0]  # P^{-1} = Ui Ui'
+        pinv = np.einsum("ij,ij->i", Ui, Ui)
+    out = {"x": x, "fun": fun, "skip": skip, "theta": theta, "pinv": pinv, "s2": s2}
+    return {**out, "nit": 0, "success": True}

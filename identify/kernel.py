@@ -80,7 +80,7 @@ from scipy.signal import lfilter
 
 from ._blocks import BlockProblem, block_search, cols, earlier_starts, runs, take
 from ._common import Run, whole
-from ._decoupled import ZERO_START, output_problem, plugin_noise, tune_output
+from ._decoupled import ZERO_START, held_output, output_problem, plugin_noise, tune_output
 from ._gram import gram_parts, is_long, lag_gram, past_blocks, qr_parts, qr_parts_blocked
 from ._kernel_stage1 import SE1_LAGS, Stage1, hyper_start, stage1
 from ._tc import KERNELS, Marginal, fit_hyper
@@ -91,7 +91,7 @@ from .kernel_varx import kernel_varx
 from .result import MarkovEstimate
 from .varx import DEFAULT_MAX_ORDER
 
-__all__ = ["kernel"]
+__all__ = ["holds", "kernel"]
 
 MAX_ITER = 200
 STRUCTURES = ("fir", "varx")
@@ -108,6 +108,7 @@ _OPTIONS = {
     "delay_search": None,
     "fir_lags": None,
     "route": "auto",
+    "hold": None,
 }
 
 # The "fir" structure estimates this many times the requested lags and returns
@@ -256,8 +257,11 @@ def _coupled(rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool) -
     )
 
 
-def _per_output(rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool) -> Posterior:
-    """Stage 2 as one MISO posterior per output (:mod:`identify._decoupled`)."""
+def _per_output(
+    rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool, hold: dict | None = None
+) -> Posterior:
+    """Stage 2 as one MISO posterior per output (:mod:`identify._decoupled`); with ``hold``
+    (:func:`_read_hold`) each output's posterior at the held hyperparameters, without a search."""
     ny, nu = rec.ny, rec.nu
     nb, ns = ny * nu, 1 + (kern == "dc")
     th, pinv, s2, skip, c, shape = [], [], np.empty(ny), s1.skip.copy(), np.empty(nb), np.empty((ns, nb))
@@ -268,8 +272,11 @@ def _per_output(rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool
         lo = np.zeros(nu, dtype=int) if ZERO_START else s1.lo[chans]
         pr = output_problem(rec.y, rec.u, s1.A, s1.Sigma, vhat, i, s1.t0, N, lo)
         s2_ls = max(pr.perp / max(pr.n_eq - int(np.sum(N - s1.skip[chans])), 1), 1e-12)
-        x0 = hyper_start(s1.h1[:, i : i + 1], s1.skip[chans], nu, s2_ls, kern)
-        out = tune_output(pr, s1.skip[chans], s1.lo[chans], x0, kern, max_iter, want_se)
+        if hold is not None:
+            out = held_output(pr, hold["gamma"][i], hold["shape"][:, i], hold["skip"][i], kern, want_se)
+        else:
+            x0 = hyper_start(s1.h1[:, i : i + 1], s1.skip[chans], nu, s2_ls, kern)
+            out = tune_output(pr, s1.skip[chans], s1.lo[chans], x0, kern, max_iter, want_se)
         th.append(out["theta"])
         pinv.append(out["pinv"])
         s2[i], skip[chans] = out["s2"], out["skip"]
@@ -278,6 +285,69 @@ def _per_output(rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool
         fun, nit, ok, cond = fun + out["fun"], nit + out["nit"], ok and out["success"], max(cond, pr.cond)
     pinv_all = np.concatenate(pinv) if want_se else None
     return Posterior(np.concatenate(th), pinv_all, s2, skip, c, shape, fun, nit, ok, cond)
+
+
+def _hold(post: Posterior, ny: int, nu: int, N: int, kern: str) -> dict:
+    """The per-output route's hyperparameters as option ``hold`` takes them back (plain lists):
+    ``gamma = log(c / σ²)`` and the starts, per output and input, and the kernel shape."""
+    s2 = np.repeat(post.s2, nu)
+    return {
+        "kernel": kern.upper(),
+        "fir_lags": N,
+        "gamma": (np.log(post.c) - np.log(s2)).reshape(ny, nu).tolist(),
+        "shape": post.shape.reshape(-1, ny, nu).tolist(),
+        "skip": post.skip.reshape(ny, nu).tolist(),
+    }
+
+
+def _read_hold(hold, route: str, ny: int, nu: int, N: int, kern: str) -> dict | None:
+    """Option ``hold`` checked against this estimate (None: none given), arrays per output."""
+    if hold is None:
+        return None
+    where = "kernel: hold"
+    if route != "per_output":
+        raise IdentifyError(
+            f"{where}: only the per-output route holds hyperparameters; set route='per_output'"
+        )
+    try:
+        kind, lags = str(hold["kernel"]).lower(), int(hold["fir_lags"])
+        gam = np.asarray(hold["gamma"], dtype=float)
+        shape = np.asarray(hold["shape"], dtype=float)
+        skip = np.asarray(hold["skip"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise IdentifyError(f"{where}: not the info['hold'] of a kernel estimate ({exc})") from None
+    if kind != kern or lags != N:
+        raise IdentifyError(
+            f"{where}: held for kernel {kind!r} with {lags} FIR lags, this estimate has {kern!r} with {N};"
+            " estimate with the same options as the record the hold came from"
+        )
+    ns = 1 + (kern == "dc")
+    if gam.shape != (ny, nu) or shape.shape != (ns, ny, nu) or skip.shape != (ny, nu):
+        raise IdentifyError(f"{where}: shaped for another plant than this {ny} x {nu} record")
+    if not (np.all(np.isfinite(gam)) and np.all(np.isfinite(shape))):
+        raise IdentifyError(f"{where}: gamma and shape must be finite")
+    if not np.issubdtype(skip.dtype, np.integer) or np.any(skip < 0) or np.any(skip >= N):
+        raise IdentifyError(f"{where}: skip must be whole numbers in 0..{N - 1}")
+    return {"gamma": gam, "shape": shape, "skip": skip.astype(int)}
+
+
+def holds(ny: int, nu: int, lags: int, **options) -> bool:
+    """Whether :func:`kernel` with these options returns ``info["hold"]`` (and takes ``hold``): the
+    ``"fir"`` structure on the per-output route, which ``route="auto"`` takes past ``COUPLED_MAX``.
+
+    Why hold: each record's own marginal-likelihood search moves its hyperparameters, and now
+    and then far (a decay λ from 0.6 to 0.8 that frees a channel's tail), which gives the
+    verdict statistics of a plant with many channels heavy tails; records estimated at one
+    set of hyperparameters are one linear estimator of the data, so records compared
+    with each other (a noise floor and the record it judges) differ by the data alone.
+    A held prior also holds what the first record did not show: a channel absent or weak
+    there keeps a scale and decay that shrink a response appearing later to almost nothing,
+    and the output's other channels take it up (see the CHANGELOG).
+    """
+    if options.get("structure", _OPTIONS["structure"]) != "fir":
+        return False
+    n_fir = options.get("fir_lags") or int(np.ceil(FIR_LAG_FACTOR * lags))
+    return _route(str(options.get("route") or "auto"), ny, nu, n_fir) == "per_output"
 
 
 def _route(route: str, ny: int, nu: int, n_fir: int) -> str:
@@ -296,8 +366,11 @@ def _fir(run: Run, o: dict, n_fir: int):
     # per-output route: starts searched over SE1_LAGS lags only (see the module Notes)
     se_lags = None if route == "coupled" else SE1_LAGS
     s1 = stage1(rec, o["order"], o["max_order"], N, shift, o["lead"], o["delay_search"], se_lags)
-    stage2 = _coupled if route == "coupled" else _per_output
-    post = stage2(rec, s1, N, kern, o["max_iter"], o["stderr"])
+    hold = _read_hold(o["hold"], route, ny, nu, N, kern)
+    if route == "coupled":
+        post = _coupled(rec, s1, N, kern, o["max_iter"], o["stderr"])
+    else:
+        post = _per_output(rec, s1, N, kern, o["max_iter"], o["stderr"], hold)
     skip = post.skip
     keep = np.concatenate([ch * N + np.arange(skip[ch], N) for ch in range(ny * nu)])
     full = np.zeros(ny * nu * N)
@@ -341,6 +414,9 @@ def _fir(run: Run, o: dict, n_fir: int):
     }
     if route != "coupled":
         info["route"] = route
+        info["hold"] = _hold(post, ny, nu, N, kern)
+    if hold is not None:
+        settings["held"] = True
     out = run.lags
     resid = np.sqrt(np.diag(s1.Sigma) * post.s2)
     return h[:out], None if se is None else se[:out], settings, resid, info, [post.ok]
@@ -371,7 +447,10 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
         ``fir_lags`` (int >= lags; default 1.5 x lags: lags estimated before
         the result is truncated to ``lags``, see ``FIR_LAG_FACTOR``) and
         ``route`` (``"auto"`` default, ``"coupled"`` or ``"per_output"``: the
-        stage 2, see the module doc); ``stderr`` (bool), and the common options.
+        stage 2, see the module doc), ``hold`` (the ``info["hold"]`` of another
+        estimate of the per-output route: its hyperparameters and prior starts are
+        used instead of searching, ``σ²`` profiled on this record; see
+        :func:`holds`); ``stderr`` (bool), and the common options.
 
     Returns
     -------
@@ -387,7 +466,8 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
         for the per-output route); ``"fir"``: ``info["skipped_lags"]`` (outputs,
         inputs) - the lags before each channel's prior starts (``h`` = 0 there);
         ``info["route"]`` when the per-output route ran (``settings["route"]``
-        whenever the route was not the automatic coupled one).
+        whenever the route was not the automatic coupled one), with
+        ``info["hold"]``: this estimate's hyperparameters as option ``hold`` takes them.
 
     Notes
     -----

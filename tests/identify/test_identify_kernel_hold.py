@@ -1,0 +1,145 @@
+"""Option ``hold`` of the kernel estimator: another record's hyperparameters, no search.
+
+Oracles: the tuned estimate of the same record (held at its own hyperparameters the
+posterior is the same one); the held estimate's own ``info["hold"]`` (what it was given);
+the dense posterior mean ``(Φ'Φ + K(γ)^{-1})^{-1} Φ'y`` of one output built with numpy.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from plants import PI
+
+from mpm_testbed import identify, sim
+
+LAGS = 16
+
+
+def _record(seed: int):
+    plant = sim.FOPTDModel(
+        [[1.0, 0.3, 0.0], [0.2, 0.8, 0.25], [0.0, 0.3, 1.2]],
+        [[5.0, 7.0, 1.0], [6.0, 4.0, 8.0], [1.0, 5.0, 6.0]],
+        [[1.0, 2.0, 0.0], [3.0, 1.0, 2.0], [0.0, 2.0, 1.0]],
+    )
+    rng = np.random.default_rng(seed)
+    r = sim.random_steps(1200, [1.0] * 3, (10, 40), rng)
+    res = sim.closed_loop(plant, PI((0.4, 0.4, 0.3), (4.0, 3.0, 5.0)), r, noise_std=0.05, rng=rng)
+    return res.r, res.u, res.y
+
+
+def _kernel(rec, **kw):
+    return identify.kernel(*rec, lags=LAGS, route="per_output", **kw)
+
+
+@pytest.fixture(scope="module")
+def tuned():
+    rec = _record(4)
+    return rec, _kernel(rec)
+
+
+def test_held_at_its_own_hyperparameters_is_the_tuned_estimate(tuned):
+    rec, est = tuned
+    hold = json.loads(json.dumps(est.info["hold"]))  # as a floor file carries it
+    held = _kernel(rec, hold=hold)
+    assert held.settings["held"] is True
+    assert held.info["hyperparameters"]["iterations"] == 0
+    np.testing.assert_allclose(held.h, est.h, rtol=1e-10, atol=1e-12)
+    # σ² is profiled on the record: at the tuned ratios it is the tuned σ², so the errors agree too
+    np.testing.assert_allclose(held.stderr, est.stderr, rtol=1e-8)
+    np.testing.assert_allclose(held.info["hyperparameters"]["sigma2"], est.info["hyperparameters"]["sigma2"])
+
+
+def test_held_on_another_record_keeps_the_hyperparameters_and_fits_that_record(tuned):
+    _, est = tuned
+    other = _record(5)
+    own = _kernel(other)
+    held = _kernel(other, hold=est.info["hold"])
+    for key in ("gamma", "shape", "skip"):
+        np.testing.assert_allclose(held.info["hold"][key], est.info["hold"][key], rtol=1e-12)
+    # a different record: the held estimate is neither the first record's nor that record's own
+    assert np.abs(held.h - est.h).max() > 1e-3
+    assert np.abs(held.h - own.h).max() > 1e-6
+    # ... but an estimate of this plant as good as the tuned one (relative error of h)
+    h0 = sim.FOPTDModel(
+        [[1.0, 0.3, 0.0], [0.2, 0.8, 0.25], [0.0, 0.3, 1.2]],
+        [[5.0, 7.0, 1.0], [6.0, 4.0, 8.0], [1.0, 5.0, 6.0]],
+        [[1.0, 2.0, 0.0], [3.0, 1.0, 2.0], [0.0, 2.0, 1.0]],
+    ).markov(LAGS)
+    err = [np.linalg.norm(e.h - h0) / np.linalg.norm(h0) for e in (held, own)]
+    assert err[0] < 2.0 * err[1] + 0.02
+
+
+def test_held_posterior_mean_is_the_dense_ridge_solution(tuned):
+    """Output 2's held posterior solved densely: ``(G + K(γ)^{-1}) θ = g`` on the output's own
+    problem, and ``σ²`` the marginal likelihood's optimum ``(||y||² - g'θ) / rows``."""
+    import sys
+
+    from mpm_testbed.identify import _decoupled
+    from mpm_testbed.identify.priors import precision_parts
+
+    kmod = sys.modules["mpm_testbed.identify.kernel"]
+    rec, est = tuned
+    hold = est.info["hold"]
+    run = kmod.Run("kernel", *rec, LAGS, None, None, {}, kmod._OPTIONS)
+    n_fir = hold["fir_lags"]
+    s1 = sys.modules["mpm_testbed.identify._kernel_stage1"].stage1(
+        run.rec, None, kmod.DEFAULT_MAX_ORDER, n_fir, True, 0, None, kmod.SE1_LAGS
+    )
+    vhat = _decoupled.plugin_noise(run.rec.y, run.rec.u, s1.h1)
+    nu = run.rec.nu
+    i = 1
+    lo = np.zeros(nu, int)
+    pr = _decoupled.output_problem(run.rec.y, run.rec.u, s1.A, s1.Sigma, vhat, i, s1.t0, n_fir, lo)
+    gam, shape, skip = np.array(hold["gamma"])[i], np.array(hold["shape"])[:, i], np.array(hold["skip"])[i]
+    out = _decoupled.held_output(pr, gam, shape, skip, "dc", False)
+    cols = np.concatenate([np.arange(pr.offs[b] + skip[b], pr.offs[b] + n_fir) for b in range(nu)])
+    P = pr.G[np.ix_(cols, cols)].copy()
+    at = 0
+    for b in range(nu):
+        m = n_fir - skip[b]
+        diag, off, *_ = precision_parts("dc", m, shape[:, b])
+        P[at : at + m, at : at + m] += (np.diag(diag) + np.diag(off, 1) + np.diag(off, -1)) / np.exp(gam[b])
+        at += m
+    theta = np.linalg.solve(P, pr.g[cols])
+    np.testing.assert_allclose(out["theta"], theta, rtol=1e-8, atol=1e-12)
+    s2 = (pr.zz + pr.perp - theta @ pr.g[cols]) / pr.n_eq
+    assert out["s2"] == pytest.approx(s2, rel=1e-8)
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (lambda h: {**h, "gamma": np.asarray(h["gamma"])[:2].tolist()}, "another plant"),
+        (lambda h: {**h, "kernel": "TC"}, "kernel 'tc'"),
+        (lambda h: {**h, "fir_lags": 7}, "7 FIR lags"),
+        (lambda h: {**h, "skip": (np.asarray(h["skip"]) + 0.5).tolist()}, "whole numbers"),
+        (lambda h: {**h, "gamma": np.full((3, 3), np.nan).tolist()}, "finite"),
+        (lambda h: {"gamma": h["gamma"]}, "not the info"),
+    ],
+)
+def test_a_hold_that_does_not_fit_is_refused_by_name(tuned, change, match):
+    rec, est = tuned
+    with pytest.raises(identify.IdentifyError, match=match) as err:
+        _kernel(rec, hold=change(est.info["hold"]))
+    assert "kernel: hold" in str(err.value)
+
+
+def test_the_coupled_route_holds_nothing(tuned):
+    rec, est = tuned
+    coupled = identify.kernel(*rec, lags=LAGS, route="coupled")
+    assert "hold" not in coupled.info
+    with pytest.raises(identify.IdentifyError, match="per-output route"):
+        identify.kernel(*rec, lags=LAGS, route="coupled", hold=est.info["hold"])
+
+
+def test_holds_names_the_estimates_that_return_a_hold():
+    # 10 x 10 at 80 lags is past COUPLED_MAX (the automatic route is per output); 2 x 2 is not
+    assert identify.holds("kernel", 10, 10, 80)
+    assert not identify.holds("kernel", 2, 2, 80)
+    assert identify.holds("kernel", 2, 2, 80, route="per_output")
+    assert not identify.holds("kernel", 10, 10, 80, structure="varx")
+    assert not identify.holds("foptd", 10, 10, 80)
+    assert not identify.holds("subspace", 10, 10, 80)
