@@ -205,16 +205,24 @@ class NullSpread:
     dof : Mapping[str, (outputs, inputs) ndarray] or None
         Degrees of freedom of the t law each entry's level q is taken from:
         B - 1, or fewer where the draws have heavy tails (see :func:`_tail_dof`).
+    estimator : Mapping or None
+        Options every draw was estimated with beyond the method's own (JSON-able; e.g.
+        hyperparameters held across the records, which ``scenarios`` puts here): a record
+        tested against this floor must be estimated with them too, to be the same estimator.
     """
 
     mean: Mapping[str, NDArray[np.float64]]
     spread: Mapping[str, NDArray[np.float64]]
     draws: int
     dof: Mapping[str, NDArray[np.float64]] | None = None
+    estimator: Mapping[str, Any] | None = None
 
     @classmethod
-    def from_statistics(cls, draws: Sequence[VerdictStatistics]) -> NullSpread:
-        """Mean and spread over ``draws``; a :class:`DiagnoseError` for fewer than 5 or mixed shapes."""
+    def from_statistics(
+        cls, draws: Sequence[VerdictStatistics], estimator: Mapping[str, Any] | None = None
+    ) -> NullSpread:
+        """Mean and spread over ``draws`` (estimated with ``estimator``, see the attribute); a
+        :class:`DiagnoseError` for fewer than 5 or mixed shapes."""
         draws = list(draws)
         if len(draws) < MIN_DRAWS:
             raise DiagnoseError(
@@ -233,7 +241,7 @@ class NullSpread:
             for a in (m, s, nu):
                 a.setflags(write=False)
             mean[k], spread[k], dof[k] = m, s, nu
-        return cls(MappingProxyType(mean), MappingProxyType(spread), b, MappingProxyType(dof))
+        return cls(MappingProxyType(mean), MappingProxyType(spread), b, MappingProxyType(dof), estimator)
 
     def levels(self, false_alarm: float) -> dict[str, NDArray[np.float64]]:
         """Per statistic and channel, the multiple q of the spread a flag must exceed: Student's t at
@@ -268,6 +276,8 @@ class NullSpread:
         }
         if self.dof is not None:
             out["dof"] = {k: _listed(v) for k, v in self.dof.items()}
+        if self.estimator is not None:
+            out["estimator"] = dict(self.estimator)
         return out
 
     @classmethod
@@ -277,6 +287,9 @@ class NullSpread:
             spread = _read_statistics(doc["spread"])
             draws = int(doc["draws"])
             dof = _read_statistics(doc["dof"]) if "dof" in doc else None
+            estimator = doc.get("estimator")
+            if estimator is not None and not isinstance(estimator, Mapping):
+                raise TypeError(f"estimator is a {type(estimator).__name__}, not a table")
         except (KeyError, TypeError, ValueError) as exc:
             raise DiagnoseError(f"null: not a NullSpread document ({exc})") from None
         for a in (*mean.values(), *spread.values(), *(dof or {}).values()):
@@ -286,6 +299,7 @@ class NullSpread:
             MappingProxyType(spread),
             draws,
             None if dof is None else MappingProxyType(dof),
+            None if estimator is None else dict(estimator),
         )
 
 

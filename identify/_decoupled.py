@@ -61,7 +61,13 @@ from ._triangular import inv_upper
 from .checks import check_rank
 from .priors import precision_parts
 
-__all__ = ["OutputProblem", "plugin_noise", "output_problem", "tune_output", "held_output", "SWEEPS"]
+__all__ = [
+    "OutputProblem",
+    "plugin_noise",
+    "output_problem",
+    "tune_output",
+    "SWEEPS",
+]
 
 # Gauss-Seidel sweeps over an output's channels.  The start (from the stage-1
 # estimate) is close: the second sweep moves -2 log L by little (see the tests).
@@ -188,6 +194,7 @@ class _State:
     s2: float
     nit: int = 0
     ok: bool = True
+    held: np.ndarray | None = None  # (inputs,) bool: channels kept at their hyperparameters, not tuned
 
 
 def _add_priors(P: np.ndarray, sizes, chans, st: _State, kern: str) -> None:
@@ -246,6 +253,9 @@ def _visit(T: np.ndarray, pr: OutputProblem, st: _State, b: int, kern: str, max_
         k0 = int(sk[b]) - lo_b
         return Marginal(S[k0:, k0:], r[k0:], zz, pr.perp, pr.n_eq, [pr.n_fir - int(sk[b])], kern)
 
+    if st.held is not None and st.held[b]:
+        return _visit_held(reduced, st, b, lo)
+
     def tune(sk, x):
         res, parts = fit_hyper(reduced(sk), None, float(np.exp(x[-1])), max_iter, x0=x, profile=True)
         st.nit, st.ok = st.nit + int(res.nit), st.ok and bool(res.success)
@@ -273,6 +283,24 @@ def _visit(T: np.ndarray, pr: OutputProblem, st: _State, b: int, kern: str, max_
     st.gam[b] = res.x[0] - res.x[-1]
     st.shape[:, b] = res.x[1:-1]
     L, theta = parts[3], parts[4]  # L L' = S + K_b^{-1} on the active lags, theta its posterior mean
+    return np.asfortranarray(L.T), L.T @ theta
+
+
+def _visit_held(reduced, st: _State, b: int, lo):
+    """Channel ``b`` at its held hyperparameters: only its prior start is searched (every earlier
+    start down to ``lo[b]``, by marginal likelihood at the held ``c / σ²`` and shape, ``σ²``
+    profiled), so that a dead time shorter than the held record's is still seen; ``(U, z)`` as
+    :func:`_visit`."""
+    xr = np.concatenate([[st.gam[b]], st.shape[:, b]])
+
+    def value(sk):
+        return reduced(sk).profiled(xr, grad=False)[0]
+
+    st.skip, _ = earlier_starts(value, value(st.skip), st.skip, lo, [b])
+    obj = reduced(st.skip)
+    _, _, x = obj.profiled(xr, grad=False)
+    st.s2 = float(np.exp(x[-1]))
+    L, theta = obj.parts(x)[3:5]
     return np.asfortranarray(L.T), L.T @ theta
 
 
@@ -316,7 +344,7 @@ def _sweep(
     return U, np.concatenate([W[:, -1], z2])
 
 
-def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_se: bool):
+def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_se: bool, held=None):
     """Hyperparameters, starts and posterior of one output by Gauss-Seidel sweeps over its channels.
 
     Parameters
@@ -329,6 +357,11 @@ def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_
     kern : {"tc", "dc"}
     max_iter : int
     want_se : bool
+    held : dict, optional
+        ``gam`` (inputs,) ``log(c / σ²)``, ``shape`` (shapes, inputs), ``skip`` (inputs,) and
+        ``mask`` (inputs,) bool: the channels of ``mask`` keep these hyperparameters (their
+        visits search only their prior start from ``skip`` down, :func:`_visit_held`); the
+        others are tuned from ``x0`` as without it.
 
     Returns
     -------
@@ -346,6 +379,12 @@ def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_
         shape=np.asarray(x0[nu : nu * (1 + ns)], dtype=float).reshape(ns, nu).copy(),
         s2=s2,
     )
+    if held is not None:
+        mask = np.asarray(held["mask"], dtype=bool)
+        st.held = mask
+        st.skip[mask] = np.asarray(held["skip"], dtype=int)[mask]
+        st.gam[mask] = np.asarray(held["gam"], dtype=float)[mask]
+        st.shape[:, mask] = np.asarray(held["shape"], dtype=float)[:, mask]
     m = pr.G.shape[0]
     D = np.empty((m + 1, m + 1))
     D[:m, :m], D[:m, m], D[m, :m], D[m, m] = pr.G, pr.g, pr.g, pr.zz
@@ -371,29 +410,3 @@ def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_
         "nit": st.nit,
         "success": st.ok,
     }
-
-
-def held_output(pr: OutputProblem, gam, shape, skip, kern: str, want_se: bool):
-    """The posterior of one output under held hyperparameters: no search, one Cholesky factor.
-
-    ``gam`` (inputs,) ``log(c / σ²)``, ``shape`` (shapes, inputs) and ``skip`` (inputs,) are
-    another record's tuned values (``info["hold"]`` of :func:`identify.kernel`); the
-    posterior mean depends on ``c`` only through ``c / σ²``, so ``σ²`` is profiled on this
-    record (its marginal-likelihood optimum at the held ratios, :meth:`Marginal.profiled`)
-    and scales the standard errors.  Returns the dict of :func:`tune_output` (``nit`` 0).
-    """
-    skip = np.asarray(skip, dtype=int)
-    runs = [pr.active(b, int(skip[b])) for b in range(skip.size)]
-    cols = np.concatenate([np.arange(r.start, r.stop) for r in runs])
-    obj = Marginal(take(pr.G, runs, runs), pr.g[cols], pr.zz, pr.perp, pr.n_eq, pr.n_fir - skip, kern)
-    xr = np.concatenate([np.asarray(gam, dtype=float), np.asarray(shape, dtype=float).ravel()])
-    fun, _, x = obj.profiled(xr, grad=False)
-    if not np.isfinite(fun):
-        raise np.linalg.LinAlgError("P is not positive definite at the held hyperparameters")
-    _, s2, _, L, theta, _ = obj.parts(x)
-    pinv = None
-    if want_se:
-        Ui = inv_upper(L.T)[0]  # P^{-1} = Ui Ui'
-        pinv = np.einsum("ij,ij->i", Ui, Ui)
-    out = {"x": x, "fun": fun, "skip": skip, "theta": theta, "pinv": pinv, "s2": s2}
-    return {**out, "nit": 0, "success": True}

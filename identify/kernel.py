@@ -80,7 +80,7 @@ from scipy.signal import lfilter
 
 from ._blocks import BlockProblem, block_search, cols, earlier_starts, runs, take
 from ._common import Run, whole
-from ._decoupled import ZERO_START, held_output, output_problem, plugin_noise, tune_output
+from ._decoupled import ZERO_START, output_problem, plugin_noise, tune_output
 from ._gram import gram_parts, is_long, lag_gram, past_blocks, qr_parts, qr_parts_blocked
 from ._kernel_stage1 import SE1_LAGS, Stage1, hyper_start, stage1
 from ._tc import KERNELS, Marginal, fit_hyper
@@ -272,11 +272,12 @@ def _per_output(
         lo = np.zeros(nu, dtype=int) if ZERO_START else s1.lo[chans]
         pr = output_problem(rec.y, rec.u, s1.A, s1.Sigma, vhat, i, s1.t0, N, lo)
         s2_ls = max(pr.perp / max(pr.n_eq - int(np.sum(N - s1.skip[chans])), 1), 1e-12)
+        x0 = hyper_start(s1.h1[:, i : i + 1], s1.skip[chans], nu, s2_ls, kern)
+        held = None
         if hold is not None:
-            out = held_output(pr, hold["gamma"][i], hold["shape"][:, i], hold["skip"][i], kern, want_se)
-        else:
-            x0 = hyper_start(s1.h1[:, i : i + 1], s1.skip[chans], nu, s2_ls, kern)
-            out = tune_output(pr, s1.skip[chans], s1.lo[chans], x0, kern, max_iter, want_se)
+            held = {"gam": hold["gamma"][i], "shape": hold["shape"][:, i], "skip": hold["skip"][i]}
+            held["mask"] = ~hold["free"][i]
+        out = tune_output(pr, s1.skip[chans], s1.lo[chans], x0, kern, max_iter, want_se, held)
         th.append(out["theta"])
         pinv.append(out["pinv"])
         s2[i], skip[chans] = out["s2"], out["skip"]
@@ -287,16 +288,19 @@ def _per_output(
     return Posterior(np.concatenate(th), pinv_all, s2, skip, c, shape, fun, nit, ok, cond)
 
 
-def _hold(post: Posterior, ny: int, nu: int, N: int, kern: str) -> dict:
+def _hold(post: Posterior, ny: int, nu: int, N: int, kern: str, given: dict | None) -> dict:
     """The per-output route's hyperparameters as option ``hold`` takes them back (plain lists):
-    ``gamma = log(c / σ²)`` and the starts, per output and input, and the kernel shape."""
+    ``gamma = log(c / σ²)``, the starts and the kernel shape per output and input, and ``free``:
+    the channels a held estimate tunes on its own record (none, or the ``given`` hold's)."""
     s2 = np.repeat(post.s2, nu)
+    free = np.zeros((ny, nu), dtype=bool) if given is None else given["free"]
     return {
         "kernel": kern.upper(),
         "fir_lags": N,
         "gamma": (np.log(post.c) - np.log(s2)).reshape(ny, nu).tolist(),
         "shape": post.shape.reshape(-1, ny, nu).tolist(),
         "skip": post.skip.reshape(ny, nu).tolist(),
+        "free": np.asarray(free, dtype=bool).tolist(),
     }
 
 
@@ -314,6 +318,7 @@ def _read_hold(hold, route: str, ny: int, nu: int, N: int, kern: str) -> dict | 
         gam = np.asarray(hold["gamma"], dtype=float)
         shape = np.asarray(hold["shape"], dtype=float)
         skip = np.asarray(hold["skip"])
+        free = np.asarray(hold["free"])
     except (KeyError, TypeError, ValueError) as exc:
         raise IdentifyError(f"{where}: not the info['hold'] of a kernel estimate ({exc})") from None
     if kind != kern or lags != N:
@@ -322,13 +327,15 @@ def _read_hold(hold, route: str, ny: int, nu: int, N: int, kern: str) -> dict | 
             " estimate with the same options as the record the hold came from"
         )
     ns = 1 + (kern == "dc")
-    if gam.shape != (ny, nu) or shape.shape != (ns, ny, nu) or skip.shape != (ny, nu):
+    if shape.shape != (ns, ny, nu) or any(a.shape != (ny, nu) for a in (gam, skip, free)):
         raise IdentifyError(f"{where}: shaped for another plant than this {ny} x {nu} record")
     if not (np.all(np.isfinite(gam)) and np.all(np.isfinite(shape))):
         raise IdentifyError(f"{where}: gamma and shape must be finite")
     if not np.issubdtype(skip.dtype, np.integer) or np.any(skip < 0) or np.any(skip >= N):
         raise IdentifyError(f"{where}: skip must be whole numbers in 0..{N - 1}")
-    return {"gamma": gam, "shape": shape, "skip": skip.astype(int)}
+    if free.dtype != bool:
+        raise IdentifyError(f"{where}: free must be true or false per channel")
+    return {"gamma": gam, "shape": shape, "skip": skip.astype(int), "free": free}
 
 
 def holds(ny: int, nu: int, lags: int, **options) -> bool:
@@ -340,9 +347,10 @@ def holds(ny: int, nu: int, lags: int, **options) -> bool:
     verdict statistics of a plant with many channels heavy tails; records estimated at one
     set of hyperparameters are one linear estimator of the data, so records compared
     with each other (a noise floor and the record it judges) differ by the data alone.
-    A held prior also holds what the first record did not show: a channel absent or weak
-    there keeps a scale and decay that shrink a response appearing later to almost nothing,
-    and the output's other channels take it up (see the CHANGELOG).
+    A held prior also holds what the first record did not show: a channel absent there keeps
+    a scale and decay that shrink a response appearing later to almost nothing, and the
+    output's other channels take it up.  The hold's ``free`` mask names the channels to tune
+    on every record instead (``scenarios`` frees those the control model lacks).
     """
     if options.get("structure", _OPTIONS["structure"]) != "fir":
         return False
@@ -414,7 +422,7 @@ def _fir(run: Run, o: dict, n_fir: int):
     }
     if route != "coupled":
         info["route"] = route
-        info["hold"] = _hold(post, ny, nu, N, kern)
+        info["hold"] = _hold(post, ny, nu, N, kern, hold)
     if hold is not None:
         settings["held"] = True
     out = run.lags
@@ -448,9 +456,10 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
         the result is truncated to ``lags``, see ``FIR_LAG_FACTOR``) and
         ``route`` (``"auto"`` default, ``"coupled"`` or ``"per_output"``: the
         stage 2, see the module doc), ``hold`` (the ``info["hold"]`` of another
-        estimate of the per-output route: its hyperparameters and prior starts are
-        used instead of searching, ``σ²`` profiled on this record; see
-        :func:`holds`); ``stderr`` (bool), and the common options.
+        estimate of the per-output route: its hyperparameters instead of a search, but
+        for the channels its ``free`` (outputs x inputs, bool) marks; the held prior
+        starts searched from there down to lag 0 and ``σ²`` profiled, by this record's
+        marginal likelihood; see :func:`holds`); ``stderr`` (bool), the common options.
 
     Returns
     -------

@@ -9,6 +9,19 @@ detectability (see :mod:`diagnose.null`).  The floor does not depend on the mism
 that holds it (and stores it there otherwise, :class:`FloorJob`), and measures its records
 on an ``executor`` when given one, each record in one BLAS thread wherever it runs, so the
 floor is the same bits on any number of workers.
+
+Held hyperparameters.  Where the estimator can hold them (:func:`holds`: the kernel
+estimator's per-output route, which a scenario naming no method gets past 64
+channels), every record of the floor and every record judged against it is estimated
+at the hyperparameters tuned on the floor's first record (:func:`floor_hold`), so the
+floor measures the spread of one estimator over the data.  Each record's own
+marginal-likelihood search moves them, and at 10x10 now and then far (a decay from 0.6
+to 0.8 that frees a strong channel's tail): statistics with tails a 30-record floor
+does not see, false alarms, and changes named after the wrong parameter.  The channels
+the control model lacks are tuned on every record (the hold's ``free``): the first
+record saw no response there, and a prior held at its noise would shrink one that
+appears to nothing and let the output's other channels take it up.  The hold travels
+with the floor (``NullSpread.estimator``), into its cache file and a study's runs.
 """
 
 from __future__ import annotations
@@ -18,7 +31,7 @@ from concurrent.futures import Executor, Future
 
 import numpy as np
 
-from mpm_testbed import diagnose
+from mpm_testbed import diagnose, identify
 from mpm_testbed._warnings import FloorCacheWarning
 
 from .errors import ScenarioError
@@ -26,7 +39,17 @@ from .floor_cache import FloorCache, FloorOrigin, floor_key
 from .record import Seed, estimate_markov, noise_level, record_statistics, simulate_record
 from .schema import Scenario
 
-__all__ = ["NULL_KEY", "FloorJob", "given_floor", "null_draw", "null_seed", "null_spread", "start_floor"]
+__all__ = [
+    "NULL_KEY",
+    "FloorJob",
+    "floor_hold",
+    "given_floor",
+    "holds",
+    "null_draw",
+    "null_seed",
+    "null_spread",
+    "start_floor",
+]
 
 # spawn-key prefix of the nominal records that measure the noise floor (Monte Carlo runs use keys below)
 NULL_KEY = 2_000_000
@@ -38,11 +61,30 @@ def null_seed(seed: Seed, k: int) -> np.random.SeedSequence:
     return np.random.SeedSequence(entropy, spawn_key=(NULL_KEY, k))
 
 
-def null_draw(scenario: Scenario, seed: Seed, method: str) -> diagnose.VerdictStatistics:
-    """The verdict statistics of one independent nominal record (the control model as the plant)."""
+def holds(scenario: Scenario, method: str) -> bool:
+    """Whether ``method`` on ``scenario`` holds its hyperparameters across the floor's records and
+    the records judged against it (see the module doc)."""
+    m = scenario.model
+    opts = scenario.identification_options if method == scenario.method else {}
+    return identify.holds(method, m.n_outputs, m.n_inputs, scenario.lags, **opts)
+
+
+def floor_hold(scenario: Scenario, seed: Seed, method: str) -> dict:
+    """The hyperparameters of the floor of root ``seed``: tuned on its first nominal record, with the
+    channels the control model lacks ``free`` (tuned on every record; see the module doc)."""
+    rec = simulate_record(scenario, null_seed(seed, 0), plant=scenario.model)
+    hold = dict(estimate_markov(scenario, rec, method).info["hold"])
+    absent = np.all(scenario.model.markov(scenario.lags) == 0, axis=0)
+    hold["free"] = (np.asarray(hold["free"], dtype=bool) | absent).tolist()
+    return hold
+
+
+def null_draw(scenario: Scenario, seed: Seed, method: str, hold=None) -> diagnose.VerdictStatistics:
+    """The verdict statistics of one independent nominal record (the control model as the plant),
+    estimated with the floor's ``hold`` (:func:`floor_hold`) when it has one."""
     h0 = scenario.model.markov(scenario.lags)
     rec = simulate_record(scenario, seed, plant=scenario.model)
-    est = estimate_markov(scenario, rec, method)
+    est = estimate_markov(scenario, rec, method, hold)
     return record_statistics(scenario.model, est.h, h0, noise_level(est))[1]
 
 
@@ -78,17 +120,38 @@ def null_spread(
     method = scenario.method if method is None else method
     if runs == 0:
         return None
-    return _spread_of(_collect(_submit(scenario, seed, method, runs, executor), scenario, seed, method, runs))
+    hold = _hold_here(_submit_hold(scenario, seed, method, executor), scenario, seed, method)
+    futures = _submit(scenario, seed, method, runs, executor, hold)
+    return _spread_of(_collect(futures, scenario, seed, method, runs, hold), hold)
 
 
-def _submit(scenario: Scenario, seed: Seed, method: str, runs: int, executor: Executor | None):
+def _submit_hold(scenario: Scenario, seed: Seed, method: str, executor: Executor | None):
+    """The future of the floor's hold on ``executor`` (None without one or without a hold)."""
+    if executor is None or not holds(scenario, method):
+        return None
+    return executor.submit(floor_hold, scenario, seed, method)
+
+
+def _hold_here(future: Future | None, scenario: Scenario, seed: Seed, method: str) -> dict | None:
+    """The floor's hold: from ``future``, or computed here in one BLAS thread; None without one."""
+    if future is not None:
+        return future.result()
+    if not holds(scenario, method):
+        return None
+    from .montecarlo.executors import single_blas_thread_here
+
+    with single_blas_thread_here():
+        return floor_hold(scenario, seed, method)
+
+
+def _submit(scenario: Scenario, seed: Seed, method: str, runs: int, executor: Executor | None, hold=None):
     """The futures of the floor's ``runs`` records on ``executor`` (None without one: computed later)."""
     if executor is None:
         return None
-    return [executor.submit(null_draw, scenario, null_seed(seed, k), method) for k in range(runs)]
+    return [executor.submit(null_draw, scenario, null_seed(seed, k), method, hold) for k in range(runs)]
 
 
-def _collect(futures: list[Future] | None, scenario: Scenario, seed: Seed, method: str, runs: int):
+def _collect(futures: list[Future] | None, scenario: Scenario, seed: Seed, method: str, runs: int, hold=None):
     """The floor's records, in order: from ``futures``, or computed here in one BLAS thread (the bits
     a pinned worker computes)."""
     if futures is not None:
@@ -100,13 +163,21 @@ def _collect(futures: list[Future] | None, scenario: Scenario, seed: Seed, metho
     from .montecarlo.executors import single_blas_thread_here
 
     with single_blas_thread_here():
-        return [null_draw(scenario, null_seed(seed, k), method) for k in range(runs)]
+        return [null_draw(scenario, null_seed(seed, k), method, hold) for k in range(runs)]
 
 
-def _spread_of(draws: list[diagnose.VerdictStatistics]) -> diagnose.NullSpread:
-    """The spread of ``draws`` as its JSON form reads back (infinities as NaN), so a floor computed
-    here and one read from a file or a study's record give the same verdicts."""
-    return diagnose.NullSpread.from_dict(diagnose.NullSpread.from_statistics(draws).to_dict())
+def _spread_of(draws: list[diagnose.VerdictStatistics], hold=None) -> diagnose.NullSpread:
+    """The spread of ``draws`` (estimated with ``hold``) as its JSON form reads back (infinities as
+    NaN), so a floor computed here and one read from a file or a study's record give the same verdicts."""
+    estimator = None if hold is None else {"hold": hold}
+    return diagnose.NullSpread.from_dict(diagnose.NullSpread.from_statistics(draws, estimator).to_dict())
+
+
+def floor_estimator_hold(null) -> dict | None:
+    """The hold a floor's records were estimated with (None: none, or no measured floor)."""
+    if not isinstance(null, diagnose.NullSpread) or not null.estimator:
+        return None
+    return null.estimator.get("hold")
 
 
 class FloorJob:
@@ -130,15 +201,33 @@ class FloorJob:
                 self.key, self.parts, shape=(m.n_outputs, m.n_inputs), draws=scenario.null_runs
             )
             self.notes += [why] if why else []
-        if self.null is None:
+        self.executor = executor
+        self._hold: dict | None = None
+        self._hold_future: Future | None = None
+        self._holds = self.null is None and holds(scenario, method)
+        if self.null is None and self._holds:  # the records wait for the hold (hold())
+            self._hold_future = _submit_hold(scenario, seed, method, executor)
+        elif self.null is None:
             self.futures = _submit(scenario, seed, method, scenario.null_runs, executor)
+
+    def hold(self) -> dict | None:
+        """The hold the run's own records are estimated with (None: the floor holds none).  Computing
+        the floor's hold, here or from its worker, starts its other records."""
+        if self.null is not None:
+            return floor_estimator_hold(self.null)
+        if self._holds and self._hold is None:
+            self._hold = _hold_here(self._hold_future, self.scenario, self.seed, self.method)
+            scn = self.scenario
+            self.futures = _submit(scn, self.seed, self.method, scn.null_runs, self.executor, self._hold)
+        return self._hold
 
     def result(self) -> tuple[diagnose.NullSpread, FloorOrigin]:
         if self.null is not None and self.cache is not None:
             return self.null, FloorOrigin("loaded", str(self.cache.path(self.key)), tuple(self.notes))
         scn = self.scenario
-        draws = _collect(self.futures, scn, self.seed, self.method, scn.null_runs)
-        null, path = _spread_of(draws), None
+        hold = self.hold()
+        draws = _collect(self.futures, scn, self.seed, self.method, scn.null_runs, hold)
+        null, path = _spread_of(draws, hold), None
         if self.cache is not None:
             about = {"scenario": scn.name, "method": self.method, "null_runs": scn.null_runs}
             try:

@@ -89,13 +89,14 @@ def resolve_method(method: str):
     return identify.resolve(method)
 
 
-def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
+def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str, hold=None):
     """Identify ``rec`` with ``method`` under the scenario's lags and input limits.
 
-    The scenario's identification options apply only to its own method.  The external signals
-    ``r`` the estimator gets are the setpoints, then the dither of each dithered input
-    (``[excitation]``).  Raises ScenarioError when the estimator returns Markov parameters of the
-    wrong shape.
+    The scenario's identification options apply only to its own method; ``hold`` (the
+    :func:`.floor.floor_hold` of the noise floor the record is judged against) is the
+    estimator option ``hold``.  The external signals ``r`` the estimator gets are the
+    setpoints, then the dither of each dithered input (``[excitation]``).  Raises
+    ScenarioError when the estimator returns Markov parameters of the wrong shape.
     """
     settings = scenario.mpc
     nu = scenario.model.n_inputs
@@ -106,6 +107,8 @@ def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str):
     opts = scenario.identification_options if method == scenario.method else {}
     if method == "foptd":
         opts = {**structure_options(scenario.model), **opts}
+    if hold is not None:
+        opts = {**opts, "hold": hold}
     ramps = integrating_outputs(scenario.model)
     y = rec.y
     if ramps.size:

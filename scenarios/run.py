@@ -24,7 +24,7 @@ import numpy as np
 from mpm_testbed import diagnose, sim
 from mpm_testbed._warnings import EstimateWarning
 
-from .floor import NULL_KEY, given_floor, null_seed, null_spread, start_floor
+from .floor import NULL_KEY, floor_estimator_hold, given_floor, holds, null_seed, null_spread, start_floor
 from .floor_cache import FloorCache, FloorOrigin
 from .record import (
     Seed,
@@ -218,7 +218,7 @@ def _warn(reasons, prefix: str = "") -> None:
         warnings.warn(prefix + w, EstimateWarning, stacklevel=3)
 
 
-def _baseline(scenario: Scenario, seed: Seed, baseline_seed: Seed | None, baseline, method: str):
+def _baseline(scenario: Scenario, seed: Seed, baseline_seed: Seed | None, baseline, method: str, hold=None):
     """``(record, estimate, seed)`` of the nominal baseline (all None without one)."""
     if scenario.baseline != "nominal":
         return None, None, None
@@ -226,7 +226,7 @@ def _baseline(scenario: Scenario, seed: Seed, baseline_seed: Seed | None, baseli
     if baseline is not None:
         return (*baseline, b_seed)
     b_rec = simulate_record(scenario, b_seed, plant=scenario.model)
-    b_est = estimate_markov(scenario, b_rec, method)
+    b_est = estimate_markov(scenario, b_rec, method, hold)
     _warn(b_est.warnings, "baseline: ")
     return b_rec, b_est, b_seed
 
@@ -306,11 +306,15 @@ def run_scenario(
     rec = simulate_record(scenario, seed) if record is None else record
     t["simulate"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    est = estimate_markov(scenario, rec, method)
+    # the floor's held hyperparameters, if it holds them: this run's records are the same estimator
+    hold = job.hold() if job is not None else floor_estimator_hold(null) if holds(scenario, method) else None
+    t_floor += time.perf_counter() - t0
+    t0 = time.perf_counter()
+    est = estimate_markov(scenario, rec, method, hold)
     _warn(est.warnings)
     t["identify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    b_rec, b_est, b_seed = _baseline(scenario, seed, baseline_seed, baseline, method)
+    b_rec, b_est, b_seed = _baseline(scenario, seed, baseline_seed, baseline, method, hold)
     t["baseline"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     null, origin = job.result() if job is not None else given_floor(null)

@@ -224,18 +224,35 @@ def _finite(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None
 
 
-def null_one(scenario_path: str, k: int, root_seed: int, method: str | None = None) -> dict[str, Any]:
+def null_one(
+    scenario_path: str, k: int, root_seed: int, method: str | None = None, hold=None
+) -> dict[str, Any]:
     """Nominal record ``k`` of a study's noise floor: its verdict statistics, as JSON-able lists.
 
     A top-level function of plain arguments, so it pickles to any worker; seeded by
-    :func:`..floor.null_seed` from the study's root seed, so every executor gives the same floor."""
+    :func:`..floor.null_seed` from the study's root seed, so every executor gives the same floor;
+    estimated with the floor's ``hold`` (:func:`hold_one`) when it has one."""
     from ..floor import null_draw, null_seed
 
     scn = load_variant(scenario_path).with_overrides(method=method)
     with warnings.catch_warnings():
         warnings.filterwarnings("error", message=FLOATING_POINT_WARNINGS, category=RuntimeWarning)
         warnings.simplefilter("ignore", MPMWarning)
-        return null_draw(scn, null_seed(root_seed, k), scn.method).as_dict()
+        return null_draw(scn, null_seed(root_seed, k), scn.method, hold).as_dict()
+
+
+def hold_one(scenario_path: str, root_seed: int, method: str | None = None) -> dict[str, Any] | None:
+    """The held hyperparameters of a study's noise floor (:func:`..floor.floor_hold`), None where its
+    estimator holds none; a top-level function of plain arguments, as :func:`null_one`."""
+    from ..floor import floor_hold, holds
+
+    scn = load_variant(scenario_path).with_overrides(method=method)
+    if not holds(scn, scn.method):
+        return None
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=FLOATING_POINT_WARNINGS, category=RuntimeWarning)
+        warnings.simplefilter("ignore", MPMWarning)
+        return floor_hold(scn, root_seed, scn.method)
 
 
 # Floors already measured in this process, by what they depend on: the nominal and mismatch variants
@@ -268,12 +285,15 @@ def study_null(
     if key not in _NULLS:
         ks = range(scn.null_runs)
         if executor is None:
-            draws = [null_one(path, k, scn.seed, scn.method) for k in ks]
+            hold = hold_one(path, scn.seed, scn.method)
+            draws = [null_one(path, k, scn.seed, scn.method, hold) for k in ks]
         else:
-            futs = [executor.submit(null_one, path, k, scn.seed, scn.method) for k in ks]
+            hold = executor.submit(hold_one, path, scn.seed, scn.method).result()
+            futs = [executor.submit(null_one, path, k, scn.seed, scn.method, hold) for k in ks]
             draws = [f.result() for f in futs]
         stats = [diagnose.VerdictStatistics.from_dict(d) for d in draws]
-        _NULLS[key] = diagnose.NullSpread.from_statistics(stats).to_dict()
+        estimator = None if hold is None else {"hold": hold}
+        _NULLS[key] = diagnose.NullSpread.from_statistics(stats, estimator).to_dict()
     return _NULLS[key]
 
 

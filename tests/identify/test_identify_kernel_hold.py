@@ -72,41 +72,34 @@ def test_held_on_another_record_keeps_the_hyperparameters_and_fits_that_record(t
     assert err[0] < 2.0 * err[1] + 0.02
 
 
-def test_held_posterior_mean_is_the_dense_ridge_solution(tuned):
-    """Output 2's held posterior solved densely: ``(G + K(γ)^{-1}) θ = g`` on the output's own
-    problem, and ``σ²`` the marginal likelihood's optimum ``(||y||² - g'θ) / rows``."""
-    import sys
-
-    from mpm_testbed.identify import _decoupled
-    from mpm_testbed.identify.priors import precision_parts
-
-    kmod = sys.modules["mpm_testbed.identify.kernel"]
-    rec, est = tuned
-    hold = est.info["hold"]
-    run = kmod.Run("kernel", *rec, LAGS, None, None, {}, kmod._OPTIONS)
-    n_fir = hold["fir_lags"]
-    s1 = sys.modules["mpm_testbed.identify._kernel_stage1"].stage1(
-        run.rec, None, kmod.DEFAULT_MAX_ORDER, n_fir, True, 0, None, kmod.SE1_LAGS
+def _plant(d11: float) -> sim.FOPTDModel:
+    return sim.FOPTDModel(
+        [[1.0, 0.3, 0.0], [0.2, 0.8, 0.25], [0.0, 0.3, 1.2]],
+        [[5.0, 7.0, 1.0], [6.0, 4.0, 8.0], [1.0, 5.0, 6.0]],
+        [[d11, 2.0, 0.0], [3.0, 1.0, 2.0], [0.0, 2.0, 1.0]],
     )
-    vhat = _decoupled.plugin_noise(run.rec.y, run.rec.u, s1.h1)
-    nu = run.rec.nu
-    i = 1
-    lo = np.zeros(nu, int)
-    pr = _decoupled.output_problem(run.rec.y, run.rec.u, s1.A, s1.Sigma, vhat, i, s1.t0, n_fir, lo)
-    gam, shape, skip = np.array(hold["gamma"])[i], np.array(hold["shape"])[:, i], np.array(hold["skip"])[i]
-    out = _decoupled.held_output(pr, gam, shape, skip, "dc", False)
-    cols = np.concatenate([np.arange(pr.offs[b] + skip[b], pr.offs[b] + n_fir) for b in range(nu)])
-    P = pr.G[np.ix_(cols, cols)].copy()
-    at = 0
-    for b in range(nu):
-        m = n_fir - skip[b]
-        diag, off, *_ = precision_parts("dc", m, shape[:, b])
-        P[at : at + m, at : at + m] += (np.diag(diag) + np.diag(off, 1) + np.diag(off, -1)) / np.exp(gam[b])
-        at += m
-    theta = np.linalg.solve(P, pr.g[cols])
-    np.testing.assert_allclose(out["theta"], theta, rtol=1e-8, atol=1e-12)
-    s2 = (pr.zz + pr.perp - theta @ pr.g[cols]) / pr.n_eq
-    assert out["s2"] == pytest.approx(s2, rel=1e-8)
+
+
+def _loop(plant, seed: int):
+    rng = np.random.default_rng(seed)
+    r = sim.random_steps(1200, [1.0] * 3, (10, 40), rng)
+    res = sim.closed_loop(plant, PI((0.4, 0.4, 0.3), (4.0, 3.0, 5.0)), r, noise_std=0.05, rng=rng)
+    return res.r, res.u, res.y
+
+
+def test_a_held_prior_start_moves_earlier_when_the_dead_time_shortens():
+    """Held at a record whose p11 has 5 samples of dead time, a record where it has 1: the held
+    channel's prior start is searched again, so the early response is estimated, not cut off."""
+    slow = _kernel(_loop(_plant(5.0), 4))
+    start = slow.info["hold"]["skip"][0][0]
+    assert start >= 4
+    plant = _plant(1.0)
+    held = _kernel(_loop(plant, 5), hold=slow.info["hold"])
+    assert held.info["hold"]["skip"][0][0] <= 2
+    h0 = plant.markov(LAGS)[:, 0, 0]
+    assert np.linalg.norm(held.h[:, 0, 0] - h0) < 0.1 * np.linalg.norm(h0)
+    # the lags before the held start carry the response (a prior cut there would leave them 0)
+    assert np.all(np.abs(held.h[2:start, 0, 0] - h0[2:start]) < 0.3 * np.abs(h0[2:start]) + 0.01)
 
 
 @pytest.mark.parametrize(
@@ -118,6 +111,7 @@ def test_held_posterior_mean_is_the_dense_ridge_solution(tuned):
         (lambda h: {**h, "skip": (np.asarray(h["skip"]) + 0.5).tolist()}, "whole numbers"),
         (lambda h: {**h, "gamma": np.full((3, 3), np.nan).tolist()}, "finite"),
         (lambda h: {"gamma": h["gamma"]}, "not the info"),
+        (lambda h: {**h, "free": np.zeros((3, 3)).tolist()}, "true or false"),
     ],
 )
 def test_a_hold_that_does_not_fit_is_refused_by_name(tuned, change, match):
@@ -143,3 +137,21 @@ def test_holds_names_the_estimates_that_return_a_hold():
     assert not identify.holds("kernel", 10, 10, 80, structure="varx")
     assert not identify.holds("foptd", 10, 10, 80)
     assert not identify.holds("subspace", 10, 10, 80)
+
+
+def test_a_free_channel_is_tuned_on_the_record_and_the_others_stay_held(tuned):
+    _, est = tuned
+    other = _record(5)
+    hold = {**est.info["hold"], "free": [[False, True, False], [False] * 3, [False] * 3]}
+    part = _kernel(other, hold=hold)
+    full = _kernel(other, hold=est.info["hold"])
+    gam, held = np.asarray(part.info["hold"]["gamma"]), np.asarray(est.info["hold"]["gamma"])
+    mask = ~np.asarray(hold["free"])
+    np.testing.assert_allclose(gam[mask], held[mask], rtol=1e-12)
+    assert abs(gam[0, 1] - held[0, 1]) > 1e-3
+    assert part.info["hold"]["free"] == hold["free"]
+    # the channel's own search can only raise the likelihood the held values give output 1
+    assert part.info["hyperparameters"]["iterations"] > 0
+    assert part.info["hyperparameters"]["objective"] <= full.info["hyperparameters"]["objective"] + 1e-9
+    # the outputs without a free channel are the fully held estimate's
+    np.testing.assert_allclose(part.h[:, 1:, :], full.h[:, 1:, :], rtol=1e-10, atol=1e-12)

@@ -20,8 +20,10 @@ def doubtful(monkeypatch):
     """Every estimate carries one reason for doubt."""
     real = run_mod.estimate_markov
 
-    def estimate(scenario, rec, method):
-        return dataclasses.replace(real(scenario, rec, method), warnings=("inputs sat on their bounds",))
+    def estimate(scenario, rec, method, hold=None):
+        return dataclasses.replace(
+            real(scenario, rec, method, hold), warnings=("inputs sat on their bounds",)
+        )
 
     monkeypatch.setattr(run_mod, "estimate_markov", estimate)
 
