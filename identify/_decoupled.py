@@ -254,7 +254,10 @@ def _visit(T: np.ndarray, pr: OutputProblem, st: _State, b: int, kern: str, max_
         return Marginal(S[k0:, k0:], r[k0:], zz, pr.perp, pr.n_eq, [pr.n_fir - int(sk[b])], kern)
 
     if st.held is not None and st.held[b]:
-        return _visit_held(reduced, st, b, lo)
+        out = _visit_held(reduced, st, b, lo)
+        if out is not None:
+            return out
+        # the record moved the channel's dead time: it is tuned here, from the held values
 
     def tune(sk, x):
         res, parts = fit_hyper(reduced(sk), None, float(np.exp(x[-1])), max_iter, x0=x, profile=True)
@@ -287,16 +290,21 @@ def _visit(T: np.ndarray, pr: OutputProblem, st: _State, b: int, kern: str, max_
 
 
 def _visit_held(reduced, st: _State, b: int, lo):
-    """Channel ``b`` at its held hyperparameters: only its prior start is searched (every earlier
-    start down to ``lo[b]``, by marginal likelihood at the held ``c / σ²`` and shape, ``σ²``
-    profiled), so that a dead time shorter than the held record's is still seen; ``(U, z)`` as
-    :func:`_visit`."""
+    """Channel ``b`` at its held hyperparameters, ``σ²`` profiled: ``(U, z)`` as :func:`_visit`, or
+    None when this record puts its prior start earlier (every earlier start down to ``lo[b]``
+    compared by marginal likelihood at the held ``c / σ²`` and shape).  A held shape belongs to
+    the held start; a dead time that moved is a changed channel, which :func:`_visit` then tunes
+    on the record (held there, its shape would misplace the response and push the misfit into
+    the output's other channels)."""
     xr = np.concatenate([[st.gam[b]], st.shape[:, b]])
 
     def value(sk):
         return reduced(sk).profiled(xr, grad=False)[0]
 
-    st.skip, _ = earlier_starts(value, value(st.skip), st.skip, lo, [b])
+    skip, moved = earlier_starts(value, value(st.skip), st.skip, lo, [b])
+    if moved:
+        st.skip = skip
+        return None
     obj = reduced(st.skip)
     _, _, x = obj.profiled(xr, grad=False)
     st.s2 = float(np.exp(x[-1]))

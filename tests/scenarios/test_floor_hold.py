@@ -114,3 +114,19 @@ def test_a_floor_of_an_estimator_that_holds_nothing_carries_no_hold(scn):
     varx = null_spread(scn, method="varx")
     assert varx.estimator is None
     assert run_scenario(scn, method="varx", null=varx).estimate.settings.get("held") is None
+
+
+def test_a_study_gives_the_same_records_on_workers_and_held_runs_match_run_scenario(scenario_path, scn):
+    from mpm_testbed.scenarios.montecarlo.study import _NULLS, run_study, strip_timings
+
+    here = run_study(scenario_path, 2)
+    _NULLS.clear()  # the workers' study measures its own floor
+    with open_executor(2) as ex:
+        there = run_study(scenario_path, 2, executor=ex)
+    assert [strip_timings(r) for r in here.records] == [strip_timings(r) for r in there.records]
+    assert all(r.error is None for r in here.records)
+    # run 0 of the study is run_scenario at the study's seed with the shared (held) floor
+    ss = np.random.SeedSequence(scn.seed, spawn_key=(0,))
+    bs = np.random.SeedSequence(scn.seed, spawn_key=(0, 1_000_000))
+    alone = run_scenario(scn, seed=ss, baseline_seed=bs, null=null_spread(scn))
+    assert here.records[0].channels == {n: v.as_dict() for n, v in alone.diagnosis.channels.items()}
