@@ -10,6 +10,9 @@ records of the scenario's control model once (estimates kept), then for each dis
 floor the runs with any flag (and which channels), and the share of channel verdicts inconclusive.
 The mean over floors estimates the per-run false-alarm rate the family-wise level promises to hold.
 Records are seeded ``SeedSequence(seed, spawn_key=(3_000_000, k))``, apart from any study's floor.
+Where the estimator holds its hyperparameters (``scenarios.floor.holds``: the kernel past 64 channels),
+every record is estimated at the hold a study's floor of root ``--seed`` would use
+(``scenarios.floor.floor_hold``), as the records of a run and of its floor are.
 """
 
 from __future__ import annotations
@@ -24,16 +27,17 @@ import numpy as np
 
 from mpm_testbed import diagnose
 from mpm_testbed.scenarios import run as R
+from mpm_testbed.scenarios.floor import floor_hold, holds
 from mpm_testbed.scenarios.montecarlo import load_variant
 
 _KEY = 3_000_000
 
 
-def _record(path: str, seed: int, k: int):
+def _record(path: str, seed: int, k: int, hold=None):
     """Estimate ``(h, stderr or None)`` of nominal record ``k`` (the control model as the plant)."""
     scn = load_variant(path)
     rec = R.simulate_record(scn, np.random.SeedSequence(seed, spawn_key=(_KEY, k)), plant=scn.model)
-    est = R.estimate_markov(scn, rec, scn.method)
+    est = R.estimate_markov(scn, rec, scn.method, hold)
     return np.asarray(est.h), R.noise_level(est)
 
 
@@ -52,8 +56,9 @@ def main(argv=None) -> int:
     scn = load_variant(path)
     t0 = time.perf_counter()
     n = args.records
+    hold = floor_hold(scn, args.seed, scn.method) if holds(scn, scn.method) else None
     with ProcessPoolExecutor(max(args.workers, 1)) as ex:
-        est = list(ex.map(_record, [path] * n, [args.seed] * n, range(n)))
+        est = list(ex.map(_record, [path] * n, [args.seed] * n, range(n), [hold] * n))
     drawn = time.perf_counter() - t0
     h0 = scn.model.markov(scn.lags)
     parts = [R.record_statistics(scn.model, h, h0, se) for h, se in est]

@@ -101,6 +101,9 @@ class RunResult:
         }
         if thr.critical_values:  # they replace the family-wise level for these channels
             out["critical_values"] = {c: dict(v) for c, v in thr.critical_values.items()}
+        hold = floor_estimator_hold(null)
+        if hold is not None:  # every record estimated at the hyperparameters of the floor's first
+            out["held_hyperparameters"] = {"free": hold["free"]}
         return out
 
     def noise_floor_description(self) -> str:
@@ -110,6 +113,10 @@ class RunResult:
             return "the paper's levels I against the baseline (false alarms not held per run)"
         given = nf.get("critical_values")
         what = f"; critical values given for {', '.join(given)}" if given else ""
+        held = nf.get("held_hyperparameters")
+        if held is not None:
+            free = sum(map(sum, held["free"]))
+            what += f"; hyperparameters held from its first record ({free} free channels tuned per record)"
         return (
             f"{nf['records']} independent nominal records; any false alarm in a run"
             f" <= {nf['false_alarm']:.1%} ({nf['tests']} tests at {nf['level']:.2f} spreads{what});"

@@ -83,6 +83,8 @@ def test_a_run_estimates_its_records_at_the_floor_hold(scn, floor):
         held = ~np.asarray(hold["free"])
         np.testing.assert_allclose(got[held], np.asarray(hold["gamma"])[held], rtol=1e-12)
         assert est.info["hold"]["free"] == hold["free"]
+    assert res.noise_floor()["held_hyperparameters"] == {"free": hold["free"]}
+    assert "hyperparameters held from its first record (1 free channels" in res.noise_floor_description()
     # the free channel was tuned on the monitored record itself
     assert np.asarray(res.estimate.info["hold"]["gamma"])[1, 0] != pytest.approx(hold["gamma"][1][0])
     # a floor handed over (as a study hands it to its runs) gives the same run
