@@ -195,6 +195,7 @@ class _State:
     nit: int = 0
     ok: bool = True
     held: np.ndarray | None = None  # (inputs,) bool: channels kept at their hyperparameters, not tuned
+    move_lr: float = 0.0  # -2 log L a held channel's earlier start must gain to be tuned (_visit_held)
 
 
 def _add_priors(P: np.ndarray, sizes, chans, st: _State, kern: str) -> None:
@@ -292,20 +293,23 @@ def _visit(T: np.ndarray, pr: OutputProblem, st: _State, b: int, kern: str, max_
 def _visit_held(reduced, st: _State, b: int, lo):
     """Channel ``b`` at its held hyperparameters, ``σ²`` profiled: ``(U, z)`` as :func:`_visit`, or
     None when this record puts its prior start earlier (every earlier start down to ``lo[b]``
-    compared by marginal likelihood at the held ``c / σ²`` and shape).  A held shape belongs to
-    the held start; a dead time that moved is a changed channel, which :func:`_visit` then tunes
-    on the record (held there, its shape would misplace the response and push the misfit into
-    the output's other channels)."""
+    compared by marginal likelihood at the held ``c / σ²`` and shape) by more than ``st.move_lr``
+    in ``-2 log L``.  A held shape belongs to the held start; a dead time that moved is a changed
+    channel, which :func:`_visit` then tunes on the record (held there, its shape would misplace
+    the response and push the misfit into the output's other channels).  The margin keeps a weak
+    channel, whose best start noise alone moves, held: tuned on the odd record it would give the
+    statistics the tails the hold removes."""
     xr = np.concatenate([[st.gam[b]], st.shape[:, b]])
 
     def value(sk):
         return reduced(sk).profiled(xr, grad=False)[0]
 
-    skip, moved = earlier_starts(value, value(st.skip), st.skip, lo, [b])
-    if moved:
+    held = value(st.skip)
+    skip, moved = earlier_starts(value, held, st.skip, lo, [b])
+    obj = reduced(st.skip)
+    if moved and obj.N * (held - value(skip)) > st.move_lr:
         st.skip = skip
         return None
-    obj = reduced(st.skip)
     _, _, x = obj.profiled(xr, grad=False)
     st.s2 = float(np.exp(x[-1]))
     L, theta = obj.parts(x)[3:5]
@@ -367,9 +371,10 @@ def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_
     want_se : bool
     held : dict, optional
         ``gam`` (inputs,) ``log(c / σ²)``, ``shape`` (shapes, inputs), ``skip`` (inputs,) and
-        ``mask`` (inputs,) bool: the channels of ``mask`` keep these hyperparameters (their
-        visits search only their prior start from ``skip`` down, :func:`_visit_held`); the
-        others are tuned from ``x0`` as without it.
+        ``mask`` (inputs,) bool, ``move_lr``: the channels of ``mask`` keep these
+        hyperparameters (their visits search only their prior start from ``skip`` down, and are
+        tuned where it moves by more than ``move_lr`` in ``-2 log L``, :func:`_visit_held`);
+        the others are tuned from ``x0`` as without it.
 
     Returns
     -------
@@ -389,7 +394,7 @@ def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_
     )
     if held is not None:
         mask = np.asarray(held["mask"], dtype=bool)
-        st.held = mask
+        st.held, st.move_lr = mask, float(held["move_lr"])
         st.skip[mask] = np.asarray(held["skip"], dtype=int)[mask]
         st.gam[mask] = np.asarray(held["gam"], dtype=float)[mask]
         st.shape[:, mask] = np.asarray(held["shape"], dtype=float)[:, mask]

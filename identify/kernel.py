@@ -77,6 +77,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cholesky, solve_triangular
 from scipy.signal import lfilter
+from scipy.stats import chi2
 
 from ._blocks import BlockProblem, block_search, cols, earlier_starts, runs, take
 from ._common import Run, whole
@@ -118,6 +119,8 @@ _OPTIONS = {
 # at lag 80), 6 seeds: β of p12 -0.023..-0.043 at 80 internal lags, -0.062..-0.074
 # at 120 (noise-free -0.069); nominal η0 unchanged.
 FIR_LAG_FACTOR = 1.5
+# option hold: the chance that noise alone releases a held channel of a record (see _move_lr)
+HOLD_MOVE_LEVEL = 1e-3
 # route="auto": the coupled stage 2 while it has at most this many parameters
 # (outputs x inputs x fir_lags), the per-output stage 2 beyond (see the module doc).
 COUPLED_MAX = 1200
@@ -276,7 +279,7 @@ def _per_output(
         held = None
         if hold is not None:
             held = {"gam": hold["gamma"][i], "shape": hold["shape"][:, i], "skip": hold["skip"][i]}
-            held["mask"] = ~hold["free"][i]
+            held["mask"], held["move_lr"] = ~hold["free"][i], _move_lr(nb)
         out = tune_output(pr, s1.skip[chans], s1.lo[chans], x0, kern, max_iter, want_se, held)
         th.append(out["theta"])
         pinv.append(out["pinv"])
@@ -286,6 +289,14 @@ def _per_output(
         fun, nit, ok, cond = fun + out["fun"], nit + out["nit"], ok and out["success"], max(cond, pr.cond)
     pinv_all = np.concatenate(pinv) if want_se else None
     return Posterior(np.concatenate(th), pinv_all, s2, skip, c, shape, fun, nit, ok, cond)
+
+
+def _move_lr(channels: int) -> float:
+    """The ``-2 log L`` a held channel's earlier prior start must gain before the channel is tuned on
+    the record: a one-degree-of-freedom likelihood-ratio test at ``HOLD_MOVE_LEVEL``, Bonferroni over
+    the plant's channels: a moved dead time on a channel the record resolves passes it; a weak
+    channel's best start, which noise alone moves, stays held."""
+    return float(chi2.isf(HOLD_MOVE_LEVEL / max(channels, 1), 1))
 
 
 def _hold(post: Posterior, ny: int, nu: int, N: int, kern: str, given: dict | None) -> dict:
