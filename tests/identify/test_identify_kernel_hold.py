@@ -59,6 +59,8 @@ def test_held_on_another_record_keeps_the_hyperparameters_and_fits_that_record(t
     held = _kernel(other, hold=est.info["hold"])
     for key in ("gamma", "shape", "skip"):
         np.testing.assert_allclose(held.info["hold"][key], est.info["hold"][key], rtol=1e-12)
+    # a record of the same plant moves no held channel's start past the margin: nothing is tuned
+    assert held.info["hyperparameters"]["iterations"] == 0
     # a different record: the held estimate is neither the first record's nor that record's own
     assert np.abs(held.h - est.h).max() > 1e-3
     assert np.abs(held.h - own.h).max() > 1e-6
@@ -96,6 +98,7 @@ def test_a_held_prior_start_moves_earlier_when_the_dead_time_shortens():
     plant = _plant(1.0)
     held = _kernel(_loop(plant, 5), hold=slow.info["hold"])
     assert held.info["hold"]["skip"][0][0] <= 2
+    assert held.info["hyperparameters"]["iterations"] > 0  # the moved channel was tuned on the record
     h0 = plant.markov(LAGS)[:, 0, 0]
     assert np.linalg.norm(held.h[:, 0, 0] - h0) < 0.1 * np.linalg.norm(h0)
     # the lags before the held start carry the response (a prior cut there would leave them 0)
