@@ -173,14 +173,15 @@ def signatures(
     Signatures
         With ``lam``, ``lam0``, ``lags`` and ``lag_rule`` filled in.  A channel with
         ``h0 ≡ 0`` (absent from the model) gets NaN η, α, β, σ = 0 and λ = λ0 = 0.
-        An estimate channel with no coefficient passing the rule (e.g. all zero)
-        gets λ = λ0 (no evidence of a delay change): η and α (-1 for h ≡ 0) still
-        report it.
+        An estimate channel with no coefficient passing the rule (e.g. all zero), or
+        whose first one is the last lag (no window left to align: noise, on a 15x15
+        record's weak channel), gets λ = λ0 (no evidence of a delay change): η and α
+        (-1 for h ≡ 0) still report it.
 
     Raises
     ------
     DiagnoseError
-        Shapes differ, an entry is not finite, or an aligned window has fewer
+        Shapes differ, an entry is not finite, or the model's own window has fewer
         than 2 lags (use more lags).
     """
     h0a = markov_array("h0", h0)
@@ -198,6 +199,8 @@ def signatures(
     for i, j in np.argwhere(present):
         eta[i, j] = np.abs(ha[:, i, j] - h0a[:, i, j]).sum() / area0[i, j]
         l1, l0 = int(lam[i, j]), int(lam0[i, j])
+        if n_lags - l1 + 1 < 2 <= n_lags - l0 + 1:  # the estimate's onset leaves no window: no onset
+            lam[i, j] = l1 = l0
         width = n_lags - max(l1, l0) + 1
         if width < 2:
             raise DiagnoseError(

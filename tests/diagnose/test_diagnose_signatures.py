@@ -282,6 +282,20 @@ def test_signatures_function_errors():
         first_nonzero_lag(h0, rule="half")
 
 
+def test_an_estimate_whose_only_coefficient_is_the_last_lag_shows_no_onset():
+    """Its onset leaves no window to align (a weak channel's noise on a large plant's record): the
+    channel gets λ = λ0, as an all-zero estimate does, instead of the run failing."""
+    h0 = np.zeros((20, 1, 1))
+    h0[3:, 0, 0] = 0.5 ** np.arange(17)
+    late = np.zeros_like(h0)
+    late[-1] = 0.2
+    sig = signatures(late, h0)
+    assert sig.sigma[0, 0] == 0 and sig.lam[0, 0] == sig.lam0[0, 0] == 4
+    zero = signatures(np.zeros_like(h0), h0)
+    assert sig.alpha[0, 0] == pytest.approx(zero.alpha[0, 0], abs=0.2)
+    assert np.isfinite(sig.eta[0, 0]) and np.isfinite(sig.beta[0, 0])
+
+
 def test_diagnose_depends_on_arrays_only():
     """Dependencies point one way: diagnose must not import sim, mpc or identify."""
     import subprocess
