@@ -61,13 +61,7 @@ from ._triangular import inv_upper
 from .checks import check_rank
 from .priors import precision_parts
 
-__all__ = [
-    "OutputProblem",
-    "plugin_noise",
-    "output_problem",
-    "tune_output",
-    "SWEEPS",
-]
+__all__ = ["OutputProblem", "plugin_noise", "output_problem", "tune_output", "SWEEPS"]
 
 # Gauss-Seidel sweeps over an output's channels.  The start (from the stage-1
 # estimate) is close: the second sweep moves -2 log L by little (see the tests).

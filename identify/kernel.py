@@ -264,7 +264,7 @@ def _per_output(
     rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool, hold: dict | None = None
 ) -> Posterior:
     """Stage 2 as one MISO posterior per output (:mod:`identify._decoupled`); with ``hold``
-    (:func:`_read_hold`) each output's posterior at the held hyperparameters, without a search."""
+    (:func:`_read_hold`) at the held hyperparameters but where ``tune_output``'s ``held`` tunes."""
     ny, nu = rec.ny, rec.nu
     nb, ns = ny * nu, 1 + (kern == "dc")
     th, pinv, s2, skip, c, shape = [], [], np.empty(ny), s1.skip.copy(), np.empty(nb), np.empty((ns, nb))

@@ -20,8 +20,10 @@ to 0.8 that frees a strong channel's tail): statistics with tails a 30-record fl
 does not see, false alarms, and changes named after the wrong parameter.  The channels
 the control model lacks are tuned on every record (the hold's ``free``): the first
 record saw no response there, and a prior held at its noise would shrink one that
-appears to nothing and let the output's other channels take it up.  The hold travels
-with the floor (``NullSpread.estimator``), into its cache file and a study's runs.
+appears to nothing and let the output's other channels take it up; and a channel whose
+dead time a record clearly shortens is tuned on that record (``identify.kernel``'s option
+``hold``).  The hold travels with the floor (``NullSpread.estimator``), into its cache
+file and a study's runs.
 """
 
 from __future__ import annotations
