@@ -294,17 +294,15 @@ def _visit_held(reduced, st: _State, b: int, lo):
     channel, whose best start noise alone moves, held: tuned on the odd record it would give the
     statistics the tails the hold removes."""
     xr = np.concatenate([[st.gam[b]], st.shape[:, b]])
-
-    def value(sk):
-        return reduced(sk).profiled(xr, grad=False)[0]
-
-    held = value(st.skip)
-    skip, moved = earlier_starts(value, held, st.skip, lo, [b])
     obj = reduced(st.skip)
-    if moved and obj.N * (held - value(skip)) > st.move_lr:
+    held, _, x = obj.profiled(xr, grad=False)  # keeps its factor for obj.parts(x)
+    earlier = range(int(st.skip[b]) - 1, int(lo[b]) - 1, -1)  # the delay search of earlier_starts
+    skip, best, moved = best_start(
+        lambda sk: reduced(sk).profiled(xr, grad=False)[0], held, st.skip, b, earlier
+    )
+    if moved and obj.N * (held - best) > st.move_lr:
         st.skip = skip
         return None
-    _, _, x = obj.profiled(xr, grad=False)
     st.s2 = float(np.exp(x[-1]))
     L, theta = obj.parts(x)[3:5]
     return np.asfortranarray(L.T), L.T @ theta
