@@ -44,6 +44,8 @@ from .schema import Scenario
 __all__ = [
     "NULL_KEY",
     "FloorJob",
+    "floor_estimator",
+    "floor_estimator_hold",
     "floor_hold",
     "given_floor",
     "holds",
@@ -171,8 +173,13 @@ def _collect(futures: list[Future] | None, scenario: Scenario, seed: Seed, metho
 def _spread_of(draws: list[diagnose.VerdictStatistics], hold=None) -> diagnose.NullSpread:
     """The spread of ``draws`` (estimated with ``hold``) as its JSON form reads back (infinities as
     NaN), so a floor computed here and one read from a file or a study's record give the same verdicts."""
-    estimator = None if hold is None else {"hold": hold}
-    return diagnose.NullSpread.from_dict(diagnose.NullSpread.from_statistics(draws, estimator).to_dict())
+    spread = diagnose.NullSpread.from_statistics(draws, floor_estimator(hold))
+    return diagnose.NullSpread.from_dict(spread.to_dict())
+
+
+def floor_estimator(hold: dict | None) -> dict | None:
+    """The ``NullSpread.estimator`` of a floor whose records were estimated with ``hold``."""
+    return None if hold is None else {"hold": hold}
 
 
 def floor_estimator_hold(null) -> dict | None:

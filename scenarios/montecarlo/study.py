@@ -38,8 +38,9 @@ import os
 import time
 import traceback
 import warnings
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from concurrent.futures import Executor, as_completed
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -165,10 +166,7 @@ def run_one(
     try:
         scn = load_variant(scenario_path, mismatch).with_overrides(method=method, null_runs=null_runs)
         head.update(scenario=scn.name, method=scn.method)
-        with warnings.catch_warnings():
-            # inf or NaN out of arithmetic: a failed run, the same on every executor
-            warnings.filterwarnings("error", message=FLOATING_POINT_WARNINGS, category=RuntimeWarning)
-            warnings.simplefilter("ignore", MPMWarning)  # the record keeps them as its warnings
+        with study_warnings():
             if null is None:  # a run recomputed alone measures the study's floor (cached per process)
                 null = study_null(scenario_path, seed=root_seed, method=scn.method, null_runs=null_runs)
             floor = None if null is None else diagnose.NullSpread.from_dict(null)
@@ -224,6 +222,17 @@ def _finite(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None
 
 
+@contextmanager
+def study_warnings() -> Iterator[None]:
+    """The warnings of a study's work on any executor: inf or NaN out of arithmetic is an error (a
+    failed run, the same everywhere); the project's own warnings are ignored (a run's record keeps
+    them as its warnings)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=FLOATING_POINT_WARNINGS, category=RuntimeWarning)
+        warnings.simplefilter("ignore", MPMWarning)
+        yield
+
+
 def null_one(
     scenario_path: str, k: int, root_seed: int, method: str | None = None, hold=None
 ) -> dict[str, Any]:
@@ -235,9 +244,7 @@ def null_one(
     from ..floor import null_draw, null_seed
 
     scn = load_variant(scenario_path).with_overrides(method=method)
-    with warnings.catch_warnings():
-        warnings.filterwarnings("error", message=FLOATING_POINT_WARNINGS, category=RuntimeWarning)
-        warnings.simplefilter("ignore", MPMWarning)
+    with study_warnings():
         return null_draw(scn, null_seed(root_seed, k), scn.method, hold).as_dict()
 
 
@@ -249,9 +256,7 @@ def hold_one(scenario_path: str, root_seed: int, method: str | None = None) -> d
     scn = load_variant(scenario_path).with_overrides(method=method)
     if not holds(scn, scn.method):
         return None
-    with warnings.catch_warnings():
-        warnings.filterwarnings("error", message=FLOATING_POINT_WARNINGS, category=RuntimeWarning)
-        warnings.simplefilter("ignore", MPMWarning)
+    with study_warnings():
         return floor_hold(scn, root_seed, scn.method)
 
 
@@ -277,6 +282,8 @@ def study_null(
     ``[diagnosis] null_runs`` nominal records, spread over ``executor``; shared by every run of the
     study (the floor is a property of the control loop and the estimator, not of a run).
     ``null_runs`` overrides the scenario's."""
+    from ..floor import floor_estimator
+
     path = str(Path(scenario_path).resolve())
     scn = load_variant(path).with_overrides(seed=seed, method=method, null_runs=null_runs)
     if scn.null_runs == 0:
@@ -292,8 +299,7 @@ def study_null(
             futs = [executor.submit(null_one, path, k, scn.seed, scn.method, hold) for k in ks]
             draws = [f.result() for f in futs]
         stats = [diagnose.VerdictStatistics.from_dict(d) for d in draws]
-        estimator = None if hold is None else {"hold": hold}
-        _NULLS[key] = diagnose.NullSpread.from_statistics(stats, estimator).to_dict()
+        _NULLS[key] = diagnose.NullSpread.from_statistics(stats, floor_estimator(hold)).to_dict()
     return _NULLS[key]
 
 
