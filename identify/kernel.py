@@ -77,12 +77,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cholesky, solve_triangular
 from scipy.signal import lfilter
-from scipy.stats import chi2
 
 from ._blocks import BlockProblem, block_search, cols, earlier_starts, runs, take
 from ._common import Run, whole
 from ._decoupled import ZERO_START, output_problem, plugin_noise, tune_output
 from ._gram import gram_parts, is_long, lag_gram, past_blocks, qr_parts, qr_parts_blocked
+from ._kernel_hold import hold_of, move_lr, read_hold
 from ._kernel_stage1 import SE1_LAGS, Stage1, hyper_start, stage1
 from ._tc import KERNELS, Marginal, fit_hyper
 from ._triangular import inv_upper
@@ -119,8 +119,6 @@ _OPTIONS = {
 # at lag 80), 6 seeds: β of p12 -0.023..-0.043 at 80 internal lags, -0.062..-0.074
 # at 120 (noise-free -0.069); nominal η0 unchanged.
 FIR_LAG_FACTOR = 1.5
-# option hold: the chance that noise alone releases a held channel of a record (see _move_lr)
-HOLD_MOVE_LEVEL = 1e-3
 # route="auto": the coupled stage 2 while it has at most this many parameters
 # (outputs x inputs x fir_lags), the per-output stage 2 beyond (see the module doc).
 COUPLED_MAX = 1200
@@ -264,7 +262,8 @@ def _per_output(
     rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool, hold: dict | None = None
 ) -> Posterior:
     """Stage 2 as one MISO posterior per output (:mod:`identify._decoupled`); with ``hold``
-    (:func:`_read_hold`) at the held hyperparameters but where ``tune_output``'s ``held`` tunes."""
+    (:func:`._kernel_hold.read_hold`) at the held hyperparameters, but where ``tune_output``'s
+    ``held`` tunes."""
     ny, nu = rec.ny, rec.nu
     nb, ns = ny * nu, 1 + (kern == "dc")
     th, pinv, s2, skip, c, shape = [], [], np.empty(ny), s1.skip.copy(), np.empty(nb), np.empty((ns, nb))
@@ -279,7 +278,7 @@ def _per_output(
         held = None
         if hold is not None:
             held = {"gam": hold["gamma"][i], "shape": hold["shape"][:, i], "skip": hold["skip"][i]}
-            held["mask"], held["move_lr"] = ~hold["free"][i], _move_lr(nb)
+            held["mask"], held["move_lr"] = ~hold["free"][i], move_lr(nb)
         out = tune_output(pr, s1.skip[chans], s1.lo[chans], x0, kern, max_iter, want_se, held)
         th.append(out["theta"])
         pinv.append(out["pinv"])
@@ -289,64 +288,6 @@ def _per_output(
         fun, nit, ok, cond = fun + out["fun"], nit + out["nit"], ok and out["success"], max(cond, pr.cond)
     pinv_all = np.concatenate(pinv) if want_se else None
     return Posterior(np.concatenate(th), pinv_all, s2, skip, c, shape, fun, nit, ok, cond)
-
-
-def _move_lr(channels: int) -> float:
-    """The ``-2 log L`` a held channel's earlier prior start must gain before the channel is tuned on
-    the record: a one-degree-of-freedom likelihood-ratio test at ``HOLD_MOVE_LEVEL``, Bonferroni over
-    the plant's channels: a moved dead time on a channel the record resolves passes it; a weak
-    channel's best start, which noise alone moves, stays held."""
-    return float(chi2.isf(HOLD_MOVE_LEVEL / max(channels, 1), 1))
-
-
-def _hold(post: Posterior, ny: int, nu: int, N: int, kern: str, given: dict | None) -> dict:
-    """The per-output route's hyperparameters as option ``hold`` takes them back (plain lists):
-    ``gamma = log(c / σ²)``, the starts and the kernel shape per output and input, and ``free``:
-    the channels a held estimate tunes on its own record (none, or the ``given`` hold's)."""
-    s2 = np.repeat(post.s2, nu)
-    free = np.zeros((ny, nu), dtype=bool) if given is None else given["free"]
-    return {
-        "kernel": kern.upper(),
-        "fir_lags": N,
-        "gamma": (np.log(post.c) - np.log(s2)).reshape(ny, nu).tolist(),
-        "shape": post.shape.reshape(-1, ny, nu).tolist(),
-        "skip": post.skip.reshape(ny, nu).tolist(),
-        "free": np.asarray(free, dtype=bool).tolist(),
-    }
-
-
-def _read_hold(hold, route: str, ny: int, nu: int, N: int, kern: str) -> dict | None:
-    """Option ``hold`` checked against this estimate (None: none given), arrays per output."""
-    if hold is None:
-        return None
-    where = "kernel: hold"
-    if route != "per_output":
-        raise IdentifyError(
-            f"{where}: only the per-output route holds hyperparameters; set route='per_output'"
-        )
-    try:
-        kind, lags = str(hold["kernel"]).lower(), int(hold["fir_lags"])
-        gam = np.asarray(hold["gamma"], dtype=float)
-        shape = np.asarray(hold["shape"], dtype=float)
-        skip = np.asarray(hold["skip"])
-        free = np.asarray(hold["free"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise IdentifyError(f"{where}: not the info['hold'] of a kernel estimate ({exc})") from None
-    if kind != kern or lags != N:
-        raise IdentifyError(
-            f"{where}: held for kernel {kind!r} with {lags} FIR lags, this estimate has {kern!r} with {N};"
-            " estimate with the same options as the record the hold came from"
-        )
-    ns = 1 + (kern == "dc")
-    if shape.shape != (ns, ny, nu) or any(a.shape != (ny, nu) for a in (gam, skip, free)):
-        raise IdentifyError(f"{where}: shaped for another plant than this {ny} x {nu} record")
-    if not (np.all(np.isfinite(gam)) and np.all(np.isfinite(shape))):
-        raise IdentifyError(f"{where}: gamma and shape must be finite")
-    if not np.issubdtype(skip.dtype, np.integer) or np.any(skip < 0) or np.any(skip >= N):
-        raise IdentifyError(f"{where}: skip must be whole numbers in 0..{N - 1}")
-    if free.dtype != bool:
-        raise IdentifyError(f"{where}: free must be true or false per channel")
-    return {"gamma": gam, "shape": shape, "skip": skip.astype(int), "free": free}
 
 
 def holds(ny: int, nu: int, lags: int, **options) -> bool:
@@ -385,7 +326,7 @@ def _fir(run: Run, o: dict, n_fir: int):
     # per-output route: starts searched over SE1_LAGS lags only (see the module Notes)
     se_lags = None if route == "coupled" else SE1_LAGS
     s1 = stage1(rec, o["order"], o["max_order"], N, shift, o["lead"], o["delay_search"], se_lags)
-    hold = _read_hold(o["hold"], route, ny, nu, N, kern)
+    hold = read_hold(o["hold"], route, ny, nu, N, kern)
     if route == "coupled":
         post = _coupled(rec, s1, N, kern, o["max_iter"], o["stderr"])
     else:
@@ -433,7 +374,7 @@ def _fir(run: Run, o: dict, n_fir: int):
     }
     if route != "coupled":
         info["route"] = route
-        info["hold"] = _hold(post, ny, nu, N, kern, hold)
+        info["hold"] = hold_of(post.c, post.s2, post.shape, post.skip, ny, nu, N, kern, hold)
     if hold is not None:
         settings["held"] = True
     out = run.lags
