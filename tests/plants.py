@@ -19,6 +19,7 @@ __all__ = [
     "wood_berry_disturbance",
     "siso",
     "two_by_two",
+    "three_by_three",
     "sample_times",
     "foptd_channels",
     "foptd_models",
@@ -65,6 +66,15 @@ def two_by_two(with_zero: bool = True) -> FOPTDModel:
         time_constant=[[4.0, 7.0], [3.0, 2.5]],
         delay=[[0.0, 2.0], [1.0, 4.0]],
         sample_time=1.0,
+    )
+
+
+def three_by_three(d11: float = 1.0) -> FOPTDModel:
+    """A 3 x 3 plant with two absent channels (p13, p31) and distinct delays (p11's is ``d11``)."""
+    return FOPTDModel(
+        [[1.0, 0.3, 0.0], [0.2, 0.8, 0.25], [0.0, 0.3, 1.2]],
+        [[5.0, 7.0, 1.0], [6.0, 4.0, 8.0], [1.0, 5.0, 6.0]],
+        [[d11, 2.0, 0.0], [3.0, 1.0, 2.0], [0.0, 2.0, 1.0]],
     )
 
 

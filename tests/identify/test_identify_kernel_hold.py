@@ -11,23 +11,23 @@ import json
 
 import numpy as np
 import pytest
-from plants import PI
+from plants import PI, three_by_three
 
 from mpm_testbed import identify, sim
 
 LAGS = 16
 
 
-def _record(seed: int):
-    plant = sim.FOPTDModel(
-        [[1.0, 0.3, 0.0], [0.2, 0.8, 0.25], [0.0, 0.3, 1.2]],
-        [[5.0, 7.0, 1.0], [6.0, 4.0, 8.0], [1.0, 5.0, 6.0]],
-        [[1.0, 2.0, 0.0], [3.0, 1.0, 2.0], [0.0, 2.0, 1.0]],
-    )
+def _loop(plant, seed: int):
+    """A 1200-sample loop of ``plant`` under PI (setpoint steps, white noise 0.05)."""
     rng = np.random.default_rng(seed)
     r = sim.random_steps(1200, [1.0] * 3, (10, 40), rng)
     res = sim.closed_loop(plant, PI((0.4, 0.4, 0.3), (4.0, 3.0, 5.0)), r, noise_std=0.05, rng=rng)
     return res.r, res.u, res.y
+
+
+def _record(seed: int):
+    return _loop(three_by_three(), seed)
 
 
 def _kernel(rec, **kw):
@@ -65,37 +65,18 @@ def test_held_on_another_record_keeps_the_hyperparameters_and_fits_that_record(t
     assert np.abs(held.h - est.h).max() > 1e-3
     assert np.abs(held.h - own.h).max() > 1e-6
     # ... but an estimate of this plant as good as the tuned one (relative error of h)
-    h0 = sim.FOPTDModel(
-        [[1.0, 0.3, 0.0], [0.2, 0.8, 0.25], [0.0, 0.3, 1.2]],
-        [[5.0, 7.0, 1.0], [6.0, 4.0, 8.0], [1.0, 5.0, 6.0]],
-        [[1.0, 2.0, 0.0], [3.0, 1.0, 2.0], [0.0, 2.0, 1.0]],
-    ).markov(LAGS)
+    h0 = three_by_three().markov(LAGS)
     err = [np.linalg.norm(e.h - h0) / np.linalg.norm(h0) for e in (held, own)]
     assert err[0] < 2.0 * err[1] + 0.02
-
-
-def _plant(d11: float) -> sim.FOPTDModel:
-    return sim.FOPTDModel(
-        [[1.0, 0.3, 0.0], [0.2, 0.8, 0.25], [0.0, 0.3, 1.2]],
-        [[5.0, 7.0, 1.0], [6.0, 4.0, 8.0], [1.0, 5.0, 6.0]],
-        [[d11, 2.0, 0.0], [3.0, 1.0, 2.0], [0.0, 2.0, 1.0]],
-    )
-
-
-def _loop(plant, seed: int):
-    rng = np.random.default_rng(seed)
-    r = sim.random_steps(1200, [1.0] * 3, (10, 40), rng)
-    res = sim.closed_loop(plant, PI((0.4, 0.4, 0.3), (4.0, 3.0, 5.0)), r, noise_std=0.05, rng=rng)
-    return res.r, res.u, res.y
 
 
 def test_a_held_prior_start_moves_earlier_when_the_dead_time_shortens():
     """Held at a record whose p11 has 5 samples of dead time, a record where it has 1: the held
     channel's prior start is searched again, so the early response is estimated, not cut off."""
-    slow = _kernel(_loop(_plant(5.0), 4))
+    slow = _kernel(_loop(three_by_three(5.0), 4))
     start = slow.info["hold"]["skip"][0][0]
     assert start >= 4
-    plant = _plant(1.0)
+    plant = three_by_three(1.0)
     held = _kernel(_loop(plant, 5), hold=slow.info["hold"])
     assert held.info["hold"]["skip"][0][0] <= 2
     assert held.info["hyperparameters"]["iterations"] > 0  # the moved channel was tuned on the record

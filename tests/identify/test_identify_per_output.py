@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from plants import PI
+from plants import PI, three_by_three
 from scipy.signal import lfilter
 
 from mpm_testbed import identify, sim
@@ -29,11 +29,7 @@ LAGS = 16
 
 def _three_by_three_record(seed: int = 4, disturbance: bool = True):
     """A 3x3 loop under PI with a common disturbance (non-diagonal noise model)."""
-    plant = sim.FOPTDModel(
-        [[1.0, 0.3, 0.0], [0.2, 0.8, 0.25], [0.0, 0.3, 1.2]],
-        [[5.0, 7.0, 1.0], [6.0, 4.0, 8.0], [1.0, 5.0, 6.0]],
-        [[1.0, 2.0, 0.0], [3.0, 1.0, 2.0], [0.0, 2.0, 1.0]],
-    )
+    plant = three_by_three()
     rng = np.random.default_rng(seed)
     r = sim.random_steps(1200, [1.0] * 3, (10, 40), rng)
     kw = {}
