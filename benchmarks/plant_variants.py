@@ -1,9 +1,11 @@
 """Changes the plant suite's mismatch files do not make, on one suite plant: verdicts per run.
 
-    python benchmarks/plant_variants.py [SCENARIO] [--runs 20] [--variants appear,weak,delay]
+    python benchmarks/plant_variants.py [SCENARIO] [--runs 20] [--variants nominal,appear,weak,delay]
 
-- ``appear``: two channels absent from the model appear in the plant (output 4's input 3 and output
-  1's input 6, at half their output's median gain, its median time constant and delay);
+- ``nominal``: the plant unchanged (every flag is a false alarm);
+- ``appear``: two channels absent from the model appear in the plant (the first absent channel of each
+  of the first two outputs that have one, at half their output's median gain (the second with its
+  sign flipped), its median time constant and delay; none where the model has no absent channel);
 - ``weak``: the two weakest present channels (gain relative to their output's largest) get 10 times
   their gain;
 - ``delay``: the first three channels with a dead time of at least 3 samples and at least their
@@ -38,8 +40,12 @@ def variant(scn, kind: str):
     m = scn.model
     K, T, d = (np.array(a, dtype=float) for a in (m.gain, m.time_constant, m.delay))
     ts, changed = m.sample_time, []
-    if kind == "appear":
-        for i, j, sign in ((3, 2, 1.0), (0, 5, -1.0)):
+    if kind == "nominal":
+        pass
+    elif kind == "appear":
+        absent = [(i, j) for i, j in np.ndindex(*K.shape) if K[i, j] == 0 and np.any(K[i] != 0)]
+        firsts = [a for n, a in enumerate(absent) if n == 0 or a[0] != absent[n - 1][0]]  # one per output
+        for (i, j), sign in zip(firsts[:2], (1.0, -1.0)):
             on = K[i] != 0
             K[i, j] = sign * 0.5 * np.median(np.abs(K[i, on]))
             T[i, j], d[i, j] = np.median(T[i, on]), np.round(np.median(d[i, on]) / ts) * ts
@@ -60,7 +66,7 @@ def variant(scn, kind: str):
             d[i, j] -= 2 * ts
             changed.append((i, j))
     else:
-        raise SystemExit(f"--variants: unknown variant {kind!r}; use appear, weak or delay")
+        raise SystemExit(f"--variants: unknown variant {kind!r}; use nominal, appear, weak or delay")
     names = [channel_name(i, j) for i, j in changed]
     return dataclasses.replace(scn, plant=sim.FOPTDModel(K, T, d, ts)), names
 
@@ -69,7 +75,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenario", nargs="?", default=str(ROOT / "scenarios" / "suite" / "s15_10x10.toml"))
     ap.add_argument("--runs", type=int, default=20)
-    ap.add_argument("--variants", default="appear,weak,delay")
+    ap.add_argument("--variants", default="nominal,appear,weak,delay")
     args = ap.parse_args(argv)
     scn = load_variant(str(Path(args.scenario).resolve()))
     kinds = [variant(scn, k) for k in args.variants.split(",")]
@@ -81,6 +87,9 @@ def main(argv=None) -> int:
             f" floor of {scn.null_runs} records in {time.perf_counter() - t0:.0f} s"
         )
         for kind, (vs, names) in zip(args.variants.split(","), kinds, strict=True):
+            if not names and kind != "nominal":
+                print(f"{kind}: no channel of this plant qualifies; skipped")
+                continue
             flags, wrong = collections.Counter(), []
             for k in range(args.runs):
                 seed = np.random.SeedSequence(scn.seed, spawn_key=(k,))
