@@ -26,21 +26,19 @@ class JointFit:
     """The joint fit of every output: free parameters, their bounds and the whitened prediction errors.
 
     Built from the per-output fits of :mod:`identify._foptd_outputs` (the same parameters, bounds,
-    scales, prior and absent-channel responses, output by output): the parameters of output i's
-    channels are ``(K, log T, θ)`` per present channel and one gain per absent one, in blocks per
+    scales and prior, output by output): the parameters of output i's channels are ``(K, log T, θ)``
+    per channel, its present channels first, then its absent ones (:attr:`channels`), in blocks per
     output (:attr:`blocks`)."""
 
     def __init__(self, y: np.ndarray, outs: list[OutputFit], order: int):
         self.y, self.order, self.outs = y, order, outs
-        self.present = [o.present for o in outs]
-        self.absent = [o.absent for o in outs]
-        self.fixed = [o.fixed for o in outs]  # each output's absent channels' dynamics
+        self.channels = [o.channels for o in outs]
         sizes = np.cumsum([0] + [o.p0.size for o in outs])
         self.blocks = [slice(int(a), int(b)) for a, b in pairwise(sizes)]
         self.p0, self.lo, self.hi, self.scale = (
             np.concatenate([getattr(o, k) for o in outs]) for k in ("p0", "lo", "hi", "scale")
         )
-        # the prior's rows: log T and θ of each present channel, in units of its width
+        # the prior's rows: log T and θ of each channel, in units of its width
         self.prior_at = np.concatenate([o.prior_at + b.start for o, b in zip(outs, self.blocks, strict=True)])
         self.prior_width = np.concatenate([o.prior_width for o in outs])
         self.W = np.eye(y.shape[1])  # innovations whitening (inverse Cholesky factor of their covariance)

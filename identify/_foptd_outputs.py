@@ -58,48 +58,41 @@ class OutputFit:
         self.u, self.y, self.order = u, y, order
         self.present = np.flatnonzero(gain != 0)
         self.absent = np.flatnonzero(gain == 0)
+        self.channels = np.r_[self.present, self.absent]  # the fitted channels, in parameter order
         t_typ = float(np.median(tc[self.present])) if self.present.size else 10.0
         d_typ = float(np.min(delay[self.present])) if self.present.size else 0.0
-        self.fixed = (max(t_typ, MIN_TC), min(d_typ, max_delay))  # the absent channels' dynamics
-        p0 = [[gain[j], np.log(max(tc[j], MIN_TC)), min(delay[j], max_delay)] for j in self.present]
-        self.p0 = np.array([x for row in p0 for x in row] + [0.0] * self.absent.size)
-        m = self.present.size
+        # an absent channel starts at gain 0 on its output's typical dynamics
+        typical = (np.log(max(t_typ, MIN_TC)), min(d_typ, max_delay))
+        rows = [(gain[j], np.log(max(tc[j], MIN_TC)), min(delay[j], max_delay)) for j in self.present]
+        rows += [(0.0, *typical)] * self.absent.size
+        self.p0 = np.array([x for row in rows for x in row], dtype=float)
+        m = self.channels.size
         inf = np.inf
-        self.lo = np.array([-inf, np.log(MIN_TC), 0.0] * m + [-inf] * self.absent.size)
-        self.hi = np.array([inf, np.log(100.0 * y.shape[0]), max_delay] * m + [inf] * self.absent.size)
-        scale = [[max(abs(gain[j]), 1e-12) * 0.1, 0.1, 0.5] for j in self.present]
+        self.lo = np.array([-inf, np.log(MIN_TC), 0.0] * m)
+        self.hi = np.array([inf, np.log(100.0 * y.shape[0]), max_delay] * m)
         spread = float(np.std(y)) / max(float(np.std(u)), 1e-12)
-        self.scale = np.array([x for row in scale for x in row] + [spread] * self.absent.size)
-        self.absent_unit = [foptd_response(u[:, j], 1.0, *self.fixed) for j in self.absent]
-        # the prior's rows: log T and θ of each present channel, in units of its width
+        gains = [max(abs(gain[j]), 1e-12) for j in self.present] + [spread] * self.absent.size
+        self.scale = np.array([x for g in gains for x in (0.1 * g, 0.1, 0.5)])
+        # the prior's rows: log T and θ of each channel, in units of its width
         self.prior_at = np.array([3 * n + c for n in range(m) for c in (1, 2)], dtype=int)
         self.prior_width = np.array([prior[0], prior[1]] * m, dtype=float)
         self.noise = 1.0  # the innovation scale the prior's rows are weighted by (set by residual)
         self.A = np.r_[1.0, np.zeros(order)]
         self.Q = np.full((y.shape[0] - order, 1), 1.0 / np.sqrt(y.shape[0] - order))
 
-    def _split(self, p: np.ndarray):
-        m = self.present.size
-        return p[: 3 * m].reshape(m, 3), p[3 * m :]
-
     def predict(self, p: np.ndarray) -> np.ndarray:
         """``Σ_j G_ij u_j``: this output's channels' response to the inputs."""
-        fo, ab = self._split(p)
         out = np.zeros_like(self.y)
-        for (k, lt, th), j in zip(fo, self.present, strict=True):
+        for (k, lt, th), j in zip(p.reshape(-1, 3), self.channels, strict=True):
             out += foptd_response(self.u[:, j], k, np.exp(lt), th)
-        for g, unit in zip(ab, self.absent_unit, strict=True):
-            out += g * unit
         return out
 
     def sensitivities(self, p: np.ndarray) -> np.ndarray:
         """d :meth:`predict` / d ``p``, ``(samples, parameters)``."""
-        fo, _ = self._split(p)
         cols = [
             foptd_sensitivities(self.u[:, j], k, np.exp(lt), th)[1]
-            for (k, lt, th), j in zip(fo, self.present, strict=True)
+            for (k, lt, th), j in zip(p.reshape(-1, 3), self.channels, strict=True)
         ]
-        cols += [unit[:, None] for unit in self.absent_unit]
         return np.hstack(cols) if cols else np.zeros((self.y.shape[0], 0))
 
     def residual(self, p: np.ndarray) -> np.ndarray:

@@ -40,9 +40,19 @@ gain 0.45-0.47, T 14.0-15.0, the criterion 600-660 lower).  A change within the 
 for it.
 
 The fit starts from the given structure (the control model): the weakest channels then stay in the
-basin of the optimum rather than wandering to bounds.  A channel with model gain 0 (absent) gets one
-free gain on the dynamics typical of its output (the median time constant and the smallest delay
-of the output's channels), enough to tell a response that appeared from none.
+basin of the optimum rather than wandering to bounds.  A channel with model gain 0 (absent) is fitted
+like the others, from gain 0 on the dynamics typical of its output (the median time constant and the
+smallest delay of the output's channels), under the same prior around them.  It once had a free gain
+on those dynamics alone, and a response that appeared with other dynamics was then fitted by a
+fraction of its gain while the rest of its misfit bent the channels the inputs' moves correlate with:
+on five of the plant suite's 4x4 and 3x3 plants, an appeared channel at half its output's median gain
+on the output's median dynamics flagged unchanged channels in every run.
+
+A second start is read off the data (:mod:`identify._foptd_start`: each channel's FOPTD nearest to the
+record's high-order VARX estimate) and fitted jointly the same way; the higher likelihood is kept
+(``info["start"]`` says which).  The model's start alone kept three strong channels' dead times at the
+model's when the plant's were two samples shorter, a confidently wrong fit the likelihood rejects by
+far.
 
 References
 ----------
@@ -56,7 +66,8 @@ import numpy as np
 
 from ._common import Run, whole
 from ._foptd_joint import JointFit, criterion, refine
-from ._foptd_outputs import OutputFit, fit_outputs
+from ._foptd_outputs import MIN_TC, OutputFit, fit_outputs
+from ._foptd_start import data_start
 from .errors import IdentifyError, InsufficientExcitation
 from .foptd_channel import foptd_impulse, foptd_sensitivities, unit_pulse
 
@@ -72,6 +83,7 @@ _OPTIONS = {
     "passes": 1,
     "prior_time_constant": 1.0,
     "prior_delay": 3.0,
+    "data_start": True,
     "stderr": True,
 }
 # Rows per fitted number (noise-model coefficients and channel parameters of one output).
@@ -80,6 +92,11 @@ _ROWS_PER_PARAM = 5
 # start once (see the module doc): twice the prior's width is beyond any change a maintenance
 # tolerance is about (a time constant 7.4 times or 0.14 times its start at the default width 1).
 RESET_WIDTHS = 2.0
+# The fit from the data's start refits from the model's start every channel left more than this many
+# prior widths from it (see _settle): the data's start, unlike the model's, is noisy on weak channels,
+# and one width (a time constant 2.7 or 0.37 times the model's, 3 samples of dead time) is beyond what
+# the noise moves a channel the prior holds; a real change that large stays, as the likelihood decides.
+DATA_RESET_WIDTHS = 1.0
 # The noise model's largest default order: enough to whiten a disturbance through lags of tens of
 # samples (the high-order VARX of :mod:`identify.varx` rarely chooses more).
 _MAX_NOISE_ORDER = 20
@@ -164,15 +181,17 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
         log time constant and delay around the start (None: none), which keeps a channel whose
         response is within the noise from wandering to the bounds while the data move the others;
         at the maintenance tolerances (25 %, 1 sample) it shrinks a resolvable channel's change by
-        well under 1 %; and the common options.
+        well under 1 %; ``data_start`` (default True: also fit from the data's start and keep the
+        higher likelihood; False: from the model's alone); and the common options.
 
     Returns
     -------
     MarkovEstimate
         ``h`` the fitted channels' impulse responses; ``stderr`` by the delta method from the
         Gauss-Newton covariance of each output's parameters; ``info`` holds the fitted ``gain``,
-        ``time_constant``, ``delay`` (NaN time constant and delay where the channel is absent)
-        and ``converged`` per output (the joint fit's flag for every output).
+        ``time_constant``, ``delay`` (an absent channel's: of the response fitted to it),
+        ``converged`` per output (the joint fit's flag for every output) and ``start``
+        ("model" or "data": the start whose fit was kept).
 
     Raises
     ------
@@ -184,27 +203,21 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
     run = Run("foptd", r, u, y, lags, measured, u_limits, options, _OPTIONS)
     if measured is not None:
         raise IdentifyError("foptd: measured disturbances are not supported; use method 'kernel'")
-    rec, o = run.rec, run.opts
-    shape = (rec.ny, rec.nu)
-    gain = _structure("gain", o["gain"], shape)
-    tc = _structure("time_constant", o["time_constant"], shape, positive=True)
-    delay = _structure("delay", o["delay"], shape, positive=True)
-    order = _noise_order(o["noise_order"], rec.n, rec.ny, rec.nu)
-    sweeps = whole("foptd", "sweeps", o["sweeps"])
-    passes = whole("foptd", "passes", o["passes"])
-    max_delay = float(run.lags - 1 if o["max_delay"] is None else o["max_delay"])
-    if not max_delay >= 0:
-        raise IdentifyError(f"foptd: max_delay = {o['max_delay']!r}; give a number of samples >= 0")
+    rec = run.rec
+    st = _settings(run)
+    order, passes, max_delay = st["noise_order"], st["passes"], st["max_delay"]
     h = np.zeros((run.lags, rec.ny, rec.nu))
-    se = np.zeros_like(h) if o["stderr"] else None
-    fitted = {k: np.full(shape, np.nan) for k in ("gain", "time_constant", "delay")}
-    prior = (_width("prior_time_constant", o["prior_time_constant"]), _width("prior_delay", o["prior_delay"]))
+    se = np.zeros_like(h) if run.opts["stderr"] else None
+    fitted = {k: np.full((rec.ny, rec.nu), np.nan) for k in ("gain", "time_constant", "delay")}
     outs = [
-        OutputFit(rec.u, rec.y[:, i], gain[i], tc[i], delay[i], order, max_delay, prior)
+        OutputFit(rec.u, rec.y[:, i], *(st[k][i] for k in _STRUCTURE), order, max_delay, st["prior"])
         for i in range(rec.ny)
     ]
     joint = JointFit(rec.y, outs, order)
-    p, converged = _fit(outs, joint, order, sweeps, passes)
+    p, converged = _fit(outs, joint, order, st["sweeps"], passes)
+    start = "model"
+    if st["data_start"]:
+        p, converged, start = _from_data(run, joint, p, converged, passes, max_delay)
     cov = joint.covariance(p)
     resid = np.std(joint.innovations(p), axis=0)
     for i in range(rec.ny):
@@ -214,10 +227,35 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
     return run.result(
         h,
         se,
-        {"noise_order": order, "sweeps": sweeps, "passes": passes, "max_delay": max_delay},
+        {k: st[k] for k in ("noise_order", "sweeps", "passes", "max_delay")},
         residual_std=resid,
-        info={**fitted, "converged": [converged] * rec.ny},
+        info={**fitted, "converged": [converged] * rec.ny, "start": start},
     )
+
+
+_STRUCTURE = ("gain", "time_constant", "delay")
+
+
+def _settings(run: Run) -> dict:
+    """The fit's options, checked (each bad one a one-line IdentifyError naming it): the structure, the
+    noise order, the passes, the largest delay, the prior's widths and whether to start from the data."""
+    rec, o = run.rec, run.opts
+    shape = (rec.ny, rec.nu)
+    out: dict = {k: _structure(k, o[k], shape, positive=k != "gain") for k in _STRUCTURE}
+    out["noise_order"] = _noise_order(o["noise_order"], rec.n, rec.ny, rec.nu)
+    out["sweeps"] = whole("foptd", "sweeps", o["sweeps"])
+    out["passes"] = whole("foptd", "passes", o["passes"])
+    out["max_delay"] = float(run.lags - 1 if o["max_delay"] is None else o["max_delay"])
+    if not out["max_delay"] >= 0:
+        raise IdentifyError(f"foptd: max_delay = {o['max_delay']!r}; give a number of samples >= 0")
+    out["prior"] = (
+        _width("prior_time_constant", o["prior_time_constant"]),
+        _width("prior_delay", o["prior_delay"]),
+    )
+    if not isinstance(o["data_start"], (bool, np.bool_)):
+        raise IdentifyError(f"foptd: data_start = {o['data_start']!r}; give True or False")
+    out["data_start"] = bool(o["data_start"])
+    return out
 
 
 def _fit(outs: list[OutputFit], joint: JointFit, order: int, sweeps: int, passes: int):
@@ -238,30 +276,73 @@ def _fit(outs: list[OutputFit], joint: JointFit, order: int, sweeps: int, passes
     return p, ok and all(converged)
 
 
-def _far(joint: JointFit, p: np.ndarray) -> np.ndarray:
-    """Per present channel (in the order of ``joint.prior_at``'s pairs), whether its log time constant
-    or delay lies more than ``RESET_WIDTHS`` prior widths from its start (never without a prior)."""
+def _from_data(run: Run, joint: JointFit, p: np.ndarray, ok: bool, passes: int, max_delay: float):
+    """``(params, converged, start)``: the joint fit from the data's start (:mod:`identify._foptd_start`:
+    each channel's FOPTD nearest to the record's VARX estimate) kept where its likelihood is higher than
+    the fit from the model's (``start`` "data"), else ``p`` ("model")."""
+    rec = run.rec
+    fits = data_start(rec.r, rec.u, rec.y, run.lags, joint.channels, max_delay)
+    if fits is None:
+        return p, ok, "model"
+    q0 = p.copy()
+    for i, blk in enumerate(joint.blocks):
+        for n, (k, t, d) in enumerate(fits[i]):
+            q0[blk.start + 3 * n : blk.start + 3 * n + 3] = (k, np.log(max(t, MIN_TC)), d)
+    q, ok_q = refine(joint, np.clip(q0, joint.lo, joint.hi), passes)
+    q, ok_q = _settle(joint, q, ok_q, passes)
+    if criterion(joint, q) < criterion(joint, p):
+        return q, ok_q, "data"
+    return p, ok, "model"
+
+
+def _settle(joint: JointFit, q: np.ndarray, ok: bool, passes: int) -> tuple[np.ndarray, bool]:
+    """The fit from the data's start with its channels more than ``DATA_RESET_WIDTHS`` prior widths from
+    the model's start refitted from the model's: all at once, then one by one, each kept where the
+    likelihood is higher.  A weak channel's start read off a noisy estimate can lie in another basin
+    (s09 with three dead times shortened, one record: a weak gain 25 times its value on a time constant
+    23 times, the criterion 1270 above the plant's basin, which these restarts reach)."""
+    best = criterion(joint, q)
+    far = _far(joint, q, DATA_RESET_WIDTHS)
+    if not far.any():
+        return q, ok
+    firsts = joint.prior_at[0::2] - 1
+    r, ok_r = refine(joint, _reset(joint, q, firsts[far]), passes)
+    c = criterion(joint, r)
+    if c < best:
+        q, ok, best = r, ok_r, c
+    return _restart_far(joint, q, ok, passes, best, DATA_RESET_WIDTHS)
+
+
+def _far(joint: JointFit, p: np.ndarray, widths: float = RESET_WIDTHS) -> np.ndarray:
+    """Per channel (in the order of ``joint.prior_at``'s pairs), whether its log time constant
+    or delay lies more than ``widths`` prior widths from its start (never without a prior)."""
     dist = np.abs(p[joint.prior_at] - joint.p0[joint.prior_at]) / joint.prior_width
-    return (dist[0::2] > RESET_WIDTHS) | (dist[1::2] > RESET_WIDTHS)
+    return (dist[0::2] > widths) | (dist[1::2] > widths)
 
 
 def _restart_far(
-    joint: JointFit, p: np.ndarray, ok: bool, passes: int, best: float
+    joint: JointFit, p: np.ndarray, ok: bool, passes: int, best: float, widths: float = RESET_WIDTHS
 ) -> tuple[np.ndarray, bool]:
-    """Each channel still far from its start refitted jointly from its start (the other channels where
-    they are); the result of higher likelihood (lower :func:`criterion`; ``best`` at ``p``) kept,
-    channel by channel."""
-    firsts = joint.prior_at[0::2] - 1  # each present channel's gain: the index before its log T
+    """Each channel still more than ``widths`` prior widths from its start refitted jointly from its
+    start (the other channels where they are); the result of higher likelihood (lower
+    :func:`criterion`; ``best`` at ``p``) kept, channel by channel."""
+    firsts = joint.prior_at[0::2] - 1  # each channel's gain: the index before its log T
     for n, k in enumerate(firsts):
-        if not _far(joint, p)[n]:
+        if not _far(joint, p, widths)[n]:
             continue
-        q0 = p.copy()
-        q0[k : k + 3] = joint.p0[k : k + 3]
-        q, ok_q = refine(joint, np.clip(q0, joint.lo, joint.hi), passes)
+        q, ok_q = refine(joint, _reset(joint, p, [k]), passes)
         c = criterion(joint, q)
         if c < best:
             p, ok, best = q, ok_q, c
     return p, ok
+
+
+def _reset(joint: JointFit, p: np.ndarray, firsts) -> np.ndarray:
+    """``p`` with the channels whose gains sit at ``firsts`` back at their start."""
+    q0 = p.copy()
+    for k in firsts:
+        q0[k : k + 3] = joint.p0[k : k + 3]
+    return np.clip(q0, joint.lo, joint.hi)
 
 
 def _store(joint: JointFit, p, cov, i: int, h, se, fitted) -> None:
@@ -269,8 +350,7 @@ def _store(joint: JointFit, p, cov, i: int, h, se, fitted) -> None:
     lags = h.shape[0]
     blk = joint.blocks[i]
     q, c = p[blk], cov[blk, blk]
-    m = joint.present[i].size
-    for n, j in enumerate(joint.present[i]):
+    for n, j in enumerate(joint.channels[i]):
         k, lt, th = q[3 * n : 3 * n + 3]
         h[:, i, j] = foptd_impulse(lags, k, np.exp(lt), th)
         fitted["gain"][i, j], fitted["time_constant"][i, j], fitted["delay"][i, j] = k, np.exp(lt), th
@@ -278,10 +358,3 @@ def _store(joint: JointFit, p, cov, i: int, h, se, fitted) -> None:
             G = foptd_sensitivities(unit_pulse(lags), k, np.exp(lt), th)[1][1:]
             block = c[3 * n : 3 * n + 3, 3 * n : 3 * n + 3]
             se[:, i, j] = np.sqrt(np.maximum(np.einsum("ka,ab,kb->k", G, block, G), 0.0))
-    for n, j in enumerate(joint.absent[i]):
-        g = q[3 * m + n]
-        unit = foptd_impulse(lags, 1.0, *joint.fixed[i])
-        h[:, i, j] = g * unit
-        fitted["gain"][i, j] = g
-        if se is not None:
-            se[:, i, j] = np.sqrt(max(c[3 * m + n, 3 * m + n], 0.0)) * np.abs(unit)

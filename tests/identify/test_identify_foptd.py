@@ -102,6 +102,41 @@ def test_a_change_beyond_the_restart_widths_is_kept():
     assert est.info["time_constant"][0, 0] == pytest.approx(4.0, rel=0.15)
 
 
+def test_dead_times_shorter_than_the_models_are_found_from_the_data_start():
+    # every dead time of the model 2 samples longer than the plant's: from the model's start alone the
+    # fit keeps p12's old dead time on seed 2 (the noise model predicts the misfit one step ahead); the
+    # start read off the data (the VARX estimate's nearest FOPTD) finds every channel
+    plant = two_by_two(with_zero=False)
+    start = structure(plant)
+    start["delay"] = start["delay"] + 2.0
+    res = closed_loop_record(plant, PI(), 3000, seed=2)
+    model_only = foptd(res.r, res.u, res.y, lags=LAGS, data_start=False, **start)
+    assert np.max(np.abs(model_only.info["delay"] - plant.delay)) > 0.5
+    assert model_only.info["start"] == "model"
+    for seed in range(3):
+        res = closed_loop_record(plant, PI(), 3000, seed=seed)
+        est = foptd(res.r, res.u, res.y, lags=LAGS, **start)
+        np.testing.assert_allclose(est.info["delay"], plant.delay, atol=0.25)
+        np.testing.assert_allclose(est.info["gain"], plant.gain, rtol=0.1)
+
+
+@pytest.mark.parametrize(("k", "t", "d"), [(2.0, 5.0, 3), (-0.7, 30.0, 0), (1.0, 0.7, 12)])
+def test_the_data_start_of_a_channel_is_its_nearest_foptd(k, t, d):
+    from mpm_testbed.identify._foptd_start import _TC_GRID, channel_start
+
+    h = foptd_impulse(LAGS, k, t, float(d))
+    gain, tc, delay = channel_start(h, None, LAGS - 2)
+    step = _TC_GRID[1] / _TC_GRID[0]  # the grid's ratio: the start lands within one step of the truth
+    assert delay == d
+    assert 1 / step < tc / t < step
+    assert gain == pytest.approx(k, rel=0.25)
+    # weights by the standard errors: coefficients known 100 times better dominate the fit
+    se = np.full(LAGS, 1.0)
+    se[d : d + 10] = 0.01
+    noisy = h + np.where(se == 1.0, 0.3 * np.cos(np.arange(LAGS)), 0.0)
+    assert channel_start(noisy, se, LAGS - 2)[2] == d
+
+
 def test_standard_errors_match_the_spread_over_independent_records():
     plant = two_by_two(with_zero=False)
     h0 = plant.markov(LAGS)
@@ -119,19 +154,21 @@ def test_standard_errors_match_the_spread_over_independent_records():
     assert 0.5 < np.median(ratio) < 1.6
 
 
-def test_an_absent_channel_that_appeared_shows_a_nonzero_gain():
-    plant = two_by_two(with_zero=False)  # p21 = 0.6
+def test_an_absent_channel_that_appeared_is_fitted_with_its_own_dynamics():
+    plant = two_by_two(with_zero=False)  # p21: gain 0.6, T 3, delay 1
     res = closed_loop_record(plant, PI(), 3000, seed=7)
     start = structure(plant)
     start["gain"][1, 0] = 0.0
     est = foptd(res.r, res.u, res.y, lags=LAGS, **start)
-    g = est.info["gain"][1, 0]
-    assert np.isnan(est.info["time_constant"][1, 0])
     dc = est.h[:, 1, 0].sum()
     assert abs(dc) > 5 * est.stderr[:, 1, 0].sum() / np.sqrt(LAGS)
-    # fitted on its output's typical dynamics (T 2.5, delay 4, for the plant's T 3, delay 1) the gain
-    # is that of the nearest response of that shape: the right sign and size, not the plant's 0.6
-    assert 0.2 < g < 0.9
+    # it starts at gain 0 on its output's typical dynamics (T 2.5, delay 4); fitted like a present
+    # channel, it comes to the plant's (a gain-only fit on those dynamics gave 0.2-0.9)
+    assert est.info["gain"][1, 0] == pytest.approx(0.6, rel=0.15)
+    assert est.info["delay"][1, 0] == pytest.approx(1.0, abs=0.5)
+    assert est.info["time_constant"][1, 0] == pytest.approx(3.0, rel=0.5)
+    # the other channels are not bent by it
+    np.testing.assert_allclose(est.info["gain"][[0, 0, 1], [0, 1, 1]], [1.5, -0.8, 2.0], rtol=0.1)
     # an absent channel that stayed absent is near zero
     res0 = closed_loop_record(two_by_two(with_zero=True), PI(), 3000, seed=7)
     est0 = foptd(res0.r, res0.u, res0.y, lags=LAGS, **start)
@@ -151,6 +188,7 @@ def test_the_method_is_registered_under_its_name():
         ({"gain": np.array([[1.0, np.nan], [0.0, 1.0]])}, "gain has NaN"),
         ({"noise_order": 0}, "noise_order = 0"),
         ({"max_delay": -1}, "max_delay = -1"),
+        ({"data_start": "yes"}, "data_start = 'yes'"),
     ],
 )
 def test_bad_structure_is_a_one_line_error_naming_the_option(change, needle):

@@ -4,11 +4,13 @@ FOPTD structure to refit."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from mpm_testbed import sim
 from mpm_testbed.scenarios import ScenarioError, load_scenario, run_scenario
 from mpm_testbed.scenarios.cli import main
 from mpm_testbed.scenarios.run import estimate_markov, simulate_record
@@ -41,6 +43,50 @@ def test_a_weak_channel_collapsed_by_its_changed_neighbours_is_refitted_from_its
     est = estimate_markov(scn, rec, "foptd")
     assert est.info["gain"][2, 3] == pytest.approx(scn.plant.gain[2, 3], rel=0.15)
     assert est.info["time_constant"][2, 3] == pytest.approx(scn.plant.time_constant[2, 3], rel=0.25)
+
+
+def _s09_with(gain=(), delay=()):
+    """s09's nominal scenario on a plant with channels ``(i, j, K, T, d)`` added and ``(i, j, shift)``
+    dead times moved (samples; sample time 1)."""
+    scn = load_scenario(SUITE / "s09_4x4.toml")
+    m = scn.model
+    K, T, d = (np.array(a, dtype=float) for a in (m.gain, m.time_constant, m.delay))
+    for i, j, k, t, th in gain:
+        K[i, j], T[i, j], d[i, j] = k, t, th
+    for i, j, shift in delay:
+        d[i, j] += shift
+    return dataclasses.replace(scn, plant=sim.FOPTDModel(K, T, d, m.sample_time))
+
+
+@pytest.mark.filterwarnings("ignore::mpm_testbed.EstimateWarning")  # inputs at a bound a quarter of the time
+def test_strong_dead_times_shortened_by_two_samples_are_fitted_where_the_plant_has_them():
+    # p24, p31 and p41 (gains 22-37) two samples shorter than the model's: from the model's start the fit
+    # kept the model's dead times and bent the gains (p24's flipped sign); from the data's start alone a
+    # weak channel of this record went 25 times its gain; settled, every channel is at the plant's
+    scn = _s09_with(delay=[(1, 3, -2.0), (2, 0, -2.0), (3, 0, -2.0)])
+    rec = simulate_record(scn, np.random.SeedSequence(1, spawn_key=(4,)))
+    est = estimate_markov(scn, rec, "foptd")
+    plant = scn.plant
+    on = np.array(plant.gain) != 0
+    np.testing.assert_allclose(est.info["delay"][on], np.array(plant.delay)[on], atol=0.3)
+    np.testing.assert_allclose(est.info["gain"][on], np.array(plant.gain)[on], rtol=0.1)
+    assert np.all(np.abs(est.info["gain"][~on]) < 0.1)
+    model_only = estimate_markov(
+        dataclasses.replace(scn, identification_options={"data_start": False}), rec, "foptd"
+    )
+    assert np.max(np.abs(model_only.info["delay"][on] - np.array(plant.delay)[on])) > 1.0
+
+
+def test_a_channel_absent_from_the_model_that_appears_is_fitted_and_bends_no_other():
+    # p23 appears with gain -10.9, T 11.7 and dead time 7, where the output's typical dynamics the fit
+    # starts it on have dead time 0 (and p11 with 5.3, 15, 1): fitted with a gain alone on those
+    # dynamics, its misfit bent p33, p34, p42 and p43 in most records
+    scn = _s09_with(gain=[(1, 2, -10.87, 11.7, 7.0), (0, 0, 5.29, 15.0, 1.0)])
+    rec = simulate_record(scn, np.random.SeedSequence(1, spawn_key=(0,)))
+    est = estimate_markov(scn, rec, "foptd")
+    K = np.array(scn.plant.gain)
+    np.testing.assert_allclose(est.info["gain"], K, rtol=0.1)
+    np.testing.assert_allclose(est.info["delay"][[1, 0], [2, 0]], [7.0, 1.0], atol=0.5)
 
 
 @pytest.mark.filterwarnings("ignore::mpm_testbed.EstimateWarning")  # the MPC holds an input at a bound
