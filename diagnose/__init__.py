@@ -23,7 +23,7 @@ from .absent import AbsentChannel, ChannelStatus, absent_channels
 from .delay_fit import delay_shift, foptd_changes, foptd_parameters
 from .errors import DiagnoseError
 from .lag import FractionalShift, first_nonzero_lag, fractional_shift, shift_by_fit
-from .null import NullSpread, VerdictStatistics, family_level, verdict_statistics
+from .null import NullSpread, VerdictStatistics, family_level, information_factor, verdict_statistics
 from .refit import FOPTDFit, foptd_markov, refit_foptd
 from .refit_structure import StructureFit, refit_structure
 from .settings import LagRule, Thresholds
@@ -64,4 +64,5 @@ __all__ = [
     "VerdictStatistics",
     "verdict_statistics",
     "family_level",
+    "information_factor",
 ]

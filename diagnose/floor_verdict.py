@@ -33,7 +33,7 @@ from .channel_verdict import (
 )
 from .critical import floor_levels
 from .errors import DiagnoseError
-from .null import NullSpread, VerdictStatistics, family_quantile, power_level, z_scores
+from .null import NullSpread, VerdictStatistics, family_quantile, information_factor, power_level, z_scores
 from .settings import Thresholds
 from .tolerance import Tolerance
 
@@ -61,6 +61,7 @@ class _Floor:
     figure: dict[str, NDArray[np.float64]]  # (q + z_power) spreads: what more data must bring under limit
     diagnosable: NDArray[np.bool_]  # some parameter resolvable; a channel that is not is never flagged
     tc_size: float  # the relative time-constant change the tolerance stands for
+    factor: NDArray[np.float64]  # the floor's spreads widened by this per channel (information_factor)
     z_family: float = np.inf  # the normal quantile at the family-wise level (for model-based errors)
     attribution: bool = True
 
@@ -70,7 +71,9 @@ def _floor(
 ) -> _Floor:
     q = floor_levels(null, thresholds)
     zp = power_level(thresholds.power)
-    m, sp = null.mean, null.spread
+    m = null.mean
+    factor = information_factor(stats, null)  # a record that says less than the floor's scatters more
+    sp = {k: v * factor for k, v in null.spread.items()}
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):  # a given q may be huge
         gain = np.where(1 + m["gain"] > 0, (stats.gain - m["gain"]) / (1 + m["gain"]), np.nan)
         tol = tolerance.broadcast(null.shape)
@@ -99,7 +102,8 @@ def _floor(
         figure=figure,
         diagnosable=diagnosable,
         tc_size=tc_size,
-        z=z_scores(stats, null),
+        z=z_scores(stats, null, factor),
+        factor=factor,
         q=q,
         zp=zp,
         gain=gain,
@@ -338,7 +342,7 @@ def _floor_absent(
         big = abs(gain) > floor[i]
         status = ChannelStatus.APPEARED if abs(zi) > qi and big else ChannelStatus.ABSENT
         out[name] = AbsentChannel(
-            name, status, gain, float(null.spread["absent_gain"][i, j]), abs(zi), qi, fa
+            name, status, gain, float(null.spread["absent_gain"][i, j] * fl.factor[i, j]), abs(zi), qi, fa
         )
     return MappingProxyType(out)
 

@@ -50,7 +50,14 @@ from ._statistics import alpha_to_dc, beta_shape
 from ._validate import finite_or_none
 from .errors import DiagnoseError
 
-__all__ = ["STATISTICS", "NullSpread", "VerdictStatistics", "family_level", "verdict_statistics"]
+__all__ = [
+    "STATISTICS",
+    "NullSpread",
+    "VerdictStatistics",
+    "family_level",
+    "information_factor",
+    "verdict_statistics",
+]
 
 # gain: α; time_constant: β / ((1 + α) max|h0|); fitted_time_constant, delay: the FOPTD refit's
 # log time-constant ratio log(T̂/T0) (a ratio's scatter is log-symmetric) and delay change (NaN where
@@ -75,6 +82,8 @@ STATISTICS = (
 _SAME_PARAMETER = ("time_constant", "fitted_time_constant")
 # statistics a document written before they existed may lack: read as NaN (their test is skipped)
 _OPTIONAL = ("dc_gap",)
+# what a record's statistics may carry beside the tested ones (None where not known)
+_SIDE = ("delay_stderr", "stderr_scale")
 MIN_DRAWS = 5
 
 
@@ -98,13 +107,18 @@ class VerdictStatistics:
     model_gain: NDArray[np.float64] | None = None  # Σ_k h0_k, the model's DC gain (a reference, not tested)
     # the delay's standard error from this record's own fit (a lower bound; NaN or None: not known)
     delay_stderr: NDArray[np.float64] | None = None
+    # log of the root mean square over lags of each channel's standard errors in this record's estimate
+    # (every channel; None: the estimate gave none): how much this record says, against the floor's
+    stderr_scale: NDArray[np.float64] | None = None
 
     def as_dict(self) -> dict[str, list]:
-        """Nested lists (NaN as None) for JSON, with ``delay_stderr`` when known; :meth:`from_dict`
-        reads them back exactly (``model_gain`` is the model's, not the record's: not written)."""
+        """Nested lists (NaN as None) for JSON, with ``delay_stderr`` and ``stderr_scale`` when known;
+        :meth:`from_dict` reads them back exactly (``model_gain`` is the model's, not the record's: not
+        written)."""
         out = {k: _listed(getattr(self, k)) for k in STATISTICS}
-        if self.delay_stderr is not None:
-            out["delay_stderr"] = _listed(self.delay_stderr)
+        for k in _SIDE:
+            if getattr(self, k) is not None:
+                out[k] = _listed(getattr(self, k))
         return out
 
     @classmethod
@@ -120,8 +134,9 @@ def _read_statistics(doc: Mapping[str, Any]) -> dict[str, np.ndarray]:
     out = {k: _array(doc[k]) for k in STATISTICS if k in doc or k not in _OPTIONAL}
     for k in _OPTIONAL:
         out.setdefault(k, np.full(out["gain"].shape, np.nan))
-    if doc.get("delay_stderr") is not None:
-        out["delay_stderr"] = _array(doc["delay_stderr"])
+    for k in _SIDE:
+        if doc.get(k) is not None:
+            out[k] = _array(doc[k])
     return out
 
 
@@ -134,14 +149,21 @@ def _array(v: Any) -> np.ndarray:
 
 
 def verdict_statistics(
-    sig: Signatures, h: ArrayLike, fitted: Mapping[str, ArrayLike] | None = None, h0: ArrayLike | None = None
+    sig: Signatures,
+    h: ArrayLike,
+    fitted: Mapping[str, ArrayLike] | None = None,
+    h0: ArrayLike | None = None,
+    stderr: ArrayLike | None = None,
 ) -> VerdictStatistics:
     """The statistics of one record: from its signatures ``sig``, its estimate ``h`` (for the
     response of absent channels), the FOPTD refit's changes ``fitted``
     (:func:`diagnose.foptd_changes`; its ``time_constant`` and ``delay``, and ``delay_stderr`` when
-    the record's own fit gives the delay's standard error) and the model's ``h0``
+    the record's own fit gives the delay's standard error), the model's ``h0``
     (its DC gains are the scale an appeared coupling is judged against, and the reference of the
-    DC-gain change in ``dc_gap``; without ``h0`` that statistic is NaN)."""
+    DC-gain change in ``dc_gap``; without ``h0`` that statistic is NaN) and the estimate's standard
+    errors ``stderr`` (``(lags, outputs, inputs)``; their scale per channel is ``stderr_scale``, which
+    widens a floor's spreads on a record that says less than the floor's did, see
+    :func:`information_factor`)."""
     ha = np.asarray(h, dtype=float)
     present = sig.present
     nan = np.full(sig.shape, np.nan)
@@ -159,7 +181,40 @@ def verdict_statistics(
         dc_gap=gap,
         model_gain=None if h0 is None else np.asarray(h0, dtype=float).sum(axis=0),
         delay_stderr=None if fitted is None or "delay_stderr" not in fitted else _present(fitted, present),
+        stderr_scale=None if stderr is None else _stderr_scale(stderr, sig.shape),
     )
+
+
+def _stderr_scale(stderr: ArrayLike, shape: tuple[int, int]) -> NDArray[np.float64]:
+    """``log sqrt(mean_k se_k^2)`` per channel (NaN where every error is 0 or not finite)."""
+    se = np.asarray(stderr, dtype=float)
+    if se.ndim != 3 or se.shape[1:] != shape:
+        raise DiagnoseError(f"stderr: has shape {se.shape}; expected (lags, {shape[0]}, {shape[1]})")
+    rms = np.sqrt(np.mean(se * se, axis=0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(np.isfinite(rms) & (rms > 0), np.log(np.where(rms > 0, rms, 1.0)), np.nan)
+
+
+def information_factor(stats: VerdictStatistics, null: NullSpread) -> NDArray[np.float64]:
+    """Per channel, how many times the floor's spreads this record's statistics have: the ratio of the
+    record's standard errors to the floor records' (geometric mean), where it exceeds 1; 1 where either
+    is unknown.
+
+    The floor measures the spread of nominal records run as the scenario runs them.  A record that
+    moved an input less (an input held at a bound most of the time, after the plant changed) says less
+    about that input's channels, and its statistics scatter more than the floor's: judged against the
+    floor's spread they raise false alarms (s05 with a channel appearing, inputs at a bound 82 % of
+    the time: its standard errors 2.4-5.4 times the floor's on the saturated input's channels, and an
+    unchanged time constant flagged).  The estimate's own standard errors understate the spread (see
+    the module doc) but follow how it grows with the record's information, so their ratio scales the
+    spread.  It is never below 1: a record that says more than the floor's keeps the floor's spreads
+    (the tail the floor measured is not to be narrowed by a linearised error)."""
+    ones = np.ones(null.shape)
+    if stats.stderr_scale is None or null.stderr_scale is None:
+        return ones
+    with np.errstate(over="ignore", invalid="ignore"):
+        r = np.exp(np.asarray(stats.stderr_scale, dtype=float) - null.stderr_scale)
+    return np.where(np.isfinite(r), np.maximum(r, 1.0), ones)
 
 
 def _present(fitted: Mapping[str, ArrayLike], present: np.ndarray) -> NDArray[np.float64]:
@@ -209,6 +264,10 @@ class NullSpread:
         Options every draw was estimated with beyond the method's own (JSON-able; e.g.
         hyperparameters held across the records, which ``scenarios`` puts here): a record
         tested against this floor must be estimated with them too, to be the same estimator.
+    stderr_scale : (outputs, inputs) ndarray or None
+        The draws' mean ``stderr_scale`` (the log scale of their estimates' standard errors; None
+        where a draw lacked it): the information the spreads were measured at
+        (:func:`information_factor`).
     """
 
     mean: Mapping[str, NDArray[np.float64]]
@@ -216,6 +275,7 @@ class NullSpread:
     draws: int
     dof: Mapping[str, NDArray[np.float64]] | None = None
     estimator: Mapping[str, Any] | None = None
+    stderr_scale: NDArray[np.float64] | None = None
 
     @classmethod
     def from_statistics(
@@ -241,7 +301,13 @@ class NullSpread:
             for a in (m, s, nu):
                 a.setflags(write=False)
             mean[k], spread[k], dof[k] = m, s, nu
-        return cls(MappingProxyType(mean), MappingProxyType(spread), b, MappingProxyType(dof), estimator)
+        scale = None
+        if all(d.stderr_scale is not None for d in draws):
+            scale = np.stack([np.asarray(d.stderr_scale, float) for d in draws]).mean(axis=0)
+            scale.setflags(write=False)
+        return cls(
+            MappingProxyType(mean), MappingProxyType(spread), b, MappingProxyType(dof), estimator, scale
+        )
 
     def levels(self, false_alarm: float) -> dict[str, NDArray[np.float64]]:
         """Per statistic and channel, the multiple q of the spread a flag must exceed: Student's t at
@@ -278,6 +344,8 @@ class NullSpread:
             out["dof"] = {k: _listed(v) for k, v in self.dof.items()}
         if self.estimator is not None:
             out["estimator"] = dict(self.estimator)
+        if self.stderr_scale is not None:
+            out["stderr_scale"] = _listed(self.stderr_scale)
         return out
 
     @classmethod
@@ -290,16 +358,22 @@ class NullSpread:
             estimator = doc.get("estimator")
             if estimator is not None and not isinstance(estimator, Mapping):
                 raise TypeError(f"estimator is a {type(estimator).__name__}, not a table")
+            scale = None if doc.get("stderr_scale") is None else _array(doc["stderr_scale"])
+            if scale is not None and scale.shape != mean["gain"].shape:
+                raise ValueError(f"stderr_scale has shape {scale.shape}, the statistics {mean['gain'].shape}")
         except (KeyError, TypeError, ValueError) as exc:
             raise DiagnoseError(f"null: not a NullSpread document ({exc})") from None
         for a in (*mean.values(), *spread.values(), *(dof or {}).values()):
             a.setflags(write=False)
+        if scale is not None:
+            scale.setflags(write=False)
         return cls(
             MappingProxyType(mean),
             MappingProxyType(spread),
             draws,
             None if dof is None else MappingProxyType(dof),
             None if estimator is None else dict(estimator),
+            scale,
         )
 
 
@@ -321,12 +395,13 @@ def _tail_dof(x: np.ndarray, b: int) -> np.ndarray:
     return np.clip(nu, 5.0, b - 1.0)
 
 
-def z_scores(stats: VerdictStatistics, null: NullSpread) -> dict[str, NDArray[np.float64]]:
-    """``(x - μ) / spread`` of every statistic (±inf where the spread is 0 and x differs, 0 where equal)."""
+def z_scores(stats: VerdictStatistics, null: NullSpread, factor=1.0) -> dict[str, NDArray[np.float64]]:
+    """``(x - μ) / (factor spread)`` of every statistic (±inf where the spread is 0 and x differs, 0 where
+    equal); ``factor`` per channel, :func:`information_factor`."""
     out = {}
     for k in STATISTICS:
         d = np.asarray(getattr(stats, k), float) - null.mean[k]
-        s = null.spread[k]
+        s = null.spread[k] * factor
         with np.errstate(divide="ignore", invalid="ignore"):
             out[k] = np.where(s > 0, d / np.where(s > 0, s, 1.0), np.where(d == 0, 0.0, np.sign(d) * np.inf))
     return out

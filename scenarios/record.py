@@ -237,7 +237,7 @@ def record_statistics(model, h, h0, stderr) -> tuple[diagnose.Signatures, diagno
                 "delay": np.where(smooth, frac.shift, fitted["delay"]),
                 "delay_stderr": np.where(smooth, frac.stderr, fitted["delay_stderr"]),
             }
-    return sig, diagnose.verdict_statistics(sig, h, fitted, h0)
+    return sig, diagnose.verdict_statistics(sig, h, fitted, h0, stderr)
 
 
 def _max_shift(h0: np.ndarray) -> int:

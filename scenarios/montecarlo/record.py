@@ -32,7 +32,7 @@ _VERDICT_KEYS = ("mismatch", "delay", "time_constant", "gain")
 # what diagnose.VerdictStatistics.as_dict() writes (each an (outputs, inputs) matrix, NaN as null)
 STATISTIC_KEYS = STATISTICS
 # written only where they apply: the DC-gain change of the structure check, the record's own delay error
-_OPTIONAL_STATISTICS = ("dc_change", "delay_stderr")
+_OPTIONAL_STATISTICS = ("dc_change", "delay_stderr", "stderr_scale")
 
 
 class RecordError(ScenarioError):

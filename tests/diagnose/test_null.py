@@ -323,3 +323,53 @@ def test_a_refit_that_ends_at_the_edge_of_its_delay_search_has_not_located_the_d
         sig, tolerance=tol, null=null, statistics=replace(stats, delay=d, delay_stderr=se)
     )
     assert edge.channels["p11"].delay == "inconclusive"
+
+
+def _stats_se(h, noise):
+    """``_stats`` with the estimate's standard errors (white coefficient errors of size ``noise``)."""
+    sig = diagnose.signatures(h, _h())
+    se = np.full(h.shape, noise)
+    return sig, diagnose.verdict_statistics(sig, h, diagnose.foptd_changes(h, _h()), _h(), se)
+
+
+def test_a_record_that_says_less_than_the_floors_is_judged_on_its_own_scatter():
+    # the floor measured at coefficient errors 0.003; records with errors 10 times larger (an input
+    # held at a bound) scatter 10 times more: against the floor's spread they raise alarms, with the
+    # spread widened by their standard errors' ratio they do not, and a large change still shows
+    rng = np.random.default_rng(11)
+    e, ratio = 0.003, 10.0
+    null = diagnose.NullSpread.from_statistics([_stats_se(_estimate(rng, _h(), e), e)[1] for _ in range(40)])
+    assert null.stderr_scale == pytest.approx(np.full((2, 2), math.log(e)))
+    tol = _tolerance()
+    plain = widened = 0
+    for _ in range(60):
+        sig, stats = _stats_se(_estimate(rng, _h(), ratio * e), ratio * e)
+        np.testing.assert_allclose(diagnose.information_factor(stats, null), ratio)
+        widened += bool(diagnose.diagnose(sig, tolerance=tol, null=null, statistics=stats).conclusions())
+        bare = replace(stats, stderr_scale=None)  # what the floor alone would say
+        np.testing.assert_array_equal(diagnose.information_factor(bare, null), 1.0)
+        plain += bool(diagnose.diagnose(sig, tolerance=tol, null=null, statistics=bare).conclusions())
+    assert plain >= 6 and widened <= 1
+    gain = K.copy()
+    gain[0, 0] *= 2.0
+    sig, stats = _stats_se(_estimate(rng, _h(gain=gain), ratio * e), ratio * e)
+    assert (
+        diagnose.diagnose(sig, tolerance=tol, null=null, statistics=stats).channels["p11"].gain == "increased"
+    )
+
+
+def test_a_record_that_says_more_keeps_the_floors_spread_and_the_scale_round_trips():
+    rng = np.random.default_rng(12)
+    e = 0.003
+    null = diagnose.NullSpread.from_statistics([_stats_se(_estimate(rng, _h(), e), e)[1] for _ in range(8)])
+    sig, stats = _stats_se(_estimate(rng, _h(), e / 4), e / 4)
+    np.testing.assert_array_equal(diagnose.information_factor(stats, null), 1.0)
+    back = diagnose.NullSpread.from_dict(null.to_dict())
+    np.testing.assert_array_equal(back.stderr_scale, null.stderr_scale)
+    again = diagnose.VerdictStatistics.from_dict(stats.as_dict())
+    np.testing.assert_array_equal(again.stderr_scale, stats.stderr_scale)
+    # a floor with a draw that lacks the scale has none, and widens nothing
+    mixed = diagnose.NullSpread.from_statistics([*[_stats(_h())[1]] * 5, stats])
+    assert mixed.stderr_scale is None
+    with pytest.raises(diagnose.DiagnoseError, match=r"stderr: has shape \(60, 2\)"):
+        diagnose.verdict_statistics(sig, _h(), None, _h(), np.ones((60, 2)))
