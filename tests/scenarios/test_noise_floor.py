@@ -66,6 +66,26 @@ def test_run_scenario_measures_the_floor_from_its_own_seed():
     assert off.diagnosis.null is None and off.to_json()["noise_floor"] is None
 
 
+def test_the_floor_and_the_run_carry_their_standard_error_scale_and_it_survives_the_study_file(floor_study):
+    # the run's statistics and its floor both know the scale of their estimates' standard errors, so
+    # diagnose.information_factor can widen the floor for a record that says less
+    import numpy as np
+
+    from mpm_testbed import diagnose
+
+    scn = load_variant(FLOOR)
+    res = run_scenario(scn, seed=5)
+    null = res.diagnosis.null
+    assert null.stderr_scale is not None and np.isfinite(null.stderr_scale).all()
+    assert res.statistics.stderr_scale is not None
+    f = diagnose.information_factor(res.statistics, null)
+    assert f.shape == null.shape and np.all(f >= 1.0)
+    _, out = floor_study
+    first = json.loads(out.read_text().splitlines()[0])
+    kept = diagnose.NullSpread.from_dict(first["null"])
+    assert kept.stderr_scale is not None and kept.stderr_scale.shape == null.shape
+
+
 @pytest.mark.parametrize("value", [3, -1, 1.5, "many"])
 def test_null_runs_must_be_zero_or_at_least_five(value):
     doc = {"model": {"kind": "foptd", "gain": [[1.0]], "time_constant": [[5.0]], "delay": [[1.0]]}}
