@@ -210,7 +210,16 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
     se = np.zeros_like(h) if run.opts["stderr"] else None
     fitted = {k: np.full((rec.ny, rec.nu), np.nan) for k in ("gain", "time_constant", "delay")}
     outs = [
-        OutputFit(rec.u, rec.y[:, i], *(st[k][i] for k in _STRUCTURE), order, max_delay, st["prior"])
+        OutputFit(
+            rec.u,
+            rec.y[:, i],
+            st["gain"][i],
+            st["time_constant"][i],
+            st["delay"][i],
+            order,
+            max_delay,
+            st["prior"],
+        )
         for i in range(rec.ny)
     ]
     joint = JointFit(rec.y, outs, order)
