@@ -190,8 +190,10 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
         ``h`` the fitted channels' impulse responses; ``stderr`` by the delta method from the
         Gauss-Newton covariance of each output's parameters; ``info`` holds the fitted ``gain``,
         ``time_constant``, ``delay`` (an absent channel's: of the response fitted to it),
-        ``converged`` per output (the joint fit's flag for every output) and ``start``
-        ("model" or "data": the start whose fit was kept).
+        ``converged`` per output (the joint fit's flag for every output), ``start``
+        ("model" or "data": the start whose fit was kept) and ``data_start`` ("fitted"; "skipped"
+        where the fit from the model's start explains every channel's VARX estimate about as well;
+        "unavailable" where the record carries no VARX; "off").
 
     Raises
     ------
@@ -224,9 +226,9 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
     ]
     joint = JointFit(rec.y, outs, order)
     p, converged = _fit(outs, joint, order, st["sweeps"], passes)
-    start = "model"
+    start, tried = "model", "off"
     if st["data_start"]:
-        p, converged, start = _from_data(run, joint, p, converged, passes, max_delay)
+        p, converged, start, tried = _from_data(run, joint, p, converged, passes, max_delay)
     cov = joint.covariance(p)
     resid = np.std(joint.innovations(p), axis=0)
     for i in range(rec.ny):
@@ -238,7 +240,7 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
         se,
         {k: st[k] for k in ("noise_order", "sweeps", "passes", "max_delay")},
         residual_std=resid,
-        info={**fitted, "converged": [converged] * rec.ny, "start": start},
+        info={**fitted, "converged": [converged] * rec.ny, "start": start, "data_start": tried},
     )
 
 
@@ -286,22 +288,32 @@ def _fit(outs: list[OutputFit], joint: JointFit, order: int, sweeps: int, passes
 
 
 def _from_data(run: Run, joint: JointFit, p: np.ndarray, ok: bool, passes: int, max_delay: float):
-    """``(params, converged, start)``: the joint fit from the data's start (:mod:`identify._foptd_start`:
-    each channel's FOPTD nearest to the record's VARX estimate) kept where its likelihood is higher than
-    the fit from the model's (``start`` "data"), else ``p`` ("model")."""
+    """``(params, converged, start, tried)``: the joint fit from the data's start
+    (:mod:`identify._foptd_start`: the channels whose VARX estimate stands out of its errors at their
+    nearest FOPTD, the others at the model's start) kept where its likelihood is higher than the fit
+    ``p`` from the model's (``start`` "data"), else ``p`` ("model"); ``tried`` "skipped" where ``p``
+    explains every channel's VARX estimate about as well as the data's start, "unavailable" where the
+    record carries no VARX, else "fitted"."""
     rec = run.rec
-    fits = data_start(rec.r, rec.u, rec.y, run.lags, joint.channels, max_delay)
-    if fits is None:
-        return p, ok, "model"
-    q0 = p.copy()
+    ds = data_start(rec.r, rec.u, rec.y, run.lags, joint.channels, max_delay)
+    if ds is None:
+        return p, ok, "model", "unavailable"
+    q0, elsewhere = joint.p0.copy(), False
     for i, blk in enumerate(joint.blocks):
-        for n, (k, t, d) in enumerate(fits[i]):
-            q0[blk.start + 3 * n : blk.start + 3 * n + 3] = (k, np.log(max(t, MIN_TC)), d)
+        for n, j in enumerate(joint.channels[i]):
+            at = slice(blk.start + 3 * n, blk.start + 3 * n + 3)
+            k, lt, th = p[at]
+            elsewhere = elsewhere or ds.elsewhere(i, j, n, foptd_impulse(run.lags, k, np.exp(lt), th))
+            if ds.stands_out(i, n):
+                k, t, d, _ = ds.fits[i][n]
+                q0[at] = (k, np.log(max(t, MIN_TC)), d)
+    if not elsewhere:
+        return p, ok, "model", "skipped"
     q, ok_q = refine(joint, np.clip(q0, joint.lo, joint.hi), passes)
     q, ok_q = _settle(joint, q, ok_q, passes)
     if criterion(joint, q) < criterion(joint, p):
-        return q, ok_q, "data"
-    return p, ok, "model"
+        return q, ok_q, "data", "fitted"
+    return p, ok, "model", "fitted"
 
 
 def _settle(joint: JointFit, q: np.ndarray, ok: bool, passes: int) -> tuple[np.ndarray, bool]:

@@ -112,12 +112,16 @@ def test_dead_times_shorter_than_the_models_are_found_from_the_data_start():
     res = closed_loop_record(plant, PI(), 3000, seed=2)
     model_only = foptd(res.r, res.u, res.y, lags=LAGS, data_start=False, **start)
     assert np.max(np.abs(model_only.info["delay"] - plant.delay)) > 0.5
-    assert model_only.info["start"] == "model"
+    assert model_only.info["start"] == "model" and model_only.info["data_start"] == "off"
     for seed in range(3):
         res = closed_loop_record(plant, PI(), 3000, seed=seed)
         est = foptd(res.r, res.u, res.y, lags=LAGS, **start)
         np.testing.assert_allclose(est.info["delay"], plant.delay, atol=0.25)
         np.testing.assert_allclose(est.info["gain"], plant.gain, rtol=0.1)
+    assert est.info["data_start"] == "fitted"
+    # from the plant's own structure there is no other basin: the second fit is skipped
+    nominal = foptd(res.r, res.u, res.y, lags=LAGS, **structure(plant))
+    assert nominal.info["data_start"] == "skipped" and nominal.info["start"] == "model"
 
 
 @pytest.mark.parametrize(("k", "t", "d"), [(2.0, 5.0, 3), (-0.7, 30.0, 0), (1.0, 0.7, 12)])
@@ -125,7 +129,8 @@ def test_the_data_start_of_a_channel_is_its_nearest_foptd(k, t, d):
     from mpm_testbed.identify._foptd_start import _TC_GRID, channel_start
 
     h = foptd_impulse(LAGS, k, t, float(d))
-    gain, tc, delay = channel_start(h, None, LAGS - 2)
+    gain, tc, delay, explained = channel_start(h, None, LAGS - 2)
+    assert explained == np.inf  # no standard errors: no scale to say how far it stands out
     step = _TC_GRID[1] / _TC_GRID[0]  # the grid's ratio: the start lands within one step of the truth
     assert delay == d
     assert 1 / step < tc / t < step
