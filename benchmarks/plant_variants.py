@@ -45,7 +45,7 @@ def variant(scn, kind: str):
     elif kind == "appear":
         absent = [(i, j) for i, j in np.ndindex(*K.shape) if K[i, j] == 0 and np.any(K[i] != 0)]
         firsts = [a for n, a in enumerate(absent) if n == 0 or a[0] != absent[n - 1][0]]  # one per output
-        for (i, j), sign in zip(firsts[:2], (1.0, -1.0)):
+        for (i, j), sign in zip(firsts[:2], (1.0, -1.0), strict=False):  # one or two
             on = K[i] != 0
             K[i, j] = sign * 0.5 * np.median(np.abs(K[i, on]))
             T[i, j], d[i, j] = np.median(T[i, on]), np.round(np.median(d[i, on]) / ts) * ts
