@@ -211,19 +211,7 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
     h = np.zeros((run.lags, rec.ny, rec.nu))
     se = np.zeros_like(h) if run.opts["stderr"] else None
     fitted = {k: np.full((rec.ny, rec.nu), np.nan) for k in ("gain", "time_constant", "delay")}
-    outs = [
-        OutputFit(
-            rec.u,
-            rec.y[:, i],
-            st["gain"][i],
-            st["time_constant"][i],
-            st["delay"][i],
-            order,
-            max_delay,
-            st["prior"],
-        )
-        for i in range(rec.ny)
-    ]
+    outs = _outputs(run, st)
     joint = JointFit(rec.y, outs, order)
     p, converged = _fit(outs, joint, order, st["sweeps"], passes)
     start, tried = "model", "off"
@@ -245,6 +233,24 @@ def foptd(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options):
 
 
 _STRUCTURE = ("gain", "time_constant", "delay")
+
+
+def _outputs(run: Run, st: dict) -> list[OutputFit]:
+    """Each output's fit, from the checked settings ``st`` (:func:`_settings`)."""
+    rec = run.rec
+    return [
+        OutputFit(
+            rec.u,
+            rec.y[:, i],
+            st["gain"][i],
+            st["time_constant"][i],
+            st["delay"][i],
+            st["noise_order"],
+            st["max_delay"],
+            st["prior"],
+        )
+        for i in range(rec.ny)
+    ]
 
 
 def _settings(run: Run) -> dict:
