@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -52,6 +53,15 @@ def _weights(se: np.ndarray | None, lags: int) -> np.ndarray:
     return 1.0 / np.maximum(se, 1e-12 * np.maximum(np.max(se, axis=0, keepdims=True), 1e-300)) ** 2
 
 
+@lru_cache(maxsize=8)
+def _unit_responses(lags: int) -> np.ndarray:
+    """``(grid, lags)`` Markov parameters of the unit-gain, undelayed channel at each grid time constant
+    (read-only): the same for every channel of every record of one lag count, so built once."""
+    base = np.array([foptd_impulse(lags, 1.0, t, 0.0) for t in _TC_GRID])
+    base.setflags(write=False)
+    return base
+
+
 def channel_start(h: np.ndarray, se: np.ndarray | None, max_delay: int) -> tuple[float, float, float, float]:
     """``(gain, time constant, delay, explained)`` (samples) of the FOPTD whose Markov parameters are
     nearest to ``h`` (one channel, ``(lags,)``) in least squares weighted by ``1/se²``; the delay is a
@@ -59,7 +69,7 @@ def channel_start(h: np.ndarray, se: np.ndarray | None, max_delay: int) -> tuple
     sum of squares the fit explains (chi-square units with ``se``; inf without)."""
     lags = h.shape[0]
     w = _weights(se, lags)
-    base = np.array([foptd_impulse(lags, 1.0, t, 0.0) for t in _TC_GRID])  # (grid, lags)
+    base = _unit_responses(lags)
     wh = w * h
     best, out = -np.inf, (0.0, float(_TC_GRID[0]), 0.0)
     for d in range(min(max_delay, lags - 2) + 1):
