@@ -56,6 +56,7 @@ from scipy.signal import lfilter
 
 from ._blocks import best_start, earlier_starts, take
 from ._gram import gram_parts, is_long, lag_gram, past_blocks, qr_parts, qr_parts_blocked
+from ._probe import output_response
 from ._tc import Marginal, fit_hyper
 from ._triangular import inv_upper
 from .checks import check_rank
@@ -348,7 +349,9 @@ def _sweep(
     return U, np.concatenate([W[:, -1], z2])
 
 
-def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_se: bool, held=None):
+def tune_output(
+    pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_se: bool, held=None, probes=None
+):
     """Hyperparameters, starts and posterior of one output by Gauss-Seidel sweeps over its channels.
 
     Parameters
@@ -367,13 +370,16 @@ def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_
         hyperparameters (their visits search only their prior start from ``skip`` down, and are
         tuned where it moves by more than ``move_lr`` in ``-2 log L``, :func:`_visit_held`);
         the others are tuned from ``x0`` as without it.
+    probes : (probes, lags, inputs) ndarray, optional
+        Changes of this output's channels' true responses (:func:`identify._probe.output_response`).
 
     Returns
     -------
     dict
         ``x`` (``[log c, shape, log σ²]``), ``fun`` (``-2 log L / rows``), ``skip``, ``theta``
         (channel-major over the lags ``skip..N-1``), ``pinv`` (the diagonal of ``P^{-1}``, or
-        None), ``s2``, ``nit``, ``success``.
+        None), ``s2``, ``nit``, ``success``, and with ``probes`` ``probe_response`` (each
+        channel's expected change for its own probe, the shape of ``probes``).
     """
     nu = skip.size
     ns = 1 + (kern == "dc")
@@ -399,7 +405,12 @@ def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_
     runs = [pr.active(b, st.skip[b]) for b in range(nu)]
     cols = np.concatenate([np.arange(r.start, r.stop) for r in runs])
     x = np.concatenate([st.gam + np.log(st.s2), st.shape.ravel(), [np.log(st.s2)]])
-    obj = Marginal(take(pr.G, runs, runs), pr.g[cols], pr.zz, pr.perp, pr.n_eq, pr.n_fir - st.skip, kern)
+    G = take(pr.G, runs, runs)
+    obj = Marginal(G, pr.g[cols], pr.zz, pr.perp, pr.n_eq, pr.n_fir - st.skip, kern)
+    response = None
+    if probes is not None:
+        margin = np.where(st.held if st.held is not None else np.zeros(nu, dtype=bool), st.move_lr, 0.0)
+        response = output_response(U, pr, st.skip, probes, st.s2, margin)
     theta = dtrtrs(U, z, lower=0)[0]  # P θ = g with P = U'U, z = U^{-T} g
     pinv = None
     if want_se:
@@ -414,4 +425,5 @@ def tune_output(pr: OutputProblem, skip, lo, x0, kern: str, max_iter: int, want_
         "s2": st.s2,
         "nit": st.nit,
         "success": st.ok,
+        "probe_response": response,
     }

@@ -84,6 +84,7 @@ from ._decoupled import ZERO_START, output_problem, plugin_noise, tune_output
 from ._gram import gram_parts, is_long, lag_gram, past_blocks, qr_parts, qr_parts_blocked
 from ._kernel_hold import hold_of, move_lr, read_hold
 from ._kernel_stage1 import SE1_LAGS, Stage1, hyper_start, stage1
+from ._probe import read_probes
 from ._tc import KERNELS, Marginal, fit_hyper
 from ._triangular import inv_upper
 from .checks import check_rank
@@ -110,6 +111,7 @@ _OPTIONS = {
     "fir_lags": None,
     "route": "auto",
     "hold": None,
+    "probes": None,
 }
 
 # The "fir" structure estimates this many times the requested lags and returns
@@ -142,6 +144,7 @@ class Posterior:
     nit: int
     ok: bool
     cond: float
+    probe_response: np.ndarray | None = None  # (probes, lags, outputs, inputs), per-output route
 
 
 def _coupled_problem(rec, s1: Stage1, N: int):
@@ -259,16 +262,18 @@ def _coupled(rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool) -
 
 
 def _per_output(
-    rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool, hold: dict | None = None
+    rec, s1: Stage1, N: int, kern: str, max_iter: int, want_se: bool, hold: dict | None = None, probes=None
 ) -> Posterior:
     """Stage 2 as one MISO posterior per output (:mod:`identify._decoupled`); with ``hold``
     (:func:`._kernel_hold.read_hold`) at the held hyperparameters, but where ``tune_output``'s
-    ``held`` tunes."""
+    ``held`` tunes; with ``probes`` ((probes, lags, outputs, inputs)) each channel's expected
+    response to its own probe (:func:`identify._probe.output_response`)."""
     ny, nu = rec.ny, rec.nu
     nb, ns = ny * nu, 1 + (kern == "dc")
     th, pinv, s2, skip, c, shape = [], [], np.empty(ny), s1.skip.copy(), np.empty(nb), np.empty((ns, nb))
     fun, nit, ok, cond = 0.0, 0, True, 0.0
     vhat = plugin_noise(rec.y, rec.u, s1.h1)
+    response = None if probes is None else np.zeros(probes.shape)
     for i in range(ny):
         chans = slice(i * nu, (i + 1) * nu)
         lo = np.zeros(nu, dtype=int) if ZERO_START else s1.lo[chans]
@@ -279,7 +284,10 @@ def _per_output(
         if hold is not None:
             held = {"gam": hold["gamma"][i], "shape": hold["shape"][:, i], "skip": hold["skip"][i]}
             held["mask"], held["move_lr"] = ~hold["free"][i], move_lr(nb)
-        out = tune_output(pr, s1.skip[chans], s1.lo[chans], x0, kern, max_iter, want_se, held)
+        probe_i = None if probes is None else probes[:, :, i, :]
+        out = tune_output(pr, s1.skip[chans], s1.lo[chans], x0, kern, max_iter, want_se, held, probe_i)
+        if response is not None:
+            response[:, :, i, :] = out["probe_response"]
         th.append(out["theta"])
         pinv.append(out["pinv"])
         s2[i], skip[chans] = out["s2"], out["skip"]
@@ -287,7 +295,7 @@ def _per_output(
         shape[:, chans] = out["x"][nu:-1].reshape(ns, nu)
         fun, nit, ok, cond = fun + out["fun"], nit + out["nit"], ok and out["success"], max(cond, pr.cond)
     pinv_all = np.concatenate(pinv) if want_se else None
-    return Posterior(np.concatenate(th), pinv_all, s2, skip, c, shape, fun, nit, ok, cond)
+    return Posterior(np.concatenate(th), pinv_all, s2, skip, c, shape, fun, nit, ok, cond, response)
 
 
 def holds(ny: int, nu: int, lags: int, **options) -> bool:
@@ -327,10 +335,13 @@ def _fir(run: Run, o: dict, n_fir: int):
     se_lags = None if route == "coupled" else SE1_LAGS
     s1 = stage1(rec, o["order"], o["max_order"], N, shift, o["lead"], o["delay_search"], se_lags)
     hold = read_hold(o["hold"], route, ny, nu, N, kern)
+    probes = read_probes(o["probes"], run.lags, ny, nu)
     if route == "coupled":
+        if probes is not None:
+            raise IdentifyError("kernel: probes needs the per-output route; give route='per_output'")
         post = _coupled(rec, s1, N, kern, o["max_iter"], o["stderr"])
     else:
-        post = _per_output(rec, s1, N, kern, o["max_iter"], o["stderr"], hold)
+        post = _per_output(rec, s1, N, kern, o["max_iter"], o["stderr"], hold, probes)
     skip = post.skip
     keep = np.concatenate([ch * N + np.arange(skip[ch], N) for ch in range(ny * nu)])
     full = np.zeros(ny * nu * N)
@@ -377,9 +388,23 @@ def _fir(run: Run, o: dict, n_fir: int):
         info["hold"] = hold_of(post.c, post.s2, post.shape, post.skip, ny, nu, N, kern, hold)
     if hold is not None:
         settings["held"] = True
+    if post.probe_response is not None:
+        info["probe_response"] = post.probe_response
     out = run.lags
     resid = np.sqrt(np.diag(s1.Sigma) * post.s2)
     return h[:out], None if se is None else se[:out], settings, resid, info, [post.ok]
+
+
+def _check_names(o: dict) -> None:
+    """The named options (structure, kernel, route) are known ones, and ``probes`` has its structure."""
+    if o["structure"] not in STRUCTURES:
+        raise IdentifyError(f"kernel: structure = {o['structure']!r}; use 'fir' or 'varx'")
+    if o["kernel"] not in KERNELS:
+        raise IdentifyError(f"kernel: kernel = {o['kernel']!r}; use 'tc' or 'dc'")
+    if o["route"] not in ROUTES:
+        raise IdentifyError(f"kernel: route = {o['route']!r}; use 'auto', 'coupled' or 'per_output'")
+    if o["probes"] is not None and o["structure"] != "fir":
+        raise IdentifyError("kernel: probes needs structure='fir' on the per-output route")
 
 
 def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) -> MarkovEstimate:
@@ -411,7 +436,11 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
         estimate of the per-output route: its hyperparameters instead of a search, but
         for the channels its ``free`` (outputs x inputs, bool) marks; the held prior
         starts searched from there down to lag 0 and ``σ²`` profiled, by this record's
-        marginal likelihood; see :func:`holds`); ``stderr`` (bool), the common options.
+        marginal likelihood; see :func:`holds`), ``probes`` ((probes, lags, outputs, inputs)
+        changes of the true Markov parameters, per-output route: ``info["probe_response"]``
+        gives each channel's expected estimate change when its own true response alone changes
+        by the probe, on this record's regressors and hyperparameters, see
+        :mod:`identify._probe`); ``stderr`` (bool), the common options.
 
     Returns
     -------
@@ -437,12 +466,7 @@ def kernel(r, u, y, *, lags: int = 80, measured=None, u_limits=None, **options) 
     """
     run = Run("kernel", r, u, y, lags, measured, u_limits, options, _OPTIONS)
     o = run.opts
-    if o["structure"] not in STRUCTURES:
-        raise IdentifyError(f"kernel: structure = {o['structure']!r}; use 'fir' or 'varx'")
-    if o["kernel"] not in KERNELS:
-        raise IdentifyError(f"kernel: kernel = {o['kernel']!r}; use 'tc' or 'dc'")
-    if o["route"] not in ROUTES:
-        raise IdentifyError(f"kernel: route = {o['route']!r}; use 'auto', 'coupled' or 'per_output'")
+    _check_names(o)
     o["order"] = whole("kernel", "order", o["order"], allow_none=True)
     o["max_iter"] = whole("kernel", "max_iter", o["max_iter"])
     o["lead"] = whole("kernel", "lead", o["lead"], minimum=0)
