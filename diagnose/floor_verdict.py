@@ -33,7 +33,15 @@ from .channel_verdict import (
 )
 from .critical import floor_levels
 from .errors import DiagnoseError
-from .null import NullSpread, VerdictStatistics, family_quantile, information_factor, power_level, z_scores
+from .null import (
+    RESPONSE_STATISTICS,
+    NullSpread,
+    VerdictStatistics,
+    family_quantile,
+    information_factor,
+    power_level,
+    z_scores,
+)
 from .settings import Thresholds
 from .tolerance import Tolerance
 
@@ -74,8 +82,10 @@ def _floor(
     m = null.mean
     factor = information_factor(stats, null)  # a record that says less than the floor's scatters more
     sp = {k: v * factor for k, v in null.spread.items()}
+    r = _response(stats)  # a change the estimate shows at a fraction r of its size is r times as large
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):  # a given q may be huge
         gain = np.where(1 + m["gain"] > 0, (stats.gain - m["gain"]) / (1 + m["gain"]), np.nan)
+        gain = _corrected(gain, r["gain"])
         tol = tolerance.broadcast(null.shape)
         bound = np.minimum(tol["beta_hi"], -tol["beta_lo"])
         tc_size = 1.0 if tolerance.time_constant_change is None else tolerance.time_constant_change
@@ -107,9 +117,11 @@ def _floor(
         q=q,
         zp=zp,
         gain=gain,
-        shape=stats.time_constant - m["time_constant"],
-        tc=np.expm1(stats.fitted_time_constant - m["fitted_time_constant"]),
-        delay=stats.delay - m["delay"],
+        shape=_corrected(stats.time_constant - m["time_constant"], r["time_constant"]),
+        tc=np.expm1(
+            _corrected(stats.fitted_time_constant - m["fitted_time_constant"], r["fitted_time_constant"])
+        ),
+        delay=_corrected(stats.delay - m["delay"], r["delay"]),
         sigma=(np.nan_to_num(stats.sigma) - np.rint(np.nan_to_num(m["sigma"]))).astype(int),
         dc_gap=stats.dc_gap - m["dc_gap"],
         delay_se=np.full(null.shape, np.nan) if stats.delay_stderr is None else stats.delay_stderr,
@@ -119,20 +131,55 @@ def _floor(
 
 def _figures(stats: VerdictStatistics, q, sp, z: float, bound, tc_size: float) -> dict[str, np.ndarray]:
     """``(q + z)`` spreads of each parameter's statistic, in the parameter's units (relative gain and
-    time-constant change, samples of delay)."""
+    time-constant change, samples of delay), divided by the statistic's response where the record
+    measured it (:func:`_response`: a change the estimate shows at a fraction of its size must be
+    that much larger to move the statistic by as many spreads)."""
     fitted = np.isfinite(stats.fitted_time_constant)
     sigma_sp = np.where(sp["sigma"] > 0, sp["sigma"], 0.0)
+    r = _response(stats)
     return {
-        "gain": (q["gain"] + z) * sp["gain"],
+        "gain": _scaled((q["gain"] + z) * sp["gain"], r["gain"]),
         "time_constant": np.where(
             fitted,
-            np.expm1((q["fitted_time_constant"] + z) * sp["fitted_time_constant"]),
-            (q["time_constant"] + z) * sp["time_constant"] / bound * tc_size,
+            np.expm1(
+                _scaled(
+                    (q["fitted_time_constant"] + z) * sp["fitted_time_constant"], r["fitted_time_constant"]
+                )
+            ),
+            _scaled((q["time_constant"] + z) * sp["time_constant"] / bound * tc_size, r["time_constant"]),
         ),
         "delay": np.where(
-            np.isfinite(stats.delay), (q["delay"] + z) * sp["delay"], (q["sigma"] + z) * sigma_sp
+            np.isfinite(stats.delay),
+            _scaled((q["delay"] + z) * sp["delay"], r["delay"]),
+            _scaled((q["sigma"] + z) * sigma_sp, r["sigma"]),
         ),
     }
+
+
+def _response(stats: VerdictStatistics) -> dict[str, np.ndarray]:
+    """Per statistic, the record's response (:attr:`VerdictStatistics.response`) in [0, 1]; 1 (the
+    statistic moves with the change) where it was not measured or not known."""
+    shape = stats.gain.shape
+    given = stats.response or {}
+    out = {}
+    for name in RESPONSE_STATISTICS:
+        r = np.asarray(given.get(name, np.full(shape, np.nan)), dtype=float)
+        out[name] = np.where(np.isnan(r), 1.0, np.clip(r, 0.0, 1.0))
+    return out
+
+
+def _corrected(change: np.ndarray, response: np.ndarray) -> np.ndarray:
+    """A statistic's change from its nominal mean as the parameter change it stands for: divided by
+    the response where the statistic responds (where it does not, its figure is infinite and the
+    change is never flagged, so it is left as it is)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(response > 0, change / np.where(response > 0, response, 1.0), change)
+
+
+def _scaled(figure: np.ndarray, response: np.ndarray) -> np.ndarray:
+    """``figure / response``, infinite where the statistic does not respond at all."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return np.where(response > 0, figure / np.where(response > 0, response, 1.0), np.inf)
 
 
 def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:

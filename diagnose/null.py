@@ -29,7 +29,10 @@ so it is found with probability ``1 - power_miss`` once
 ``X >= (q + z) s sqrt(1 + 1/B)``, z the normal quantile of the power.  That
 figure, in the parameter's units, is the smallest change the record would reveal
 at the chosen false-alarm rate; a parameter whose figure exceeds its maintenance
-tolerance is *inconclusive*.
+tolerance is *inconclusive*.  A regularised estimate shows a change only in part
+where its prior dominates: a record's ``response`` r (per statistic, measured by
+``scenarios.response``) says the statistic moves by r X, so the figure is divided
+by r and a change is read as its statistic's change over r.
 """
 
 from __future__ import annotations
@@ -84,6 +87,8 @@ _SAME_PARAMETER = ("time_constant", "fitted_time_constant")
 _OPTIONAL = ("dc_gap",)
 # what a record's statistics may carry beside the tested ones (None where not known)
 _SIDE = ("delay_stderr", "stderr_scale")
+# the statistics a record's ``response`` may scale (their parameter's detectability figure)
+RESPONSE_STATISTICS = ("gain", "time_constant", "fitted_time_constant", "delay", "sigma")
 MIN_DRAWS = 5
 
 
@@ -110,15 +115,21 @@ class VerdictStatistics:
     # log of the root mean square over lags of each channel's standard errors in this record's estimate
     # (every channel; None: the estimate gave none): how much this record says, against the floor's
     stderr_scale: NDArray[np.float64] | None = None
+    # per statistic, the fraction of a tolerance-sized change of its parameter this record's estimator
+    # shows (in [0, 1], NaN: not known; None: not measured), which divides the detectability figures
+    # (see :func:`response_figure`; measured by ``scenarios.response``)
+    response: Mapping[str, NDArray[np.float64]] | None = None
 
-    def as_dict(self) -> dict[str, list]:
-        """Nested lists (NaN as None) for JSON, with ``delay_stderr`` and ``stderr_scale`` when known;
-        :meth:`from_dict` reads them back exactly (``model_gain`` is the model's, not the record's: not
-        written)."""
-        out = {k: _listed(getattr(self, k)) for k in STATISTICS}
+    def as_dict(self) -> dict[str, Any]:
+        """Nested lists (NaN as None) for JSON, with ``delay_stderr``, ``stderr_scale`` and
+        ``response`` when known; :meth:`from_dict` reads them back exactly (``model_gain`` is the
+        model's, not the record's: not written)."""
+        out: dict[str, Any] = {k: _listed(getattr(self, k)) for k in STATISTICS}
         for k in _SIDE:
             if getattr(self, k) is not None:
                 out[k] = _listed(getattr(self, k))
+        if self.response is not None:
+            out["response"] = {k: _listed(v) for k, v in self.response.items()}
         return out
 
     @classmethod
@@ -129,14 +140,19 @@ class VerdictStatistics:
             raise DiagnoseError(f"statistics: not a VerdictStatistics document ({exc})") from None
 
 
-def _read_statistics(doc: Mapping[str, Any]) -> dict[str, np.ndarray]:
+def _read_statistics(doc: Mapping[str, Any]) -> dict[str, Any]:
     """Every statistic of ``doc`` as an array; one of :data:`_OPTIONAL` it lacks as NaN."""
-    out = {k: _array(doc[k]) for k in STATISTICS if k in doc or k not in _OPTIONAL}
+    out: dict[str, Any] = {k: _array(doc[k]) for k in STATISTICS if k in doc or k not in _OPTIONAL}
     for k in _OPTIONAL:
         out.setdefault(k, np.full(out["gain"].shape, np.nan))
     for k in _SIDE:
         if doc.get(k) is not None:
             out[k] = _array(doc[k])
+    if doc.get("response") is not None:
+        unknown = set(doc["response"]) - set(RESPONSE_STATISTICS)
+        if unknown:
+            raise ValueError(f"response names {sorted(unknown)}, not statistics with a response")
+        out["response"] = {k: _array(v) for k, v in doc["response"].items()}
     return out
 
 

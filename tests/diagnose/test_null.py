@@ -373,3 +373,58 @@ def test_a_record_that_says_more_keeps_the_floors_spread_and_the_scale_round_tri
     assert mixed.stderr_scale is None
     with pytest.raises(diagnose.DiagnoseError, match=r"stderr: has shape \(60, 2\)"):
         diagnose.verdict_statistics(sig, _h(), None, _h(), np.ones((60, 2)))
+
+
+def _with_response(stats, channel=(0, 0), **response):
+    """``stats`` with a response of 1 everywhere but ``response[name]`` on ``channel``."""
+    out = {}
+    for name in ("gain", "time_constant", "fitted_time_constant", "delay", "sigma"):
+        r = np.ones(K.shape)
+        r[channel] = response.get(name, 1.0)
+        out[name] = r
+    return replace(stats, response=out)
+
+
+def test_a_statistic_that_moves_with_a_fraction_of_the_change_needs_that_much_more_change():
+    """A regularised estimate that shows a tenth of a time-constant change scatters a tenth as much
+    too: the floor alone would call the change detectable; the response divides the figure."""
+    rng = np.random.default_rng(13)
+    null = _floor(rng, 40, 0.003)
+    tol = _tolerance()
+    sig, stats = _stats(_estimate(rng, _h(), 0.003))
+    plain = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=stats).channels["p11"]
+    assert plain.time_constant == "unchanged" and plain.gain == "unchanged"
+    full = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=_with_response(stats)).channels["p11"]
+    assert full.as_dict() == plain.as_dict()  # a full response changes nothing
+    tenth = _with_response(stats, time_constant=0.1, fitted_time_constant=0.1, gain=0.0)
+    v = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=tenth).channels["p11"]
+    assert v.time_constant == "inconclusive" and v.gain == "inconclusive"
+    assert v.delay == "unchanged" and v.detectable["delay"] == pytest.approx(plain.detectable["delay"])
+    assert v.detectable["time_constant"] > 5 * plain.detectable["time_constant"]
+
+
+def test_a_change_the_estimate_shows_in_part_is_read_at_its_full_size():
+    """p11's gain 16 % up, shown at half its size (8 %, inside the 10 % tolerance): with the response
+    the verdict reads the 16 %."""
+    rng = np.random.default_rng(14)
+    e = 0.002
+    null = _floor(rng, 40, e)
+    tol = _tolerance()
+    gain = K.copy()
+    gain[0, 0] *= 1.16
+    shown = _h() + 0.5 * (_h(gain=gain) - _h())
+    sig, stats = _stats(_estimate(rng, shown, e))
+    assert (
+        diagnose.diagnose(sig, tolerance=tol, null=null, statistics=stats).channels["p11"].gain == "unchanged"
+    )
+    half = _with_response(stats, gain=0.5)
+    assert (
+        diagnose.diagnose(sig, tolerance=tol, null=null, statistics=half).channels["p11"].gain == "increased"
+    )
+    again = diagnose.VerdictStatistics.from_dict(half.as_dict())
+    for name, r in half.response.items():
+        np.testing.assert_array_equal(again.response[name], r)
+    doc = half.as_dict()
+    doc["response"]["eta"] = doc["response"]["gain"]
+    with pytest.raises(diagnose.DiagnoseError, match="response names"):
+        diagnose.VerdictStatistics.from_dict(doc)
