@@ -89,12 +89,13 @@ def resolve_method(method: str):
     return identify.resolve(method)
 
 
-def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str, hold=None):
+def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str, hold=None, probes=None):
     """Identify ``rec`` with ``method`` under the scenario's lags and input limits.
 
     The scenario's identification options apply only to its own method; ``hold`` (the
     :func:`.floor.floor_hold` of the noise floor the record is judged against) is the
-    estimator option ``hold``.  The external signals ``r`` the estimator gets are the
+    estimator option ``hold``, and ``probes`` (:func:`.response.probe_changes`) its option
+    ``probes``.  The external signals ``r`` the estimator gets are the
     setpoints, then the dither of each dithered input (``[excitation]``).  Raises
     ScenarioError when the estimator returns Markov parameters of the wrong shape.
     """
@@ -109,6 +110,8 @@ def estimate_markov(scenario: Scenario, rec: sim.ClosedLoopResult, method: str, 
         opts = {**structure_options(scenario.model), **opts}
     if hold is not None:
         opts = {**opts, "hold": hold}
+    if probes is not None:
+        opts = {**opts, "probes": probes}
     ramps = integrating_outputs(scenario.model)
     y = rec.y
     if ramps.size:

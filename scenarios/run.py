@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 import warnings
 from concurrent.futures import Executor
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -36,6 +36,7 @@ from .record import (
     simulate_record,
     structure_hints,
 )
+from .response import probe_changes, statistic_response
 from .schema import Scenario
 from .tolerance import ParameterChange
 
@@ -238,10 +239,28 @@ def _baseline(scenario: Scenario, seed: Seed, baseline_seed: Seed | None, baseli
     return b_rec, b_est, b_seed
 
 
+def _probes(scenario: Scenario, hold) -> np.ndarray | None:
+    """The probes (:func:`.response.probe_changes`) of a record estimated at held hyperparameters
+    (the kernel's per-output route, whose estimate answers them), else None."""
+    if hold is None:
+        return None
+    probes = probe_changes(scenario.model, scenario.lags, scenario.tolerance)
+    return None if probes is None else probes[0]
+
+
 def _diagnosis(scenario: Scenario, est, h0: np.ndarray, b_est, null: diagnose.NullSpread | None):
     """``(signatures, baseline signatures, diagnosis, verdict statistics)`` of the estimate ``est``
-    (baseline ``b_est``)."""
+    (baseline ``b_est``); where the estimate answered probes (``info["probe_response"]``), the
+    statistics carry their response (:mod:`.response`)."""
     sig, stats = record_statistics(scenario.model, est.h, h0, noise_level(est))
+    shown = est.info.get("probe_response")
+    probes = None if shown is None else probe_changes(scenario.model, scenario.lags, scenario.tolerance)
+    if probes is not None and shown is not None and null is not None:
+        se = noise_level(est)
+        resp = statistic_response(
+            lambda x: record_statistics(scenario.model, x, h0, se)[1], probes[0], shown, probes[1]
+        )
+        stats = replace(stats, response=resp)
     absent = diagnose.absent_channels(est.h, h0, noise_level(est))
     b_sig = None if b_est is None else model_signatures(scenario.model, b_est.h, h0, noise_level(b_est))
     return sig, b_sig, diagnose_record(scenario, est.h, sig, stats, absent, null, b_sig), stats
@@ -317,7 +336,7 @@ def run_scenario(
     hold = job.hold() if job is not None else floor_estimator_hold(null) if holds(scenario, method) else None
     t_floor += time.perf_counter() - t0
     t0 = time.perf_counter()
-    est = estimate_markov(scenario, rec, method, hold)
+    est = estimate_markov(scenario, rec, method, hold, probes=_probes(scenario, hold))
     _warn(est.warnings)
     t["identify"] = time.perf_counter() - t0
     t0 = time.perf_counter()

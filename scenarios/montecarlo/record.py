@@ -16,7 +16,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from mpm_testbed.diagnose.null import STATISTICS
+from mpm_testbed.diagnose.null import RESPONSE_STATISTICS, STATISTICS
 
 from ..errors import ScenarioError
 
@@ -107,7 +107,7 @@ def _statistics(v: Any) -> dict[str, Any]:
     _need(isinstance(v, dict), "statistics must be an object")
     missing = [k for k in STATISTIC_KEYS if k not in v]
     _need(not missing, f"statistics lacks {', '.join(missing)}")
-    extra = [k for k in v if k not in (*STATISTIC_KEYS, *_OPTIONAL_STATISTICS)]
+    extra = [k for k in v if k not in (*STATISTIC_KEYS, *_OPTIONAL_STATISTICS, "response")]
     if extra:
         raise RecordError(f"statistics has unknown key {extra[0]!r}")
     shape = None
@@ -116,6 +116,12 @@ def _statistics(v: Any) -> dict[str, Any]:
     for k in _OPTIONAL_STATISTICS:
         if v.get(k) is not None:
             _matrix(f"statistics.{k}", v[k], shape)
+    response = v.get("response")
+    if response is not None:  # per statistic, the estimator's response (scenarios.response)
+        _need(isinstance(response, dict), "statistics.response must be an object")
+        for k, m in response.items():
+            _need(k in RESPONSE_STATISTICS, f"statistics.response has unknown key {k!r}")
+            _matrix(f"statistics.response.{k}", m, shape)
     return dict(v)
 
 

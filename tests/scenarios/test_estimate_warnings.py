@@ -20,9 +20,9 @@ def doubtful(monkeypatch):
     """Every estimate carries one reason for doubt."""
     real = run_mod.estimate_markov
 
-    def estimate(scenario, rec, method, hold=None):
+    def estimate(scenario, rec, method, hold=None, probes=None):
         return dataclasses.replace(
-            real(scenario, rec, method, hold), warnings=("inputs sat on their bounds",)
+            real(scenario, rec, method, hold, probes=probes), warnings=("inputs sat on their bounds",)
         )
 
     monkeypatch.setattr(run_mod, "estimate_markov", estimate)

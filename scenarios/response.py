@@ -1,0 +1,98 @@
+"""How far a tolerance-sized change would move a record's verdict statistics, given its estimator.
+
+The noise floor measures how much each statistic scatters on nominal records; a change is called
+detectable when it would move the statistic by more than that scatter times the family-wise and
+power quantiles.  That takes for granted that the statistic moves one for one with the change.  A
+regularised estimate does not: where its prior dominates a channel (a weak channel, held
+hyperparameters) it scatters little from record to record *and* moves little when the channel
+changes.  Measured on the 10x10 scaling plant (channels of gain 0.1 under noise 0.03, the kernel
+estimator at held hyperparameters): time constants +60 % and delays +2 samples on four such channels
+were called "unchanged" in 5 of 12 channel-runs, with detectability figures of 0.11-0.38 of what
+they missed.
+
+So for the record judged, each channel's response is measured: the estimator's expected estimate of
+the unchanged plant and its expected change when the channel alone changes by its tolerance, in
+either direction (:func:`identify.kernel`'s ``probes``: on this record's regressors and
+hyperparameters), and every statistic of both; the statistic's change against the change of a
+perfect estimate (the model, and the model plus the probe) is its *response*, in [0, 1], the
+smaller of the two directions.  :func:`diagnose.floor_diagnosis` divides the detectability figures by it:
+a change the estimate shows at a tenth of its size needs ten times the change to be detected.
+Estimators that return no response (every estimator but the kernel's per-output route) are taken
+to respond fully, as before.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from mpm_testbed import sim
+
+from .tolerance import ParameterChange
+
+__all__ = ["RESPONSE_STATISTICS", "probe_changes", "statistic_response"]
+
+# the statistics of each parameter whose response scales that parameter's detectability figure
+RESPONSE_STATISTICS = {
+    "gain": ("gain",),
+    "time_constant": ("time_constant", "fitted_time_constant"),
+    "delay": ("delay", "sigma"),
+}
+
+
+def probe_changes(model, lags: int, tolerance: ParameterChange) -> tuple[np.ndarray, list[str]] | None:
+    """The model's Markov parameters, then their changes at every channel's tolerance, up and down:
+    ``((7, lags, outputs, inputs), names)`` (names ``"model"``, then the parameter of each change);
+    None for a model other than FOPTD (its channel kinds change other parameters).  A delay
+    shorter than its tolerance has no downward probe (zero there)."""
+    if not isinstance(model, sim.FOPTDModel):
+        return None
+    h0 = model.markov(lags)
+    ts = model.sample_time
+    d = np.rint(np.asarray(model.delay, dtype=float) / ts).astype(int)
+    down = np.where(d >= tolerance.delay, -tolerance.delay, 0)
+    changed = [
+        model.perturbed(gain=tolerance.gain),
+        model.perturbed(gain=-tolerance.gain),
+        model.perturbed(time_constant=tolerance.time_constant),
+        model.perturbed(time_constant=-tolerance.time_constant),
+        model.perturbed(delay_samples=tolerance.delay),
+        model.perturbed(delay_samples=down),
+    ]
+    probes = np.stack([h0] + [m.markov(lags) - h0 for m in changed])
+    return probes, ["model", "gain", "gain", "time_constant", "time_constant", "delay", "delay"]
+
+
+def statistic_response(
+    statistics: Callable[[np.ndarray], object],
+    probes: np.ndarray,
+    shown: np.ndarray,
+    parameters: list[str],
+) -> dict[str, np.ndarray]:
+    """Per statistic of :data:`RESPONSE_STATISTICS`, ``(outputs, inputs)`` responses in [0, 1].
+
+    ``statistics(h)`` gives an estimate's :class:`diagnose.VerdictStatistics`; ``probes`` and
+    ``parameters`` are :func:`probe_changes`'s, ``shown`` the estimator's expected response to each
+    (``info["probe_response"]``), all ``(probes, lags, outputs, inputs)``.  The base is the expected
+    nominal estimate (``shown[0]``, the response to the model itself: what the record's estimator
+    makes of the unchanged plant); per direction, the response is the statistic's change from there
+    to the base plus the shown change, over the change a perfect estimate makes (from the model to
+    the model plus the probe).  A direction whose perfect change is zero or not finite says nothing
+    (skipped); one whose shown change is not finite where the perfect one is responds 0.  NaN where
+    no direction says anything (the figure then stays as it was).
+    """
+    model, base = statistics(probes[0]), statistics(shown[0])
+    worst: dict[str, np.ndarray] = {}
+    for k, p in enumerate(parameters):
+        if p == "model":
+            continue
+        ideal, seen = statistics(probes[0] + probes[k]), statistics(shown[0] + shown[k])
+        for name in RESPONSE_STATISTICS[p]:
+            d_ideal = getattr(ideal, name) - getattr(model, name)
+            d_seen = getattr(seen, name) - getattr(base, name)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                r = np.where(np.isfinite(d_seen), d_seen / d_ideal, 0.0)
+            r = np.where(np.isfinite(d_ideal) & (np.abs(d_ideal) > 0), np.clip(r, 0.0, 1.0), np.nan)
+            worst[name] = r if name not in worst else np.fmin(worst[name], r)
+    return worst
