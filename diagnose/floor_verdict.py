@@ -70,6 +70,7 @@ class _Floor:
     diagnosable: NDArray[np.bool_]  # some parameter resolvable; a channel that is not is never flagged
     tc_size: float  # the relative time-constant change the tolerance stands for
     factor: NDArray[np.float64]  # the floor's spreads widened by this per channel (information_factor)
+    response: dict[str, NDArray[np.float64]]  # per statistic, the share of a change the estimate shows
     z_family: float = np.inf  # the normal quantile at the family-wise level (for model-based errors)
     attribution: bool = True
 
@@ -82,10 +83,9 @@ def _floor(
     m = null.mean
     factor = information_factor(stats, null)  # a record that says less than the floor's scatters more
     sp = {k: v * factor for k, v in null.spread.items()}
-    r = _response(stats)  # a change the estimate shows at a fraction r of its size is r times as large
+    r = _response(stats)  # what fraction of a change this record's estimate shows, per statistic
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):  # a given q may be huge
         gain = np.where(1 + m["gain"] > 0, (stats.gain - m["gain"]) / (1 + m["gain"]), np.nan)
-        gain = _corrected(gain, r["gain"])
         tol = tolerance.broadcast(null.shape)
         bound = np.minimum(tol["beta_hi"], -tol["beta_lo"])
         tc_size = 1.0 if tolerance.time_constant_change is None else tolerance.time_constant_change
@@ -117,11 +117,10 @@ def _floor(
         q=q,
         zp=zp,
         gain=gain,
-        shape=_corrected(stats.time_constant - m["time_constant"], r["time_constant"]),
-        tc=np.expm1(
-            _corrected(stats.fitted_time_constant - m["fitted_time_constant"], r["fitted_time_constant"])
-        ),
-        delay=_corrected(stats.delay - m["delay"], r["delay"]),
+        shape=stats.time_constant - m["time_constant"],
+        tc=np.expm1(stats.fitted_time_constant - m["fitted_time_constant"]),
+        delay=stats.delay - m["delay"],
+        response=r,
         sigma=(np.nan_to_num(stats.sigma) - np.rint(np.nan_to_num(m["sigma"]))).astype(int),
         dc_gap=stats.dc_gap - m["dc_gap"],
         delay_se=np.full(null.shape, np.nan) if stats.delay_stderr is None else stats.delay_stderr,
@@ -168,12 +167,44 @@ def _response(stats: VerdictStatistics) -> dict[str, np.ndarray]:
     return out
 
 
-def _corrected(change: np.ndarray, response: np.ndarray) -> np.ndarray:
-    """A statistic's change from its nominal mean as the parameter change it stands for: divided by
-    the response where the statistic responds (where it does not, its figure is infinite and the
-    change is never flagged, so it is left as it is)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(response > 0, change / np.where(response > 0, response, 1.0), change)
+def _partly_shown(fl: _Floor, tol: dict, i: int, j: int) -> list[str]:
+    """The parameters whose statistic moved beyond q spreads by a change within the tolerance that,
+    read at full size (over the record's response r < 1), would be beyond it.
+
+    Such a move may be a small change of the channel shown whole, a tolerance-sized one shown in
+    part, or (the response is the channel's own) a neighbour's change leaking into this estimate: the
+    record cannot tell, so the parameter is inconclusive rather than "unchanged" (before the response,
+    a +2 sample delay shown as 0.46 samples, 14 spreads out, was called unchanged) or flagged (read at
+    full size, a neighbour's delay change that moved p85's 0.15 samples flagged it on s15)."""
+    r = fl.response
+    out = []
+    a, t, b, d = fl.gain[i, j], fl.tc[i, j], fl.shape[i, j], fl.delay[i, j]
+    rg = r["gain"][i, j]
+    if rg < 1 and _beyond(fl, "gain", "gain", i, j, False):
+        if tol["alpha_lo"][i, j] <= a <= tol["alpha_hi"][i, j] and not (
+            rg > 0 and tol["alpha_lo"][i, j] <= a / rg <= tol["alpha_hi"][i, j]
+        ):
+            out.append("gain")
+    if np.isfinite(t):
+        rt = r["fitted_time_constant"][i, j]
+        if (
+            rt < 1
+            and _beyond(fl, "fitted_time_constant", "time_constant", i, j, False)
+            and abs(t) <= fl.tc_size
+        ):
+            if rt == 0 or abs(np.expm1(np.log1p(t) / rt)) > fl.tc_size:
+                out.append("time_constant")
+    elif np.isfinite(b):
+        rt = r["time_constant"][i, j]
+        inside = tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
+        if rt < 1 and inside and _beyond(fl, "time_constant", "time_constant", i, j, False):
+            if rt == 0 or not tol["beta_lo"][i, j] <= b / rt <= tol["beta_hi"][i, j]:
+                out.append("time_constant")
+    rd, gate = r["delay"][i, j], fl.limits["delay"][i, j] - 0.5
+    if np.isfinite(d) and rd < 1 and abs(fl.z["delay"][i, j]) > fl.q["delay"][i, j] and abs(d) < gate:
+        if rd == 0 or abs(d) / rd >= gate:
+            out.append("delay")
+    return out
 
 
 def _scaled(figure: np.ndarray, response: np.ndarray) -> np.ndarray:
@@ -321,11 +352,30 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
     status = ChannelStatus.INCONCLUSIVE if len(unresolved) == 3 else ChannelStatus.DIAGNOSED
     detectable = {p: finite_or_none(fl.detectable[p][i, j]) for p in ("gain", "time_constant", "delay")}
     reason = _reason(fl, i, j, unresolved)
+    partly = [p for p in _partly_shown(fl, tol, i, j) if p not in unresolved] if fl.diagnosable[i, j] else []
+    delay, tc, gain = _unsettled(partly, delay, tc, gain)
+    if partly:
+        what = ", ".join(_TOL_NAMES[p] for p in partly)
+        more = (
+            f"{what}: moved beyond the noise within the tolerance, but this estimate shows a change in part"
+        )
+        reason = f"{reason}; {more}" if reason else more
     if gain in (GainVerdict.INCREASED, GainVerdict.DECREASED) and tc == TimeConstantVerdict.INCONCLUSIVE:
         # Proposition 4: a time-constant change moves α too, and these data cannot rule one out
         # (on the suite a +60 % time constant read so as a gain decrease in up to a quarter of runs)
         reason = f"gain {gain.value} or time constant changed: the time constant is not resolved; {reason}"
     return mismatch, delay, tc, gain, status, detectable, reason
+
+
+def _unsettled(partly: list[str], delay, tc, gain):
+    """``(delay, tc, gain)`` with each "unchanged" of a parameter in ``partly`` made inconclusive."""
+    if "delay" in partly and delay == DelayVerdict.UNCHANGED:
+        delay = DelayVerdict.INCONCLUSIVE
+    if "time_constant" in partly and tc == TimeConstantVerdict.UNCHANGED:
+        tc = TimeConstantVerdict.INCONCLUSIVE
+    if "gain" in partly and gain == GainVerdict.UNCHANGED:
+        gain = GainVerdict.INCONCLUSIVE
+    return delay, tc, gain
 
 
 def _floor_verdicts(sig, fl: _Floor, tolerance, dynamics, dc_change, nominal) -> dict[str, ChannelVerdict]:

@@ -403,9 +403,10 @@ def test_a_statistic_that_moves_with_a_fraction_of_the_change_needs_that_much_mo
     assert v.detectable["time_constant"] > 5 * plain.detectable["time_constant"]
 
 
-def test_a_change_the_estimate_shows_in_part_is_read_at_its_full_size():
-    """p11's gain 16 % up, shown at half its size (8 %, inside the 10 % tolerance): with the response
-    the verdict reads the 16 %."""
+def test_a_move_within_the_tolerance_that_the_estimate_shows_in_part_is_not_called_unchanged():
+    """p11's gain 16 % up, shown at half its size (8 %, inside the 10 % tolerance, many spreads out):
+    with a response of 1 it is a change within the tolerance, "unchanged"; with the record's response
+    of 0.5 it may be 16 %, or a neighbour's change leaking in: inconclusive, and never flagged."""
     rng = np.random.default_rng(14)
     e = 0.002
     null = _floor(rng, 40, e)
@@ -414,12 +415,16 @@ def test_a_change_the_estimate_shows_in_part_is_read_at_its_full_size():
     gain[0, 0] *= 1.16
     shown = _h() + 0.5 * (_h(gain=gain) - _h())
     sig, stats = _stats(_estimate(rng, shown, e))
-    assert (
-        diagnose.diagnose(sig, tolerance=tol, null=null, statistics=stats).channels["p11"].gain == "unchanged"
-    )
+    whole = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=_with_response(stats)).channels["p11"]
+    assert whole.gain == "unchanged" and not whole.mismatch
     half = _with_response(stats, gain=0.5)
+    v = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=half).channels["p11"]
+    assert v.gain == "inconclusive" and not v.mismatch and "in part" in v.reason
+    assert v.time_constant == "unchanged" and v.status == diagnose.ChannelStatus.DIAGNOSED
+    # a move that, read at full size, stays inside the tolerance is still "unchanged"
+    small = _with_response(stats, gain=0.95)
     assert (
-        diagnose.diagnose(sig, tolerance=tol, null=null, statistics=half).channels["p11"].gain == "increased"
+        diagnose.diagnose(sig, tolerance=tol, null=null, statistics=small).channels["p11"].gain == "unchanged"
     )
     again = diagnose.VerdictStatistics.from_dict(half.as_dict())
     for name, r in half.response.items():
