@@ -220,7 +220,9 @@ def model_signatures(model, h, h0, stderr) -> diagnose.Signatures:
     )
 
 
-def record_statistics(model, h, h0, stderr) -> tuple[diagnose.Signatures, diagnose.VerdictStatistics]:
+def record_statistics(
+    model, h, h0, stderr, refit: bool = True
+) -> tuple[diagnose.Signatures, diagnose.VerdictStatistics]:
     """The signatures of one estimate ``h`` against ``h0`` and the statistics its verdicts test.
 
     The delay statistic of a channel the FOPTD refit does not cover (a smooth channel of a
@@ -228,8 +230,11 @@ def record_statistics(model, h, h0, stderr) -> tuple[diagnose.Signatures, diagno
     refined between samples (:func:`diagnose.fractional_shift`), with the standard error of this
     record's own fit: the whole-sample σ is the same integer on almost every nominal record, so
     its measured spread is 0 and the floor could not tell an estimate tipped by a sample from a
-    delay change."""
+    delay change.  ``refit=False`` leaves the refit out (its statistics NaN): what a gain's response
+    needs, at a tenth of the cost."""
     sig = model_signatures(model, h, h0, stderr)
+    if not refit:
+        return sig, diagnose.verdict_statistics(sig, h, None, h0, stderr)
     fitted = diagnose.foptd_changes(h, h0)
     if isinstance(model, sim.ChannelModel):
         smooth = model.active & (model.kinds != "foptd") & np.isnan(fitted["delay"])

@@ -65,14 +65,15 @@ def probe_changes(model, lags: int, tolerance: ParameterChange) -> tuple[np.ndar
 
 
 def statistic_response(
-    statistics: Callable[[np.ndarray], object],
+    statistics: Callable[[np.ndarray, bool], object],
     probes: np.ndarray,
     shown: np.ndarray,
     parameters: list[str],
 ) -> dict[str, np.ndarray]:
     """Per statistic of :data:`RESPONSE_STATISTICS`, ``(outputs, inputs)`` responses in [0, 1].
 
-    ``statistics(h)`` gives an estimate's :class:`diagnose.VerdictStatistics`; ``probes`` and
+    ``statistics(h, refit)`` gives an estimate's :class:`diagnose.VerdictStatistics` (``refit``: with
+    the FOPTD refit's statistics, which only the time-constant and delay probes need); ``probes`` and
     ``parameters`` are :func:`probe_changes`'s, ``shown`` the estimator's expected response to each
     (``info["probe_response"]``), all ``(probes, lags, outputs, inputs)``.  The base is the expected
     nominal estimate (``shown[0]``, the response to the model itself: what the record's estimator
@@ -82,12 +83,13 @@ def statistic_response(
     (skipped); one whose shown change is not finite where the perfect one is responds 0.  NaN where
     no direction says anything (the figure then stays as it was).
     """
-    model, base = statistics(probes[0]), statistics(shown[0])
+    model, base = statistics(probes[0], True), statistics(shown[0], True)
     worst: dict[str, np.ndarray] = {}
     for k, p in enumerate(parameters):
         if p == "model":
             continue
-        ideal, seen = statistics(probes[0] + probes[k]), statistics(shown[0] + shown[k])
+        refit = p != "gain"
+        ideal, seen = statistics(probes[0] + probes[k], refit), statistics(shown[0] + shown[k], refit)
         for name in RESPONSE_STATISTICS[p]:
             d_ideal = getattr(ideal, name) - getattr(model, name)
             d_seen = getattr(seen, name) - getattr(base, name)

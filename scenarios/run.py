@@ -258,7 +258,10 @@ def _diagnosis(scenario: Scenario, est, h0: np.ndarray, b_est, null: diagnose.Nu
     if probes is not None and shown is not None and null is not None:
         se = noise_level(est)
         resp = statistic_response(
-            lambda x: record_statistics(scenario.model, x, h0, se)[1], probes[0], shown, probes[1]
+            lambda x, refit: record_statistics(scenario.model, x, h0, se, refit)[1],
+            probes[0],
+            shown,
+            probes[1],
         )
         stats = replace(stats, response=resp)
     absent = diagnose.absent_channels(est.h, h0, noise_level(est))

@@ -88,7 +88,7 @@ def test_statistic_response_is_the_shown_fraction_of_a_perfect_estimates_change(
     it 1, more than all of it still 1, and nothing 0; a probe a perfect estimate does not see is NaN."""
 
     class Stat:
-        def __init__(self, h):
+        def __init__(self, h, refit):
             self.gain = h.sum(axis=0)
 
     probes = np.zeros((3, 5, 1, 2))
