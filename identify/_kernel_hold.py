@@ -27,11 +27,15 @@ def move_lr(channels: int) -> float:
     return float(chi2.isf(HOLD_MOVE_LEVEL / max(channels, 1), 1))
 
 
-def hold_of(c, s2, shape, skip, ny: int, nu: int, N: int, kern: str, given: dict | None) -> dict:
+def hold_of(
+    c, s2, shape, skip, ny: int, nu: int, N: int, kern: str, given: dict | None, order: int | None = None
+) -> dict:
     """Per-output hyperparameters (``c`` and ``shape`` per channel, ``s2`` per output, prior starts
     ``skip``) as option ``hold`` takes them back (plain lists):
-    ``gamma = log(c / σ²)``, the starts and the kernel shape per output and input, and ``free``:
-    the channels a held estimate tunes on its own record (none, or the ``given`` hold's)."""
+    ``gamma = log(c / σ²)``, the starts and the kernel shape per output and input, ``free``:
+    the channels a held estimate tunes on its own record (none, or the ``given`` hold's), and the
+    stage-1 VARX ``order`` (a hyperparameter of the noise model like the others: held, the BIC search
+    over 1..max_order, a sixth of a 10x10 estimate, is not repeated)."""
     s2 = np.repeat(s2, nu)
     free = np.zeros((ny, nu), dtype=bool) if given is None else given["free"]
     return {
@@ -41,6 +45,7 @@ def hold_of(c, s2, shape, skip, ny: int, nu: int, N: int, kern: str, given: dict
         "shape": np.asarray(shape).reshape(-1, ny, nu).tolist(),
         "skip": np.asarray(skip).reshape(ny, nu).tolist(),
         "free": np.asarray(free, dtype=bool).tolist(),
+        **({} if order is None else {"order": int(order)}),
     }
 
 
@@ -75,4 +80,7 @@ def read_hold(hold, route: str, ny: int, nu: int, N: int, kern: str) -> dict | N
         raise IdentifyError(f"{where}: skip must be whole numbers in 0..{N - 1}")
     if free.dtype != bool:
         raise IdentifyError(f"{where}: free must be true or false per channel")
-    return {"gamma": gam, "shape": shape, "skip": skip.astype(int), "free": free}
+    order = hold.get("order")  # a hold written before the order was held has none: searched
+    if order is not None and (isinstance(order, bool) or not isinstance(order, int) or order < 1):
+        raise IdentifyError(f"{where}: order must be a whole number >= 1, got {order!r}")
+    return {"gamma": gam, "shape": shape, "skip": skip.astype(int), "free": free, "order": order}

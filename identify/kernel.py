@@ -333,8 +333,9 @@ def _fir(run: Run, o: dict, n_fir: int):
     route = _route(o["route"], ny, nu, N)
     # per-output route: starts searched over SE1_LAGS lags only (see the module Notes)
     se_lags = None if route == "coupled" else SE1_LAGS
-    s1 = stage1(rec, o["order"], o["max_order"], N, shift, o["lead"], o["delay_search"], se_lags)
     hold = read_hold(o["hold"], route, ny, nu, N, kern)
+    order = o["order"] if o["order"] is not None or hold is None else hold["order"]
+    s1 = stage1(rec, order, o["max_order"], N, shift, o["lead"], o["delay_search"], se_lags)
     probes = read_probes(o["probes"], run.lags, ny, nu)
     if route == "coupled":
         if probes is not None:
@@ -385,7 +386,7 @@ def _fir(run: Run, o: dict, n_fir: int):
     }
     if route != "coupled":
         info["route"] = route
-        info["hold"] = hold_of(post.c, post.s2, post.shape, post.skip, ny, nu, N, kern, hold)
+        info["hold"] = hold_of(post.c, post.s2, post.shape, post.skip, ny, nu, N, kern, hold, s1.order)
     if hold is not None:
         settings["held"] = True
     if post.probe_response is not None:

@@ -139,3 +139,22 @@ def test_a_free_channel_is_tuned_on_the_record_and_the_others_stay_held(tuned):
     assert part.info["hyperparameters"]["objective"] <= full.info["hyperparameters"]["objective"] + 1e-9
     # the outputs without a free channel are the fully held estimate's
     np.testing.assert_allclose(part.h[:, 1:, :], full.h[:, 1:, :], rtol=1e-10, atol=1e-12)
+
+
+def test_the_hold_carries_the_prewhitening_order_and_a_held_estimate_uses_it(tuned):
+    rec, est = tuned
+    hold = dict(est.info["hold"])
+    assert hold["order"] == est.settings["prewhitening_order"]
+    hold["order"] = est.settings["prewhitening_order"] + 3  # another than this record's BIC choice
+    held = _kernel(_record(5), hold=hold)
+    assert held.settings["prewhitening_order"] == hold["order"]
+    assert held.info["hold"]["order"] == hold["order"]
+    # a hold written before the order was held searches it, as then
+    del hold["order"]
+    assert (
+        _kernel(_record(5), hold=hold).settings["prewhitening_order"]
+        == _kernel(_record(5)).settings["prewhitening_order"]
+    )
+    for bad in (0, 2.5, True):
+        with pytest.raises(identify.IdentifyError, match="order must be a whole number"):
+            _kernel(rec, hold={**est.info["hold"], "order": bad})
