@@ -41,11 +41,15 @@ RESPONSE_STATISTICS = {
 }
 
 
-def probe_changes(model, lags: int, tolerance: ParameterChange) -> tuple[np.ndarray, list[str]] | None:
+def probe_changes(
+    model, lags: int, tolerance: ParameterChange
+) -> tuple[np.ndarray, list[str], list[dict]] | None:
     """The model's Markov parameters, then their changes at every channel's tolerance, up and down:
-    ``((7, lags, outputs, inputs), names)`` (names ``"model"``, then the parameter of each change);
-    None for a model other than FOPTD (its channel kinds change other parameters).  A delay
-    shorter than its tolerance has no downward probe (zero there)."""
+    ``((7, lags, outputs, inputs), names, exact)`` (names ``"model"``, then the parameter of each
+    change; ``exact`` per probe the refit statistics' changes a perfect estimate makes, in closed
+    form: ``log(1 ± t)`` of the time constant, ``± d`` samples of delay); None for a model other
+    than FOPTD (its channel kinds change other parameters).  A delay shorter than its tolerance has
+    no downward probe (zero there)."""
     if not isinstance(model, sim.FOPTDModel):
         return None
     h0 = model.markov(lags)
@@ -61,7 +65,17 @@ def probe_changes(model, lags: int, tolerance: ParameterChange) -> tuple[np.ndar
         model.perturbed(delay_samples=down),
     ]
     probes = np.stack([h0] + [m.markov(lags) - h0 for m in changed])
-    return probes, ["model", "gain", "gain", "time_constant", "time_constant", "delay", "delay"]
+    t, shape = tolerance.time_constant, d.shape
+    exact = [
+        {},
+        {},
+        {},
+        {"fitted_time_constant": np.full(shape, np.log1p(t))},
+        {"fitted_time_constant": np.full(shape, np.log1p(-t))},
+        {"delay": np.full(shape, float(tolerance.delay))},
+        {"delay": down.astype(float)},
+    ]
+    return probes, ["model", "gain", "gain", "time_constant", "time_constant", "delay", "delay"], exact
 
 
 def statistic_response(
@@ -69,6 +83,7 @@ def statistic_response(
     probes: np.ndarray,
     shown: np.ndarray,
     parameters: list[str],
+    exact: list[dict] | None = None,
 ) -> dict[str, np.ndarray]:
     """Per statistic of :data:`RESPONSE_STATISTICS`, ``(outputs, inputs)`` responses in [0, 1].
 
@@ -81,17 +96,25 @@ def statistic_response(
     to the base plus the shown change, over the change a perfect estimate makes (from the model to
     the model plus the probe).  A direction whose perfect change is zero or not finite says nothing
     (skipped); one whose shown change is not finite where the perfect one is responds 0.  NaN where
-    no direction says anything (the figure then stays as it was).
+    no direction says anything (the figure then stays as it was).  ``exact`` (per probe, statistics
+    whose perfect change is known in closed form, :func:`probe_changes`) spares their refits: the
+    perfect estimate is then evaluated without the FOPTD refit.
     """
-    model, base = statistics(probes[0], True), statistics(shown[0], True)
+    exact = exact or [{} for _ in parameters]
+    refits = any(p not in ("model", "gain") and not exact[k] for k, p in enumerate(parameters))
+    model, base = statistics(probes[0], refits), statistics(shown[0], True)
     worst: dict[str, np.ndarray] = {}
     for k, p in enumerate(parameters):
         if p == "model":
             continue
         refit = p != "gain"
-        ideal, seen = statistics(probes[0] + probes[k], refit), statistics(shown[0] + shown[k], refit)
+        ideal = statistics(probes[0] + probes[k], refit and not exact[k])
+        seen = statistics(shown[0] + shown[k], refit)
         for name in RESPONSE_STATISTICS[p]:
-            d_ideal = getattr(ideal, name) - getattr(model, name)
+            if name in exact[k]:
+                d_ideal = np.asarray(exact[k][name], dtype=float)
+            else:
+                d_ideal = getattr(ideal, name) - getattr(model, name)
             d_seen = getattr(seen, name) - getattr(base, name)
             with np.errstate(divide="ignore", invalid="ignore"):
                 r = np.where(np.isfinite(d_seen), d_seen / d_ideal, 0.0)

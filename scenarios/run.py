@@ -262,6 +262,7 @@ def _diagnosis(scenario: Scenario, est, h0: np.ndarray, b_est, null: diagnose.Nu
             probes[0],
             shown,
             probes[1],
+            probes[2],
         )
         stats = replace(stats, response=resp)
     absent = diagnose.absent_channels(est.h, h0, noise_level(est))

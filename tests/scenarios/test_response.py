@@ -101,3 +101,21 @@ def test_statistic_response_is_the_shown_fraction_of_a_perfect_estimates_change(
         out = statistic_response(Stat, probes, shown, ["model", "gain", "gain"])
         assert out["gain"][0, 0] == pytest.approx(want)
         assert np.isnan(out["gain"][0, 1])
+
+
+def test_probe_changes_closed_forms_are_what_the_refit_of_the_changed_model_gives():
+    """The perfect estimate's refit changes, given in closed form to spare their refits, against the
+    refit itself on the model plus each probe; a delay shorter than its tolerance has no downward probe."""
+    from mpm_testbed.scenarios.record import record_statistics
+    from mpm_testbed.scenarios.response import probe_changes
+
+    sc = scenario_from_dict(_doc({}))
+    probes, names, exact = probe_changes(sc.model, sc.lags, sc.tolerance)
+    assert names[0] == "model" and probes.shape == (7, sc.lags, 3, 3)
+    base = record_statistics(sc.model, probes[0], probes[0], None)[1]
+    for k in range(1, 7):
+        st = record_statistics(sc.model, probes[0] + probes[k], probes[0], None)[1]
+        for name, change in exact[k].items():
+            np.testing.assert_allclose(getattr(st, name) - getattr(base, name), change, atol=1e-9)
+    zero_delay = np.asarray(sc.model.delay) == 0  # p31 has no delay to shorten
+    assert zero_delay[2, 0] and not np.any(probes[6][:, 2, 0]) and exact[6]["delay"][2, 0] == 0
