@@ -335,12 +335,13 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
         mismatch, tc, gain = False, TimeConstantVerdict.UNCHANGED, GainVerdict.UNCHANGED
     if not fl.diagnosable[i, j]:
         # the whole channel is within the noise: its statistics' tails are not to be trusted (a weak
-        # channel's refit now and then collapses its time constant 11 spreads out), so no flag
-        mismatch, delay, tc, gain = (
-            False,
+        # channel's refit now and then collapses its time constant 11 spreads out), so no flag but a
+        # gain far beyond its detectability figure (_weak_gain)
+        gain = _weak_gain(fl, tol, i, j)
+        mismatch, delay, tc = (
+            gain != GainVerdict.UNCHANGED,
             DelayVerdict.UNCHANGED,
             TimeConstantVerdict.UNCHANGED,
-            GainVerdict.UNCHANGED,
         )
     if delay == DelayVerdict.UNCHANGED and not ok["delay"]:
         delay = DelayVerdict.INCONCLUSIVE
@@ -349,7 +350,7 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
     if gain == GainVerdict.UNCHANGED and not ok["gain"]:
         gain = GainVerdict.INCONCLUSIVE
     unresolved = [p for p in ("gain", "time_constant", "delay") if not ok[p]]
-    status = ChannelStatus.INCONCLUSIVE if len(unresolved) == 3 else ChannelStatus.DIAGNOSED
+    status = ChannelStatus.INCONCLUSIVE if len(unresolved) == 3 and not mismatch else ChannelStatus.DIAGNOSED
     detectable = {p: finite_or_none(fl.detectable[p][i, j]) for p in ("gain", "time_constant", "delay")}
     reason = _reason(fl, i, j, unresolved)
     partly = [p for p in _partly_shown(fl, tol, i, j) if p not in unresolved] if fl.diagnosable[i, j] else []
@@ -365,6 +366,23 @@ def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, d
         # (on the suite a +60 % time constant read so as a gain decrease in up to a quarter of runs)
         reason = f"gain {gain.value} or time constant changed: the time constant is not resolved; {reason}"
     return mismatch, delay, tc, gain, status, detectable, reason
+
+
+def _weak_gain(fl: _Floor, tol: dict, i: int, j: int) -> GainVerdict:
+    """The gain verdict of a channel with no parameter resolvable: a change only where α is beyond
+    ``q + 2 z`` spreads (its detectability figure, :func:`_floor`) and beyond the gain tolerance.
+
+    α is a least-squares slope, whose tails the floor's level q follows; a channel that nothing
+    resolves at its tolerance can still change far beyond it (s15's p23, gain -0.34 under outputs of
+    gains up to 2, ten times larger: α 82 spreads out, and "inconclusive" in 2 of 5 runs where only
+    its delay had made it diagnosable)."""
+    level = fl.q["gain"][i, j] + 2.0 * fl.zp
+    a = fl.gain[i, j]
+    if not abs(fl.z["gain"][i, j]) > level:
+        return GainVerdict.UNCHANGED
+    if a > tol["alpha_hi"][i, j]:
+        return GainVerdict.INCREASED
+    return GainVerdict.DECREASED if a < tol["alpha_lo"][i, j] else GainVerdict.UNCHANGED
 
 
 def _unsettled(partly: list[str], delay, tc, gain):

@@ -433,3 +433,21 @@ def test_a_move_within_the_tolerance_that_the_estimate_shows_in_part_is_not_call
     doc["response"]["eta"] = doc["response"]["gain"]
     with pytest.raises(diagnose.DiagnoseError, match="response names"):
         diagnose.VerdictStatistics.from_dict(doc)
+
+
+def test_a_channel_nothing_resolves_is_flagged_only_by_a_gain_far_beyond_its_figure():
+    rng = np.random.default_rng(15)
+    e = 0.003
+    null = _floor(rng, 40, e)
+    tol = _tolerance()
+    out = {}
+    for times in (1.0, 1.5, 10.0):
+        gain = K.copy()
+        gain[0, 1] *= times
+        sig, stats = _stats(_estimate(rng, _h(gain=gain), e))
+        out[times] = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=stats).channels["p12"]
+    for times in (1.0, 1.5):  # within what these data resolve of the weak p12: never flagged
+        assert out[times].status == diagnose.ChannelStatus.INCONCLUSIVE and not out[times].mismatch
+    far = out[10.0]
+    assert far.mismatch and far.gain == "increased" and far.status == diagnose.ChannelStatus.DIAGNOSED
+    assert far.time_constant == "inconclusive" and far.delay == "inconclusive"
