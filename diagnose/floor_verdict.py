@@ -45,7 +45,11 @@ from .null import (
 from .settings import Thresholds
 from .tolerance import Tolerance
 
-__all__ = ["floor_diagnosis"]
+__all__ = ["WEAK_GAIN_RESPONSE", "floor_diagnosis"]
+
+# the least response of α (VerdictStatistics.response) with which a channel nothing resolves may be
+# flagged by its gain (_weak_gain)
+WEAK_GAIN_RESPONSE = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -375,10 +379,12 @@ def _weak_gain(fl: _Floor, tol: dict, i: int, j: int) -> GainVerdict:
     α is a least-squares slope, whose tails the floor's level q follows; a channel that nothing
     resolves at its tolerance can still change far beyond it (s15's p23, gain -0.34 under outputs of
     gains up to 2, ten times larger: α 82 spreads out, and "inconclusive" in 2 of 5 runs where only
-    its delay had made it diagnosable)."""
+    its delay had made it diagnosable).  Only where α shows at least ``WEAK_GAIN_RESPONSE`` of a gain
+    change of its own channel: one that shows less moves mostly by what is not that channel (s15's
+    p25, response 0.04, had α 10 spreads out in 2 of 100 nominal runs)."""
     level = fl.q["gain"][i, j] + 2.0 * fl.zp
     a = fl.gain[i, j]
-    if not abs(fl.z["gain"][i, j]) > level:
+    if fl.response["gain"][i, j] < WEAK_GAIN_RESPONSE or not abs(fl.z["gain"][i, j]) > level:
         return GainVerdict.UNCHANGED
     if a > tol["alpha_hi"][i, j]:
         return GainVerdict.INCREASED

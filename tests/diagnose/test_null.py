@@ -451,3 +451,7 @@ def test_a_channel_nothing_resolves_is_flagged_only_by_a_gain_far_beyond_its_fig
     far = out[10.0]
     assert far.mismatch and far.gain == "increased" and far.status == diagnose.ChannelStatus.DIAGNOSED
     assert far.time_constant == "inconclusive" and far.delay == "inconclusive"
+    # an α that shows a tenth of its own channel's gain change moves by what is not that channel
+    blind = _with_response(stats, channel=(0, 1), gain=0.1)
+    v = diagnose.diagnose(sig, tolerance=tol, null=null, statistics=blind).channels["p12"]
+    assert not v.mismatch and v.status == diagnose.ChannelStatus.INCONCLUSIVE
