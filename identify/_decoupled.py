@@ -410,7 +410,7 @@ def tune_output(
     response = None
     if probes is not None:
         margin = np.where(st.held if st.held is not None else np.zeros(nu, dtype=bool), st.move_lr, 0.0)
-        response = output_response(U, pr, st.skip, probes, st.s2, margin)
+        response = output_response(U, G, cols, pr, st.skip, probes, st.s2, margin)
     theta = dtrtrs(U, z, lower=0)[0]  # P θ = g with P = U'U, z = U^{-T} g
     pinv = None
     if want_se:

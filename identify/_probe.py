@@ -18,6 +18,8 @@ where the factor's solves are as accurate as the equilibrated problem (condition
 
 from __future__ import annotations
 
+from statistics import NormalDist
+
 import numpy as np
 from scipy.linalg.lapack import dtrtrs
 
@@ -27,7 +29,7 @@ __all__ = ["POWER_Z", "read_probes", "output_response"]
 
 # the normal quantile of 95 % power: an earlier start is taken to move where its expected evidence is
 # this many standard deviations past the margin
-POWER_Z = 1.6448536269514722
+POWER_Z = NormalDist().inv_cdf(0.95)
 
 
 def read_probes(probes, lags: int, ny: int, nu: int) -> np.ndarray | None:
@@ -45,12 +47,15 @@ def read_probes(probes, lags: int, ny: int, nu: int) -> np.ndarray | None:
     return p
 
 
-def output_response(U: np.ndarray, pr, skip, probes: np.ndarray, s2: float, margin) -> np.ndarray:
+def output_response(
+    U: np.ndarray, G: np.ndarray, active: np.ndarray, pr, skip, probes: np.ndarray, s2: float, margin
+) -> np.ndarray:
     """Per probe and channel of one output, ``E[Δĥ]`` of that channel for its own probe change.
 
     ``U`` is the upper Cholesky factor of ``P = G + K^{-1}`` over the channels' active lags
-    ``skip[b]..n_fir-1`` laid out in order; ``pr`` the output's problem (its Gram ``G`` over every
-    channel's lags ``lo[b]..n_fir-1``, :class:`identify._decoupled.OutputProblem`), ``probes``
+    ``skip[b]..n_fir-1`` laid out in order, ``G`` the Gram over those lags and ``active`` their
+    columns in ``pr.G``; ``pr`` the output's problem (its Gram over every channel's lags
+    ``lo[b]..n_fir-1``, :class:`identify._decoupled.OutputProblem`), ``probes``
     ``(probes, lags, inputs)``, ``s2`` the output's noise variance and ``margin`` (inputs,) the
     ``-2 log L`` an earlier prior start must gain for the estimate to move it there (a held
     channel's release margin, 0 for one tuned on the record).
@@ -67,8 +72,6 @@ def output_response(U: np.ndarray, pr, skip, probes: np.ndarray, s2: float, marg
     n_fir = pr.n_fir
     sizes = n_fir - skip
     offs = np.concatenate([[0], np.cumsum(sizes)])
-    active = np.concatenate([int(pr.offs[b]) + np.arange(skip[b], n_fir) - int(pr.lo[b]) for b in range(nu)])
-    G = pr.G[np.ix_(active, active)]
     rhs = np.zeros((G.shape[0], k * nu))
     early = np.zeros((G.shape[0], k * nu))  # G_ae δ of each probe's lags before the start
     early_energy = np.zeros(k * nu)  # δ' G_ee δ
