@@ -93,8 +93,8 @@ def _floor(
         tol = tolerance.broadcast(null.shape)
         bound = np.minimum(tol["beta_hi"], -tol["beta_lo"])
         tc_size = 1.0 if tolerance.time_constant_change is None else tolerance.time_constant_change
-        figure = _figures(stats, q, sp, zp, bound, tc_size)
-        beyond = _figures(stats, q, sp, 2 * zp, bound, tc_size)
+        figure = _figures(stats, q, sp, zp, bound, tc_size, r)
+        beyond = _figures(stats, q, sp, 2 * zp, bound, tc_size, r)
     limits = {
         "gain": np.minimum(tol["alpha_hi"], -tol["alpha_lo"]),
         "time_constant": np.full(null.shape, tc_size),
@@ -132,14 +132,13 @@ def _floor(
     )
 
 
-def _figures(stats: VerdictStatistics, q, sp, z: float, bound, tc_size: float) -> dict[str, np.ndarray]:
+def _figures(stats: VerdictStatistics, q, sp, z: float, bound, tc_size: float, r) -> dict[str, np.ndarray]:
     """``(q + z)`` spreads of each parameter's statistic, in the parameter's units (relative gain and
-    time-constant change, samples of delay), divided by the statistic's response where the record
-    measured it (:func:`_response`: a change the estimate shows at a fraction of its size must be
-    that much larger to move the statistic by as many spreads)."""
+    time-constant change, samples of delay), divided by the statistic's response ``r``
+    (:func:`_response`: a change the estimate shows at a fraction of its size must be that much
+    larger to move the statistic by as many spreads)."""
     fitted = np.isfinite(stats.fitted_time_constant)
     sigma_sp = np.where(sp["sigma"] > 0, sp["sigma"], 0.0)
-    r = _response(stats)
     return {
         "gain": _scaled((q["gain"] + z) * sp["gain"], r["gain"]),
         "time_constant": np.where(
