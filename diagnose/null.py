@@ -32,7 +32,8 @@ at the chosen false-alarm rate; a parameter whose figure exceeds its maintenance
 tolerance is *inconclusive*.  A regularised estimate shows a change only in part
 where its prior dominates: a record's ``response`` r (per statistic, measured by
 ``scenarios.response``) says the statistic moves by r X, so the figure is divided
-by r and a change is read as its statistic's change over r.
+by r; a move within the tolerance that over r would be beyond it is inconclusive
+(a change shown in part and a neighbour's leaking in look alike).
 """
 
 from __future__ import annotations
@@ -117,7 +118,7 @@ class VerdictStatistics:
     stderr_scale: NDArray[np.float64] | None = None
     # per statistic, the fraction of a tolerance-sized change of its parameter this record's estimator
     # shows (in [0, 1], NaN: not known; None: not measured), which divides the detectability figures
-    # (see :func:`response_figure`; measured by ``scenarios.response``)
+    # (see ``floor_verdict._figures``; measured by ``scenarios.response``)
     response: Mapping[str, NDArray[np.float64]] | None = None
 
     def as_dict(self) -> dict[str, Any]:

@@ -31,10 +31,10 @@ from mpm_testbed import sim
 
 from .tolerance import ParameterChange
 
-__all__ = ["RESPONSE_STATISTICS", "probe_changes", "statistic_response"]
+__all__ = ["PARAMETER_STATISTICS", "probe_changes", "statistic_response"]
 
 # the statistics of each parameter whose response scales that parameter's detectability figure
-RESPONSE_STATISTICS = {
+PARAMETER_STATISTICS = {
     "gain": ("gain",),
     "time_constant": ("time_constant", "fitted_time_constant"),
     "delay": ("delay", "sigma"),
@@ -85,7 +85,7 @@ def statistic_response(
     parameters: list[str],
     exact: list[dict] | None = None,
 ) -> dict[str, np.ndarray]:
-    """Per statistic of :data:`RESPONSE_STATISTICS`, ``(outputs, inputs)`` responses in [0, 1].
+    """Per statistic of :data:`PARAMETER_STATISTICS`, ``(outputs, inputs)`` responses in [0, 1].
 
     ``statistics(h, refit)`` gives an estimate's :class:`diagnose.VerdictStatistics` (``refit``: with
     the FOPTD refit's statistics, which only the time-constant and delay probes need); ``probes`` and
@@ -110,7 +110,7 @@ def statistic_response(
         refit = p != "gain"
         ideal = statistics(probes[0] + probes[k], refit and not exact[k])
         seen = statistics(shown[0] + shown[k], refit)
-        for name in RESPONSE_STATISTICS[p]:
+        for name in PARAMETER_STATISTICS[p]:
             if name in exact[k]:
                 d_ideal = np.asarray(exact[k][name], dtype=float)
             else:
