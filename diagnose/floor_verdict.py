@@ -179,35 +179,42 @@ def _partly_shown(fl: _Floor, tol: dict, i: int, j: int) -> list[str]:
     record cannot tell, so the parameter is inconclusive rather than "unchanged" (before the response,
     a +2 sample delay shown as 0.46 samples, 14 spreads out, was called unchanged) or flagged (read at
     full size, a neighbour's delay change that moved p85's 0.15 samples flagged it on s15)."""
-    r = fl.response
+    t = fl.tc[i, j]
+    tc_read = ("fitted_time_constant", t) if np.isfinite(t) else ("time_constant", fl.shape[i, j])
+    reads = {"gain": ("gain", fl.gain[i, j]), "time_constant": tc_read, "delay": ("delay", fl.delay[i, j])}
     out = []
-    a, t, b, d = fl.gain[i, j], fl.tc[i, j], fl.shape[i, j], fl.delay[i, j]
-    rg = r["gain"][i, j]
-    if rg < 1 and _beyond(fl, "gain", "gain", i, j, False):
-        if tol["alpha_lo"][i, j] <= a <= tol["alpha_hi"][i, j] and not (
-            rg > 0 and tol["alpha_lo"][i, j] <= a / rg <= tol["alpha_hi"][i, j]
-        ):
-            out.append("gain")
-    if np.isfinite(t):
-        rt = r["fitted_time_constant"][i, j]
-        if (
-            rt < 1
-            and _beyond(fl, "fitted_time_constant", "time_constant", i, j, False)
-            and abs(t) <= fl.tc_size
-        ):
-            if rt == 0 or abs(np.expm1(np.log1p(t) / rt)) > fl.tc_size:
-                out.append("time_constant")
-    elif np.isfinite(b):
-        rt = r["time_constant"][i, j]
-        inside = tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
-        if rt < 1 and inside and _beyond(fl, "time_constant", "time_constant", i, j, False):
-            if rt == 0 or not tol["beta_lo"][i, j] <= b / rt <= tol["beta_hi"][i, j]:
-                out.append("time_constant")
-    rd, gate = r["delay"][i, j], fl.limits["delay"][i, j] - 0.5
-    if np.isfinite(d) and rd < 1 and abs(fl.z["delay"][i, j]) > fl.q["delay"][i, j] and abs(d) < gate:
-        if rd == 0 or abs(d) / rd >= gate:
-            out.append("delay")
+    for parameter, (statistic, x) in reads.items():
+        r = fl.response[statistic][i, j]
+        if not np.isfinite(x) or r >= 1 or _outside(fl, tol, statistic, x, i, j):
+            continue
+        if not _beyond(fl, statistic, parameter, i, j, False):
+            continue
+        if r == 0 or _outside(fl, tol, statistic, _full_size(statistic, x, r), i, j):
+            out.append(parameter)
     return out
+
+
+def _outside(fl: _Floor, tol: dict, statistic: str, x: float, i: int, j: int) -> bool:
+    """Whether a change read as ``x`` of ``statistic`` is beyond the maintenance tolerance: α relative
+    to its nominal mean (``gain``) outside ``[alpha_lo, alpha_hi]``; the refit's relative time-constant
+    change (``fitted_time_constant``) beyond the tolerance's size; β (``time_constant``) outside
+    ``[beta_lo, beta_hi]``; a delay change of at least the tolerance less half a sample.  The one
+    gate of the parameter tests, the delay test and :func:`_partly_shown` (NaN: outside)."""
+    if statistic == "gain":
+        return not tol["alpha_lo"][i, j] <= x <= tol["alpha_hi"][i, j]
+    if statistic == "fitted_time_constant":
+        return not abs(x) <= fl.tc_size
+    if statistic == "time_constant":
+        return not tol["beta_lo"][i, j] <= x <= tol["beta_hi"][i, j]
+    return not abs(x) < fl.limits["delay"][i, j] - 0.5
+
+
+def _full_size(statistic: str, x: float, r: float) -> float:
+    """A change read as ``x`` that the estimate shows at the fraction ``r > 0``, at full size: the
+    refit's relative time constant scales in log units (its response is of ``log(1 + t)``)."""
+    if statistic == "fitted_time_constant":
+        return float(np.expm1(np.log1p(x) / r))
+    return x / r
 
 
 def _scaled(figure: np.ndarray, response: np.ndarray) -> np.ndarray:
@@ -227,7 +234,7 @@ def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
             # has heavy tails (on an ill-conditioned plant nominal records reach 10 spreads), so no
             # change is claimed; the verdict becomes "inconclusive"
             return DelayVerdict.UNCHANGED
-        if abs(fl.z["delay"][i, j]) <= fl.q["delay"][i, j] or abs(d) < tol_delay - 0.5:
+        if abs(fl.z["delay"][i, j]) <= fl.q["delay"][i, j] or not _outside(fl, {}, "delay", d, i, j):
             return DelayVerdict.UNCHANGED
         if abs(d) <= fl.z_family * fl.delay_se[i, j]:
             # this record's own fit cannot place the delay that well (its misfit is large whatever
@@ -299,10 +306,10 @@ def _parameter_tests(fl: _Floor, tol: dict, dc_change, i: int, j: int, strict: b
     gain_up = bool(sig_gain and a > tol["alpha_hi"][i, j])
     gain_down = bool(sig_gain and a < tol["alpha_lo"][i, j])
     if np.isfinite(t):  # an FOPTD channel: the refit's time constant, in relative units
-        big = abs(t) > fl.tc_size
+        big = _outside(fl, tol, "fitted_time_constant", t, i, j)
         tc_beyond = bool(_beyond(fl, "fitted_time_constant", "time_constant", i, j, strict) and big)
     else:
-        outside = not np.isnan(b) and not tol["beta_lo"][i, j] <= b <= tol["beta_hi"][i, j]
+        outside = not np.isnan(b) and _outside(fl, tol, "time_constant", b, i, j)
         tc_beyond = bool(_beyond(fl, "time_constant", "time_constant", i, j, strict) and outside)
     if (gain_up or gain_down) and _floor_dc_disagrees(fl, tol, dc_change, i, j):
         tc_beyond = True  # α disagrees with the DC gain: the shape changed, not the gain
