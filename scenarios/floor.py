@@ -29,6 +29,7 @@ file and a study's runs.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from concurrent.futures import Executor, Future
 
 import numpy as np
@@ -189,12 +190,35 @@ def floor_estimator_hold(null) -> dict | None:
     return null.estimator.get("hold")
 
 
+def _measuring(scenario: Scenario, cache: FloorCache | None, executor: Executor | None) -> str:
+    """The line :class:`FloorJob` gives ``notify`` before it measures a floor."""
+    where = "on worker processes" if executor is not None else "in this process"
+    kept = (
+        f"kept in {cache.directory} for later runs of this plant, settings and seed, whatever their mismatch"
+        if cache is not None
+        else "not kept (no floor cache)"
+    )
+    return f"measuring the noise floor: {scenario.null_runs} nominal records {where}; {kept}"
+
+
 class FloorJob:
     """The noise floor of one run being obtained: read from ``cache``, or measured (on ``executor``,
-    started at once so it overlaps the run's own records) and then stored in ``cache``."""
+    started at once so it overlaps the run's own records) and then stored in ``cache``.
+
+    ``notify`` (when given) is called with one line saying that the floor is being measured, once,
+    when the run starts waiting for the floor's records: after the floor's hold (an estimate of its
+    first record) or, without one, after the run's own records and estimates - so a scenario the
+    estimator refuses fails with its error alone, not after a promise of work.  On a plant's first
+    run the floor is most of the run's time; a user should not wait on it unawares."""
 
     def __init__(
-        self, scenario: Scenario, seed: Seed, method: str, cache: FloorCache | None, executor: Executor | None
+        self,
+        scenario: Scenario,
+        seed: Seed,
+        method: str,
+        cache: FloorCache | None,
+        executor: Executor | None,
+        notify: Callable[[str], None] | None = None,
     ) -> None:
         self.scenario, self.seed, self.method, self.cache = scenario, seed, method, cache
         self.null: diagnose.NullSpread | None = None
@@ -211,6 +235,7 @@ class FloorJob:
             )
             self.notes += [why] if why else []
         self.executor = executor
+        self._notify = notify
         self._hold: dict | None = None
         self._hold_future: Future | None = None
         self._holds = self.null is None and holds(scenario, method)
@@ -228,13 +253,21 @@ class FloorJob:
             self._hold = _hold_here(self._hold_future, self.scenario, self.seed, self.method)
             scn = self.scenario
             self.futures = _submit(scn, self.seed, self.method, scn.null_runs, self.executor, self._hold)
+            self._announce()
         return self._hold
+
+    def _announce(self) -> None:
+        """Say once, through ``notify``, that the floor is being measured."""
+        if self._notify is not None:
+            self._notify(_measuring(self.scenario, self.cache, self.executor))
+            self._notify = None
 
     def result(self) -> tuple[diagnose.NullSpread, FloorOrigin]:
         if self.null is not None and self.cache is not None:
             return self.null, FloorOrigin("loaded", str(self.cache.path(self.key)), tuple(self.notes))
         scn = self.scenario
         hold = self.hold()
+        self._announce()
         draws = _collect(self.futures, scn, self.seed, self.method, scn.null_runs, hold)
         null, path = _spread_of(draws, hold), None
         if self.cache is not None:
@@ -248,9 +281,12 @@ class FloorJob:
         return null, FloorOrigin("computed", path, tuple(self.notes))
 
 
-def start_floor(scenario: Scenario, seed: Seed, method: str, null, cache, executor) -> FloorJob | None:
-    """The job of obtaining the floor when ``run_scenario`` must (``null=True``, ``null_runs > 0``)."""
-    return FloorJob(scenario, seed, method, cache, executor) if null is True and scenario.null_runs else None
+def start_floor(scenario: Scenario, seed: Seed, method: str, null, cache, executor, notify=None):
+    """The :class:`FloorJob` of obtaining the floor when ``run_scenario`` must (``null=True``,
+    ``null_runs > 0``), else None; ``notify`` as :class:`FloorJob`'s."""
+    if null is not True or not scenario.null_runs:
+        return None
+    return FloorJob(scenario, seed, method, cache, executor, notify)
 
 
 def given_floor(null) -> tuple[diagnose.NullSpread | None, FloorOrigin | None]:

@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Callable, Iterator
 from concurrent.futures import Executor
+from contextlib import contextmanager
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
@@ -289,6 +291,16 @@ def diagnose_record(scenario: Scenario, h, sig, stats, absent, null, baseline_si
     )
 
 
+@contextmanager
+def _timed(t: dict[str, float], key: str) -> Iterator[None]:
+    """Add the wall time of the ``with`` block to ``t[key]``."""
+    t0 = time.perf_counter()
+    try:
+        yield
+    finally:
+        t[key] += time.perf_counter() - t0
+
+
 def run_scenario(
     scenario: Scenario,
     *,
@@ -300,6 +312,7 @@ def run_scenario(
     null: diagnose.NullSpread | bool | None = True,
     floor_cache: FloorCache | None = None,
     executor: Executor | None = None,
+    on_floor: Callable[[str], None] | None = None,
 ) -> RunResult:
     """Simulate, identify and diagnose ``scenario``.
 
@@ -324,34 +337,31 @@ def run_scenario(
     executor : concurrent.futures.Executor, optional
         With ``null=True``: measure the floor's records there (started first, so they overlap the
         run's own records); the floor is the same as without.
+    on_floor : callable, optional
+        Called with one line saying so before a floor is measured (not when it is read from
+        ``floor_cache``): on a plant's first run it is most of the run's time.
     """
     seed = scenario.seed if seed is None else seed
     method = scenario.method if method is None else method
-    t = {}
-    t0 = time.perf_counter()
-    job = start_floor(scenario, seed, method, null, floor_cache, executor)
-    t_floor = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    h0 = scenario.model.markov(scenario.lags)
-    rec = simulate_record(scenario, seed) if record is None else record
-    t["simulate"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    # the floor's held hyperparameters, if it holds them: this run's records are the same estimator
-    hold = job.hold() if job is not None else floor_estimator_hold(null) if holds(scenario, method) else None
-    t_floor += time.perf_counter() - t0
-    t0 = time.perf_counter()
-    est = estimate_markov(scenario, rec, method, hold, probes=_probes(scenario, hold))
-    _warn(est.warnings)
-    t["identify"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    b_rec, b_est, b_seed = _baseline(scenario, seed, baseline_seed, baseline, method, hold)
-    t["baseline"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    null, origin = job.result() if job is not None else given_floor(null)
-    t["null"] = t_floor + time.perf_counter() - t0
-    t0 = time.perf_counter()
-    sig, b_sig, diag, stats = _diagnosis(scenario, est, h0, b_est, null)
-    t["diagnose"] = time.perf_counter() - t0
+    t = dict.fromkeys(("simulate", "identify", "baseline", "null", "diagnose"), 0.0)
+    with _timed(t, "null"):
+        job = start_floor(scenario, seed, method, null, floor_cache, executor, on_floor)
+    with _timed(t, "simulate"):
+        h0 = scenario.model.markov(scenario.lags)
+        rec = simulate_record(scenario, seed) if record is None else record
+    with _timed(t, "null"):
+        # the floor's held hyperparameters, if it holds them: this run's records are the same estimator
+        held = holds(scenario, method)
+        hold = job.hold() if job is not None else floor_estimator_hold(null) if held else None
+    with _timed(t, "identify"):
+        est = estimate_markov(scenario, rec, method, hold, probes=_probes(scenario, hold))
+        _warn(est.warnings)
+    with _timed(t, "baseline"):
+        b_rec, b_est, b_seed = _baseline(scenario, seed, baseline_seed, baseline, method, hold)
+    with _timed(t, "null"):
+        null, origin = job.result() if job is not None else given_floor(null)
+    with _timed(t, "diagnose"):
+        sig, b_sig, diag, stats = _diagnosis(scenario, est, h0, b_est, null)
     return RunResult(
         scenario=scenario,
         seed=seed,

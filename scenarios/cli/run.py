@@ -87,6 +87,11 @@ def floor_cache(args):
     return FloorCache(default_cache_dir())
 
 
+def _say_floor(line: str) -> None:
+    """A floor about to be measured, on stderr (standard output may be the JSON document)."""
+    print(f"mpm: {line} ...", file=sys.stderr, flush=True)
+
+
 def run(args) -> int:
     from ..montecarlo.executors import open_executor, single_blas_thread_here
     from ..packaged import resolve_scenario
@@ -109,7 +114,9 @@ def run(args) -> int:
     # this process computes its records in one BLAS thread too, so the run's bits do not depend on
     # --workers (the workers start only if the floor is measured, and overlap the run's own records)
     with open_executor(args.workers) as ex, single_blas_thread_here():
-        res = run_scenario(scn, baseline_seed=args.baseline_seed, floor_cache=cache, executor=ex)
+        res = run_scenario(
+            scn, baseline_seed=args.baseline_seed, floor_cache=cache, executor=ex, on_floor=_say_floor
+        )
     doc = res.to_json()
     for w in doc["estimate_warnings"] + list(res.floor_origin.notes if res.floor_origin else ()):
         print(f"mpm: warning: {w}", file=sys.stderr)

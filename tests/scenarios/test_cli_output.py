@@ -27,6 +27,14 @@ def _json_only(stdout: str) -> dict:
     return json.loads(stdout)  # raises if anything but one JSON document is there
 
 
+NOTICE = "mpm: measuring the noise floor: "
+
+
+def _table_of(stderr: str) -> str:
+    """Standard error without the line announcing a floor measured (a first run's progress note)."""
+    return "".join(line for line in stderr.splitlines(keepends=True) if not line.startswith(NOTICE))
+
+
 @pytest.fixture(scope="module")
 def tall_json():
     # no floor cache: the second run of the same scenario would say "loaded from" where this says "computed"
@@ -44,8 +52,11 @@ def test_an_11x2_run_names_and_labels_every_channel(tall_json):
         i, j = sim.parse_channel(name, (11, 2))
         assert (c["input"], c["output"]) == (INS[j], OUTS[i])
     assert set(doc["conclusions"]) <= set(names)
-    # the table and the conclusions went to standard error, in the long form
-    err = tall_json.stderr.splitlines()
+    # the table and the conclusions went to standard error, in the long form, after one line saying
+    # that the floor is measured (the wait of a first run)
+    notes = [line for line in tall_json.stderr.splitlines() if line.startswith(NOTICE)]
+    assert notes == [f"{NOTICE}30 nominal records on worker processes; not kept (no floor cache) ..."]
+    err = _table_of(tall_json.stderr).splitlines()
     assert err[0].startswith("tall_11x2  (method varx, seed 3, lags 12)")
     assert err[1].split()[:2] == ["channel", "input→output"]
     assert [line.split()[0] for line in err[2:24]] == names
@@ -57,7 +68,7 @@ def test_text_past_four_channels_is_long_and_json_file_is_the_same(tmp_path, tal
     out = tmp_path / "r.json"
     p = mpm("run", TALL, "--json", out, "--no-floor-cache")
     assert p.returncode == 0, p.stderr
-    assert p.stdout == tall_json.stderr  # the same table, now on standard output
+    assert p.stdout == _table_of(tall_json.stderr)  # the same table, now on standard output
     a, b = json.loads(out.read_text()), _json_only(tall_json.stdout)
     assert {**a, "timings": None} == {**b, "timings": None}
     assert not (ROOT / "-").exists() and not (tmp_path / "-").exists()
@@ -70,7 +81,7 @@ def test_every_format_of_run_parses_back(fmt, tall_json):
     p = mpm("run", TALL, "--format", fmt, "--no-floor-cache")  # as tall_json: its floor computed, not loaded
     assert p.returncode == 0, p.stderr
     if fmt == "long":
-        assert p.stdout.splitlines()[2:24] == tall_json.stderr.splitlines()[2:24]
+        assert p.stdout.splitlines()[2:24] == _table_of(tall_json.stderr).splitlines()[2:24]
     elif fmt == "markdown":
         rows = [line for line in p.stdout.splitlines() if line.startswith("| ")]
         assert len(rows) == 1 + 22  # header and a row per channel
@@ -79,10 +90,10 @@ def test_every_format_of_run_parses_back(fmt, tall_json):
         rows = list(csv.DictReader(io.StringIO(p.stdout)))
         assert [r["channel"] for r in rows] == list(doc["channels"])
         assert [float(r["eta"]) for r in rows] == [c["eta"] for c in doc["channels"].values()]
-        assert p.stderr.startswith("conclusions: ")  # the person's lines leave stdout to the CSV
+        assert _table_of(p.stderr).startswith("conclusions: ")  # the person's lines leave stdout to the CSV
     else:
         assert {**json.loads(p.stdout), "timings": None} == {**doc, "timings": None}
-        assert p.stderr.startswith("conclusions: ")
+        assert _table_of(p.stderr).startswith("conclusions: ")
 
 
 def test_a_2x11_scenario_without_dither_is_refused_in_one_line_not_a_traceback(tmp_path):

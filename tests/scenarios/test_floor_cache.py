@@ -197,12 +197,19 @@ def test_mpm_run_says_where_its_floor_came_from(tmp_path, capsys):
     cache = tmp_path / "floors"
     args = ["run", FLOOR, "--floor-cache", str(cache), "--json", str(tmp_path / "a.json")]
     assert main(args) == 0
-    out = capsys.readouterr().out
+    out, err = capsys.readouterr()
     assert "computed, stored in the floor cache" in out
+    # said before the wait, on stderr (stdout may be the JSON document): the floor is most of a first run
+    said = [ln for ln in err.splitlines() if "measuring the noise floor" in ln]
+    assert said == [
+        f"mpm: measuring the noise floor: 6 nominal records on worker processes; kept in {cache} for"
+        " later runs of this plant, settings and seed, whatever their mismatch ..."
+    ]
     stored = json.loads((tmp_path / "a.json").read_text())["noise_floor"]["origin"]
     assert stored["how"] == "computed" and Path(stored["cache_file"]).parent == cache
     assert main([*args[:-1], str(tmp_path / "b.json"), "--workers", "2"]) == 0
-    assert "loaded from the floor cache" in capsys.readouterr().out
+    out, err = capsys.readouterr()
+    assert "loaded from the floor cache" in out and "measuring" not in err
     b = json.loads((tmp_path / "b.json").read_text())
     assert b["noise_floor"]["origin"] == {**stored, "how": "loaded"}
     a = json.loads((tmp_path / "a.json").read_text())
@@ -211,6 +218,7 @@ def test_mpm_run_says_where_its_floor_came_from(tmp_path, capsys):
     # the same floor and the same verdicts
     here = ["run", FLOOR, "--no-floor-cache", "--workers", "0", "--json", str(tmp_path / "c.json")]
     assert main(here) == 0
+    assert "6 nominal records in this process; not kept (no floor cache)" in capsys.readouterr().err
     c = json.loads((tmp_path / "c.json").read_text())
     assert c["channels"] == a["channels"]
     assert {k: v for k, v in c["noise_floor"].items() if k != "origin"} == {
