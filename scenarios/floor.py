@@ -156,19 +156,27 @@ def _submit(scenario: Scenario, seed: Seed, method: str, runs: int, executor: Ex
     return [executor.submit(null_draw, scenario, null_seed(seed, k), method, hold) for k in range(runs)]
 
 
-def _collect(futures: list[Future] | None, scenario: Scenario, seed: Seed, method: str, runs: int, hold=None):
+def _collect(
+    futures: list[Future] | None, scenario: Scenario, seed: Seed, method: str, runs: int, hold=None, tick=None
+):
     """The floor's records, in order: from ``futures``, or computed here in one BLAS thread (the bits
-    a pinned worker computes)."""
+    a pinned worker computes); ``tick()`` (when given) after each."""
+
+    def counted(draw):
+        if tick is not None:
+            tick()
+        return draw
+
     if futures is not None:
         try:
-            return [f.result() for f in futures]
+            return [counted(f.result()) for f in futures]
         finally:
             for f in futures:
                 f.cancel()
     from .montecarlo.executors import single_blas_thread_here
 
     with single_blas_thread_here():
-        return [null_draw(scenario, null_seed(seed, k), method, hold) for k in range(runs)]
+        return [counted(null_draw(scenario, null_seed(seed, k), method, hold)) for k in range(runs)]
 
 
 def _spread_of(draws: list[diagnose.VerdictStatistics], hold=None) -> diagnose.NullSpread:
@@ -209,7 +217,9 @@ class FloorJob:
     when the run starts waiting for the floor's records: after the floor's hold (an estimate of its
     first record) or, without one, after the run's own records and estimates - so a scenario the
     estimator refuses fails with its error alone, not after a promise of work.  On a plant's first
-    run the floor is most of the run's time; a user should not wait on it unawares."""
+    run the floor is most of the run's time; a user should not wait on it unawares.  What ``notify``
+    returns, if callable, is called once per record of the floor as it is collected (in order: a
+    progress count)."""
 
     def __init__(
         self,
@@ -218,7 +228,7 @@ class FloorJob:
         method: str,
         cache: FloorCache | None,
         executor: Executor | None,
-        notify: Callable[[str], None] | None = None,
+        notify: Callable[[str], object] | None = None,
     ) -> None:
         self.scenario, self.seed, self.method, self.cache = scenario, seed, method, cache
         self.null: diagnose.NullSpread | None = None
@@ -236,6 +246,7 @@ class FloorJob:
             self.notes += [why] if why else []
         self.executor = executor
         self._notify = notify
+        self._tick: Callable[[], object] | None = None
         self._hold: dict | None = None
         self._hold_future: Future | None = None
         self._holds = self.null is None and holds(scenario, method)
@@ -259,7 +270,8 @@ class FloorJob:
     def _announce(self) -> None:
         """Say once, through ``notify``, that the floor is being measured."""
         if self._notify is not None:
-            self._notify(_measuring(self.scenario, self.cache, self.executor))
+            tick = self._notify(_measuring(self.scenario, self.cache, self.executor))
+            self._tick = tick if callable(tick) else None
             self._notify = None
 
     def result(self) -> tuple[diagnose.NullSpread, FloorOrigin]:
@@ -268,7 +280,7 @@ class FloorJob:
         scn = self.scenario
         hold = self.hold()
         self._announce()
-        draws = _collect(self.futures, scn, self.seed, self.method, scn.null_runs, hold)
+        draws = _collect(self.futures, scn, self.seed, self.method, scn.null_runs, hold, self._tick)
         null, path = _spread_of(draws, hold), None
         if self.cache is not None:
             about = {"scenario": scn.name, "method": self.method, "null_runs": scn.null_runs}

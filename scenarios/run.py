@@ -312,7 +312,7 @@ def run_scenario(
     null: diagnose.NullSpread | bool | None = True,
     floor_cache: FloorCache | None = None,
     executor: Executor | None = None,
-    on_floor: Callable[[str], None] | None = None,
+    on_floor: Callable[[str], object] | None = None,
 ) -> RunResult:
     """Simulate, identify and diagnose ``scenario``.
 
@@ -339,7 +339,8 @@ def run_scenario(
         run's own records); the floor is the same as without.
     on_floor : callable, optional
         Called with one line saying so before a floor is measured (not when it is read from
-        ``floor_cache``): on a plant's first run it is most of the run's time.
+        ``floor_cache``): on a plant's first run it is most of the run's time.  What it returns, if
+        callable, is called once per floor record collected (a progress count).
     """
     seed = scenario.seed if seed is None else seed
     method = scenario.method if method is None else method

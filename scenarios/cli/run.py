@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 import textwrap
 from pathlib import Path
+from typing import Any
 
 from .argtypes import (
     add_fail_on_mismatch,
@@ -87,9 +88,29 @@ def floor_cache(args):
     return FloorCache(default_cache_dir())
 
 
-def _say_floor(line: str) -> None:
-    """A floor about to be measured, on stderr (standard output may be the JSON document)."""
-    print(f"mpm: {line} ...", file=sys.stderr, flush=True)
+class _FloorNotice:
+    """``on_floor`` of ``mpm run``: the line saying a floor is measured, on stderr (standard output may
+    be the JSON document), then on a terminal a bar counting the floor's ``total`` records."""
+
+    def __init__(self, total: int) -> None:
+        self.total = total
+        self.bar: Any = None
+
+    def __call__(self, line: str):
+        print(f"mpm: {line} ...", file=sys.stderr, flush=True)
+        if not sys.stderr.isatty():
+            return None
+        from tqdm import tqdm
+
+        bar = tqdm(total=self.total, desc="noise floor", unit="record", leave=False, dynamic_ncols=True)
+        self.bar = bar
+        return bar.update
+
+    def close(self) -> None:
+        """Take the bar off the terminal (after the floor, or an error while it was measured)."""
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
 
 
 def run(args) -> int:
@@ -113,10 +134,14 @@ def run(args) -> int:
     cache = floor_cache(args)
     # this process computes its records in one BLAS thread too, so the run's bits do not depend on
     # --workers (the workers start only if the floor is measured, and overlap the run's own records)
-    with open_executor(args.workers) as ex, single_blas_thread_here():
-        res = run_scenario(
-            scn, baseline_seed=args.baseline_seed, floor_cache=cache, executor=ex, on_floor=_say_floor
-        )
+    notice = _FloorNotice(scn.null_runs)
+    try:
+        with open_executor(args.workers) as ex, single_blas_thread_here():
+            res = run_scenario(
+                scn, baseline_seed=args.baseline_seed, floor_cache=cache, executor=ex, on_floor=notice
+            )
+    finally:
+        notice.close()
     doc = res.to_json()
     for w in doc["estimate_warnings"] + list(res.floor_origin.notes if res.floor_origin else ()):
         print(f"mpm: warning: {w}", file=sys.stderr)

@@ -8,6 +8,7 @@ must measure it again, and a cache file that cannot be trusted is measured again
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -224,6 +225,29 @@ def test_mpm_run_says_where_its_floor_came_from(tmp_path, capsys):
     assert {k: v for k, v in c["noise_floor"].items() if k != "origin"} == {
         k: v for k, v in a["noise_floor"].items() if k != "origin"
     }
+
+
+def test_a_floor_being_measured_is_counted_record_by_record(tmp_path):
+    said, ticks = [], []
+
+    def on_floor(line):
+        said.append(line)
+        return lambda: ticks.append(len(ticks))
+
+    cache = FloorCache(tmp_path / "floors")
+    scn = load_variant(FLOOR)
+    run_scenario(scn, floor_cache=cache, on_floor=on_floor)
+    assert len(said) == 1 and ticks == list(range(scn.null_runs))
+    run_scenario(scn, floor_cache=cache, on_floor=on_floor)  # loaded: nothing to say or count
+    assert len(said) == 1 and len(ticks) == scn.null_runs
+
+
+def test_mpm_run_on_a_terminal_shows_a_bar_of_the_floors_records(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    assert main(["run", FLOOR, "--no-floor-cache", "--workers", "0"]) == 0
+    err = capsys.readouterr().err
+    assert "mpm: measuring the noise floor: 6 nominal records in this process" in err
+    assert "noise floor:   0%" in err and "0/6 [" in err  # the bar, of the floor's 6 records
 
 
 def test_mpm_run_uses_the_environments_cache_and_no_floor_cache_leaves_it_alone(
