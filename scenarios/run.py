@@ -338,9 +338,9 @@ def run_scenario(
         With ``null=True``: measure the floor's records there (started first, so they overlap the
         run's own records); the floor is the same as without.
     on_floor : callable, optional
-        Called with one line saying so before a floor is measured (not when it is read from
-        ``floor_cache``): on a plant's first run it is most of the run's time.  What it returns, if
-        callable, is called once per floor record collected (a progress count).
+        Called with one line saying that a floor is being measured (never when it is read from
+        ``floor_cache``), once the run waits for its records: on a plant's first run they are most
+        of the run's time.  What it returns, if callable, is called once per record collected.
     """
     seed = scenario.seed if seed is None else seed
     method = scenario.method if method is None else method
