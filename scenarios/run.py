@@ -345,6 +345,7 @@ def run_scenario(
     seed = scenario.seed if seed is None else seed
     method = scenario.method if method is None else method
     t = dict.fromkeys(("simulate", "identify", "baseline", "null", "diagnose"), 0.0)
+    mapped_tolerance(scenario.model, scenario.lags, scenario.tolerance)  # one it refuses: before any work
     with _timed(t, "null"):
         job = start_floor(scenario, seed, method, null, floor_cache, executor, on_floor)
     with _timed(t, "simulate"):

@@ -250,6 +250,21 @@ def test_mpm_run_on_a_terminal_shows_a_bar_of_the_floors_records(tmp_path, capsy
     assert "noise floor:   0%" in err and "0/6 [" in err  # the bar, of the floor's 6 records
 
 
+def test_a_tolerance_the_model_refuses_fails_before_the_floor_is_measured(tmp_path, capsys):
+    # a gain tolerance of 1e-300 moves no channel: found by test_property_run only after the floor's
+    # records had run (and been announced), where it is known before any work
+    scn = tmp_path / "s.toml"
+    scn.write_text(
+        f'extends = "{FLOOR}"\nname = "refused"\n\n[diagnosis]\nnull_runs = 6\n\n'
+        "[diagnosis.tolerance]\ngain = 1e-300\n"
+    )
+    cache = tmp_path / "floors"
+    assert main(["run", str(scn), "--floor-cache", str(cache)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["mpm: error: tolerance: gain_up leaves p11 unchanged (η = 0); it must change the channel"]
+    assert not list(cache.glob("floor-*.json"))
+
+
 def test_mpm_run_uses_the_environments_cache_and_no_floor_cache_leaves_it_alone(
     tmp_path, monkeypatch, capsys
 ):
