@@ -108,8 +108,11 @@ def test_truly_absent_channel_is_absent_in_at_least_95_percent_of_seeds():
     scn = _wood_berry_without_p21(plant_keeps_it=False)
     seeds = range(1, 21)
     absent = 0
+    # the first seed's measured floor, shared by the others (as a Monte Carlo study's runs share it)
+    null = None
     for seed in seeds:
-        res = run_scenario(scn, seed=seed, baseline_seed=seed + 100)
+        res = run_scenario(scn, seed=seed, baseline_seed=seed + 100, null=True if null is None else null)
+        null = res.diagnosis.null
         absent += res.diagnosis.absent_channels["p21"].status == "absent"
         doc = res.to_json()
         assert list(doc["channels"]) == ["p11", "p12", "p21", "p22"]  # listed, not dropped
