@@ -223,7 +223,7 @@ def _scaled(figure: np.ndarray, response: np.ndarray) -> np.ndarray:
         return np.where(response > 0, figure / np.where(response > 0, response, 1.0), np.inf)
 
 
-def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
+def _floor_delay(fl: _Floor, tol: dict, i: int, j: int, tol_delay: int) -> DelayVerdict:
     """The delay test against the floor: the fitted delay change beyond ``tol_delay - 1/2`` samples and
     beyond q spreads (and beyond the normal family-wise quantile times the record's own standard
     error, where known: else inconclusive); σ (whole samples) where no delay was fitted."""
@@ -234,7 +234,7 @@ def _floor_delay(fl: _Floor, i: int, j: int, tol_delay: int) -> DelayVerdict:
             # has heavy tails (on an ill-conditioned plant nominal records reach 10 spreads), so no
             # change is claimed; the verdict becomes "inconclusive"
             return DelayVerdict.UNCHANGED
-        if abs(fl.z["delay"][i, j]) <= fl.q["delay"][i, j] or not _outside(fl, {}, "delay", d, i, j):
+        if abs(fl.z["delay"][i, j]) <= fl.q["delay"][i, j] or not _outside(fl, tol, "delay", d, i, j):
             return DelayVerdict.UNCHANGED
         if abs(d) <= fl.z_family * fl.delay_se[i, j]:
             # this record's own fit cannot place the delay that well (its misfit is large whatever
@@ -318,7 +318,7 @@ def _parameter_tests(fl: _Floor, tol: dict, dc_change, i: int, j: int, strict: b
 
 def _floor_channel(sig, fl: _Floor, tolerance: Tolerance, tol: dict, dynamics, dc_change, i: int, j: int):
     """Verdicts of one channel against a measured noise floor (see :func:`diagnose`)."""
-    delay = _floor_delay(fl, i, j, tolerance.delay)
+    delay = _floor_delay(fl, tol, i, j, tolerance.delay)
     gain_up, gain_down, tc_beyond = _parameter_tests(fl, tol, dc_change, i, j, strict=False)
     # with attribution the calibrated parameter tests decide (η's nominal spread on a weak channel
     # would hide a change they find); without it η alone, against its own spread
